@@ -1,0 +1,153 @@
+"""Frozen configuration of the landmark localization task.
+
+Every default comes from ``SPEC.md`` §1 (the paper's Sec. IV-A). Lengths are in
+metres (the paper's "units"), times in environment steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+FovShape = Literal["disc", "square"]
+FOV_SHAPES: tuple[str, ...] = ("disc", "square")
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """Range-bearing sensor with a limited, softened field of view.
+
+    Attributes:
+        sigma: Measurement noise std per axis, metres (V = sigma² I₂).
+        kappa: Smoothing width of the probit soft FoV, metres.
+        probit_shift: Offset inside erf of the paper's probit, dimensionless
+            (Φ(d) = ½[1 + erf(d / (√2 κ) − shift)]).
+        fov_shape: ``"disc"`` (radius ``fov_size``) or ``"square"`` (half-side
+            ``fov_size``, the ground footprint of a downward camera).
+        fov_size: Disc radius or square half-side, metres.
+
+    """
+
+    sigma: float = 0.5
+    kappa: float = 0.5
+    probit_shift: float = 2.0
+    fov_shape: FovShape = "disc"
+    fov_size: float = 2.0
+
+    def __post_init__(self) -> None:
+        _positive("sigma", self.sigma)
+        _positive("kappa", self.kappa)
+        _positive("fov_size", self.fov_size)
+        if not math.isfinite(self.probit_shift):
+            raise ValueError(f"probit_shift must be finite, got {self.probit_shift!r}")
+        if self.fov_shape not in FOV_SHAPES:
+            raise ValueError(f"fov_shape must be one of {FOV_SHAPES}, got {self.fov_shape!r}")
+
+    @property
+    def measurement_info(self) -> float:
+        """Information of one measurement per axis, 1/m² (M = I₂ / sigma²)."""
+        return 1.0 / self.sigma**2
+
+
+# Episode presets of SPEC §1: landmark count -> (horizon in steps, bound in metres).
+PRESETS: dict[int, tuple[int, float]] = {3: (8, 8.0), 5: (15, 10.0), 8: (18, 12.0)}
+
+
+def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
+    """Horizon and bound for ``n_landmarks``: SPEC presets, interpolated otherwise.
+
+    Args:
+        n_landmarks: Number of landmarks (positive).
+
+    Returns:
+        ``(horizon, bound)``; for counts outside the presets, the horizon grows
+        by 2 steps and the bound by 1 m a landmark from the 5-landmark preset.
+
+    """
+    _positive_int("n_landmarks", n_landmarks)
+    if n_landmarks in PRESETS:
+        return PRESETS[n_landmarks]
+    horizon = max(4, 15 + 2 * (n_landmarks - 5))
+    bound = max(4.0, 10.0 + (n_landmarks - 5))
+    return horizon, bound
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """One landmark localization task (SPEC §1).
+
+    Attributes:
+        n_landmarks: Number of landmarks n.
+        horizon: Episode length, steps.
+        bound: Landmarks are drawn uniform in [−bound, bound]², metres.
+        agent_start_bound: The agent starts uniform in [−a, a]², metres.
+        action_scale: Velocity per unit action, metres per step (u = scale · a).
+        motion_noise: Std of Gaussian noise on each position update, metres per
+            axis per step (0 disables it).
+        init_info: Initial information per landmark and axis, 1/m²: a scalar for
+            the uniform case (SPEC: 0.5) or one value per landmark (paper Fig. 4).
+        sensor: The sensor and its field of view.
+
+    """
+
+    n_landmarks: int = 5
+    horizon: int = 15
+    bound: float = 10.0
+    agent_start_bound: float = 2.0
+    action_scale: float = 3.0
+    motion_noise: float = 0.0
+    init_info: float | tuple[float, ...] = 0.5
+    sensor: SensorConfig = field(default_factory=SensorConfig)
+
+    def __post_init__(self) -> None:
+        _positive_int("n_landmarks", self.n_landmarks)
+        _positive_int("horizon", self.horizon)
+        _positive("bound", self.bound)
+        _positive("agent_start_bound", self.agent_start_bound)
+        _positive("action_scale", self.action_scale)
+        values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
+        if isinstance(self.init_info, tuple) and len(values) != self.n_landmarks:
+            raise ValueError(
+                f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}"
+            )
+        for value in values:
+            _positive("init_info", value)
+        if not (math.isfinite(self.motion_noise) and self.motion_noise >= 0):
+            raise ValueError(f"motion_noise must be a finite number >= 0, got {self.motion_noise!r}")
+
+    @classmethod
+    def preset(cls, n_landmarks: int, **overrides: object) -> TaskConfig:
+        """The SPEC configuration for ``n_landmarks`` with optional overrides."""
+        horizon, bound = preset_horizon_bound(n_landmarks)
+        base = cls(n_landmarks=n_landmarks, horizon=horizon, bound=bound)
+        return replace(base, **overrides) if overrides else base
+
+    @property
+    def position_limit(self) -> float:
+        """A finite bound on every position coordinate the task can reach, metres.
+
+        The agent moves at most ``action_scale`` a step per axis; motion noise and
+        estimate noise get a 10-sigma margin (and 10 m at least).
+        """
+        reach = self.agent_start_bound + self.action_scale * self.horizon
+        margin = max(10.0, 10.0 * (self.motion_noise * math.sqrt(self.horizon) + self.sensor.sigma))
+        return max(reach, self.bound) + margin
+
+    def info_limit(self, init_info_max: float | None = None) -> float:
+        """Upper bound on any diagonal information entry, 1/m²."""
+        if init_info_max is None:
+            values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
+            init_info_max = max(values)
+        start = init_info_max
+        return float(start + self.horizon * self.sensor.measurement_info)
+
+
+def _positive(name: str, value: float) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _positive_int(name: str, value: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")

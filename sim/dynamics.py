@@ -1,0 +1,173 @@
+"""Motion, the analytic 2-D sensor, episode sampling and the observation layout.
+
+Pure functions over batches (leading dimensions). All randomness of an episode is
+drawn at reset from the episode's generator in one fixed order (landmarks, agent,
+initial estimates, measurement noise, motion noise), so that a single environment
+and the batched one give identical episodes for the same seed, and stepping needs
+no generator at all.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.config import SensorConfig, TaskConfig
+from sim.fov import in_fov
+
+
+def move(agent: np.ndarray, action: np.ndarray, action_scale: float, noise: np.ndarray) -> np.ndarray:
+    """X' = x + scale · a + w: the single-integrator motion of SPEC §1.
+
+    Args:
+        agent: Positions (..., 2).
+        action: Actions (..., 2); clipped to [−1, 1].
+        action_scale: Metres per step per unit action.
+        noise: Motion noise already scaled to metres, (..., 2) (zeros to disable).
+
+    """
+    return agent + action_scale * np.clip(action, -1.0, 1.0) + noise
+
+
+def sense_analytic(
+    agent: np.ndarray, landmarks: np.ndarray, noise: np.ndarray, sensor: SensorConfig
+) -> tuple[np.ndarray, np.ndarray]:
+    """The 2-D sensor: landmarks inside the hard FoV are measured as y + v.
+
+    Args:
+        agent: Positions (..., 2).
+        landmarks: True landmarks (..., n, 2).
+        noise: Measurement noise in metres, (..., n, 2).
+        sensor: Sensor configuration.
+
+    Returns:
+        ``(measured, z)``: bool (..., n) and measurements (..., n, 2).
+
+    """
+    return in_fov(agent, landmarks, sensor), landmarks + noise
+
+
+def observation(agent: np.ndarray, info: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """S = [x, diag(Y), μ] as float32: (..., 2 + 4n).
+
+    ``diag(Y)`` lists (Y_xx, Y_yy) landmark by landmark, then μ as (x, y) pairs.
+    """
+    lead = agent.shape[:-1]
+    return np.concatenate(
+        [agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1
+    ).astype(np.float32)
+
+
+def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Inverse of :func:`observation`: ``(agent, info, mean)`` from (..., 2 + 4n)."""
+    obs = np.asarray(obs)
+    n = landmark_count(obs.shape[-1])
+    lead = obs.shape[:-1]
+    agent = obs[..., :2]
+    info = obs[..., 2 : 2 + 2 * n].reshape(*lead, n, 2)
+    mean = obs[..., 2 + 2 * n :].reshape(*lead, n, 2)
+    return agent, info, mean
+
+
+def landmark_count(obs_dim: int) -> int:
+    """Number of landmarks in an observation of size ``obs_dim`` = 2 + 4n."""
+    if obs_dim < 6 or (obs_dim - 2) % 4:
+        raise ValueError(f"observation size must be 2 + 4n with n >= 1, got {obs_dim}")
+    return (obs_dim - 2) // 4
+
+
+@dataclass
+class Episode:
+    """Everything an episode needs, sampled at reset.
+
+    Attributes:
+        landmarks: True landmark positions (n, 2), metres.
+        agent: Start position (2,), metres.
+        mean: Initial estimates μ₀ (n, 2), metres.
+        info: Initial information diagonals Y₀ (n, 2), 1/m².
+        meas_noise: Measurement noise per step (horizon, n, 2), metres.
+        motion_noise: Motion noise per step (horizon, 2), metres.
+
+    """
+
+    landmarks: np.ndarray
+    agent: np.ndarray
+    mean: np.ndarray
+    info: np.ndarray
+    meas_noise: np.ndarray
+    motion_noise: np.ndarray
+
+
+def initial_info_array(value: float | np.ndarray | list, n: int) -> np.ndarray:
+    """Initial information as (n, 2) from a scalar, per-landmark (n,) or (n, 2) value.
+
+    Raises:
+        ValueError: For a wrong shape or a non-positive or non-finite entry.
+
+    """
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full((n, 2), float(arr))
+    elif arr.shape == (n,):
+        arr = np.repeat(arr[:, None], 2, axis=1)
+    elif arr.shape != (n, 2):
+        raise ValueError(
+            f"initial information must be a scalar, a list of {n} values or an {n}x2 array, "
+            f"got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
+        raise ValueError("initial information must be finite and > 0 for every landmark")
+    return arr
+
+
+def as_points(value: object, n: int | None, what: str) -> np.ndarray:
+    """Validate a (n, 2) array of finite planar points; ``n=None`` accepts any n >= 1."""
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1 or (n is not None and arr.shape[0] != n):
+        want = f"{n}x2" if n is not None else "Nx2 (N >= 1)"
+        raise ValueError(f"{what} must be an {want} array of [x, y] pairs, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be finite")
+    return arr
+
+
+def sample_episode(
+    rng: np.random.Generator,
+    task: TaskConfig,
+    landmarks: np.ndarray | None = None,
+    agent: np.ndarray | None = None,
+    info: np.ndarray | None = None,
+) -> Episode:
+    """Draw one episode of ``task`` (SPEC §1 distributions), optionally fixing parts.
+
+    Args:
+        rng: The episode's generator.
+        task: Task configuration.
+        landmarks: Fixed true landmarks (n, 2), or None to draw them uniform in
+            [−bound, bound]².
+        agent: Fixed start (2,), or None to draw it uniform in [−a, a]².
+        info: Initial information (n, 2), or None for ``task.init_info``.
+
+    Returns:
+        The :class:`Episode`; the initial estimates are μ₀ ~ N(y, σ² I₂).
+
+    """
+    n, sigma = task.n_landmarks, task.sensor.sigma
+    if landmarks is None:
+        landmarks = rng.uniform(-task.bound, task.bound, size=(n, 2))
+    if agent is None:
+        agent = rng.uniform(-task.agent_start_bound, task.agent_start_bound, size=2)
+    mean = landmarks + sigma * rng.standard_normal((n, 2))
+    meas_noise = sigma * rng.standard_normal((task.horizon, n, 2))
+    motion_noise = task.motion_noise * rng.standard_normal((task.horizon, 2))
+    if info is None:
+        info = np.full((n, 2), task.init_info)
+    return Episode(
+        np.array(landmarks, dtype=float),
+        np.array(agent, dtype=float),
+        mean,
+        np.array(info, dtype=float),
+        meas_noise,
+        motion_noise,
+    )

@@ -1,0 +1,119 @@
+"""Kalman filter and information updates and the log-det reward (SPEC §1, steps 3-5).
+
+The information matrix of the n landmarks is block diagonal with 2×2 blocks, and
+with H = I₂ and V = σ² I₂ every block stays diagonal, so it is stored as its
+diagonal: an array of shape (..., n, 2). All functions broadcast over leading
+batch dimensions and are pure.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sim.config import SensorConfig
+from sim.fov import soft_visibility
+
+
+def kalman_mean_update(
+    mean: np.ndarray,
+    info: np.ndarray,
+    z: np.ndarray,
+    measured: np.ndarray,
+    meas_var: float | np.ndarray,
+) -> np.ndarray:
+    """Kalman mean update of the measured landmarks, with their prior information.
+
+    K = (I₂ + V Y)⁻¹ (diagonal), μ ← μ + K (z − μ) where ``measured``.
+
+    Args:
+        mean: Estimates μ, (..., n, 2).
+        info: Prior information diagonals Y, (..., n, 2), positive.
+        z: Measured planar positions, (..., n, 2); ignored where not measured.
+        measured: Which landmarks were measured, bool (..., n).
+        meas_var: Measurement noise variance per axis, m²: a scalar or an array
+            broadcasting to (..., n, 2) (e.g. a calibrated per-detection V).
+
+    Returns:
+        The updated estimates, (..., n, 2).
+
+    """
+    gain = 1.0 / (1.0 + meas_var * info)
+    innovation = np.where(measured[..., None], z - mean, 0.0)
+    return mean + gain * innovation
+
+
+def information_update(
+    info: np.ndarray, visibility: np.ndarray, meas_info: float | np.ndarray
+) -> np.ndarray:
+    """Differentiable-FoV information update Y ← Y + (1 − Φ(d)) M.
+
+    Args:
+        info: Information diagonals Y, (..., n, 2).
+        visibility: Soft visibility 1 − Φ(d) per landmark, (..., n).
+        meas_info: Diagonal of M = V⁻¹, 1/m², scalar or broadcasting to (..., n, 2).
+
+    Returns:
+        The updated information diagonals, (..., n, 2).
+
+    """
+    return info + visibility[..., None] * meas_info
+
+
+def log_det(info: np.ndarray) -> np.ndarray:
+    """Log det Y of the block-diagonal information matrix, (..., n, 2) -> (...)."""
+    return np.log(info).sum(axis=(-2, -1))
+
+
+def log_det_gain(info_before: np.ndarray, info_after: np.ndarray) -> np.ndarray:
+    """Per-landmark log-det gain log det Y'^(j) − log det Y^(j), (..., n, 2) -> (..., n).
+
+    Computed as Σ log1p(ΔY / Y) so small gains keep their precision.
+    """
+    return np.log1p((info_after - info_before) / info_before).sum(axis=-1)
+
+
+class BeliefUpdate(NamedTuple):
+    """Result of one filter step."""
+
+    mean: np.ndarray
+    """Updated estimates μ', (..., n, 2)."""
+    info: np.ndarray
+    """Updated information diagonals Y', (..., n, 2)."""
+    visibility: np.ndarray
+    """Soft visibility of each landmark at its updated estimate, (..., n)."""
+    gains: np.ndarray
+    """Per-landmark log-det gains; their sum over landmarks is the reward, (..., n)."""
+
+
+def filter_update(
+    agent: np.ndarray,
+    mean: np.ndarray,
+    info: np.ndarray,
+    z: np.ndarray,
+    measured: np.ndarray,
+    sensor: SensorConfig,
+    meas_var: float | np.ndarray | None = None,
+) -> BeliefUpdate:
+    """Steps 3-5 of SPEC §1: Kalman mean update, soft information update, reward.
+
+    Args:
+        agent: Agent positions after the move, (..., 2).
+        mean: Prior estimates, (..., n, 2).
+        info: Prior information diagonals, (..., n, 2).
+        z: Measurements, (..., n, 2) (only read where ``measured``).
+        measured: bool (..., n).
+        sensor: Sensor configuration; gives V = σ² I₂ and the FoV.
+        meas_var: Optional measurement variance for the mean update (m²)
+            replacing σ², e.g. calibrated from a renderer.
+
+    Returns:
+        The :class:`BeliefUpdate`.
+
+    """
+    var = sensor.sigma**2 if meas_var is None else meas_var
+    new_mean = kalman_mean_update(mean, info, z, measured, var)
+    visibility = soft_visibility(agent, new_mean, sensor)
+    new_info = information_update(info, visibility, sensor.measurement_info)
+    return BeliefUpdate(new_mean, new_info, visibility, log_det_gain(info, new_info))

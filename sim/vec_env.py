@@ -1,0 +1,152 @@
+"""A native batched SB3 ``VecEnv`` of ``LandmarkLocalization2D-v0``.
+
+All environments step together as arrays through the same pure functions as the
+single environment; only resets loop over environments (once an episode, to draw
+its randomness from that environment's own generator). With the same seeds it
+produces exactly the trajectories of N ``LandmarkLocalization2DEnv`` copies in a
+``DummyVecEnv``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from sim.config import TaskConfig
+from sim.dynamics import as_points, initial_info_array, move, observation, sample_episode, sense_analytic
+from sim.information import filter_update
+from sim.landmark_env import make_task, mean_absolute_error, observation_space
+
+
+class LandmarkVecEnv(VecEnv):
+    """N landmark localization environments stepped as one batch.
+
+    Args:
+        num_envs: Number of environments.
+        task: Task configuration; if None, built from ``env_kwargs`` like the
+            gymnasium environment's keyword arguments.
+        **env_kwargs: ``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...
+
+    """
+
+    render_mode = None
+
+    def __init__(self, num_envs: int, task: TaskConfig | None = None, **env_kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        self.task = task or make_task(**env_kwargs)
+        super().__init__(num_envs, observation_space(self.task), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        n, h, b = self.task.n_landmarks, self.task.horizon, num_envs
+        self._default_info = initial_info_array(self.task.init_info, n)
+        self._rngs: list[np.random.Generator | None] = [None] * b
+        self.landmarks = np.zeros((b, n, 2))
+        self.agent = np.zeros((b, 2))
+        self.mean = np.zeros((b, n, 2))
+        self.info = np.ones((b, n, 2))
+        self.meas_noise = np.zeros((b, h, n, 2))
+        self.motion_noise = np.zeros((b, h, 2))
+        self.t = np.zeros(b, dtype=np.int64)
+        self._actions: np.ndarray | None = None
+        self._rows = np.arange(b)
+
+    # -- resets -------------------------------------------------------------------
+    def _reset_env(self, i: int) -> None:
+        seed = self._seeds[i]
+        if seed is not None or self._rngs[i] is None:
+            self._rngs[i], _ = seeding.np_random(seed)
+        fixed = self._parse_options(self._options[i])
+        ep = sample_episode(self._rngs[i], self.task, **fixed)
+        self.landmarks[i], self.agent[i], self.mean[i], self.info[i] = ep.landmarks, ep.agent, ep.mean, ep.info
+        self.meas_noise[i], self.motion_noise[i] = ep.meas_noise, ep.motion_noise
+        self.t[i] = 0
+        self._seeds[i] = None
+        self._options[i] = {}
+
+    def _parse_options(self, options: dict[str, Any]) -> dict[str, np.ndarray]:
+        n = self.task.n_landmarks
+        fixed: dict[str, np.ndarray] = {"info": self._default_info}
+        unknown = set(options) - {"landmarks", "agent", "info"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: agent, info, landmarks")
+        if "landmarks" in options:
+            fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
+        if "agent" in options:
+            fixed["agent"] = as_points(np.reshape(options["agent"], (1, -1)), 1, "options['agent']")[0]
+        if "info" in options:
+            fixed["info"] = initial_info_array(options["info"], n)
+        return fixed
+
+    def reset(self) -> np.ndarray:
+        for i in range(self.num_envs):
+            self._reset_env(i)
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        return self._obs()
+
+    # -- stepping -------------------------------------------------------------------
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
+        if not np.all(np.isfinite(actions)):
+            bad = np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()
+            raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        if self._actions is None:
+            raise RuntimeError("call step_async() before step_wait()")
+        task, rows, k = self.task, self._rows, self.t
+        # SPEC §1 order: move, measure, Kalman mean update, soft information update, reward.
+        self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
+        measured, z = sense_analytic(self.agent, self.landmarks, self.meas_noise[rows, k], task.sensor)
+        belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor)
+        self.mean, self.info = belief.mean, belief.info
+        self.t += 1
+        rewards = belief.gains.sum(axis=-1).astype(np.float32)
+        dones = self.t >= task.horizon
+        obs = self._obs()
+        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        if dones.any():
+            mae = mean_absolute_error(self.landmarks, self.mean)
+            for i in np.flatnonzero(dones):
+                infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": False, "mae": float(mae[i])}
+                self._reset_env(i)
+                obs[i] = observation(self.agent[i], self.info[i], self.mean[i])
+        self._actions = None
+        return obs, rewards, dones, infos
+
+    def _obs(self) -> np.ndarray:
+        return observation(self.agent, self.info, self.mean)
+
+    # -- VecEnv plumbing ------------------------------------------------------------
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"LandmarkVecEnv shares one configuration; cannot set {attr_name!r} per env")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kw: Any) -> list[Any]:
+        raise AttributeError(f"LandmarkVecEnv has no per-env method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
