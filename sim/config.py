@@ -108,9 +108,7 @@ class TaskConfig:
         _positive("action_scale", self.action_scale)
         values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
         if isinstance(self.init_info, tuple) and len(values) != self.n_landmarks:
-            raise ValueError(
-                f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}"
-            )
+            raise ValueError(f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}")
         for value in values:
             _positive("init_info", value)
         if not (math.isfinite(self.motion_noise) and self.motion_noise >= 0):

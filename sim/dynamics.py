@@ -54,9 +54,7 @@ def observation(agent: np.ndarray, info: np.ndarray, mean: np.ndarray) -> np.nda
     ``diag(Y)`` lists (Y_xx, Y_yy) landmark by landmark, then μ as (x, y) pairs.
     """
     lead = agent.shape[:-1]
-    return np.concatenate(
-        [agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1
-    ).astype(np.float32)
+    return np.concatenate([agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1).astype(np.float32)
 
 
 def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -113,8 +111,7 @@ def initial_info_array(value: float | np.ndarray | list, n: int) -> np.ndarray:
         arr = np.repeat(arr[:, None], 2, axis=1)
     elif arr.shape != (n, 2):
         raise ValueError(
-            f"initial information must be a scalar, a list of {n} values or an {n}x2 array, "
-            f"got shape {arr.shape}"
+            f"initial information must be a scalar, a list of {n} values or an {n}x2 array, got shape {arr.shape}"
         )
     if not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ValueError("initial information must be finite and > 0 for every landmark")
@@ -130,6 +127,38 @@ def as_points(value: object, n: int | None, what: str) -> np.ndarray:
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} must be finite")
     return arr
+
+
+RESET_OPTIONS = ("agent", "info", "landmarks")
+"""Keys ``reset(options=...)`` accepts to fix parts of an episode."""
+
+
+def parse_reset_options(options: dict, n: int, default_info: np.ndarray) -> dict[str, np.ndarray]:
+    """Validate ``reset`` options into keyword arguments of :func:`sample_episode`.
+
+    Args:
+        options: ``{"landmarks": n×2, "agent": [x, y], "info": scalar | n | n×2}``, any subset.
+        n: Landmark count of the environment.
+        default_info: Initial information (n, 2) used when ``"info"`` is absent.
+
+    Raises:
+        ValueError: For an unknown key or a value of the wrong shape.
+
+    """
+    unknown = set(options) - set(RESET_OPTIONS)
+    if unknown:
+        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
+    fixed: dict[str, np.ndarray] = {"info": default_info}
+    if "landmarks" in options:
+        fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
+    if "agent" in options:
+        agent = np.asarray(options["agent"], dtype=float)
+        if agent.shape != (2,):
+            raise ValueError(f"options['agent'] must be [x, y], got shape {agent.shape}")
+        fixed["agent"] = as_points(agent[None], 1, "options['agent']")[0]
+    if "info" in options:
+        fixed["info"] = initial_info_array(options["info"], n)
+    return fixed
 
 
 def sample_episode(

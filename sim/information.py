@@ -44,9 +44,7 @@ def kalman_mean_update(
     return mean + gain * innovation
 
 
-def information_update(
-    info: np.ndarray, visibility: np.ndarray, meas_info: float | np.ndarray
-) -> np.ndarray:
+def information_update(info: np.ndarray, visibility: np.ndarray, meas_info: float | np.ndarray) -> np.ndarray:
     """Differentiable-FoV information update Y ← Y + (1 − Φ(d)) M.
 
     Args:

@@ -17,10 +17,10 @@ from gymnasium import spaces
 from sim.config import SensorConfig, TaskConfig
 from sim.dynamics import (
     Episode,
-    as_points,
     initial_info_array,
     move,
     observation,
+    parse_reset_options,
     sample_episode,
     sense_analytic,
 )
@@ -159,7 +159,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        fixed = self._parse_options(options or {})
+        fixed = parse_reset_options(options or {}, self.task.n_landmarks, self._default_info)
         self._episode = sample_episode(self.np_random, self.task, **fixed)
         self.t = 0
         self.agent = self._episode.agent.copy()
@@ -215,21 +215,6 @@ class LandmarkLocalization2DEnv(gym.Env):
     def trajectory(self) -> np.ndarray:
         """Agent positions since reset, (t + 1, 2)."""
         return np.array(self._trajectory)
-
-    def _parse_options(self, options: dict[str, Any]) -> dict[str, np.ndarray]:
-        allowed = {"landmarks", "agent", "info"}
-        unknown = set(options) - allowed
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {sorted(allowed)}")
-        n = self.task.n_landmarks
-        fixed: dict[str, np.ndarray] = {"info": self._default_info}
-        if "landmarks" in options:
-            fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
-        if "agent" in options:
-            fixed["agent"] = as_points(np.reshape(options["agent"], (1, -1)), 1, "options['agent']")[0]
-        if "info" in options:
-            fixed["info"] = initial_info_array(options["info"], n)
-        return fixed
 
     def _obs(self) -> np.ndarray:
         return observation(self.agent, self.info, self.mean)

@@ -49,7 +49,7 @@ def draw_scene(
         a = sensor.fov_size
         fov = Rectangle(here - a, 2 * a, 2 * a, color="tab:orange", alpha=0.2)
     ax.add_patch(fov)
-    for mu, y in zip(mean, info):
+    for mu, y in zip(mean, info, strict=True):
         width, height = 2 * ELLIPSE_SIGMAS / np.sqrt(y)
         ax.add_patch(Ellipse(mu, width, height, fill=False, color="tab:green", lw=1))
     ax.scatter(landmarks[:, 0], landmarks[:, 1], c="tab:blue", s=30, label="landmark", zorder=3)

@@ -19,7 +19,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from sim.config import TaskConfig
-from sim.dynamics import as_points, initial_info_array, move, observation, sample_episode, sense_analytic
+from sim.dynamics import initial_info_array, move, observation, parse_reset_options, sample_episode, sense_analytic
 from sim.information import filter_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
@@ -37,7 +37,9 @@ class LandmarkVecEnv(VecEnv):
 
     render_mode = None
 
-    def __init__(self, num_envs: int, task: TaskConfig | None = None, **env_kwargs: Any) -> None:
+    def __init__(
+        self, num_envs: int, task: TaskConfig | None = None, auto_reset: bool = True, **env_kwargs: Any
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.task = task or make_task(**env_kwargs)
@@ -54,33 +56,20 @@ class LandmarkVecEnv(VecEnv):
         self.t = np.zeros(b, dtype=np.int64)
         self._actions: np.ndarray | None = None
         self._rows = np.arange(b)
+        self.auto_reset = auto_reset
 
     # -- resets -------------------------------------------------------------------
     def _reset_env(self, i: int) -> None:
         seed = self._seeds[i]
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(seed)
-        fixed = self._parse_options(self._options[i])
+        fixed = parse_reset_options(self._options[i], self.task.n_landmarks, self._default_info)
         ep = sample_episode(self._rngs[i], self.task, **fixed)
         self.landmarks[i], self.agent[i], self.mean[i], self.info[i] = ep.landmarks, ep.agent, ep.mean, ep.info
         self.meas_noise[i], self.motion_noise[i] = ep.meas_noise, ep.motion_noise
         self.t[i] = 0
         self._seeds[i] = None
         self._options[i] = {}
-
-    def _parse_options(self, options: dict[str, Any]) -> dict[str, np.ndarray]:
-        n = self.task.n_landmarks
-        fixed: dict[str, np.ndarray] = {"info": self._default_info}
-        unknown = set(options) - {"landmarks", "agent", "info"}
-        if unknown:
-            raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: agent, info, landmarks")
-        if "landmarks" in options:
-            fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
-        if "agent" in options:
-            fixed["agent"] = as_points(np.reshape(options["agent"], (1, -1)), 1, "options['agent']")[0]
-        if "info" in options:
-            fixed["info"] = initial_info_array(options["info"], n)
-        return fixed
 
     def reset(self) -> np.ndarray:
         for i in range(self.num_envs):
@@ -102,6 +91,8 @@ class LandmarkVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("call step_async() before step_wait()")
         task, rows, k = self.task, self._rows, self.t
+        if np.any(k >= task.horizon):
+            raise RuntimeError("some environments finished their episode; call reset() first")
         # SPEC §1 order: move, measure, Kalman mean update, soft information update, reward.
         self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
         measured, z = sense_analytic(self.agent, self.landmarks, self.meas_noise[rows, k], task.sensor)
@@ -115,9 +106,14 @@ class LandmarkVecEnv(VecEnv):
         if dones.any():
             mae = mean_absolute_error(self.landmarks, self.mean)
             for i in np.flatnonzero(dones):
-                infos[i] = {"terminal_observation": obs[i].copy(), "TimeLimit.truncated": False, "mae": float(mae[i])}
-                self._reset_env(i)
-                obs[i] = observation(self.agent[i], self.info[i], self.mean[i])
+                infos[i] = {
+                    "terminal_observation": obs[i].copy(),
+                    "TimeLimit.truncated": False,
+                    "mae": float(mae[i]),
+                }
+                if self.auto_reset:
+                    self._reset_env(i)
+                    obs[i] = observation(self.agent[i], self.info[i], self.mean[i])
         self._actions = None
         return obs, rewards, dones, infos
 

@@ -1,0 +1,339 @@
+"""Test episodes, policy loading and the SPEC §3 evaluation protocol.
+
+An episode file (SPEC §3) holds fixed landmark layouts and agent starts per
+configuration. Episode ``i`` of a configuration is always run with the seed
+``EVAL_SEED + i`` (initial estimates and sensor noise), so every method and every
+simulator faces exactly the same episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3 import PPO
+
+from sim.config import TaskConfig
+from sim.dynamics import landmark_count
+from sim.landmark_env import make_task, mean_absolute_error
+from sim.vec_env import LandmarkVecEnv
+
+EVAL_SEED = 20230529
+"""Base seed of the test episodes' estimate and sensor noise (episode i uses EVAL_SEED + i)."""
+
+PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
+"""Where the committed models and test episodes live."""
+
+EPISODES_FILE = PRETRAINED_DIR / "episodes.json"
+"""The committed test episodes (30 per configuration)."""
+
+SEEDS: tuple[int, ...] = (0, 10, 100)
+"""Training seeds of the three models per configuration (SPEC §2)."""
+
+PAPER_TABLE: dict[tuple[str, bool], dict[int, tuple[float, float, float]]] = {
+    ("iCR-landmark", False): {3: (11.93, 6.71, 0.37), 5: (20.57, 7.58, 0.34), 8: (29.18, 10.0, 0.36)},
+    ("iCR-landmark", True): {3: (13.3, 5.32, 0.37), 5: (18.43, 6.48, 0.39), 8: (25.31, 7.69, 0.34)},
+    ("ppo-mlp", False): {3: (16.39, 4.82, 0.34), 5: (18.97, 6.23, 0.36), 8: (16.36, 10.39, 0.37)},
+    ("ppo-mlp", True): {3: (16.27, 4.9, 0.32), 5: (15.26, 6.39, 0.36), 8: (16.78, 9.64, 0.37)},
+    ("ppo-att", False): {3: (18.54, 2.9, 0.29), 5: (30.27, 3.0, 0.31), 8: (38.25, 8.0, 0.35)},
+    ("ppo-att", True): {3: (18.13, 3.3, 0.32), 5: (26.53, 6.17, 0.33), 8: (30.15, 11.03, 0.36)},
+}
+"""The paper's Table I: (method, with motion noise) -> landmarks -> (reward mean, std, MAE)."""
+
+
+# -- episode files ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class EpisodeSet:
+    """The test episodes of one configuration.
+
+    Attributes:
+        n_landmarks: Landmarks per episode.
+        horizon: Steps per episode.
+        bound: Landmark area half-width, metres.
+        episodes: ``[{"landmarks": [[x, y], ...], "agent": [x, y]}, ...]``.
+
+    """
+
+    n_landmarks: int
+    horizon: int
+    bound: float
+    episodes: list[dict[str, Any]] = field(default_factory=list)
+
+    def task(self, **overrides: Any) -> TaskConfig:
+        """The :class:`TaskConfig` of this configuration (keyword overrides as in ``make_task``)."""
+        return make_task(self.n_landmarks, self.horizon, self.bound, **overrides)
+
+
+def _schema_error(path: Path | str, where: str, what: str) -> ValueError:
+    return ValueError(
+        f"{path}: {where}: {what}. Expected SPEC §3 schema "
+        '{"configs": {"5": {"horizon": 15, "bound": 10, "episodes": [{"landmarks": [[x, y], ...], "agent": [x, y]}]}}}'
+    )
+
+
+def parse_episode_sets(data: Any, source: str = "<episodes>") -> dict[int, EpisodeSet]:
+    """Validate a decoded episode document (SPEC §3 schema) into :class:`EpisodeSet` s.
+
+    Raises:
+        ValueError: Naming the first place the document breaks the schema.
+
+    """
+    if not isinstance(data, dict) or not isinstance(data.get("configs"), dict) or not data["configs"]:
+        raise _schema_error(source, "top level", "needs a non-empty object under 'configs'")
+    sets: dict[int, EpisodeSet] = {}
+    for key, cfg in data["configs"].items():
+        where = f"configs[{key!r}]"
+        if not str(key).isdigit() or int(key) <= 0:
+            raise _schema_error(source, where, 'keys must be positive landmark counts like "5"')
+        n = int(key)
+        if not isinstance(cfg, dict):
+            raise _schema_error(source, where, "must be an object")
+        horizon, bound, episodes = cfg.get("horizon"), cfg.get("bound"), cfg.get("episodes")
+        if isinstance(horizon, bool) or not isinstance(horizon, int) or horizon <= 0:
+            raise _schema_error(source, where, f"'horizon' must be a positive integer, got {horizon!r}")
+        if isinstance(bound, bool) or not isinstance(bound, (int, float)) or not math.isfinite(bound) or bound <= 0:
+            raise _schema_error(source, where, f"'bound' must be a positive number, got {bound!r}")
+        if not isinstance(episodes, list) or not episodes:
+            raise _schema_error(source, where, "'episodes' must be a non-empty list")
+        clean = []
+        for i, ep in enumerate(episodes):
+            ew = f"{where}.episodes[{i}]"
+            if not isinstance(ep, dict) or "landmarks" not in ep or "agent" not in ep:
+                raise _schema_error(source, ew, "needs 'landmarks' and 'agent'")
+            try:
+                lm = np.asarray(ep["landmarks"], dtype=float)
+                agent = np.asarray(ep["agent"], dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise _schema_error(source, ew, f"non-numeric values ({exc})") from None
+            if lm.shape != (n, 2):
+                raise _schema_error(source, ew, f"'landmarks' must be {n}x2, got shape {lm.shape}")
+            if agent.shape != (2,):
+                raise _schema_error(source, ew, f"'agent' must be [x, y], got shape {agent.shape}")
+            if not (np.all(np.isfinite(lm)) and np.all(np.isfinite(agent))):
+                raise _schema_error(source, ew, "values must be finite")
+            clean.append({"landmarks": lm.tolist(), "agent": agent.tolist()})
+        sets[n] = EpisodeSet(n, horizon, float(bound), clean)
+    return dict(sorted(sets.items()))
+
+
+def load_episode_file(path: str | Path) -> dict[int, EpisodeSet]:
+    """Read and validate an episode file (SPEC §3 schema).
+
+    Raises:
+        ValueError: If the file is missing, not JSON, or breaks the schema.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"episode file {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"episode file {path} is not valid JSON: {exc}") from None
+    return parse_episode_sets(data, str(path))
+
+
+def generate_episode_sets(counts: Sequence[int], n_episodes: int, seed: int) -> dict[int, EpisodeSet]:
+    """Draw test episodes with SPEC §1's distributions (one generator for all, seeded)."""
+    rng = np.random.default_rng(seed)
+    sets = {}
+    for n in counts:
+        task = TaskConfig.preset(n)
+        episodes = [
+            {
+                "landmarks": rng.uniform(-task.bound, task.bound, (n, 2)).round(4).tolist(),
+                "agent": rng.uniform(-task.agent_start_bound, task.agent_start_bound, 2).round(4).tolist(),
+            }
+            for _ in range(n_episodes)
+        ]
+        sets[n] = EpisodeSet(n, task.horizon, task.bound, episodes)
+    return sets
+
+
+def episode_document(sets: dict[int, EpisodeSet]) -> dict[str, Any]:
+    """The JSON document of ``sets`` in the SPEC §3 schema."""
+    return {
+        "configs": {
+            str(n): {"horizon": s.horizon, "bound": s.bound, "episodes": s.episodes} for n, s in sorted(sets.items())
+        }
+    }
+
+
+# -- files ---------------------------------------------------------------------------------
+def ensure_writable_dir(path: str | Path) -> Path:
+    """Create ``path`` if needed and check it can be written, before any work starts.
+
+    Raises:
+        ValueError: If the folder cannot be created or written.
+
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check-"):
+            pass
+    except OSError as exc:
+        raise ValueError(f"output folder {path} cannot be written: {exc.strerror or exc}") from None
+    return path
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file and a rename (never a partial file)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    """Write ``data`` as indented JSON atomically."""
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+# -- policies ----------------------------------------------------------------------------
+def checkpoint_path(model: str, n_landmarks: int, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
+    """Path of a pretrained checkpoint: ``root/<model>/n<N>/seed<S>/model.zip``."""
+    return Path(root) / model / f"n{n_landmarks}" / f"seed{seed}" / "model.zip"
+
+
+def load_policy(path: str | Path, observation_space: gym.spaces.Box | None = None) -> PPO:
+    """Load a PPO checkpoint on the CPU, adapted to ``observation_space`` if given.
+
+    The attention policy serves any landmark count, so its spaces are swapped to
+    the episode's; the MLP policy only serves the count it was trained with.
+
+    Raises:
+        ValueError: If the checkpoint is missing or cannot serve the space.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} does not exist (train one with scripts/train.py)")
+    model = PPO.load(path, device="cpu")
+    if observation_space is None or observation_space.shape == model.observation_space.shape:
+        return model
+    trained_n = landmark_count(model.observation_space.shape[0])
+    wanted_n = landmark_count(observation_space.shape[0])
+    from policies.networks import AttentionExtractor
+
+    if not isinstance(model.policy.pi_features_extractor, AttentionExtractor):
+        raise ValueError(
+            f"checkpoint {path} is an MLP policy trained on {trained_n} landmarks; it cannot serve "
+            f"{wanted_n}-landmark episodes (use an attention policy, or a checkpoint trained on {wanted_n})"
+        )
+    model.observation_space = observation_space
+    model.policy.observation_space = observation_space
+    return model
+
+
+# -- running episodes ------------------------------------------------------------------------
+@dataclass
+class EpisodeResult:
+    """Outcome of one test episode.
+
+    Attributes:
+        reward: Episode return, log det Y_T − log det Y_0.
+        mae: Final mean absolute error of the estimates, metres.
+        trajectory: Agent positions (horizon + 1, 2).
+        landmarks: True landmarks (n, 2).
+        mean: Final estimates (n, 2).
+        info: Final information diagonals (n, 2).
+        decision_s: Mean wall time of one decision, seconds.
+
+    """
+
+    reward: float
+    mae: float
+    trajectory: np.ndarray
+    landmarks: np.ndarray
+    mean: np.ndarray
+    info: np.ndarray
+    decision_s: float = 0.0
+
+    def summary(self) -> dict[str, float]:
+        """The per-episode record written to results files."""
+        return {"reward": round(self.reward, 6), "mae": round(self.mae, 6)}
+
+
+Actor = Callable[[np.ndarray], np.ndarray]
+"""A batched decision rule: observations (B, D) -> actions (B, 2) in [−1, 1]."""
+
+
+def model_actor(model: PPO, deterministic: bool = True) -> Actor:
+    """Wrap an SB3 model as an :data:`Actor`."""
+
+    def act(obs: np.ndarray) -> np.ndarray:
+        return model.predict(obs, deterministic=deterministic)[0]
+
+    return act
+
+
+def run_batch(
+    actor: Actor,
+    task: TaskConfig,
+    episodes: Sequence[dict[str, Any]],
+    seeds: Sequence[int],
+    info: Any = None,
+) -> list[EpisodeResult]:
+    """Run fixed episodes side by side in one :class:`LandmarkVecEnv`.
+
+    Args:
+        actor: Batched decision rule.
+        task: The task (its horizon, FoV, motion noise, ...).
+        episodes: Fixed layouts ``{"landmarks", "agent"}``.
+        seeds: One seed per episode (initial estimates and noise).
+        info: Optional initial information for every episode (scalar, n or n×2).
+
+    Returns:
+        One :class:`EpisodeResult` per episode, in order.
+
+    """
+    if len(seeds) != len(episodes):
+        raise ValueError(f"need one seed per episode, got {len(seeds)} seeds for {len(episodes)} episodes")
+    venv = LandmarkVecEnv(len(episodes), task=task, auto_reset=False)
+    venv._seeds = [int(s) for s in seeds]
+    options = [{"landmarks": ep["landmarks"], "agent": ep["agent"]} for ep in episodes]
+    if info is not None:
+        options = [{**o, "info": info} for o in options]
+    venv.set_options(options)
+    obs = venv.reset()
+    trajectory = [venv.agent.copy()]
+    total = np.zeros(len(episodes))
+    spent = 0.0
+    for _ in range(task.horizon):
+        start = time.perf_counter()
+        actions = actor(obs)
+        spent += time.perf_counter() - start
+        obs, rewards, _, _ = venv.step(actions)
+        total += rewards
+        trajectory.append(venv.agent.copy())
+    traj = np.stack(trajectory, axis=1)
+    mae = mean_absolute_error(venv.landmarks, venv.mean)
+    # The actor decides for the whole batch at once: share its time per episode decision.
+    per_decision = spent / (task.horizon * len(episodes))
+    return [
+        EpisodeResult(
+            float(total[i]),
+            float(mae[i]),
+            traj[i],
+            venv.landmarks[i].copy(),
+            venv.mean[i].copy(),
+            venv.info[i].copy(),
+            per_decision,
+        )
+        for i in range(len(episodes))
+    ]

@@ -1,0 +1,308 @@
+"""PPO training with periodic evaluation, atomic checkpoints and resume.
+
+The default settings are the project's fast setup: a native batched environment
+(:class:`sim.vec_env.LandmarkVecEnv`) with several environments, larger
+minibatches and one torch thread. ``PAPER_SETTINGS`` is the paper's setup (SB3
+defaults on one environment), kept for the benchmark.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor
+
+from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
+from policies.networks import MODELS, policy_kwargs
+from sim.config import TaskConfig
+from sim.vec_env import LandmarkVecEnv
+
+VALIDATION_SEED = 7
+"""Seed of the validation layouts used to pick the best model (never the test episodes')."""
+
+VALIDATION_NOISE_SEED = 1_000_000
+"""Base seed of the validation episodes' estimate and sensor noise."""
+
+
+@dataclass(frozen=True)
+class PPOSettings:
+    """PPO hyper-parameters and the training loop's settings.
+
+    Attributes:
+        n_envs: Environments stepped in parallel (batched).
+        n_steps: Steps per environment per rollout.
+        batch_size: Minibatch size, samples.
+        n_epochs: Passes over each rollout.
+        learning_rate: Adam step size.
+        gamma: Discount factor.
+        gae_lambda: GAE λ.
+        clip_range: PPO ratio clip ε.
+        ent_coef: Entropy bonus weight.
+        vf_coef: Value loss weight.
+        max_grad_norm: Gradient clipping norm.
+        torch_threads: torch intra-op threads (small networks run fastest on one).
+        eval_every: Environment steps between validation evaluations.
+        eval_episodes: Validation episodes per evaluation.
+        checkpoint_every: Environment steps between atomic checkpoints.
+
+    """
+
+    n_envs: int = 16
+    n_steps: int = 128
+    batch_size: int = 512
+    n_epochs: int = 10
+    learning_rate: float = 1e-3
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    torch_threads: int = 1
+    eval_every: int = 50_000
+    eval_episodes: int = 100
+    checkpoint_every: int = 50_000
+
+    def ppo_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of ``stable_baselines3.PPO`` for these settings."""
+        return {
+            "n_steps": self.n_steps,
+            "batch_size": self.batch_size,
+            "n_epochs": self.n_epochs,
+            "learning_rate": self.learning_rate,
+            "gamma": self.gamma,
+            "gae_lambda": self.gae_lambda,
+            "clip_range": self.clip_range,
+            "ent_coef": self.ent_coef,
+            "vf_coef": self.vf_coef,
+            "max_grad_norm": self.max_grad_norm,
+        }
+
+
+PAPER_SETTINGS = PPOSettings(n_envs=1, n_steps=2048, batch_size=64, n_epochs=10, learning_rate=3e-4, torch_threads=0)
+"""The paper's setup: SB3's PPO defaults on one environment (torch_threads 0 = torch's default)."""
+
+
+@dataclass
+class TrainRun:
+    """Where one training run lives and what it is.
+
+    Attributes:
+        out: Run folder (checkpoint, best model, manifest, TensorBoard logs).
+        model: ``"ppo-att"`` or ``"ppo-mlp"``.
+        task: Training task.
+        seed: Training seed.
+        total_steps: Environment steps to train for.
+        settings: PPO settings.
+        command: The command line that started it (for the manifest).
+
+    """
+
+    out: Path
+    model: str
+    task: TaskConfig
+    seed: int
+    total_steps: int
+    settings: PPOSettings = field(default_factory=PPOSettings)
+    command: str = ""
+
+    @property
+    def checkpoint(self) -> Path:
+        return self.out / "checkpoint.zip"
+
+    @property
+    def best_model(self) -> Path:
+        return self.out / "model.zip"
+
+    @property
+    def state_file(self) -> Path:
+        return self.out / "train_state.json"
+
+    @property
+    def manifest(self) -> Path:
+        return self.out / "manifest.json"
+
+
+def git_commit() -> str:
+    """The current git commit (with ``-dirty`` for local changes), or ``unknown``."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        return sha + ("-dirty" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def atomic_save(model: PPO, path: Path) -> None:
+    """Save an SB3 model through a temporary file and a rename."""
+    tmp = path.with_name(f".{path.stem}.tmp.zip")
+    model.save(tmp)
+    os.replace(tmp, path)
+
+
+def make_env(task: TaskConfig, settings: PPOSettings, seed: int) -> VecEnv:
+    """The training environment: a monitored batched env seeded with ``seed``."""
+    venv = LandmarkVecEnv(settings.n_envs, task=task)
+    venv.seed(seed)
+    return VecMonitor(venv)
+
+
+def validation_set(task: TaskConfig, n_episodes: int) -> EpisodeSet:
+    """Validation layouts for ``task`` (a fixed seed, distinct from the test episodes')."""
+    base = generate_episode_sets([task.n_landmarks], n_episodes, VALIDATION_SEED)[task.n_landmarks]
+    return EpisodeSet(task.n_landmarks, task.horizon, task.bound, base.episodes)
+
+
+def validate(model: PPO, task: TaskConfig, episodes: EpisodeSet) -> dict[str, float]:
+    """Deterministic reward and MAE of ``model`` on the validation episodes."""
+    seeds = [VALIDATION_NOISE_SEED + i for i in range(len(episodes.episodes))]
+    results = run_batch(model_actor(model), task, episodes.episodes, seeds)
+    return {
+        "reward_mean": float(np.mean([r.reward for r in results])),
+        "reward_std": float(np.std([r.reward for r in results])),
+        "mae": float(np.mean([r.mae for r in results])),
+    }
+
+
+class EvalCheckpointCallback(BaseCallback):
+    """Validates every ``eval_every`` steps (keeping the best model) and checkpoints atomically."""
+
+    def __init__(self, run: TrainRun, state: dict[str, Any]) -> None:
+        super().__init__()
+        self.run = run
+        self.state = state
+        self.episodes = validation_set(run.task, run.settings.eval_episodes)
+        self._next_eval = state.get("next_eval", run.settings.eval_every)
+        self._next_ckpt = state.get("next_checkpoint", run.settings.checkpoint_every)
+
+    def _on_step(self) -> bool:
+        steps = self.num_timesteps
+        if steps >= self._next_eval:
+            self._next_eval += self.run.settings.eval_every
+            self.evaluate()
+        if steps >= self._next_ckpt:
+            self._next_ckpt += self.run.settings.checkpoint_every
+            self.save_checkpoint()
+        return True
+
+    def evaluate(self) -> dict[str, float]:
+        score = validate(self.model, self.run.task, self.episodes)
+        self.logger.record("eval/reward_mean", score["reward_mean"])
+        self.logger.record("eval/mae", score["mae"])
+        self.state.setdefault("evaluations", []).append({"steps": int(self.num_timesteps), **score})
+        if score["reward_mean"] > self.state.get("best_reward", -np.inf):
+            self.state["best_reward"] = score["reward_mean"]
+            self.state["best_steps"] = int(self.num_timesteps)
+            atomic_save(self.model, self.run.best_model)
+        return score
+
+    def save_checkpoint(self) -> None:
+        atomic_save(self.model, self.run.checkpoint)
+        self.state.update(steps=int(self.num_timesteps), next_eval=self._next_eval, next_checkpoint=self._next_ckpt)
+        atomic_write_json(self.run.state_file, self.state)
+
+
+def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_tensorboard: bool = True) -> dict:
+    """Train (or resume) ``run``; returns the manifest it writes.
+
+    Args:
+        run: The run.
+        resume: Continue from ``run.checkpoint`` if one exists.
+        progress_bar: Show SB3's progress bar.
+        log_tensorboard: Write TensorBoard logs under ``run.out / "tb"``.
+
+    Returns:
+        The manifest dictionary (also written to ``run.manifest``).
+
+    """
+    if run.model not in MODELS:
+        raise ValueError(f"model must be one of {MODELS}, got {run.model!r}")
+    run.out.mkdir(parents=True, exist_ok=True)
+    if run.settings.torch_threads > 0:
+        torch.set_num_threads(run.settings.torch_threads)
+    env = make_env(run.task, run.settings, run.seed)
+    state: dict[str, Any] = {}
+    if resume and run.checkpoint.is_file():
+        model = PPO.load(run.checkpoint, env=env, device="cpu")
+        if run.state_file.is_file():
+            state = json.loads(run.state_file.read_text())
+        state["wall_s"] = state.get("wall_s", 0.0)
+        print(f"resuming {run.out} from step {model.num_timesteps}", file=sys.stderr)
+    else:
+        model = PPO(
+            "MlpPolicy",
+            env,
+            seed=run.seed,
+            device="cpu",
+            policy_kwargs=policy_kwargs(run.model),
+            tensorboard_log=str(run.out / "tb") if log_tensorboard else None,
+            verbose=0,
+            **run.settings.ppo_kwargs(),
+        )
+        state = {"wall_s": 0.0}
+    callback = EvalCheckpointCallback(run, state)
+    remaining = run.total_steps - model.num_timesteps
+    start = time.perf_counter()
+    interrupted = False
+    try:
+        if remaining > 0:
+            model.learn(
+                remaining,
+                callback=CallbackList([callback]),
+                reset_num_timesteps=False,
+                progress_bar=progress_bar,
+                tb_log_name="ppo",
+            )
+    except KeyboardInterrupt:
+        interrupted = True
+    state["wall_s"] = state.get("wall_s", 0.0) + time.perf_counter() - start
+    callback.save_checkpoint()
+    if interrupted:
+        print(f"interrupted at step {model.num_timesteps}; rerun the same command to resume", file=sys.stderr)
+        raise KeyboardInterrupt
+    final = (
+        callback.evaluate()
+        if not state.get("evaluations") or state["evaluations"][-1]["steps"] != model.num_timesteps
+        else state["evaluations"][-1]
+    )
+    callback.save_checkpoint()
+    manifest = {
+        "command": run.command,
+        "model": run.model,
+        "seed": run.seed,
+        "commit": git_commit(),
+        "steps": int(model.num_timesteps),
+        "wall_time_s": round(state["wall_s"], 1),
+        "task": asdict(run.task),
+        "settings": asdict(run.settings),
+        "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
+        "final_validation": final,
+        "torch": torch.__version__,
+    }
+    atomic_write_json(run.manifest, manifest)
+    return manifest
+
+
+def with_overrides(settings: PPOSettings, **overrides: Any) -> PPOSettings:
+    """``settings`` with the non-None ``overrides`` applied."""
+    return replace(settings, **{k: v for k, v in overrides.items() if v is not None})

@@ -1,0 +1,105 @@
+"""Every name and asset path of the MuJoCo scenes, in one place.
+
+The scene builder, the renderer, the environment, the scripts and the tests
+refer to bodies, geoms, cameras, classes, geom groups and files only through
+these constants, so renaming anything is a one-line change.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The repository root (``assets/`` lives beside ``sim/``)."""
+
+ASSETS_DIR = REPO_ROOT / "assets"
+"""Menagerie-style asset folder: ``scene.xml`` includes ``quadrotor.xml``."""
+
+MESH_SUBDIR = "meshes"
+"""Mesh folder name inside an asset folder (the MJCF ``meshdir``)."""
+
+MESH_DIR = ASSETS_DIR / MESH_SUBDIR
+"""The committed meshes, written by ``scripts/make_assets.py``."""
+
+SCENE_FILE = "scene.xml"
+"""File name of a scene (world + landmarks), which includes :data:`ROBOT_FILE`."""
+
+ROBOT_FILE = "quadrotor.xml"
+"""File name of the robot alone."""
+
+MESH_EXT = ".stl"
+"""Format of the committed meshes (binary STL: small and read by MuJoCo directly)."""
+
+LANDMARK_LIBRARY: tuple[str, ...] = ("crate", "barrel", "cone", "rock", "tyre", "bottle")
+"""The committed landmark objects, in the order landmarks are assigned to them."""
+
+QUADROTOR_MESH = "quadrotor"
+"""Mesh name of the quadrotor's visual."""
+
+LANDMARK_RGBA: dict[str, tuple[float, float, float, float]] = {
+    "crate": (0.62, 0.42, 0.22, 1.0),
+    "barrel": (0.15, 0.35, 0.70, 1.0),
+    "cone": (0.95, 0.45, 0.05, 1.0),
+    "rock": (0.50, 0.50, 0.47, 1.0),
+    "tyre": (0.12, 0.12, 0.12, 1.0),
+    "bottle": (0.20, 0.65, 0.30, 1.0),
+}
+"""Colours of the library objects; user meshes cycle through these."""
+
+USER_RGBA: tuple[tuple[float, float, float, float], ...] = tuple(LANDMARK_RGBA.values())
+"""Colours user meshes cycle through."""
+
+# -- element names ---------------------------------------------------------------------
+FLOOR_GEOM = "floor"
+QUADROTOR_BODY = "quadrotor"
+DOWN_CAMERA = "downward"
+"""The quadrotor's downward depth + segmentation camera."""
+CHASE_CAMERA = "chase"
+"""Third-person camera following the quadrotor, for videos."""
+SUN_LIGHT = "sun"
+
+# -- default classes (Menagerie convention: visual and collision classes) ----------------
+ROBOT_CLASS = "quadrotor"
+LANDMARK_CLASS = "landmark"
+VISUAL_CLASS = "visual"
+COLLISION_CLASS = "collision"
+
+# -- geom groups: which camera sees what --------------------------------------------------
+GROUP_WORLD = 0
+"""Floor: seen by every camera."""
+GROUP_ROBOT_VISUAL = 1
+"""Quadrotor visuals: hidden from its own downward camera."""
+GROUP_LANDMARK_VISUAL = 2
+"""Landmark visuals."""
+GROUP_COLLISION = 3
+"""Collision geoms: never rendered."""
+
+DOWN_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_LANDMARK_VISUAL)
+CHASE_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_ROBOT_VISUAL, GROUP_LANDMARK_VISUAL)
+
+
+def landmark_body(j: int) -> str:
+    """Body name of landmark ``j``."""
+    return f"landmark_{j}"
+
+
+def landmark_geom(j: int) -> str:
+    """Visual geom name of landmark ``j`` (its segmentation identity)."""
+    return f"landmark_{j}_visual"
+
+
+def landmark_collision_geom(j: int) -> str:
+    """Collision geom name of landmark ``j``."""
+    return f"landmark_{j}_collision"
+
+
+def library_mesh_path(name: str) -> Path:
+    """Path of a committed library mesh.
+
+    Raises:
+        ValueError: For a name outside :data:`LANDMARK_LIBRARY` and the quadrotor.
+
+    """
+    if name not in LANDMARK_LIBRARY and name != QUADROTOR_MESH:
+        raise ValueError(f"unknown library object {name!r}; choose from {list(LANDMARK_LIBRARY)}")
+    return MESH_DIR / f"{name}{MESH_EXT}"

@@ -1,0 +1,142 @@
+"""Loading, validating and normalizing landmark meshes (trimesh).
+
+Every mesh that enters a scene, committed or user-supplied, goes through
+:func:`load_mesh` and :func:`normalize_mesh`: base at z = 0, planar centre (the
+area centroid of the convex hull of its ground projection, the same definition
+the perception uses) at the origin, and optionally a given footprint.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from perception.detection import planar_centre
+
+MESH_SUFFIXES: tuple[str, ...] = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off")
+"""File types accepted for user meshes (read through trimesh)."""
+
+MIN_EXTENT = 1e-3
+"""Smallest size along any axis for a mesh to count as a solid object, metres."""
+
+_NAME_RE = re.compile(r"[^A-Za-z0-9_]+")
+
+
+@dataclass(frozen=True)
+class MeshInfo:
+    """A validated, normalized mesh and what the scene needs to know about it.
+
+    Attributes:
+        name: Element name (from the file stem, made MJCF-safe).
+        mesh: The normalized mesh.
+        watertight: Whether it is closed (MuJoCo then computes a solid inertia;
+            otherwise a shell inertia).
+        footprint: Largest planar extent, metres.
+        height: Height, metres.
+
+    """
+
+    name: str
+    mesh: trimesh.Trimesh
+    watertight: bool
+    footprint: float
+    height: float
+
+
+def mesh_name(path: str | Path) -> str:
+    """An MJCF-safe element name from a file path's stem."""
+    stem = _NAME_RE.sub("_", Path(path).stem).strip("_")
+    return stem if stem and not stem[0].isdigit() else f"mesh_{stem}"
+
+
+def load_mesh(path: str | Path) -> trimesh.Trimesh:
+    """Read a mesh file and check it describes a solid object.
+
+    Raises:
+        ValueError: For a missing file, an unsupported type, a file trimesh
+            cannot read as a mesh, an empty mesh, non-finite vertices or a
+            degenerate (flat or zero-size) mesh.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"mesh file {path} does not exist")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise ValueError(f"mesh file {path} has an unsupported type {path.suffix!r}; use one of {list(MESH_SUFFIXES)}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"mesh file {path} is empty")
+    try:
+        loaded = trimesh.load(str(path), force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ValueError(f"mesh file {path} is not a readable mesh: {exc}") from None
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise ValueError(f"mesh file {path} is not a triangle mesh (got {type(loaded).__name__})")
+    return check_mesh(loaded, str(path))
+
+
+def check_mesh(mesh: trimesh.Trimesh, what: str = "mesh") -> trimesh.Trimesh:
+    """Validate an in-memory mesh (see :func:`load_mesh`) and return a cleaned copy."""
+    if len(mesh.vertices) == 0 or len(mesh.faces) == 0:
+        raise ValueError(f"{what} is empty (no vertices or faces)")
+    if not np.all(np.isfinite(mesh.vertices)):
+        raise ValueError(f"{what} has non-finite vertex coordinates")
+    mesh = mesh.copy()
+    mesh.update_faces(mesh.nondegenerate_faces())
+    mesh.remove_unreferenced_vertices()
+    if len(mesh.faces) == 0:
+        raise ValueError(f"{what} is degenerate: every face has zero area")
+    extents = mesh.extents
+    if np.any(extents < MIN_EXTENT):
+        raise ValueError(
+            f"{what} is degenerate: extents {np.round(extents, 6).tolist()} m, each must be >= {MIN_EXTENT} m"
+        )
+    if not mesh.is_watertight:
+        trimesh.repair.fill_holes(mesh)
+    return mesh
+
+
+def normalize_mesh(mesh: trimesh.Trimesh, footprint: float | None = None) -> trimesh.Trimesh:
+    """Base at z = 0, planar centre at the origin, optional uniform scale.
+
+    Args:
+        mesh: A validated mesh.
+        footprint: If given, the largest planar extent after scaling, metres.
+
+    Returns:
+        A normalized copy.
+
+    """
+    mesh = mesh.copy()
+    if footprint is not None:
+        if not (np.isfinite(footprint) and footprint > 0):
+            raise ValueError(f"footprint must be a positive number of metres, got {footprint!r}")
+        mesh.apply_scale(footprint / float(mesh.extents[:2].max()))
+    centre = planar_centre(mesh.vertices[:, :2])
+    mesh.apply_translation([-centre[0], -centre[1], -mesh.vertices[:, 2].min()])
+    return mesh
+
+
+def mesh_info(name: str, mesh: trimesh.Trimesh) -> MeshInfo:
+    """Describe a normalized mesh."""
+    return MeshInfo(name, mesh, bool(mesh.is_watertight), float(mesh.extents[:2].max()), float(mesh.extents[2]))
+
+
+def load_user_meshes(paths: Sequence[str | Path], footprint: float | None = None) -> list[MeshInfo]:
+    """Load, validate and normalize user meshes; names come from the file stems.
+
+    Raises:
+        ValueError: For no paths, duplicate names or any bad mesh (see :func:`load_mesh`).
+
+    """
+    if not paths:
+        raise ValueError("give at least one mesh file")
+    names = [mesh_name(p) for p in paths]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"duplicate mesh names {dupes}: rename the files so every stem is unique")
+    return [mesh_info(n, normalize_mesh(load_mesh(p), footprint)) for n, p in zip(names, paths, strict=True)]

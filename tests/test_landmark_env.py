@@ -1,0 +1,150 @@
+"""LandmarkLocalization2D-v0: API checks, determinism, reward terms, bad input."""
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import sim
+from sim.landmark_env import LandmarkLocalization2DEnv
+
+
+def rollout(env, seed, actions, options=None):
+    obs, info = env.reset(seed=seed, options=options)
+    out = [obs]
+    rewards = []
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append(obs)
+        rewards.append(r)
+        if term or trunc:
+            break
+    return np.array(out), np.array(rewards), info
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"n_landmarks": 3}, {"n_landmarks": 8, "fov_shape": "square"}])
+def test_checkers_pass_without_warnings(kwargs):
+    env = gym.make(sim.ENV_ID_2D, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(env.unwrapped)
+        sb3_check_env(env.unwrapped, warn=True)
+
+
+def test_registration_and_spaces():
+    env = gym.make(sim.ENV_ID_2D, n_landmarks=8)
+    assert env.spec.max_episode_steps == sim.MAX_EPISODE_STEPS
+    assert env.observation_space.shape == (2 + 4 * 8,)
+    assert env.action_space.shape == (2,)
+    assert env.unwrapped.task.horizon == 18 and env.unwrapped.task.bound == 12
+
+
+def test_same_seed_same_episode_and_different_seed_differs():
+    actions = np.random.default_rng(0).uniform(-1, 1, (15, 2))
+    a = rollout(LandmarkLocalization2DEnv(), 42, actions)
+    b = rollout(LandmarkLocalization2DEnv(), 42, actions)
+    c = rollout(LandmarkLocalization2DEnv(), 43, actions)
+    np.testing.assert_array_equal(a[0], b[0])
+    np.testing.assert_array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
+
+
+def test_episode_terminates_at_horizon_and_reward_is_log_det_gain():
+    env = LandmarkLocalization2DEnv(n_landmarks=3)
+    obs, info0 = env.reset(seed=1)
+    total = 0.0
+    for k in range(8):
+        obs, r, term, trunc, info = env.step(np.array([0.3, -0.2]))
+        assert info["reward_terms"].keys() == {"landmark_0", "landmark_1", "landmark_2"}
+        assert sum(info["reward_terms"].values()) == pytest.approx(r, rel=1e-12, abs=1e-12)
+        total += r
+        assert term == (k == 7) and not trunc
+    expected = np.log(info["information"]).sum() - np.log(info0["information"]).sum()
+    assert total == pytest.approx(expected, rel=1e-9)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros(2))
+
+
+def test_info_carries_truth_estimates_measurements_and_mae():
+    env = LandmarkLocalization2DEnv(n_landmarks=3)
+    landmarks = [[0.5, 0.0], [9.0, 9.0], [-9.0, 9.0]]
+    env.reset(seed=0, options={"landmarks": landmarks, "agent": [0.0, 0.0]})
+    _, _, _, _, info = env.step(np.zeros(2))
+    np.testing.assert_array_equal(info["landmarks"], landmarks)
+    assert info["measured"].tolist() == [True, False, False]
+    assert set(info["measurements"]) == {0}
+    assert info["mae"] == pytest.approx(np.abs(info["estimates"] - np.array(landmarks)).mean())
+
+
+def test_reset_options_fix_episode():
+    env = LandmarkLocalization2DEnv(n_landmarks=2)
+    obs, info = env.reset(seed=3, options={"landmarks": [[1, 2], [3, 4]], "agent": [0.5, -0.5], "info": [25, 0.5]})
+    np.testing.assert_array_equal(obs[:2], [0.5, -0.5])
+    np.testing.assert_array_equal(info["information"], [[25, 25], [0.5, 0.5]])
+    np.testing.assert_array_equal(info["landmarks"], [[1, 2], [3, 4]])
+
+
+def test_initial_information_per_landmark_kwarg():
+    env = LandmarkLocalization2DEnv(n_landmarks=3, init_info=[25, 0.5, 0.5])
+    _, info = env.reset(seed=0)
+    np.testing.assert_array_equal(info["information"][:, 0], [25, 0.5, 0.5])
+    assert env.observation_space.high[2] >= 25
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_landmarks": 0}, "n_landmarks"),
+        ({"n_landmarks": -2}, "n_landmarks"),
+        ({"bound": 0.0}, "bound"),
+        ({"bound": -1.0}, "bound"),
+        ({"horizon": 0}, "horizon"),
+        ({"fov_shape": "hexagon"}, "fov_shape"),
+        ({"sigma": float("nan")}, "sigma"),
+        ({"init_info": [1.0, 2.0]}, "init_info"),
+    ],
+)
+def test_bad_construction_arguments(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        LandmarkLocalization2DEnv(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"landmarks": [[0, 0], [1, 1]]}, "5x2"),
+        ({"landmarks": [0, 0, 1, 1, 2]}, "5x2"),
+        ({"landmarks": [[0, 0, 0]] * 5}, "5x2"),
+        ({"landmarks": [[0, np.nan]] * 5}, "finite"),
+        ({"agent": [1, 2, 3]}, "agent"),
+        ({"info": [1, 2]}, "information"),
+        ({"info": -1}, "information"),
+        ({"speed": 3}, "unknown"),
+    ],
+)
+def test_bad_reset_options(options, match):
+    env = LandmarkLocalization2DEnv()
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+@pytest.mark.parametrize("action", [[np.nan, 0.0], [0.0, np.inf], [1.0, 2.0, 3.0]])
+def test_bad_actions(action):
+    env = LandmarkLocalization2DEnv()
+    env.reset(seed=0)
+    state = env.agent.copy()
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
+    np.testing.assert_array_equal(env.agent, state)
+
+
+def test_render_rgb_array():
+    env = LandmarkLocalization2DEnv(render_mode="rgb_array", fov_shape="square")
+    env.reset(seed=0)
+    env.step(np.array([1.0, 0.0]))
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 5  # something was drawn
