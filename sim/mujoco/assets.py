@@ -30,7 +30,7 @@ ROBOT_FILE = "quadrotor.xml"
 MESH_EXT = ".stl"
 """Format of the committed meshes (binary STL: small and read by MuJoCo directly)."""
 
-LANDMARK_LIBRARY: tuple[str, ...] = ("crate", "barrel", "cone", "rock", "tyre", "bottle")
+LANDMARK_LIBRARY: tuple[str, ...] = ("crate", "barrel", "cone", "rock", "tyre", "bucket")
 """The committed landmark objects, in the order landmarks are assigned to them."""
 
 QUADROTOR_MESH = "quadrotor"
@@ -42,7 +42,7 @@ LANDMARK_RGBA: dict[str, tuple[float, float, float, float]] = {
     "cone": (0.95, 0.45, 0.05, 1.0),
     "rock": (0.50, 0.50, 0.47, 1.0),
     "tyre": (0.12, 0.12, 0.12, 1.0),
-    "bottle": (0.20, 0.65, 0.30, 1.0),
+    "bucket": (0.20, 0.65, 0.30, 1.0),
 }
 """Colours of the library objects; user meshes cycle through these."""
 

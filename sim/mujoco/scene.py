@@ -181,13 +181,13 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
     cam = config.camera
     body = spec.worldbody.add_body(name=A.QUADROTOR_BODY, mocap=True, pos=[0.0, 0.0, cam.altitude])
     body.add_geom(
-        classname=visual,
+        default=visual,
         name=f"{A.QUADROTOR_BODY}_visual",
         type=mujoco.mjtGeom.mjGEOM_MESH,
         meshname=A.QUADROTOR_MESH,
     )
     body.add_geom(
-        classname=collision,
+        default=collision,
         name=f"{A.QUADROTOR_BODY}_collision",
         type=mujoco.mjtGeom.mjGEOM_MESH,
         meshname=A.QUADROTOR_MESH,
@@ -241,8 +241,8 @@ def add_landmarks(
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
         body = spec.worldbody.add_body(name=A.landmark_body(j), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
         common = {"type": mujoco.mjtGeom.mjGEOM_MESH, "meshname": obj.name}
-        body.add_geom(classname=visual, name=A.landmark_geom(j), material=obj.name, **common)
-        body.add_geom(classname=collision, name=A.landmark_collision_geom(j), **common)
+        body.add_geom(default=visual, name=A.landmark_geom(j), material=obj.name, **common)
+        body.add_geom(default=collision, name=A.landmark_collision_geom(j), **common)
 
 
 def build_scene(
@@ -288,10 +288,10 @@ def step_warnings(model: mujoco.MjModel, steps: int = 10) -> dict[str, int]:
     for _ in range(steps):
         mujoco.mj_step(model, data)
     counts = {}
-    for warning in mujoco.mjtWarning:
+    for name, warning in mujoco.mjtWarning.__members__.items():
         if warning == mujoco.mjtWarning.mjNWARNING:
             continue
         n = int(data.warning[int(warning)].number)
         if n:
-            counts[warning.name] = n
+            counts[name] = n
     return counts

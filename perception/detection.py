@@ -1,0 +1,183 @@
+"""Landmark detection from segmentation + depth: one planar centre per landmark.
+
+Each landmark's pixels (from the segmentation image) are back-projected with
+their depths into a world point cloud; the landmark's planar position is the
+area centroid of the convex hull of the cloud's ground projection. The hull,
+unlike the mean of the points, does not lean towards the side faces a tilted
+view shows more of: for the convex-footprint objects of the library, what the
+camera sees from above spans the whole footprint.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import ConvexHull, QhullError
+
+from perception.camera import CameraPose, Intrinsics, backproject_pixels
+
+BACKGROUND = -1
+"""Segmentation value of pixels that show no landmark."""
+
+# The four 4-neighbourhood pixel offsets (row, col) used to find occlusion edges.
+_NEIGHBOURS = ((0, 1), (0, -1), (1, 0), (-1, 0))
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """How pixels become detections.
+
+    Attributes:
+        min_pixels: Fewest pixels a landmark needs to count as detected; below
+            it the centre is too unreliable (and a single pixel says nothing
+            about the footprint).
+        reject_truncated: Drop landmarks whose mask touches the image border
+            (partly outside the view): their centre is biased towards the image.
+        reject_occluded: Drop landmarks that another, nearer landmark partly hides.
+        occlusion_margin: Depth step that counts a neighbouring landmark pixel
+            as in front, metres (guards against z-buffer ties).
+
+    """
+
+    min_pixels: int = 10
+    reject_truncated: bool = True
+    reject_occluded: bool = True
+    occlusion_margin: float = 0.01
+
+    def __post_init__(self) -> None:
+        if isinstance(self.min_pixels, bool) or not isinstance(self.min_pixels, int) or self.min_pixels < 1:
+            raise ValueError(f"min_pixels must be an integer >= 1, got {self.min_pixels!r}")
+        if not (np.isfinite(self.occlusion_margin) and self.occlusion_margin >= 0):
+            raise ValueError(f"occlusion_margin must be >= 0, got {self.occlusion_margin!r}")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """Per-landmark result of :func:`detect_landmarks` (arrays of length n).
+
+    Attributes:
+        detected: Whether the landmark counts as measured, bool (n,).
+        centres: Planar centres (n, 2), metres; zeros where not detected (never NaN).
+        pixels: Pixel count of each landmark's mask, (n,).
+        truncated: Mask touches the image border, bool (n,).
+        occluded: Partly hidden by a nearer landmark, bool (n,).
+
+    """
+
+    detected: np.ndarray
+    centres: np.ndarray
+    pixels: np.ndarray
+    truncated: np.ndarray
+    occluded: np.ndarray
+
+
+def planar_centre(xy: np.ndarray) -> np.ndarray:
+    """Area centroid of the convex hull of planar points (k, 2) -> (2,).
+
+    Falls back to the mean for fewer than three points or collinear points.
+
+    Raises:
+        ValueError: For an empty or non-finite input.
+
+    """
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) == 0 or not np.all(np.isfinite(xy)):
+        raise ValueError("planar_centre needs at least one finite point")
+    if len(xy) < 3:
+        return xy.mean(axis=0)
+    try:
+        hull = ConvexHull(xy)
+    except QhullError:
+        return xy.mean(axis=0)
+    poly = xy[hull.vertices]
+    # Shoelace centroid of the hull polygon, relative to its first vertex for precision.
+    rel = poly - poly[0]
+    nxt = np.roll(rel, -1, axis=0)
+    cross = rel[:, 0] * nxt[:, 1] - nxt[:, 0] * rel[:, 1]
+    area = cross.sum() / 2.0
+    if abs(area) <= np.finfo(float).eps * max(1.0, float(np.abs(rel).max()) ** 2):
+        return xy.mean(axis=0)
+    centre = ((rel + nxt) * cross[:, None]).sum(axis=0) / (6.0 * area)
+    return centre + poly[0]
+
+
+def border_ids(seg: np.ndarray) -> np.ndarray:
+    """Segmentation ids present on the image border (background excluded)."""
+    edge = np.concatenate([seg[0], seg[-1], seg[:, 0], seg[:, -1]])
+    return np.unique(edge[edge != BACKGROUND])
+
+
+def occluded_ids(seg: np.ndarray, depth: np.ndarray, margin: float) -> np.ndarray:
+    """Ids of landmarks with a neighbouring pixel of another landmark nearer the camera."""
+    hits = []
+    for dr, dc in _NEIGHBOURS:
+        a = seg[max(dr, 0) : seg.shape[0] + min(dr, 0), max(dc, 0) : seg.shape[1] + min(dc, 0)]
+        b = seg[max(-dr, 0) : seg.shape[0] + min(-dr, 0), max(-dc, 0) : seg.shape[1] + min(-dc, 0)]
+        da = depth[max(dr, 0) : depth.shape[0] + min(dr, 0), max(dc, 0) : depth.shape[1] + min(dc, 0)]
+        db = depth[max(-dr, 0) : depth.shape[0] + min(-dr, 0), max(-dc, 0) : depth.shape[1] + min(-dc, 0)]
+        edge = (a != BACKGROUND) & (b != BACKGROUND) & (a != b) & (db < da - margin)
+        hits.append(a[edge])
+    return np.unique(np.concatenate(hits))
+
+
+def detect_landmarks(
+    depth: np.ndarray,
+    seg: np.ndarray,
+    intr: Intrinsics,
+    pose: CameraPose,
+    n_landmarks: int,
+    config: DetectionConfig | None = None,
+) -> Detection:
+    """Detect landmarks and measure their planar centres.
+
+    Args:
+        depth: Depth image (H, W), metres (camera-frame z).
+        seg: Landmark id of each pixel (H, W), ints in [−1, n); −1 is background.
+        intr: Intrinsics of the image.
+        pose: Camera pose when the image was taken.
+        n_landmarks: Number of landmarks n (ids 0 … n − 1).
+        config: Detection settings (default :class:`DetectionConfig`).
+
+    Returns:
+        The :class:`Detection`.
+
+    Raises:
+        ValueError: For mismatched image shapes or ids outside [−1, n).
+
+    """
+    config = config or DetectionConfig()
+    depth = np.asarray(depth)
+    seg = np.asarray(seg)
+    if depth.shape != seg.shape or depth.shape != (intr.height, intr.width):
+        raise ValueError(
+            f"depth {depth.shape} and segmentation {seg.shape} must both be {(intr.height, intr.width)} (H, W)"
+        )
+    if seg.size and (seg.min() < BACKGROUND or seg.max() >= n_landmarks):
+        raise ValueError(f"segmentation ids must be in [-1, {n_landmarks}), got [{seg.min()}, {seg.max()}]")
+    n = n_landmarks
+    fg = seg != BACKGROUND
+    pixels = np.bincount(seg[fg].ravel(), minlength=n)[:n] if fg.any() else np.zeros(n, dtype=np.int64)
+    truncated = np.zeros(n, dtype=bool)
+    truncated[border_ids(seg)] = True
+    occluded = np.zeros(n, dtype=bool)
+    if fg.any():
+        occluded[occluded_ids(seg, depth, config.occlusion_margin)] = True
+    valid = fg & np.isfinite(depth) & (depth > 0)
+    detected = pixels >= config.min_pixels
+    if config.reject_truncated:
+        detected &= ~truncated
+    if config.reject_occluded:
+        detected &= ~occluded
+    centres = np.zeros((n, 2))
+    if detected.any():
+        rows, cols = np.nonzero(valid)
+        ids = seg[rows, cols]
+        points = backproject_pixels(rows, cols, depth[rows, cols], intr, pose)
+        for j in np.flatnonzero(detected):
+            mine = ids == j
+            if mine.sum() < config.min_pixels:
+                detected[j] = False
+                continue
+            centres[j] = planar_centre(points[mine, :2])
+    return Detection(detected, centres, pixels, truncated, occluded)

@@ -1,0 +1,238 @@
+"""Off-screen rendering of RGB, metric depth and landmark segmentation.
+
+One :class:`OffscreenRenderer` owns one OpenGL context, one ``MjrContext`` and
+one ``MjvScene``. Depth and segmentation come from a single render pass (the
+segmentation colours and the z-buffer of the same frame), which halves the
+cost on a software rasterizer and makes the two agree pixel for pixel; the
+model's ``offsamples`` is 0 so no multisampling blends edges.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+
+from sim.mujoco import BACKEND
+from sim.mujoco.gl import RenderBackendError, gl_context_class, missing_backend_message
+
+MAX_GEOMS = 2000
+"""Scene geom capacity (model geoms plus trajectory decorations)."""
+N_GEOM_GROUPS = 6
+"""MuJoCo's number of geom groups (``mjNGROUP``)."""
+_RGB_SHIFT = (0, 8, 16)
+"""Bit offsets of the R, G and B bytes in MuJoCo's segmentation id colours."""
+
+
+def groups_option(groups: Sequence[int]) -> mujoco.MjvOption:
+    """A visualization option showing only the geom ``groups``."""
+    opt = mujoco.MjvOption()
+    for g in range(N_GEOM_GROUPS):
+        opt.geomgroup[g] = 1 if g in groups else 0
+    return opt
+
+
+class OffscreenRenderer:
+    """Renders a model's fixed cameras off-screen.
+
+    The off-screen buffer is sized from the largest image requested; a later
+    request for a larger image grows it (the model's ``offwidth``/``offheight``
+    are raised and the render context rebuilt) instead of failing.
+    """
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int, backend: str | None = BACKEND) -> None:
+        """Create the contexts.
+
+        Args:
+            model: The compiled model (its ``vis.global_.offwidth`` may be raised).
+            width: Largest image width expected, pixels.
+            height: Largest image height expected, pixels.
+            backend: ``"egl"`` or ``"osmesa"`` (default: the configured one).
+
+        Raises:
+            RenderBackendError: If no OpenGL context can be created.
+
+        """
+        self.model = model
+        self._backend = backend
+        self._gl = None
+        self._con = None
+        self._scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._rgb = np.empty(0, dtype=np.uint8)
+        self._depth = np.empty(0, dtype=np.float32)
+        self._make_context(width, height)
+
+    # -- contexts ---------------------------------------------------------------------
+    def _make_context(self, width: int, height: int) -> None:
+        glob = self.model.vis.global_
+        glob.offwidth = max(int(glob.offwidth), int(width))
+        glob.offheight = max(int(glob.offheight), int(height))
+        self._free_contexts()
+        cls = gl_context_class(self._backend)
+        try:
+            self._gl = cls(glob.offwidth, glob.offheight)
+            self._gl.make_current()
+            self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
+        except RenderBackendError:
+            raise
+        except Exception as exc:  # EGL/OSMesa raise various errors when the driver is missing
+            self._free_contexts()
+            raise RenderBackendError(missing_backend_message(f"{self._backend}: {exc}")) from None
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
+        # Reverse-Z depth keeps metric precision over the whole range.
+        self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
+
+    def _free_contexts(self) -> None:
+        if self._con is not None:
+            if self._gl is not None:
+                self._gl.make_current()
+            self._con.free()
+            self._con = None
+        if self._gl is not None:
+            self._gl.free()
+            self._gl = None
+
+    @property
+    def buffer_size(self) -> tuple[int, int]:
+        """Off-screen buffer (width, height), pixels."""
+        return int(self._con.offWidth), int(self._con.offHeight)
+
+    def ensure_size(self, width: int, height: int) -> None:
+        """Grow the off-screen buffer if ``width`` × ``height`` does not fit."""
+        if width <= 0 or height <= 0:
+            raise ValueError(f"image size must be positive, got {width}x{height}")
+        bw, bh = self.buffer_size
+        if width > bw or height > bh:
+            self._make_context(max(width, bw), max(height, bh))
+
+    def close(self) -> None:
+        """Free the OpenGL resources (idempotent)."""
+        self._free_contexts()
+
+    def __enter__(self) -> OffscreenRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown may have torn down OpenGL already
+            pass
+
+    # -- rendering ------------------------------------------------------------------------
+    def _render(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        segmentation: bool,
+        decorate: object = None,
+    ) -> mujoco.MjrRect:
+        if self._con is None:
+            raise RuntimeError("renderer is closed")
+        self.ensure_size(width, height)
+        self._gl.make_current()
+        self._camera.fixedcamid = camera_id
+        mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        if decorate is not None:
+            decorate(self._scene)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
+        rect = mujoco.MjrRect(0, 0, width, height)
+        mujoco.mjr_render(rect, self._scene, self._con)
+        return rect
+
+    def _buffers(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        if self._rgb.shape != (height, width, 3):
+            self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+            self._depth = np.empty((height, width), dtype=np.float32)
+        return self._rgb, self._depth
+
+    def rgb(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        decorate: object = None,
+    ) -> np.ndarray:
+        """An RGB image (H, W, 3) uint8, row 0 at the top.
+
+        ``decorate(scene)`` may append geoms (e.g. a trajectory) before rendering.
+        """
+        rect = self._render(data, camera_id, width, height, option, False, decorate)
+        rgb, _ = self._buffers(width, height)
+        mujoco.mjr_readPixels(rgb, None, rect, self._con)
+        return np.flipud(rgb).copy()
+
+    def depth_and_segmentation(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        geom_labels: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Metric depth and segmentation labels from one render pass.
+
+        Args:
+            data: Simulation state.
+            camera_id: Fixed camera id.
+            width: Image width, pixels.
+            height: Image height, pixels.
+            option: Which geom groups to show.
+            geom_labels: Label of every model geom, (ngeom,) ints (−1 for none).
+
+        Returns:
+            ``(depth, labels)``: depth (H, W) float32 in metres along the optical
+            axis, and the label of the geom seen at each pixel (H, W) int32, −1 for
+            background or unlabelled geoms.
+
+        """
+        rect = self._render(data, camera_id, width, height, option, True)
+        rgb, depth = self._buffers(width, height)
+        mujoco.mjr_readPixels(rgb, depth, rect, self._con)
+        scene = self._scene
+        # Segmentation colour k + 1 encodes scene geom k; 0 is the background.
+        lut = np.full(scene.ngeom + 1, -1, dtype=np.int32)
+        for k in range(scene.ngeom):
+            geom = scene.geoms[k]
+            if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.segid >= 0:
+                lut[geom.segid + 1] = geom_labels[geom.objid]
+        ids = rgb[..., 0].astype(np.int32) | (rgb[..., 1].astype(np.int32) << 8) | (rgb[..., 2].astype(np.int32) << 16)
+        labels = lut[np.minimum(ids, scene.ngeom)]
+        return self.linear_depth(np.flipud(depth)), np.flipud(labels).copy()
+
+    def linear_depth(self, zbuffer: np.ndarray) -> np.ndarray:
+        """Reverse-Z buffer values -> metric depth, metres (float32).
+
+        With reverse Z the buffer holds b = n (f − z) / ((f − n) z) for eye depth
+        z, near n and far f, so z = f n / ((f − n) b + n).
+        """
+        extent = float(self.model.stat.extent)
+        near = float(self.model.vis.map.znear) * extent
+        far = float(self.model.vis.map.zfar) * extent
+        b = zbuffer.astype(np.float64)
+        return (far * near / ((far - near) * b + near)).astype(np.float32)
+
+
+def camera_id(model: mujoco.MjModel, name: str) -> int:
+    """Id of the camera ``name``.
+
+    Raises:
+        ValueError: If the model has no such camera.
+
+    """
+    cid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cid < 0:
+        raise ValueError(f"model has no camera named {name!r}")
+    return cid
