@@ -4,12 +4,11 @@ Importing this package selects the headless OpenGL backend (EGL, else OSMesa)
 before MuJoCo is imported; see :mod:`sim.mujoco.gl`.
 """
 
+from sim import ENV_ID_MUJOCO
 from sim.mujoco.gl import configure_backend
 
 BACKEND = configure_backend()
 """The OpenGL backend MuJoCo renders with (``MUJOCO_GL``), None if none is installed."""
-
-ENV_ID_MUJOCO = "LandmarkLocalizationMuJoCo-v0"
 
 
 def benchmark_mujoco_env(steps: int = 500) -> float:

@@ -81,7 +81,7 @@ class SceneConfig:
     substeps: int = 10
     chase_width: int = 480
     chase_height: int = 480
-    chase_offset: tuple[float, float, float] = (0.0, -9.0, 7.0)
+    chase_offset: tuple[float, float, float] = (0.0, -8.0, 10.0)
     chase_fovy: float = 60.0
     znear: float = 0.05
     zfar: float = 200.0

@@ -27,8 +27,6 @@ GROUND_TILE = 2.0
 """Ground checker tile, metres (so the camera sees texture at every position)."""
 QUADROTOR_RGBA = (0.85, 0.10, 0.10, 1.0)
 """The quadrotor is red, as the agent box of the paper's Unity figure."""
-CAMERA_STANDOFF = 0.05
-"""Downward camera below the quadrotor's origin, metres."""
 PLANE_THICKNESS = 0.1
 """Third size of the ground plane geom (the grid spacing of MuJoCo's plane rendering), metres."""
 TRAIL_RGBA = (1.0, 0.85, 0.1, 1.0)
@@ -192,8 +190,10 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
         type=mujoco.mjtGeom.mjGEOM_MESH,
         meshname=A.QUADROTOR_MESH,
     )
-    # Identity orientation: looks down world −z, image right = world +x, image up = world +y.
-    body.add_camera(name=A.DOWN_CAMERA, pos=[0.0, 0.0, -CAMERA_STANDOFF], fovy=cam.fovy_deg)
+    # At the body origin (the mesh's base), so the camera height is exactly the altitude and
+    # the footprint exactly the FoV square. Identity orientation: looks down world −z, image
+    # right = world +x, image up = world +y.
+    body.add_camera(name=A.DOWN_CAMERA, pos=[0.0, 0.0, 0.0], fovy=cam.fovy_deg)
     body.add_camera(
         name=A.CHASE_CAMERA,
         pos=list(config.chase_offset),

@@ -1,0 +1,104 @@
+"""Build a MuJoCo scene from your own meshes (OBJ, STL, PLY, GLB through trimesh).
+
+Meshes are validated (missing, empty, degenerate, unreadable files and duplicate
+names are refused with a clear error), normalized (base at z = 0, planar centre
+at the origin, largest footprint ``--footprint`` metres unless ``--keep-scale``)
+and placed at random non-overlapping positions or at a layout from an episode
+file (SPEC §3 schema). The output folder holds ``scene.xml`` (which includes
+``quadrotor.xml``) and ``meshes/``; open it with
+``python -m mujoco.viewer --mjcf OUT/scene.xml``.
+
+    python scripts/author_scene.py --meshes a.obj b.stl --landmarks 5 --bound 10 --seed 0 --out my_scene
+    python scripts/author_scene.py --meshes a.obj --layout policies/pretrained/episodes.json --landmarks 5 --out s
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from sim.mujoco.authoring import random_layout, write_scene_files  # noqa: E402
+from sim.mujoco.meshes import load_user_meshes  # noqa: E402
+from sim.mujoco.scene import check_layout  # noqa: E402
+
+DEFAULT_FOOTPRINT = 0.6
+"""Largest planar extent user meshes are scaled to, metres (the library's size)."""
+
+
+def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
+    """Landmark positions from an episode file (SPEC §3) or ``{"landmarks": [[x, y], ...]}``.
+
+    Raises:
+        ValueError: For a missing or malformed file or a missing configuration/episode.
+
+    """
+    if not path.is_file():
+        raise ValueError(f"layout file {path} does not exist")
+    try:
+        data = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"layout file {path} is not valid JSON: {exc}") from None
+    if isinstance(data, dict) and "landmarks" in data and "configs" not in data:
+        positions = np.asarray(data["landmarks"], dtype=float)
+    else:
+        from policies.evaluation import parse_episode_sets
+
+        sets = parse_episode_sets(data, str(path))
+        key = n if n is not None else next(iter(sets))
+        if key not in sets:
+            raise ValueError(f"layout file {path} has no {key}-landmark configuration (has {sorted(sets)})")
+        episodes = sets[key].episodes
+        if not 0 <= episode < len(episodes):
+            raise ValueError(f"--episode {episode} out of range: {path} has {len(episodes)} episodes")
+        positions = np.asarray(episodes[episode]["landmarks"], dtype=float)
+    check_layout(positions)
+    if n is not None and len(positions) != n:
+        raise ValueError(f"layout has {len(positions)} landmarks but --landmarks is {n}")
+    return positions
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--meshes", nargs="+", type=Path, required=True, help="mesh files (one object each)")
+    parser.add_argument("--landmarks", type=int, default=None, help="number of landmarks (default: one per mesh)")
+    parser.add_argument("--bound", type=float, default=10.0, help="random layout half-width, metres")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the random layout and headings")
+    parser.add_argument("--layout", type=Path, default=None, help="episode file (SPEC §3) or {'landmarks': ...}")
+    parser.add_argument("--episode", type=int, default=0, help="episode index in --layout")
+    parser.add_argument("--footprint", type=float, default=DEFAULT_FOOTPRINT, help="scale meshes to this size (m)")
+    parser.add_argument("--keep-scale", action="store_true", help="keep the meshes' own scale (metres)")
+    parser.add_argument("--out", type=Path, required=True, help="output folder")
+    args = parser.parse_args(argv)
+    try:
+        if args.landmarks is not None and args.landmarks < 1:
+            raise ValueError(f"--landmarks must be >= 1, got {args.landmarks}")
+        if not (np.isfinite(args.bound) and args.bound > 0):
+            raise ValueError(f"--bound must be > 0, got {args.bound}")
+        meshes = load_user_meshes(args.meshes, None if args.keep_scale else args.footprint)
+        rng = np.random.default_rng(args.seed)
+        if args.layout is not None:
+            positions = layout_from_file(args.layout, args.landmarks, args.episode)
+        else:
+            n = args.landmarks or len(meshes)
+            footprints = [meshes[j % len(meshes)].footprint for j in range(n)]
+            positions = random_layout(rng, n, args.bound, footprints)
+        yaws = rng.uniform(0, 2 * np.pi, len(positions))
+        scene = write_scene_files(args.out, meshes, positions, yaws)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for info in meshes:
+        note = "" if info.watertight else "  (not watertight: shell inertia)"
+        print(f"  {info.name}: footprint {info.footprint:.2f} m, height {info.height:.2f} m{note}")
+    print(f"wrote {scene} with {len(positions)} landmarks; view: python -m mujoco.viewer --mjcf {scene}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

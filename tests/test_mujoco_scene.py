@@ -1,0 +1,281 @@
+"""MuJoCo scenes, rendering and back-projection accuracy (analytic checks)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco  # noqa: E402
+import numpy as np
+import pytest
+import trimesh
+
+import sim.mujoco  # noqa: F401  (selects the OpenGL backend before mujoco is imported)
+from perception.camera import CameraPose, intrinsics_from_fovy  # noqa: E402
+from perception.detection import detect_landmarks  # noqa: E402
+from sim.mujoco import assets as A  # noqa: E402
+from sim.mujoco.authoring import check_authored_layout, write_scene_files  # noqa: E402
+from sim.mujoco.config import CameraConfig, SceneConfig  # noqa: E402
+from sim.mujoco.gl import RenderBackendError, gl_context_class, missing_backend_message  # noqa: E402
+from sim.mujoco.meshes import load_mesh, load_user_meshes  # noqa: E402
+from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option  # noqa: E402
+from sim.mujoco.scene import build_scene, compile_spec, library_objects, step_warnings  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+CFG = SceneConfig()
+RES = CFG.camera.resolution
+ACCURACY = 0.03
+"""Issue 3: back-projected centre of a fully visible object within 3 cm (no depth noise)."""
+
+
+def scene(objects, positions, yaws=None, config=CFG):
+    model = compile_spec(build_scene(objects, np.asarray(positions, dtype=float), config, yaws))
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def labels_of(model, n):
+    labels = np.full(model.ngeom, -1, dtype=np.int32)
+    for j in range(n):
+        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))] = j
+    return labels
+
+
+def down_view(renderer, model, data, labels):
+    return renderer.depth_and_segmentation(
+        data, camera_id(model, A.DOWN_CAMERA), RES, RES, groups_option(A.DOWN_CAMERA_GROUPS), labels
+    )
+
+
+@pytest.fixture(scope="module")
+def library():
+    return library_objects()
+
+
+def test_committed_scene_loads_and_steps_without_warnings():
+    model = mujoco.MjModel.from_xml_path(str(A.ASSETS_DIR / A.SCENE_FILE))
+    assert model.nmocap == len(A.LANDMARK_LIBRARY) + 1
+    assert step_warnings(model) == {}
+    robot = mujoco.MjModel.from_xml_path(str(A.ASSETS_DIR / A.ROBOT_FILE))
+    assert mujoco.mj_name2id(robot, mujoco.mjtObj.mjOBJ_CAMERA, A.DOWN_CAMERA) >= 0
+    assert step_warnings(robot) == {}
+
+
+def test_committed_assets_are_small_and_documented():
+    total = sum(p.stat().st_size for p in A.ASSETS_DIR.rglob("*") if p.is_file())
+    assert total < 400_000
+    readme = (A.ASSETS_DIR / "README.md").read_text()
+    for name in (*A.LANDMARK_LIBRARY, A.QUADROTOR_MESH):
+        assert f"| {name} |" in readme
+        mesh = load_mesh(A.library_mesh_path(name))
+        assert mesh.is_watertight
+        assert abs(mesh.bounds[0, 2]) < 1e-6  # base at z = 0
+    assert (A.ASSETS_DIR / "LICENSE").is_file()
+
+
+def test_in_memory_scene_defaults(library):
+    model, _ = scene(library, np.arange(12.0).reshape(6, 2))
+    assert step_warnings(model) == {}
+    assert model.vis.quality.offsamples == 0
+    assert model.vis.quality.shadowsize == 0 and not model.light_castshadow.any()
+    assert model.vis.global_.offwidth >= max(RES, CFG.chase_width)
+    shadowed = compile_spec(build_scene(library, np.zeros((1, 2)), SceneConfig(shadows=True)))
+    assert shadowed.light_castshadow.all()
+
+
+def test_bare_plane_depth_equals_altitude(library):
+    for altitude in (4.0, 6.0, 10.0):
+        config = SceneConfig(camera=CameraConfig(altitude=altitude))
+        model, data = scene(library[:1], [[60.0, 60.0]], config=config)  # landmark far outside the view
+        with OffscreenRenderer(model, RES, RES) as renderer:
+            depth, seg = down_view(renderer, model, data, labels_of(model, 1))
+        assert depth.shape == (RES, RES) and depth.dtype == np.float32
+        np.testing.assert_allclose(depth, altitude, atol=1e-4 * altitude)
+        assert np.all(seg == -1)
+
+
+def test_segmentation_ids_match_landmark_geoms(library):
+    positions = np.array([[-1.0, 1.0], [0.0, 1.0], [1.0, 1.0], [-1.0, -1.0], [0.0, -1.0], [1.0, -1.0]])
+    model, data = scene(library, positions)
+    intr = intrinsics_from_fovy(CFG.camera.fovy_deg, RES, RES)
+    with OffscreenRenderer(model, RES, RES) as renderer:
+        depth, seg = down_view(renderer, model, data, labels_of(model, 6))
+    assert set(np.unique(seg)) == {-1, 0, 1, 2, 3, 4, 5}
+    assert seg[0, 0] == seg[-1, -1] == -1
+    # Each landmark's pixels lie around the pixel above its position (the tyre has a hole there;
+    # perspective pushes tall objects outwards by up to a few pixels).
+    for j, (x, y) in enumerate(positions):
+        rows, cols = np.nonzero(seg == j)
+        expected = np.array([(2.0 - y) / 4.0 * RES, (x + 2.0) / 4.0 * RES])
+        assert np.abs(np.array([rows.mean(), cols.mean()]) + 0.5 - expected).max() < 4.0, j
+    # Landmark pixels are nearer than the ground; background pixels are the ground.
+    assert np.all(depth[seg >= 0] <= CFG.camera.altitude + 1e-4)
+    assert depth[seg >= 0].mean() < CFG.camera.altitude - 0.1
+    np.testing.assert_allclose(depth[seg == -1], CFG.camera.altitude, atol=1e-3)
+    pose = CameraPose.from_opengl(data.cam_xpos[camera_id(model, A.DOWN_CAMERA)], np.eye(3))
+    assert detect_landmarks(depth, seg, intr, pose, 6).detected.all()
+
+
+def test_back_projected_centre_accuracy_for_every_library_object(library):
+    rng = np.random.default_rng(0)
+    intr = intrinsics_from_fovy(CFG.camera.fovy_deg, RES, RES)
+    worst = {}
+    for obj in library:
+        model, data = scene([obj], np.zeros((1, 2)))
+        labels = labels_of(model, 1)
+        cid = camera_id(model, A.DOWN_CAMERA)
+        errors = []
+        with OffscreenRenderer(model, RES, RES) as renderer:
+            # Nadir, edges and corners of the view (fully visible) with random headings.
+            for x, y in [
+                (0, 0),
+                (1.4, 0),
+                (-1.4, 0),
+                (0, 1.4),
+                (0, -1.4),
+                (1.3, 1.3),
+                (-1.3, 1.3),
+                (1.3, -1.3),
+                (-1.3, -1.3),
+            ]:
+                yaw = rng.uniform(0, 2 * np.pi)
+                data.mocap_pos[1] = [x, y, 0.0]
+                data.mocap_quat[1] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
+                mujoco.mj_forward(model, data)
+                depth, seg = down_view(renderer, model, data, labels)
+                pose = CameraPose.from_opengl(data.cam_xpos[cid], data.cam_xmat[cid])
+                det = detect_landmarks(depth, seg, intr, pose, 1)
+                assert det.detected[0] and not det.truncated[0], (obj.name, x, y)
+                errors.append(np.linalg.norm(det.centres[0] - [x, y]))
+        worst[obj.name] = max(errors)
+    assert max(worst.values()) < ACCURACY, worst
+
+
+def test_render_larger_than_buffer_grows_it(library):
+    model, data = scene(library[:1], [[0.0, 0.0]])
+    with OffscreenRenderer(model, 64, 64) as renderer:
+        small = renderer.buffer_size
+        big = renderer.rgb(data, camera_id(model, A.CHASE_CAMERA), 1024, 768, groups_option(A.CHASE_CAMERA_GROUPS))
+        assert big.shape == (768, 1024, 3)
+        assert renderer.buffer_size[0] >= 1024 and renderer.buffer_size[1] >= 768 >= small[1]
+        assert big.std() > 0  # not a blank frame
+        depth, _ = down_view(renderer, model, data, labels_of(model, 1))
+        assert depth.shape == (RES, RES)
+    with pytest.raises(RuntimeError, match="closed"):
+        renderer.rgb(data, 0, 8, 8, groups_option(A.CHASE_CAMERA_GROUPS))
+
+
+def test_backend_error_names_system_packages():
+    message = missing_backend_message("libEGL.so.1: cannot open")
+    assert "libegl1" in message and "libosmesa6" in message and "MUJOCO_GL=osmesa" in message
+    with pytest.raises(RenderBackendError, match="libosmesa6"):
+        gl_context_class(None)
+
+
+# -- user meshes and layouts -----------------------------------------------------------
+def test_authored_scene_compiles_and_steps(tmp_path):
+    trimesh.creation.icosphere().export(tmp_path / "ball.obj")
+    trimesh.creation.box(extents=(1, 2, 0.5)).export(tmp_path / "slab.ply")
+    trimesh.creation.cylinder(0.3, 0.2).export(tmp_path / "disc.glb")
+    meshes = load_user_meshes([tmp_path / "ball.obj", tmp_path / "slab.ply", tmp_path / "disc.glb"], footprint=0.6)
+    assert [m.name for m in meshes] == ["ball", "slab", "disc"]
+    for m in meshes:
+        assert m.footprint == pytest.approx(0.6) and abs(m.mesh.bounds[0, 2]) < 1e-9
+        np.testing.assert_allclose(m.mesh.bounds[:, :2].mean(axis=0), 0, atol=1e-9)
+    out = write_scene_files(tmp_path / "scene", meshes, np.array([[0.0, 0.0], [2.0, 0.0], [0.0, 2.0], [3.0, 3.0]]))
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert model.nmocap == 5 and step_warnings(model) == {}
+
+
+def test_author_scene_script(tmp_path):
+    trimesh.creation.icosphere().export(tmp_path / "rock.stl")
+    layout = {
+        "configs": {"2": {"horizon": 5, "bound": 4, "episodes": [{"landmarks": [[1, 1], [-2, 0]], "agent": [0, 0]}]}}
+    }
+    (tmp_path / "layout.json").write_text(json.dumps(layout))
+    script = str(ROOT / "scripts" / "author_scene.py")
+    run = subprocess.run(
+        [
+            sys.executable,
+            script,
+            "--meshes",
+            str(tmp_path / "rock.stl"),
+            "--landmarks",
+            "3",
+            "--out",
+            str(tmp_path / "a"),
+        ],
+        capture_output=True,
+        text=True,
+    )
+    assert run.returncode == 0, run.stderr
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "a" / A.SCENE_FILE)).nmocap == 4
+    args = ["--meshes", str(tmp_path / "rock.stl"), "--layout", str(tmp_path / "layout.json"), "--landmarks", "2"]
+    run = subprocess.run([sys.executable, script, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True)
+    assert run.returncode == 0, run.stderr
+    bad = subprocess.run([sys.executable, script, "--meshes", str(tmp_path / "nope.obj"), "--out", str(tmp_path / "c")])
+    assert bad.returncode == 2
+
+
+def write(path, text):
+    path.write_text(text)
+    return path
+
+
+def export(path, mesh):
+    mesh.export(path)
+    return path
+
+
+FLAT = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]])
+SLIVER = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [2, 0, 0]], [[0, 1, 2]], process=False)
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda d: d / "missing.obj", "does not exist"),
+        (lambda d: write(d / "empty.obj", ""), "is empty"),
+        (lambda d: write(d / "text.stl", "hello, I am not a mesh\n"), "not a readable mesh|empty|not a triangle"),
+        (lambda d: write(d / "notes.txt", "x"), "unsupported type"),
+        (lambda d: export(d / "flat.obj", FLAT), "degenerate"),
+        (lambda d: export(d / "sliver.obj", SLIVER), "degenerate|empty|readable"),
+    ],
+)
+def test_bad_meshes_give_clear_errors(tmp_path, make, message):
+    path = make(tmp_path)
+    with pytest.raises(ValueError, match=message):
+        load_user_meshes([path])
+
+
+def test_duplicate_mesh_names(tmp_path):
+    trimesh.creation.box().export(tmp_path / "a.obj")
+    (tmp_path / "sub").mkdir()
+    trimesh.creation.box().export(tmp_path / "sub" / "a.obj")
+    with pytest.raises(ValueError, match="duplicate mesh names"):
+        load_user_meshes([tmp_path / "a.obj", tmp_path / "sub" / "a.obj"])
+    with pytest.raises(ValueError, match="at least one"):
+        load_user_meshes([])
+
+
+@pytest.mark.parametrize(
+    ("layout", "message"),
+    [
+        (np.zeros((3,)), "Nx2"),
+        (np.zeros((0, 2)), "Nx2"),
+        (np.array([[0.0, np.nan]]), "finite"),
+        (np.array([[500.0, 0.0]]), "ground"),
+        (np.array([[0.0, 0.0], [0.3, 0.0]]), "overlap"),
+    ],
+)
+def test_bad_layouts_give_clear_errors(layout, message):
+    with pytest.raises(ValueError, match=message):
+        check_authored_layout(layout, [0.6] * max(len(layout), 1), CFG.ground_half_size)
+
+
+def test_scene_builder_rejects_bad_objects(library):
+    with pytest.raises(ValueError, match="duplicate"):
+        build_scene([library[0], library[0]], np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="unknown library object"):
+        library_objects(["teapot"])
