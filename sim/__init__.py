@@ -6,11 +6,14 @@ available, ``LandmarkLocalizationMuJoCo-v0``) with gymnasium.
 
 from __future__ import annotations
 
+import importlib.util
+
 import gymnasium as gym
 
 from sim.config import PRESETS, SensorConfig, TaskConfig
 
 ENV_ID_2D = "LandmarkLocalization2D-v0"
+ENV_ID_MUJOCO = "LandmarkLocalizationMuJoCo-v0"
 
 MAX_EPISODE_STEPS = 200
 """TimeLimit of the registered environments: a safety net above every preset horizon.
@@ -26,4 +29,13 @@ if ENV_ID_2D not in gym.registry:
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 
-__all__ = ["ENV_ID_2D", "MAX_EPISODE_STEPS", "PRESETS", "SensorConfig", "TaskConfig"]
+# Guarded and lazy: registering must not import mujoco, whose OpenGL backend is chosen by
+# sim.mujoco before the first import.
+if importlib.util.find_spec("mujoco") is not None and ENV_ID_MUJOCO not in gym.registry:
+    gym.register(
+        id=ENV_ID_MUJOCO,
+        entry_point="sim.mujoco.env:LandmarkLocalizationMuJoCoEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+
+__all__ = ["ENV_ID_2D", "ENV_ID_MUJOCO", "MAX_EPISODE_STEPS", "PRESETS", "SensorConfig", "TaskConfig"]
