@@ -100,10 +100,13 @@ class SceneConfig:
                 raise ValueError(f"SceneConfig.{name} must be a positive integer, got {value!r}")
 
 
-CALIBRATED_MEASUREMENT = MeasurementModel(floor=1.0e-4, noise_coef=0.0, pixel_coef=0.0)
-"""Per-axis variance of a detection's centre, fitted by ``python -m sim.mujoco.calibration``.
+CALIBRATED_MEASUREMENT = MeasurementModel(floor=2.65e-5, noise_coef=0.321, pixel_coef=0.0)
+"""Per-axis variance of a detection's centre, m², from ``python -m sim.mujoco.calibration --poses 150``.
 
-Placeholder until calibrated; see ``docs/MUJOCO.md``.
+Fitted on 5490 detections of the six library objects at the default camera
+(6 m, 100 px, square footprint of half-side 2 m) with depth noise 0-0.1 m:
+RMSE per axis 5.1 mm without noise and 6.7 mm at 0.1 m. Refit after changing
+the camera or the library.
 """
 
 
