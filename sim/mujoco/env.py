@@ -188,6 +188,16 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             depth = add_depth_noise(depth, self._depth_eps[min(self.t, self.task.horizon - 1)], noise)
         return depth, labels
 
+    def downward_rgb(self) -> np.ndarray:
+        """Render the downward camera's RGB image now, (H, W, 3) uint8."""
+        res = self.scene_config.camera.resolution
+        return self.renderer.rgb(self.data, self._down_cam, res, res, self._down_option)
+
+    @property
+    def last_sensor_images(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """``(depth, labels)`` the last step measured from (None before the first step)."""
+        return self._last_images
+
     def camera_pose(self) -> CameraPose:
         """Current pose of the downward camera."""
         return CameraPose.from_opengl(self.data.cam_xpos[self._down_cam], self.data.cam_xmat[self._down_cam])
@@ -264,11 +274,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             )
 
     def _composite(self, sensor_images: bool) -> np.ndarray:
-        cfg, cam = self.scene_config, self.scene_config.camera
+        cfg = self.scene_config
         chase = self.renderer.rgb(
             self.data, self._chase_cam, cfg.chase_width, cfg.chase_height, self._chase_option, self._decorate
         )
-        rgb = self.renderer.rgb(self.data, self._down_cam, cam.resolution, cam.resolution, self._down_option)
+        rgb = self.downward_rgb()
         if sensor_images or self._last_images is None:
             depth, labels = self.sensor_images()
             if self._last_images is None:

@@ -212,6 +212,15 @@ class OffscreenRenderer:
         labels = lut[np.minimum(ids, scene.ngeom)]
         return self.linear_depth(np.flipud(depth)), np.flipud(labels).copy()
 
+    def depth(
+        self, data: mujoco.MjData, camera_id: int, width: int, height: int, option: mujoco.MjvOption
+    ) -> np.ndarray:
+        """Metric depth alone (H, W) float32, metres (reads only the z-buffer)."""
+        rect = self._render(data, camera_id, width, height, option, True)
+        _, depth = self._buffers(width, height)
+        mujoco.mjr_readPixels(None, depth, rect, self._con)
+        return self.linear_depth(np.flipud(depth))
+
     def linear_depth(self, zbuffer: np.ndarray) -> np.ndarray:
         """Reverse-Z buffer values -> metric depth, metres (float32).
 
