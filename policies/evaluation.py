@@ -228,9 +228,9 @@ def load_policy(path: str | Path, observation_space: gym.spaces.Box | None = Non
         return model
     trained_n = landmark_count(model.observation_space.shape[0])
     wanted_n = landmark_count(observation_space.shape[0])
-    from policies.networks import AttentionExtractor
+    from policies.networks import AttentionPolicy
 
-    if not isinstance(model.policy.pi_features_extractor, AttentionExtractor):
+    if not isinstance(model.policy, AttentionPolicy):
         raise ValueError(
             f"checkpoint {path} is an MLP policy trained on {trained_n} landmarks; it cannot serve "
             f"{wanted_n}-landmark episodes (use an attention policy, or a checkpoint trained on {wanted_n})"
@@ -337,3 +337,97 @@ def run_batch(
         )
         for i in range(len(episodes))
     ]
+
+
+# -- the SPEC §3 protocol -----------------------------------------------------------------
+def protocol_chunks(n_episodes: int, n_models: int) -> list[range]:
+    """Episodes each model runs: model i takes the i-th contiguous share (10i … 10i+9 for 30 and 3)."""
+    if n_models <= 0:
+        raise ValueError("need at least one model")
+    edges = np.linspace(0, n_episodes, n_models + 1).round().astype(int)
+    return [range(edges[i], edges[i + 1]) for i in range(n_models)]
+
+
+def episode_seeds(indices: Sequence[int]) -> list[int]:
+    """Noise seeds of the test episodes with these indices."""
+    return [EVAL_SEED + int(i) for i in indices]
+
+
+def evaluate_actors(
+    actors: Sequence[Actor], episode_set: EpisodeSet, task: TaskConfig, info: Any = None
+) -> list[EpisodeResult]:
+    """Run the protocol: actor i runs its share of the episodes; results in episode order."""
+    results: list[EpisodeResult] = []
+    for actor, chunk in zip(actors, protocol_chunks(len(episode_set.episodes), len(actors)), strict=True):
+        if len(chunk):
+            episodes = [episode_set.episodes[i] for i in chunk]
+            results.extend(run_batch(actor, task, episodes, episode_seeds(chunk), info=info))
+    return results
+
+
+def result_row(method: str, n_landmarks: int, motion_noise: float, results: Sequence[EpisodeResult]) -> dict:
+    """One row of ``results.json``: reward mean ± std and MAE over the episodes."""
+    rewards = np.array([r.reward for r in results])
+    return {
+        "model": method,
+        "landmarks": n_landmarks,
+        "motion_noise": motion_noise,
+        "reward_mean": round(float(rewards.mean()), 4),
+        "reward_std": round(float(rewards.std()), 4),
+        "mae": round(float(np.mean([r.mae for r in results])), 4),
+        "decision_ms": round(1e3 * float(np.mean([r.decision_s for r in results])), 4),
+        "episodes": [r.summary() for r in results],
+    }
+
+
+def paper_entry(method: str, n_landmarks: int, noisy: bool) -> str:
+    """The paper's Table I cell for a method, or an em dash."""
+    key = {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp", "icr": "iCR-landmark"}.get(method, method)
+    cell = PAPER_TABLE.get((key, noisy), {}).get(n_landmarks)
+    return f"{cell[0]:.2f} ± {cell[1]:.2f}, {cell[2]:.2f}" if cell else "—"
+
+
+def markdown_table(rows: Sequence[dict], method_key: str = "model") -> str:
+    """Markdown table of result rows beside the paper's Table I values."""
+    lines = [
+        "| method | motion noise | landmarks | reward (ours) | MAE (ours) | paper: reward, MAE |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        noisy = r.get("motion_noise", 0.0) > 0
+        lines.append(
+            f"| {r[method_key]} | {r.get('motion_noise', 0.0):g} | {r['landmarks']} | "
+            f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f} | {r['mae']:.3f} | "
+            f"{paper_entry(r[method_key], r['landmarks'], noisy)} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def save_trajectory_figure(
+    path: str | Path, results: Sequence[EpisodeResult], task: TaskConfig, title: str, columns: int = 3
+) -> None:
+    """A row of Fig. 3-style panels of the first ``columns`` episodes, saved as PNG atomically."""
+    import matplotlib.pyplot as plt
+
+    from sim.render2d import draw_scene
+
+    shown = list(results)[:columns]
+    fig, axes = plt.subplots(1, len(shown), figsize=(3.6 * len(shown), 3.8), squeeze=False)
+    for k, (ax, r) in enumerate(zip(axes[0], shown, strict=True)):
+        draw_scene(
+            ax,
+            r.landmarks,
+            r.mean,
+            r.info,
+            r.trajectory,
+            task.sensor,
+            task.bound,
+            title=f"episode {k}: reward {r.reward:.1f}, MAE {r.mae:.2f}",
+        )
+    fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)

@@ -1,19 +1,23 @@
 """Actor-critic networks for SB3: the attention network of SPEC §2 and the MLP baseline.
 
-Both plug into Stable-Baselines3 through ``features_extractor_class`` in
-``policy_kwargs`` (see :func:`policy_kwargs`), so a saved model loads in a fresh
-process with plain ``PPO.load``. The attention extractor infers the number of
-landmarks from each batch, so one model serves any landmark count and is
-invariant to the order of the landmarks.
+Both plug into Stable-Baselines3 through its extension points: PPO-att is an
+``ActorCriticPolicy`` subclass whose ``mlp_extractor`` is the attention network
+(:func:`policy_class`), PPO-mlp is ``MlpPolicy`` with a scaling features
+extractor (:func:`policy_kwargs`); a saved model loads in a fresh process with
+plain ``PPO.load``. The attention network infers the number of landmarks from
+each batch, so one model serves any landmark count and is invariant to the
+order of the landmarks.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import gymnasium as gym
 import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
@@ -56,56 +60,144 @@ def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Ten
     return agent / scaling.position_scale, torch.cat([mean / scaling.position_scale, info], dim=-1)
 
 
-class AttentionExtractor(BaseFeaturesExtractor):
-    """The paper's attention network (SPEC §2), ending in a 64-unit latent.
+class GroupedLinear(nn.Module):
+    """``groups`` independent linear layers applied as one batched matmul.
+
+    The actor and the critic have the same architecture but separate weights;
+    stacking them in one grouped layer halves the number of tiny kernels, which
+    is what bounds the speed of such small networks on a CPU.
+
+    Args:
+        groups: Number of independent layers.
+        in_features: Input width.
+        out_features: Output width.
+        gain: Orthogonal-initialization gain (SB3's √2 for hidden layers).
+
+    """
+
+    def __init__(self, groups: int, in_features: int, out_features: int, gain: float = math.sqrt(2)) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(groups, in_features, out_features))
+        self.bias = nn.Parameter(torch.zeros(groups, 1, out_features))
+        for g in range(groups):
+            nn.init.orthogonal_(self.weight.data[g].T, gain=gain)
+
+    def forward(self, x: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
+        """Apply to ``x`` of shape (G, M, in_features) -> (G, M, out_features)."""
+        return torch.baddbmm(self.bias[groups], x, self.weight[groups])
+
+
+class AttentionNetwork(nn.Module):
+    """The paper's attention network (SPEC §2), one copy per group (actor, critic).
 
     agent x → FC 32 → FC 32 (ReLU) = e_x; each landmark (μ, diag Y) → FC 64 →
     FC 32 (ReLU) = E_l; weights softmax(e_x E_lᵀ / temperature); ReLU of the
-    weighted sum of E_l; concat with e_x → FC 64 → FC 64 (ReLU).
+    weighted sum of E_l; concat with e_x → FC 64 → FC 64 (ReLU). The landmark
+    count is read from each batch, and every landmark goes through the same
+    layers, so the output does not depend on the number or order of landmarks.
 
     Args:
-        observation_space: Any [x, diag(Y), μ] Box; the landmark count is read
-            from each batch, not from the space.
-        agent_dim: Width of the agent embedding.
+        groups: Independent copies (2: actor and critic).
+        agent_dim: Width of the agent and landmark embeddings.
         landmark_hidden: Hidden width of the landmark embedding.
-        latent_dim: Width of the two output layers (the features dimension).
+        latent_dim: Width of the two output layers.
         temperature: Divisor of the attention logits (SPEC: 4).
-        scaling: Input scaling, as a dict of :class:`InputScaling` fields.
+        scaling: Input scaling.
 
     """
 
     def __init__(
         self,
-        observation_space: gym.spaces.Box,
+        groups: int = 2,
         agent_dim: int = 32,
         landmark_hidden: int = 64,
         latent_dim: int = 64,
         temperature: float = 4.0,
-        scaling: dict[str, Any] | None = None,
+        scaling: InputScaling | None = None,
     ) -> None:
-        super().__init__(observation_space, features_dim=latent_dim)
-        self.scaling = InputScaling(**(scaling or {}))
+        super().__init__()
+        self.groups = groups
+        self.scaling = scaling or InputScaling()
         self.temperature = temperature
-        self.agent_net = nn.Sequential(nn.Linear(2, agent_dim), nn.ReLU(), nn.Linear(agent_dim, agent_dim), nn.ReLU())
-        self.landmark_net = nn.Sequential(
-            nn.Linear(4, landmark_hidden), nn.ReLU(), nn.Linear(landmark_hidden, agent_dim), nn.ReLU()
-        )
-        self.head = nn.Sequential(
-            nn.Linear(2 * agent_dim, latent_dim), nn.ReLU(), nn.Linear(latent_dim, latent_dim), nn.ReLU()
-        )
+        self.latent_dim = latent_dim
+        self.agent1 = GroupedLinear(groups, 2, agent_dim)
+        self.agent2 = GroupedLinear(groups, agent_dim, agent_dim)
+        self.landmark1 = GroupedLinear(groups, 4, landmark_hidden)
+        self.landmark2 = GroupedLinear(groups, landmark_hidden, agent_dim)
+        self.head1 = GroupedLinear(groups, 2 * agent_dim, latent_dim)
+        self.head2 = GroupedLinear(groups, latent_dim, latent_dim)
 
-    def attention(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Agent embedding (B, 32), attention weights (B, n) and landmark embeddings (B, n, 32)."""
+    def attention(
+        self, obs: torch.Tensor, groups: slice = slice(None)
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Agent embeddings (G, B, 32), attention weights (G, B, n), landmark embeddings (G, B, n, 32)."""
         agent, landmarks = split_landmarks(obs, self.scaling)
-        e_x = self.agent_net(agent)
-        e_l = self.landmark_net(landmarks)
-        weights = torch.softmax(torch.einsum("bd,bnd->bn", e_x, e_l) / self.temperature, dim=-1)
-        return e_x, weights, e_l
+        batch, n = landmarks.shape[:2]
+        g = len(range(self.groups)[groups])
+        e_x = torch.relu(self.agent1(agent.expand(g, -1, -1), groups))
+        e_x = torch.relu(self.agent2(e_x, groups))
+        flat = landmarks.reshape(1, batch * n, 4).expand(g, -1, -1)
+        e_l = torch.relu(self.landmark2(torch.relu(self.landmark1(flat, groups)), groups)).reshape(g, batch, n, -1)
+        # Broadcast-and-sum, not matmul: B·n products of 32-vectors are far too small for batched GEMMs.
+        logits = (e_l * e_x.unsqueeze(-2)).sum(-1) / self.temperature
+        return e_x, torch.softmax(logits, dim=-1), e_l
 
-    def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        e_x, weights, e_l = self.attention(obs)
-        relation = torch.relu(torch.einsum("bn,bnd->bd", weights, e_l))
-        return self.head(torch.cat([e_x, relation], dim=-1))
+    def forward(self, obs: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
+        """Latents (G, B, latent_dim) of the selected groups."""
+        e_x, weights, e_l = self.attention(obs, groups)
+        relation = torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))
+        hidden = torch.relu(self.head1(torch.cat([e_x, relation], dim=-1), groups))
+        return torch.relu(self.head2(hidden, groups))
+
+
+class AttentionActorCritic(nn.Module):
+    """SB3 ``mlp_extractor`` made of separate attention networks for actor and critic."""
+
+    ACTOR, CRITIC = slice(0, 1), slice(1, 2)
+
+    def __init__(self, **attention: Any) -> None:
+        super().__init__()
+        self.net = AttentionNetwork(groups=2, **attention)
+        self.latent_dim_pi = self.latent_dim_vf = self.net.latent_dim
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        latent = self.net(features)
+        return latent[0], latent[1]
+
+    def forward_actor(self, features: torch.Tensor) -> torch.Tensor:
+        return self.net(features, self.ACTOR)[0]
+
+    def forward_critic(self, features: torch.Tensor) -> torch.Tensor:
+        return self.net(features, self.CRITIC)[0]
+
+
+class AttentionPolicy(ActorCriticPolicy):
+    """PPO-att: SB3's actor-critic policy with the attention networks as its extractor.
+
+    Observations pass through unchanged (``FlattenExtractor``); the attention
+    networks of actor and critic produce the 64-unit latents that SB3's linear
+    action and value heads read.
+
+    Args:
+        *args: As for ``ActorCriticPolicy``.
+        attention: Keyword arguments of :class:`AttentionNetwork` (``scaling`` as a dict).
+        **kwargs: As for ``ActorCriticPolicy``.
+
+    """
+
+    def __init__(self, *args: Any, attention: dict[str, Any] | None = None, **kwargs: Any) -> None:
+        self.attention_kwargs = dict(attention or {})
+        super().__init__(*args, **kwargs)
+
+    def _build_mlp_extractor(self) -> None:
+        kwargs = dict(self.attention_kwargs)
+        kwargs["scaling"] = InputScaling(**kwargs.get("scaling", {}))
+        self.mlp_extractor = AttentionActorCritic(**kwargs)
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data["attention"] = self.attention_kwargs
+        return data
 
 
 class ScaledFlattenExtractor(BaseFeaturesExtractor):
@@ -124,21 +216,25 @@ class ScaledFlattenExtractor(BaseFeaturesExtractor):
         return torch.cat([agent, landmarks.flatten(1)], dim=-1)
 
 
+def policy_class(model: str) -> type[ActorCriticPolicy] | str:
+    """The SB3 policy for ``"ppo-att"`` (:class:`AttentionPolicy`) or ``"ppo-mlp"`` (``"MlpPolicy"``)."""
+    if model == "ppo-att":
+        return AttentionPolicy
+    if model == "ppo-mlp":
+        return "MlpPolicy"
+    raise ValueError(f"model must be one of {MODELS}, got {model!r}")
+
+
 def policy_kwargs(model: str, scaling: InputScaling | None = None) -> dict[str, Any]:
     """SB3 ``policy_kwargs`` for ``"ppo-att"`` or ``"ppo-mlp"`` (SPEC §2).
 
-    PPO-att: separate attention extractors for actor and critic, each ending in
+    PPO-att: separate attention networks for actor and critic, each ending in
     the 64-unit latent, then SB3's linear action and value heads. PPO-mlp:
-    separate [512, 256] tanh MLPs.
+    separate [512, 256] tanh MLPs over the same scaled inputs.
     """
     scale = asdict(scaling or InputScaling())
     if model == "ppo-att":
-        return {
-            "features_extractor_class": AttentionExtractor,
-            "features_extractor_kwargs": {"scaling": scale},
-            "share_features_extractor": False,
-            "net_arch": {"pi": [], "vf": []},
-        }
+        return {"attention": {"scaling": scale}}
     if model == "ppo-mlp":
         return {
             "features_extractor_class": ScaledFlattenExtractor,

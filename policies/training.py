@@ -24,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
-from policies.networks import MODELS, policy_kwargs
+from policies.networks import MODELS, policy_class, policy_kwargs
 from sim.config import TaskConfig
 from sim.vec_env import LandmarkVecEnv
 
@@ -250,7 +250,7 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
         print(f"resuming {run.out} from step {model.num_timesteps}", file=sys.stderr)
     else:
         model = PPO(
-            "MlpPolicy",
+            policy_class(run.model),
             env,
             seed=run.seed,
             device="cpu",

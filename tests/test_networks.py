@@ -1,0 +1,105 @@
+"""The attention policy serves any landmark count and ignores landmark order."""
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from policies.networks import AttentionNetwork, InputScaling, policy_class, policy_kwargs, split_landmarks
+from sim.config import TaskConfig
+from sim.landmark_env import observation_space
+from sim.vec_env import LandmarkVecEnv
+
+
+def permute_landmarks(obs, perm):
+    n = len(perm)
+    info = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)[:, perm]
+    mean = obs[:, 2 + 2 * n :].reshape(-1, n, 2)[:, perm]
+    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+
+
+@pytest.fixture(scope="module")
+def att_model():
+    env = LandmarkVecEnv(2, n_landmarks=5)
+    return PPO(
+        policy_class("ppo-att"),
+        env,
+        seed=0,
+        device="cpu",
+        policy_kwargs=policy_kwargs("ppo-att"),
+        n_steps=16,
+        batch_size=32,
+    )
+
+
+def sample_obs(n, count=6, seed=0):
+    venv = LandmarkVecEnv(count, n_landmarks=n)
+    venv.seed(seed)
+    obs = venv.reset()
+    for _ in range(3):
+        obs, *_ = venv.step(np.random.default_rng(seed).uniform(-1, 1, (count, 2)))
+    return obs
+
+
+def test_split_landmarks_layout():
+    obs = torch.arange(2 + 4 * 3, dtype=torch.float32)[None] + 1
+    agent, lm = split_landmarks(obs, InputScaling(position_scale=1.0, log_info=False, relative=False))
+    assert agent.tolist() == [[1, 2]]
+    # landmark j: (mu_x, mu_y, Y_xx, Y_yy)
+    assert lm[0, 0].tolist() == [9, 10, 3, 4]
+    assert lm[0, 2].tolist() == [13, 14, 7, 8]
+
+
+def test_permuting_landmarks_keeps_the_action(att_model):
+    obs = sample_obs(5)
+    perm = np.array([3, 0, 4, 1, 2])
+    a, _ = att_model.predict(obs, deterministic=True)
+    b, _ = att_model.predict(permute_landmarks(obs, perm), deterministic=True)
+    np.testing.assert_allclose(a, b, atol=1e-5)
+    v1 = att_model.policy.predict_values(torch.as_tensor(obs))
+    v2 = att_model.policy.predict_values(torch.as_tensor(permute_landmarks(obs, perm)))
+    torch.testing.assert_close(v1, v2, atol=1e-5, rtol=1e-5)
+
+
+def test_five_landmark_model_runs_on_eight(att_model, tmp_path):
+    from policies.evaluation import load_policy
+
+    att_model.save(tmp_path / "m.zip")
+    model = load_policy(tmp_path / "m.zip", observation_space(TaskConfig.preset(8)))
+    actions, _ = model.predict(sample_obs(8), deterministic=True)
+    assert actions.shape == (6, 2) and np.all(np.abs(actions) <= 1)
+
+
+def test_mlp_cannot_serve_other_counts(tmp_path):
+    from policies.evaluation import load_policy
+
+    env = LandmarkVecEnv(2, n_landmarks=3)
+    model = PPO("MlpPolicy", env, device="cpu", policy_kwargs=policy_kwargs("ppo-mlp"), n_steps=16, batch_size=32)
+    model.save(tmp_path / "mlp.zip")
+    with pytest.raises(ValueError, match="MLP policy trained on 3 landmarks"):
+        load_policy(tmp_path / "mlp.zip", observation_space(TaskConfig.preset(5)))
+    with pytest.raises(ValueError, match="does not exist"):
+        load_policy(tmp_path / "missing.zip")
+
+
+def test_attention_network_matches_spec_shapes():
+    net = AttentionNetwork(groups=2)
+    e_x, w, e_l = net.attention(torch.rand(4, 22) + 0.5)
+    assert e_x.shape == (2, 4, 32) and w.shape == (2, 4, 5) and e_l.shape == (2, 4, 5, 32)
+    torch.testing.assert_close(w.sum(-1), torch.ones(2, 4))
+    assert net(torch.rand(4, 22) + 0.5).shape == (2, 4, 64)
+
+
+def test_actor_and_critic_are_separate_networks(att_model):
+    obs = torch.as_tensor(sample_obs(5))
+    ext = att_model.policy.mlp_extractor
+    pi, vf = ext(obs)
+    torch.testing.assert_close(ext.forward_actor(obs), pi)
+    torch.testing.assert_close(ext.forward_critic(obs), vf)
+    # A gradient of the actor's latent reaches no critic weight.
+    ext.zero_grad()
+    ext.forward_actor(obs).sum().backward()
+    for p in ext.parameters():
+        assert p.grad[1].abs().max() == 0 and p.grad[0].abs().max() > 0
+    with pytest.raises(ValueError, match="model"):
+        policy_kwargs("ppo-gnn")
