@@ -36,6 +36,8 @@ TRAIL_WIDTH = 0.06
 """Radius of the trajectory capsules drawn in the chase view, metres."""
 MARKER_RADIUS = 0.15
 """Radius of the estimate markers drawn in the chase view, metres."""
+MARKER_HEIGHT = 1.0
+"""Height of the estimate markers, metres (above the tallest library object, so never hidden inside it)."""
 ESTIMATE_RGBA = (0.1, 0.9, 0.2, 1.0)
 FOOTPRINT_RGBA = (1.0, 0.6, 0.1, 1.0)
 FOOTPRINT_WIDTH = 0.03
@@ -260,7 +262,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             if np.linalg.norm(q - p) > 1e-6:
                 add(mujoco.mjtGeom.mjGEOM_CAPSULE, TRAIL_WIDTH, TRAIL_RGBA, np.r_[p, alt], np.r_[q, alt])
         for mu in self.mean:
-            add(mujoco.mjtGeom.mjGEOM_SPHERE, MARKER_RADIUS, ESTIMATE_RGBA, np.r_[mu, GROUND_LIFT])
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, MARKER_RADIUS, ESTIMATE_RGBA, np.r_[mu, MARKER_HEIGHT])
         here = self.data.mocap_pos[self._quad_mocap][:2]
         h = self.scene_config.camera.footprint_half_side
         corners = [here + np.array(c) * h for c in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
