@@ -58,11 +58,11 @@ class PPOSettings:
 
     """
 
-    n_envs: int = 16
-    n_steps: int = 128
-    batch_size: int = 512
+    n_envs: int = 64
+    n_steps: int = 32
+    batch_size: int = 1024
     n_epochs: int = 10
-    learning_rate: float = 1e-3
+    learning_rate: float = 2e-3
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -301,6 +301,20 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
     }
     atomic_write_json(run.manifest, manifest)
     return manifest
+
+
+def export_policy(checkpoint: Path, dest: Path) -> None:
+    """Copy a trained model for distribution, without its optimizer moments.
+
+    The Adam moments are only needed to continue training and triple the size of
+    a checkpoint; the exported file loads with plain ``PPO.load`` and acts
+    identically. Written atomically.
+    """
+    model = PPO.load(checkpoint, device="cpu")
+    policy = model.policy
+    policy.optimizer = policy.optimizer_class(policy.parameters(), lr=model.lr_schedule(1), **policy.optimizer_kwargs)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    atomic_save(model, dest)
 
 
 def with_overrides(settings: PPOSettings, **overrides: Any) -> PPOSettings:
