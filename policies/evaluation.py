@@ -387,17 +387,29 @@ def paper_entry(method: str, n_landmarks: int, noisy: bool) -> str:
     return f"{cell[0]:.2f} ± {cell[1]:.2f}, {cell[2]:.2f}" if cell else "—"
 
 
-def markdown_table(rows: Sequence[dict], method_key: str = "model") -> str:
-    """Markdown table of result rows beside the paper's Table I values."""
+def markdown_table(
+    rows: Sequence[dict], method_key: str = "model", extra_columns: Sequence[tuple[str, str, str]] = ()
+) -> str:
+    """Markdown table of result rows beside the paper's Table I values.
+
+    Args:
+        rows: Result rows (see :func:`result_row`).
+        method_key: Key of the method name in a row.
+        extra_columns: ``(header, row key, format spec)`` of further columns after
+            the MAE, e.g. ``("decision ms", "decision_ms", ".3f")``; "—" where a row lacks the key.
+
+    """
+    extra_head = "".join(f" {header} |" for header, _, _ in extra_columns)
     lines = [
-        "| method | motion noise | landmarks | reward (ours) | MAE (ours) | paper: reward, MAE |",
-        "| --- | --- | --- | --- | --- | --- |",
+        f"| method | motion noise | landmarks | reward (ours) | MAE (ours) |{extra_head} paper: reward, MAE |",
+        "| --- | --- | --- | --- | --- |" + " --- |" * len(extra_columns) + " --- |",
     ]
     for r in rows:
         noisy = r.get("motion_noise", 0.0) > 0
+        extra = "".join(f" {format(r[key], spec) if key in r else '—'} |" for _, key, spec in extra_columns)
         lines.append(
             f"| {r[method_key]} | {r.get('motion_noise', 0.0):g} | {r['landmarks']} | "
-            f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f} | {r['mae']:.3f} | "
+            f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f} | {r['mae']:.3f} |{extra} "
             f"{paper_entry(r[method_key], r['landmarks'], noisy)} |"
         )
     return "\n".join(lines) + "\n"
