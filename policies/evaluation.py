@@ -205,8 +205,11 @@ def atomic_write_json(path: str | Path, data: Any) -> None:
 
 
 # -- policies ----------------------------------------------------------------------------
-def checkpoint_path(model: str, n_landmarks: int, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
-    """Path of a pretrained checkpoint: ``root/<model>/n<N>/seed<S>/model.zip``."""
+def checkpoint_path(model: str, n_landmarks: int | str, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
+    """Path of a pretrained checkpoint: ``root/<model>/n<N>/seed<S>/model.zip``.
+
+    ``n_landmarks`` may be a label such as ``"3-5-8"`` for a model trained on a mix of counts.
+    """
     return Path(root) / model / f"n{n_landmarks}" / f"seed{seed}" / "model.zip"
 
 

@@ -41,8 +41,12 @@ class InputScaling:
     relative: bool = True
 
 
-def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Tensor, torch.Tensor]:
-    """Scaled agent features (B, 2) and per-landmark features (B, n, 4) = (μ, diag Y).
+def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Scaled agent features (B, 2), per-landmark features (B, n, 4) = (μ, diag Y), and the mask (B, n).
+
+    Padding slots of a mixed-count batch carry information 0, which no real
+    landmark has (information starts positive and only grows); the mask is
+    False there.
 
     Args:
         obs: Observations [x, diag(Y), μ], (B, 2 + 4n).
@@ -53,11 +57,12 @@ def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Ten
     agent = obs[:, :2]
     info = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
     mean = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
+    mask = info[..., 0] > 0
     if scaling.relative:
         mean = mean - agent[:, None, :]
     if scaling.log_info:
         info = torch.log(info.clamp_min(1e-6))
-    return agent / scaling.position_scale, torch.cat([mean / scaling.position_scale, info], dim=-1)
+    return agent / scaling.position_scale, torch.cat([mean / scaling.position_scale, info], dim=-1), mask
 
 
 class GroupedLinear(nn.Module):
@@ -131,7 +136,7 @@ class AttentionNetwork(nn.Module):
         self, obs: torch.Tensor, groups: slice = slice(None)
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Agent embeddings (G, B, 32), attention weights (G, B, n), landmark embeddings (G, B, n, 32)."""
-        agent, landmarks = split_landmarks(obs, self.scaling)
+        agent, landmarks, mask = split_landmarks(obs, self.scaling)
         batch, n = landmarks.shape[:2]
         g = len(range(self.groups)[groups])
         e_x = torch.relu(self.agent1(agent.expand(g, -1, -1), groups))
@@ -140,6 +145,7 @@ class AttentionNetwork(nn.Module):
         e_l = torch.relu(self.landmark2(torch.relu(self.landmark1(flat, groups)), groups)).reshape(g, batch, n, -1)
         # Broadcast-and-sum, not matmul: B·n products of 32-vectors are far too small for batched GEMMs.
         logits = (e_l * e_x.unsqueeze(-2)).sum(-1) / self.temperature
+        logits = logits.masked_fill(~mask, float("-inf"))
         return e_x, torch.softmax(logits, dim=-1), e_l
 
     def forward(self, obs: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
@@ -212,7 +218,7 @@ class ScaledFlattenExtractor(BaseFeaturesExtractor):
         self.scaling = InputScaling(**(scaling or {}))
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        agent, landmarks = split_landmarks(obs, self.scaling)
+        agent, landmarks, _ = split_landmarks(obs, self.scaling)
         return torch.cat([agent, landmarks.flatten(1)], dim=-1)
 
 

@@ -116,6 +116,7 @@ class TrainRun:
     total_steps: int
     settings: PPOSettings = field(default_factory=PPOSettings)
     command: str = ""
+    landmark_counts: tuple[int, ...] | None = None
 
     @property
     def checkpoint(self) -> Path:
@@ -160,9 +161,11 @@ def atomic_save(model: PPO, path: Path) -> None:
     os.replace(tmp, path)
 
 
-def make_env(task: TaskConfig, settings: PPOSettings, seed: int) -> VecEnv:
+def make_env(
+    task: TaskConfig, settings: PPOSettings, seed: int, landmark_counts: tuple[int, ...] | None = None
+) -> VecEnv:
     """The training environment: a monitored batched env seeded with ``seed``."""
-    venv = LandmarkVecEnv(settings.n_envs, task=task)
+    venv = LandmarkVecEnv(settings.n_envs, task=task, landmark_counts=landmark_counts)
     venv.seed(seed)
     return VecMonitor(venv)
 
@@ -191,7 +194,16 @@ class EvalCheckpointCallback(BaseCallback):
         super().__init__()
         self.run = run
         self.state = state
-        self.episodes = validation_set(run.task, run.settings.eval_episodes)
+        counts = run.landmark_counts or (run.task.n_landmarks,)
+        self.tasks = (
+            [run.task]
+            if not run.landmark_counts
+            else [
+                replace(TaskConfig.preset(n), sensor=run.task.sensor, motion_noise=run.task.motion_noise)
+                for n in counts
+            ]
+        )
+        self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
         self._next_eval = state.get("next_eval", run.settings.eval_every)
         self._next_ckpt = state.get("next_checkpoint", run.settings.checkpoint_every)
 
@@ -206,7 +218,10 @@ class EvalCheckpointCallback(BaseCallback):
         return True
 
     def evaluate(self) -> dict[str, float]:
-        score = validate(self.model, self.run.task, self.episodes)
+        scores = [validate(self.model, t, e) for t, e in zip(self.tasks, self.episodes, strict=True)]
+        score = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
+        if len(scores) > 1:
+            score["per_count"] = {str(t.n_landmarks): s for t, s in zip(self.tasks, scores, strict=True)}
         self.logger.record("eval/reward_mean", score["reward_mean"])
         self.logger.record("eval/mae", score["mae"])
         self.state.setdefault("evaluations", []).append({"steps": int(self.num_timesteps), **score})
@@ -237,10 +252,12 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
     """
     if run.model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {run.model!r}")
+    if run.landmark_counts and run.model != "ppo-att":
+        raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
     run.out.mkdir(parents=True, exist_ok=True)
     if run.settings.torch_threads > 0:
         torch.set_num_threads(run.settings.torch_threads)
-    env = make_env(run.task, run.settings, run.seed)
+    env = make_env(run.task, run.settings, run.seed, run.landmark_counts)
     state: dict[str, Any] = {}
     if resume and run.checkpoint.is_file():
         model = PPO.load(run.checkpoint, env=env, device="cpu")
@@ -294,6 +311,7 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
         "steps": int(model.num_timesteps),
         "wall_time_s": round(state["wall_s"], 1),
         "task": asdict(run.task),
+        "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
         "settings": asdict(run.settings),
         "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
         "final_validation": final,

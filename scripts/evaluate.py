@@ -72,6 +72,12 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if not (args.motion_noise >= 0):
             raise ValueError(f"--motion-noise must be >= 0, got {args.motion_noise}")
+        if args.train_landmarks is not None and not all(
+            part.isdigit() and int(part) > 0 for part in args.train_landmarks.split("-")
+        ):
+            raise ValueError(
+                f"--train-landmarks must be a count like 5 or counts like 3-5-8, got {args.train_landmarks}"
+            )
         sets = load_episode_file(args.episodes)
         if args.landmarks:
             missing = sorted(set(args.landmarks) - set(sets))

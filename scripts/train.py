@@ -32,7 +32,13 @@ DEFAULT_STEPS = 1_000_000
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", choices=MODELS, default="ppo-att")
-    p.add_argument("--landmarks", type=int, default=5, help="number of landmarks (default 5)")
+    p.add_argument(
+        "--landmarks",
+        type=int,
+        nargs="+",
+        default=[5],
+        help="number of landmarks (default 5); several (e.g. 3 5 8) train one PPO-att model on a mix",
+    )
     p.add_argument("--horizon", type=int, default=None, help="steps per episode (default: SPEC preset)")
     p.add_argument("--bound", type=float, default=None, help="landmark area half-width, m (default: SPEC preset)")
     p.add_argument("--fov-shape", choices=FOV_SHAPES, default="disc")
@@ -69,8 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.steps <= 0:
             raise ValueError(f"--steps must be positive, got {args.steps}")
+        counts = tuple(sorted(set(args.landmarks)))
         task = make_task(
-            args.landmarks,
+            max(counts),
             args.horizon,
             args.bound,
             fov_shape=args.fov_shape,
@@ -81,20 +88,35 @@ def main(argv: list[str] | None = None) -> int:
             PPOSettings(),
             **{k: getattr(args, k) for k in PPOSettings.__dataclass_fields__ if hasattr(args, k)},
         )
-        out = args.out or Path("runs") / args.model / f"n{args.landmarks}" / f"seed{args.seed}"
+        if len(counts) > 1 and (args.horizon is not None or args.bound is not None):
+            raise ValueError("--horizon and --bound follow the SPEC presets when training on several counts")
+        label = "-".join(map(str, counts))
+        out = args.out or Path("runs") / args.model / f"n{label}" / f"seed{args.seed}"
         ensure_writable_dir(out)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     command = shlex.join(["python", "scripts/train.py", *(sys.argv[1:] if argv is None else argv)])
-    run = TrainRun(out, args.model, task, args.seed, args.steps, settings, command)
+    run = TrainRun(
+        out,
+        args.model,
+        task,
+        args.seed,
+        args.steps,
+        settings,
+        command,
+        landmark_counts=counts if len(counts) > 1 else None,
+    )
     try:
         manifest = train(run, resume=not args.fresh, progress_bar=not args.no_progress)
     except KeyboardInterrupt:
         return 130
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     final = manifest["final_validation"]
     print(
-        f"{args.model} n={args.landmarks} seed={args.seed}: {manifest['steps']} steps in "
+        f"{args.model} n={label} seed={args.seed}: {manifest['steps']} steps in "
         f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
         f"final {final['reward_mean']:.2f} (MAE {final['mae']:.3f}); model at {run.best_model}"
     )

@@ -28,6 +28,7 @@ GROUPS: dict[str, list[str]] = {
     "ppo-att-square": ["--model", "ppo-att", "--fov-shape", "square", "--fov-size", "2.0"],
     "ppo-att-noise": ["--model", "ppo-att", "--motion-noise", "0.2"],
     "ppo-mlp-noise": ["--model", "ppo-mlp", "--motion-noise", "0.2"],
+    "ppo-att-mixed": ["--model", "ppo-att"],
 }
 """Pretrained model families: folder name -> ``scripts/train.py`` flags."""
 
@@ -36,18 +37,37 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--groups", nargs="+", choices=sorted(GROUPS), default=["ppo-att", "ppo-mlp"])
     p.add_argument("--landmarks", type=int, nargs="+", default=[3, 5, 8])
+    p.add_argument(
+        "--mixed-counts",
+        type=int,
+        nargs="+",
+        default=[3, 4, 5, 6, 7, 8],
+        help="landmark counts of the ppo-att-mixed family (one model serves them all)",
+    )
     p.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     p.add_argument("--runs", type=Path, default=Path("runs"))
     args = p.parse_args(argv)
     for group in args.groups:
-        for n in args.landmarks:
+        mixed = group.endswith("-mixed")
+        counts = ["-".join(map(str, sorted(args.mixed_counts)))] if mixed else args.landmarks
+        for n in counts:
             for seed in args.seeds:
                 dest = checkpoint_path(group, n, seed, PRETRAINED_DIR)
                 if dest.is_file() and dest.with_name("manifest.json").is_file():
                     print(f"{dest} exists; skipping")
                     continue
                 out = args.runs / group / f"n{n}" / f"seed{seed}"
-                flags = [*GROUPS[group], "--landmarks", str(n), "--seed", str(seed), "--out", str(out), "--no-progress"]
+                landmarks = str(n).split("-")
+                flags = [
+                    *GROUPS[group],
+                    "--landmarks",
+                    *landmarks,
+                    "--seed",
+                    str(seed),
+                    "--out",
+                    str(out),
+                    "--no-progress",
+                ]
                 code = train_script.main(flags)
                 if code:
                     return code

@@ -61,16 +61,24 @@ def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
         n_landmarks: Number of landmarks (positive).
 
     Returns:
-        ``(horizon, bound)``; for counts outside the presets, the horizon grows
-        by 2 steps and the bound by 1 m a landmark from the 5-landmark preset.
+        ``(horizon, bound)``: the SPEC preset for 3, 5 and 8; linear interpolation
+        between presets (rounded horizon) for 4, 6 and 7; the nearest segment's
+        slope beyond them (horizon at least 2 steps, bound at least 4 m).
 
     """
     _positive_int("n_landmarks", n_landmarks)
     if n_landmarks in PRESETS:
         return PRESETS[n_landmarks]
-    horizon = max(4, 15 + 2 * (n_landmarks - 5))
-    bound = max(4.0, 10.0 + (n_landmarks - 5))
-    return horizon, bound
+    counts = sorted(PRESETS)
+    lo, hi = (counts[0], counts[1]) if n_landmarks < counts[1] else (counts[-2], counts[-1])
+    for a, b in zip(counts, counts[1:], strict=False):
+        if a < n_landmarks < b:
+            lo, hi = a, b
+    frac = (n_landmarks - lo) / (hi - lo)
+    (h0, b0), (h1, b1) = PRESETS[lo], PRESETS[hi]
+    horizon = max(2, round(h0 + frac * (h1 - h0)))
+    bound = max(4.0, b0 + frac * (b1 - b0))
+    return horizon, round(bound, 3)
 
 
 @dataclass(frozen=True)

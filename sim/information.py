@@ -93,6 +93,7 @@ def filter_update(
     measured: np.ndarray,
     sensor: SensorConfig,
     meas_var: float | np.ndarray | None = None,
+    mask: np.ndarray | None = None,
 ) -> BeliefUpdate:
     """Steps 3-5 of SPEC §1: Kalman mean update, soft information update, reward.
 
@@ -105,13 +106,23 @@ def filter_update(
         sensor: Sensor configuration; gives V = σ² I₂ and the FoV.
         meas_var: Optional measurement variance for the mean update (m²)
             replacing σ², e.g. calibrated from a renderer.
+        mask: Optional bool (..., n): which landmark slots are real. Padding
+            slots (information 0) are never measured, gain nothing and stay 0.
 
     Returns:
         The :class:`BeliefUpdate`.
 
     """
     var = sensor.sigma**2 if meas_var is None else meas_var
+    if mask is not None:
+        measured = measured & mask
     new_mean = kalman_mean_update(mean, info, z, measured, var)
     visibility = soft_visibility(agent, new_mean, sensor)
+    if mask is None:
+        new_info = information_update(info, visibility, sensor.measurement_info)
+        return BeliefUpdate(new_mean, new_info, visibility, log_det_gain(info, new_info))
+    visibility = visibility * mask
     new_info = information_update(info, visibility, sensor.measurement_info)
-    return BeliefUpdate(new_mean, new_info, visibility, log_det_gain(info, new_info))
+    # Padding slots hold information 0; give the gain formula a stand-in there (their gain is 0).
+    prior = np.where(mask[..., None], info, 1.0)
+    return BeliefUpdate(new_mean, new_info, visibility, log_det_gain(prior, prior + (new_info - info)))

@@ -10,6 +10,7 @@ produces exactly the trajectories of N ``LandmarkLocalization2DEnv`` copies in a
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import gymnasium as gym
@@ -38,15 +39,25 @@ class LandmarkVecEnv(VecEnv):
     render_mode = None
 
     def __init__(
-        self, num_envs: int, task: TaskConfig | None = None, auto_reset: bool = True, **env_kwargs: Any
+        self,
+        num_envs: int,
+        task: TaskConfig | None = None,
+        auto_reset: bool = True,
+        landmark_counts: Sequence[int] | None = None,
+        **env_kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         self.task = task or make_task(**env_kwargs)
-        super().__init__(num_envs, observation_space(self.task), spaces.Box(-1.0, 1.0, (2,), np.float32))
-        n, h, b = self.task.n_landmarks, self.task.horizon, num_envs
-        self._default_info = initial_info_array(self.task.init_info, n)
+        self.tasks = self._count_tasks(self.task, landmark_counts)
+        self.mixed = len(self.tasks) > 1
+        padded = max(self.tasks.values(), key=lambda t: t.n_landmarks)
+        padded = replace(padded, horizon=max(t.horizon for t in self.tasks.values()))
+        super().__init__(num_envs, observation_space(padded), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        n, h, b = padded.n_landmarks, padded.horizon, num_envs
         self._rngs: list[np.random.Generator | None] = [None] * b
+        self.mask = np.ones((b, n), dtype=bool)
+        self.horizon = np.full(b, self.task.horizon, dtype=np.int64)
         self.landmarks = np.zeros((b, n, 2))
         self.agent = np.zeros((b, 2))
         self.mean = np.zeros((b, n, 2))
@@ -58,15 +69,51 @@ class LandmarkVecEnv(VecEnv):
         self._rows = np.arange(b)
         self.auto_reset = auto_reset
 
+    @staticmethod
+    def _count_tasks(task: TaskConfig, counts: Sequence[int] | None) -> dict[int, TaskConfig]:
+        if not counts:
+            return {task.n_landmarks: task}
+        counts = sorted({int(c) for c in counts})
+        if isinstance(task.init_info, tuple):
+            raise ValueError("landmark_counts needs a scalar init_info (one value for every landmark)")
+        return {
+            c: replace(
+                TaskConfig.preset(c),
+                sensor=task.sensor,
+                motion_noise=task.motion_noise,
+                init_info=task.init_info,
+                agent_start_bound=task.agent_start_bound,
+                action_scale=task.action_scale,
+            )
+            for c in counts
+        }
+
     # -- resets -------------------------------------------------------------------
     def _reset_env(self, i: int) -> None:
         seed = self._seeds[i]
         if seed is not None or self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random(seed)
-        fixed = parse_reset_options(self._options[i], self.task.n_landmarks, self._default_info)
-        ep = sample_episode(self._rngs[i], self.task, **fixed)
-        self.landmarks[i], self.agent[i], self.mean[i], self.info[i] = ep.landmarks, ep.agent, ep.mean, ep.info
-        self.meas_noise[i], self.motion_noise[i] = ep.meas_noise, ep.motion_noise
+        rng = self._rngs[i]
+        if self.mixed:
+            if self._options[i]:
+                raise ValueError("reset options need a fixed landmark count (no landmark_counts)")
+            task = self.tasks[list(self.tasks)[rng.integers(len(self.tasks))]]
+        else:
+            task = self.task
+        n, h = task.n_landmarks, task.horizon
+        default_info = initial_info_array(task.init_info, n)
+        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], n, default_info))
+        for array in (self.landmarks, self.mean, self.info, self.meas_noise, self.motion_noise):
+            array[i] = 0.0
+        self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (
+            ep.landmarks,
+            ep.agent,
+            ep.mean,
+            ep.info,
+        )
+        self.meas_noise[i, :h, :n], self.motion_noise[i, :h] = ep.meas_noise, ep.motion_noise
+        self.mask[i] = np.arange(self.mask.shape[1]) < n
+        self.horizon[i] = h
         self.t[i] = 0
         self._seeds[i] = None
         self._options[i] = {}
@@ -91,20 +138,22 @@ class LandmarkVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("call step_async() before step_wait()")
         task, rows, k = self.task, self._rows, self.t
-        if np.any(k >= task.horizon):
+        if np.any(k >= self.horizon):
             raise RuntimeError("some environments finished their episode; call reset() first")
+        mask = self.mask if self.mixed else None
         # SPEC §1 order: move, measure, Kalman mean update, soft information update, reward.
         self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
         measured, z = sense_analytic(self.agent, self.landmarks, self.meas_noise[rows, k], task.sensor)
-        belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor)
+        belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, mask=mask)
         self.mean, self.info = belief.mean, belief.info
         self.t += 1
         rewards = belief.gains.sum(axis=-1).astype(np.float32)
-        dones = self.t >= task.horizon
+        dones = self.t >= self.horizon
         obs = self._obs()
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if dones.any():
-            mae = mean_absolute_error(self.landmarks, self.mean)
+            # Padding slots hold 0 for both truth and estimate, so rescale to the real coordinates.
+            mae = mean_absolute_error(self.landmarks, self.mean) * self.mask.shape[1] / self.mask.sum(axis=1)
             for i in np.flatnonzero(dones):
                 infos[i] = {
                     "terminal_observation": obs[i].copy(),

@@ -43,11 +43,12 @@ def sample_obs(n, count=6, seed=0):
 
 def test_split_landmarks_layout():
     obs = torch.arange(2 + 4 * 3, dtype=torch.float32)[None] + 1
-    agent, lm = split_landmarks(obs, InputScaling(position_scale=1.0, log_info=False, relative=False))
+    agent, lm, mask = split_landmarks(obs, InputScaling(position_scale=1.0, log_info=False, relative=False))
     assert agent.tolist() == [[1, 2]]
     # landmark j: (mu_x, mu_y, Y_xx, Y_yy)
     assert lm[0, 0].tolist() == [9, 10, 3, 4]
     assert lm[0, 2].tolist() == [13, 14, 7, 8]
+    assert mask.tolist() == [[True, True, True]]
 
 
 def test_permuting_landmarks_keeps_the_action(att_model):

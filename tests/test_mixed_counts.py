@@ -1,0 +1,84 @@
+"""Beyond the paper: one attention model over a mix of landmark counts (padding + mask)."""
+
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import PPO
+
+from policies.networks import policy_class, policy_kwargs
+from sim.config import SensorConfig, preset_horizon_bound
+from sim.information import filter_update
+from sim.vec_env import LandmarkVecEnv
+
+
+def pad(obs, n, n_max):
+    info = np.zeros((len(obs), n_max, 2), np.float32)
+    mean = np.zeros((len(obs), n_max, 2), np.float32)
+    info[:, :n] = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
+    mean[:, :n] = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
+    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+
+
+def test_masked_filter_update_equals_update_of_the_real_slots():
+    sensor = SensorConfig()
+    rng = np.random.default_rng(0)
+    agent = rng.uniform(-2, 2, 2)
+    mean = rng.uniform(-3, 3, (3, 2))
+    info = rng.uniform(0.5, 5, (3, 2))
+    z = mean + rng.normal(0, 0.5, (3, 2))
+    measured = np.array([True, False, True])
+    real = filter_update(agent, mean, info, z, measured, sensor)
+    pad_mean = np.concatenate([mean, np.zeros((2, 2))])
+    pad_info = np.concatenate([info, np.zeros((2, 2))])
+    pad_z = np.concatenate([z, np.zeros((2, 2))])
+    mask = np.array([True, True, True, False, False])
+    padded = filter_update(agent, pad_mean, pad_info, pad_z, np.ones(5, bool), sensor, mask=mask)
+    measured_padded = filter_update(agent, pad_mean, pad_info, pad_z, np.r_[measured, True, True], sensor, mask=mask)
+    np.testing.assert_allclose(measured_padded.mean[:3], real.mean)
+    np.testing.assert_allclose(measured_padded.info[:3], real.info)
+    np.testing.assert_allclose(measured_padded.gains[:3], real.gains)
+    for out in (padded, measured_padded):
+        assert np.all(out.info[3:] == 0) and np.all(out.gains[3:] == 0) and np.all(out.mean[3:] == 0)
+
+
+def test_mixed_env_draws_counts_with_their_presets():
+    venv = LandmarkVecEnv(32, landmark_counts=(3, 5, 8))
+    venv.seed(1)
+    obs = venv.reset()
+    assert obs.shape == (32, 2 + 4 * 8)
+    counts = venv.mask.sum(axis=1)
+    assert set(counts) == {3, 5, 8}
+    for i, n in enumerate(counts):
+        assert venv.horizon[i] == preset_horizon_bound(int(n))[0]
+        assert np.all(venv.info[i, n:] == 0) and np.all(venv.info[i, :n] == 0.5)
+    for _ in range(40):
+        obs, rewards, dones, infos = venv.step(np.random.default_rng(0).uniform(-1, 1, (32, 2)))
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
+        assert all(0 < infos[i]["mae"] < 5 for i in np.flatnonzero(dones))
+    with pytest.raises(ValueError, match="fixed landmark count"):
+        venv.set_options({"agent": [0, 0]})
+        venv.reset()
+
+
+def test_attention_ignores_padding_slots():
+    env = LandmarkVecEnv(4, landmark_counts=(3, 8))
+    model = PPO(
+        policy_class("ppo-att"),
+        env,
+        seed=0,
+        device="cpu",
+        policy_kwargs=policy_kwargs("ppo-att"),
+        n_steps=16,
+        batch_size=32,
+    )
+    small = LandmarkVecEnv(5, n_landmarks=3)
+    small.seed(2)
+    obs = small.reset()
+    obs, *_ = small.step(np.full((5, 2), 0.4))
+    with torch.no_grad():
+        a = model.policy._predict(torch.as_tensor(obs), deterministic=True)
+        b = model.policy._predict(torch.as_tensor(pad(obs, 3, 8)), deterministic=True)
+    torch.testing.assert_close(a, b)
+    v1 = model.policy.predict_values(torch.as_tensor(obs))
+    v2 = model.policy.predict_values(torch.as_tensor(pad(obs, 3, 8)))
+    torch.testing.assert_close(v1, v2)
