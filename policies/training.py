@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
@@ -44,7 +45,9 @@ class PPOSettings:
         n_steps: Steps per environment per rollout.
         batch_size: Minibatch size, samples.
         n_epochs: Passes over each rollout.
-        learning_rate: Adam step size.
+        learning_rate: Adam step size at the start.
+        lr_final_fraction: The step size decays linearly to this fraction of
+            ``learning_rate`` over the run (1 keeps it constant).
         gamma: Discount factor.
         gae_lambda: GAE λ.
         clip_range: PPO ratio clip ε.
@@ -63,6 +66,7 @@ class PPOSettings:
     batch_size: int = 1024
     n_epochs: int = 10
     learning_rate: float = 2e-3
+    lr_final_fraction: float = 1.0
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -80,7 +84,11 @@ class PPOSettings:
             "n_steps": self.n_steps,
             "batch_size": self.batch_size,
             "n_epochs": self.n_epochs,
-            "learning_rate": self.learning_rate,
+            "learning_rate": (
+                self.learning_rate
+                if self.lr_final_fraction == 1.0
+                else LinearSchedule(self.learning_rate, self.learning_rate * self.lr_final_fraction, 1.0)
+            ),
             "gamma": self.gamma,
             "gae_lambda": self.gae_lambda,
             "clip_range": self.clip_range,
