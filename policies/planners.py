@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim.config import SensorConfig, TaskConfig
+from sim.config import SensorConfig, TaskConfig, check_positive, check_positive_int
 from sim.dynamics import split_observation
 from sim.fov import soft_visibility
 from sim.information import information_update, log_det
@@ -150,9 +150,9 @@ class ICRConfig:
     online_iterations: int = 100
 
     def __post_init__(self) -> None:
-        _positive_int("iterations", self.iterations)
-        _positive_int("online_iterations", self.online_iterations)
-        _positive("step_size", self.step_size)
+        check_positive_int("iterations", self.iterations)
+        check_positive_int("online_iterations", self.online_iterations)
+        check_positive("step_size", self.step_size)
 
 
 @dataclass(frozen=True)
@@ -185,14 +185,14 @@ class CEMConfig:
     polish_step: float = 0.05
 
     def __post_init__(self) -> None:
-        _positive_int("samples", self.samples)
-        _positive_int("iterations", self.iterations)
-        _positive_int("populations", self.populations)
+        check_positive_int("samples", self.samples)
+        check_positive_int("iterations", self.iterations)
+        check_positive_int("populations", self.populations)
         if self.samples < 2 * self.populations:
             raise ValueError(f"samples ({self.samples}) must be at least 2 per population ({self.populations})")
-        _positive("init_std", self.init_std)
-        _positive("min_std", self.min_std)
-        _positive("polish_step", self.polish_step)
+        check_positive("init_std", self.init_std)
+        check_positive("min_std", self.min_std)
+        check_positive("polish_step", self.polish_step)
         if (
             isinstance(self.polish_iterations, bool)
             or not isinstance(self.polish_iterations, int)
@@ -231,7 +231,7 @@ class GreedyConfig:
     def __post_init__(self) -> None:
         if isinstance(self.grid_points, bool) or not isinstance(self.grid_points, int) or self.grid_points < 2:
             raise ValueError(f"grid_points must be an integer >= 2, got {self.grid_points!r}")
-        _positive("min_gain", self.min_gain)
+        check_positive("min_gain", self.min_gain)
 
 
 # -- optimizers ----------------------------------------------------------------------------------
@@ -569,13 +569,3 @@ def make_planner(
     if name == "random":
         return RandomPolicy(seed)
     raise ValueError(f"unknown planner {name!r}; choose from {PLANNERS}")
-
-
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-
-
-def _positive_int(name: str, value: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")

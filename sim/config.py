@@ -36,9 +36,9 @@ class SensorConfig:
     fov_size: float = 2.0
 
     def __post_init__(self) -> None:
-        _positive("sigma", self.sigma)
-        _positive("kappa", self.kappa)
-        _positive("fov_size", self.fov_size)
+        check_positive("sigma", self.sigma)
+        check_positive("kappa", self.kappa)
+        check_positive("fov_size", self.fov_size)
         if not math.isfinite(self.probit_shift):
             raise ValueError(f"probit_shift must be finite, got {self.probit_shift!r}")
         if self.fov_shape not in FOV_SHAPES:
@@ -66,7 +66,7 @@ def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
         slope beyond them (horizon at least 2 steps, bound at least 4 m).
 
     """
-    _positive_int("n_landmarks", n_landmarks)
+    check_positive_int("n_landmarks", n_landmarks)
     if n_landmarks in PRESETS:
         return PRESETS[n_landmarks]
     counts = sorted(PRESETS)
@@ -109,16 +109,16 @@ class TaskConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
 
     def __post_init__(self) -> None:
-        _positive_int("n_landmarks", self.n_landmarks)
-        _positive_int("horizon", self.horizon)
-        _positive("bound", self.bound)
-        _positive("agent_start_bound", self.agent_start_bound)
-        _positive("action_scale", self.action_scale)
+        check_positive_int("n_landmarks", self.n_landmarks)
+        check_positive_int("horizon", self.horizon)
+        check_positive("bound", self.bound)
+        check_positive("agent_start_bound", self.agent_start_bound)
+        check_positive("action_scale", self.action_scale)
         values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
         if isinstance(self.init_info, tuple) and len(values) != self.n_landmarks:
             raise ValueError(f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}")
         for value in values:
-            _positive("init_info", value)
+            check_positive("init_info", value)
         if not (math.isfinite(self.motion_noise) and self.motion_noise >= 0):
             raise ValueError(f"motion_noise must be a finite number >= 0, got {self.motion_noise!r}")
 
@@ -149,11 +149,13 @@ class TaskConfig:
         return float(start + self.horizon * self.sensor.measurement_info)
 
 
-def _positive(name: str, value: float) -> None:
+def check_positive(name: str, value: float) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is a finite number > 0."""
     if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
         raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
-def _positive_int(name: str, value: int) -> None:
+def check_positive_int(name: str, value: int) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is a positive integer (not a bool)."""
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
