@@ -29,6 +29,7 @@ GROUPS: dict[str, list[str]] = {
     "ppo-att-noise": ["--model", "ppo-att", "--motion-noise", "0.2"],
     "ppo-mlp-noise": ["--model", "ppo-mlp", "--motion-noise", "0.2"],
     "ppo-att-mixed": ["--model", "ppo-att"],
+    "ppo-att-prior": ["--model", "ppo-att", "--high-info-prob", "0.5"],
 }
 """Pretrained model families: folder name -> ``scripts/train.py`` flags."""
 

@@ -107,6 +107,8 @@ class TaskConfig:
     motion_noise: float = 0.0
     init_info: float | tuple[float, ...] = 0.5
     sensor: SensorConfig = field(default_factory=SensorConfig)
+    high_info_prob: float = 0.0
+    high_info: float = 25.0
 
     def __post_init__(self) -> None:
         check_positive_int("n_landmarks", self.n_landmarks)
@@ -119,6 +121,9 @@ class TaskConfig:
             raise ValueError(f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}")
         for value in values:
             check_positive("init_info", value)
+        check_positive("high_info", self.high_info)
+        if not (isinstance(self.high_info_prob, (int, float)) and 0.0 <= self.high_info_prob <= 1.0):
+            raise ValueError(f"high_info_prob must be a probability in [0, 1], got {self.high_info_prob!r}")
         if not (math.isfinite(self.motion_noise) and self.motion_noise >= 0):
             raise ValueError(f"motion_noise must be a finite number >= 0, got {self.motion_noise!r}")
 
@@ -145,6 +150,8 @@ class TaskConfig:
         if init_info_max is None:
             values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
             init_info_max = max(values)
+            if self.high_info_prob > 0:
+                init_info_max = max(init_info_max, self.high_info)
         start = init_info_max
         return float(start + self.horizon * self.sensor.measurement_info)
 

@@ -133,13 +133,12 @@ RESET_OPTIONS = ("agent", "info", "landmarks")
 """Keys ``reset(options=...)`` accepts to fix parts of an episode."""
 
 
-def parse_reset_options(options: dict, n: int, default_info: np.ndarray) -> dict[str, np.ndarray]:
+def parse_reset_options(options: dict, n: int) -> dict[str, np.ndarray]:
     """Validate ``reset`` options into keyword arguments of :func:`sample_episode`.
 
     Args:
         options: ``{"landmarks": n×2, "agent": [x, y], "info": scalar | n | n×2}``, any subset.
         n: Landmark count of the environment.
-        default_info: Initial information (n, 2) used when ``"info"`` is absent.
 
     Raises:
         ValueError: For an unknown key or a value of the wrong shape.
@@ -148,7 +147,7 @@ def parse_reset_options(options: dict, n: int, default_info: np.ndarray) -> dict
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
         raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
-    fixed: dict[str, np.ndarray] = {"info": default_info}
+    fixed: dict[str, np.ndarray] = {}
     if "landmarks" in options:
         fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
     if "agent" in options:
@@ -191,7 +190,9 @@ def sample_episode(
     meas_noise = sigma * rng.standard_normal((task.horizon, n, 2))
     motion_noise = task.motion_noise * rng.standard_normal((task.horizon, 2))
     if info is None:
-        info = np.full((n, 2), task.init_info)
+        info = initial_info_array(task.init_info, n)
+        if task.high_info_prob > 0 and rng.random() < task.high_info_prob:
+            info[rng.integers(n)] = task.high_info
     return Episode(
         np.array(landmarks, dtype=float),
         np.array(agent, dtype=float),

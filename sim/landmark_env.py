@@ -17,7 +17,6 @@ from gymnasium import spaces
 from sim.config import SensorConfig, TaskConfig
 from sim.dynamics import (
     Episode,
-    initial_info_array,
     move,
     observation,
     parse_reset_options,
@@ -38,10 +37,14 @@ def make_task(
     kappa: float = 0.5,
     motion_noise: float = 0.0,
     init_info: float | list[float] | tuple[float, ...] = 0.5,
+    high_info_prob: float = 0.0,
+    high_info: float = 25.0,
 ) -> TaskConfig:
     """Build a :class:`TaskConfig` from the environment's keyword arguments.
 
-    ``horizon`` and ``bound`` default to the SPEC preset of ``n_landmarks``.
+    ``horizon`` and ``bound`` default to the SPEC preset of ``n_landmarks``;
+    ``high_info_prob`` and ``high_info`` randomize the initial information for
+    training (see :class:`TaskConfig`).
     """
     base = TaskConfig.preset(n_landmarks)
     info = tuple(float(v) for v in init_info) if isinstance(init_info, (list, tuple)) else init_info
@@ -51,6 +54,8 @@ def make_task(
         bound=base.bound if bound is None else bound,
         motion_noise=motion_noise,
         init_info=info,
+        high_info_prob=high_info_prob,
+        high_info=high_info,
         sensor=SensorConfig(sigma=sigma, kappa=kappa, fov_shape=fov_shape, fov_size=fov_size),
     )
 
@@ -132,10 +137,8 @@ class LandmarkLocalization2DEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        n = self.task.n_landmarks
         self.observation_space = observation_space(self.task)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self._default_info = initial_info_array(self.task.init_info, n)
         self._episode: Episode | None = None
         self._trajectory: list[np.ndarray] = []
 
@@ -159,7 +162,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        fixed = parse_reset_options(options or {}, self.task.n_landmarks, self._default_info)
+        fixed = parse_reset_options(options or {}, self.task.n_landmarks)
         self._episode = sample_episode(self.np_random, self.task, **fixed)
         self.t = 0
         self.agent = self._episode.agent.copy()

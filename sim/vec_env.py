@@ -20,7 +20,7 @@ from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from sim.config import TaskConfig
-from sim.dynamics import initial_info_array, move, observation, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import move, observation, parse_reset_options, sample_episode, sense_analytic
 from sim.information import filter_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
@@ -101,8 +101,7 @@ class LandmarkVecEnv(VecEnv):
         else:
             task = self.task
         n, h = task.n_landmarks, task.horizon
-        default_info = initial_info_array(task.init_info, n)
-        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], n, default_info))
+        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], n))
         for array in (self.landmarks, self.mean, self.info, self.meas_noise, self.motion_noise):
             array[i] = 0.0
         self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (

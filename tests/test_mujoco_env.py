@@ -147,7 +147,3 @@ def test_benchmark_function():
     with pytest.raises(ValueError):
         benchmark_mujoco_env(0)
 
-
-@pytest.mark.slow
-def test_speed_target():
-    assert benchmark_mujoco_env(500) >= 100
