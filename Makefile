@@ -11,7 +11,7 @@ setup: $(VENV)/.installed
 # Re-installs only when the pins or the project's metadata change (idempotent).
 $(VENV)/.installed: pyproject.toml constraints.txt
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -q --upgrade "pip>=24"
+	$(PY) -m pip install -q pip==24.3.1
 	$(PY) -m pip install -q -c constraints.txt -e ".[dev]"
 	touch $@
 

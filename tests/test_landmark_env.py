@@ -148,3 +148,21 @@ def test_render_rgb_array():
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
     assert frame.std() > 5  # something was drawn
+
+
+def test_initial_information_randomization_for_training():
+    always = LandmarkLocalization2DEnv(n_landmarks=4, task=None, init_info=0.5)
+    plain = always.reset(seed=5)[0]
+    from sim.landmark_env import make_task
+
+    env = LandmarkLocalization2DEnv(task=make_task(4, high_info_prob=1.0, high_info=25.0))
+    obs, info = env.reset(seed=5)
+    assert sorted(info["information"][:, 0].tolist()) == [0.5, 0.5, 0.5, 25.0]
+    assert env.observation_space.contains(obs)
+    # The draw comes last: layouts, start and estimates are those of the plain task.
+    np.testing.assert_array_equal(obs[:2], plain[:2])
+    np.testing.assert_array_equal(obs[-8:], plain[-8:])
+    fixed = env.reset(seed=5, options={"info": 0.5})[1]["information"]
+    assert np.all(fixed == 0.5)
+    with pytest.raises(ValueError, match="high_info_prob"):
+        make_task(4, high_info_prob=1.5)
