@@ -212,6 +212,8 @@ class EvalCheckpointCallback(BaseCallback):
             ]
         )
         self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
+        self._wall_base = float(state.get("wall_s", 0.0))
+        self._started = time.perf_counter()
         self._next_eval = state.get("next_eval", run.settings.eval_every)
         self._next_ckpt = state.get("next_checkpoint", run.settings.checkpoint_every)
 
@@ -287,7 +289,6 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
         state = {"wall_s": 0.0}
     callback = EvalCheckpointCallback(run, state)
     remaining = run.total_steps - model.num_timesteps
-    start = time.perf_counter()
     interrupted = False
     try:
         if remaining > 0:
@@ -300,7 +301,6 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
             )
     except KeyboardInterrupt:
         interrupted = True
-    state["wall_s"] = state.get("wall_s", 0.0) + time.perf_counter() - start
     callback.save_checkpoint()
     if interrupted:
         print(f"interrupted at step {model.num_timesteps}; rerun the same command to resume", file=sys.stderr)
