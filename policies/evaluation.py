@@ -276,10 +276,30 @@ Actor = Callable[[np.ndarray], np.ndarray]
 """A batched decision rule: observations (B, D) -> actions (B, 2) in [−1, 1]."""
 
 
+def pad_observations(obs: np.ndarray, n_max: int) -> np.ndarray:
+    """Pad observations of n landmarks to ``n_max`` slots (information 0, mean 0: masked out)."""
+    obs = np.asarray(obs, dtype=np.float32)
+    n = landmark_count(obs.shape[-1])
+    if n == n_max:
+        return obs
+    info = np.zeros((len(obs), n_max, 2), np.float32)
+    mean = np.zeros((len(obs), n_max, 2), np.float32)
+    info[:, :n] = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
+    mean[:, :n] = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
+    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+
+
 def model_actor(model: PPO, deterministic: bool = True) -> Actor:
-    """Wrap an SB3 model as an :data:`Actor`."""
+    """Wrap an SB3 model as an :data:`Actor`.
+
+    An attention model whose space has more landmark slots than the episodes
+    (one trained on a mix of counts) gets its observations padded.
+    """
+    width = model.observation_space.shape[0]
 
     def act(obs: np.ndarray) -> np.ndarray:
+        if obs.shape[-1] < width:
+            obs = pad_observations(obs, landmark_count(width))
         return model.predict(obs, deterministic=deterministic)[0]
 
     return act

@@ -5,6 +5,7 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
+from policies.evaluation import pad_observations
 from policies.networks import policy_class, policy_kwargs
 from sim.config import SensorConfig, preset_horizon_bound
 from sim.information import filter_update
@@ -12,11 +13,7 @@ from sim.vec_env import LandmarkVecEnv
 
 
 def pad(obs, n, n_max):
-    info = np.zeros((len(obs), n_max, 2), np.float32)
-    mean = np.zeros((len(obs), n_max, 2), np.float32)
-    info[:, :n] = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
-    mean[:, :n] = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
-    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+    return pad_observations(obs, n_max)
 
 
 def test_masked_filter_update_equals_update_of_the_real_slots():
@@ -82,3 +79,16 @@ def test_attention_ignores_padding_slots():
     v1 = model.policy.predict_values(torch.as_tensor(obs))
     v2 = model.policy.predict_values(torch.as_tensor(pad(obs, 3, 8)))
     torch.testing.assert_close(v1, v2)
+
+
+def test_short_mixed_training_and_validation(tmp_path):
+    from policies.training import PPOSettings, TrainRun, train
+    from sim.config import TaskConfig
+
+    settings = PPOSettings(
+        n_envs=8, n_steps=32, batch_size=256, n_epochs=1, eval_every=512, eval_episodes=4, checkpoint_every=512
+    )
+    run = TrainRun(tmp_path / "mixed", "ppo-att", TaskConfig.preset(8), 0, 1024, settings, landmark_counts=(3, 8))
+    manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    assert manifest["landmark_counts"] == [3, 8]
+    assert set(manifest["final_validation"]["per_count"]) == {"3", "8"}
