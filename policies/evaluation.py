@@ -36,6 +36,11 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 EPISODES_FILE = PRETRAINED_DIR / "episodes.json"
 """The committed test episodes (30 per configuration)."""
 
+LEARNED_METHODS: tuple[str, ...] = ("ppo-att", "ppo-mlp", "ppo-att-noise", "ppo-mlp-noise", "ppo-att-prior")
+"""Pretrained families evaluated per landmark count (``<root>/<method>/n<N>/seed<S>/model.zip``):
+the paper's two networks, both trained with motion noise 0.2, and PPO-att trained
+with one well-known landmark in half the episodes (``--high-info-prob 0.5``)."""
+
 SEEDS: tuple[int, ...] = (0, 10, 100)
 """Training seeds of the three models per configuration (SPEC §2)."""
 

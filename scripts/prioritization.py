@@ -45,6 +45,7 @@ import torch
 
 from policies.evaluation import (
     EPISODES_FILE,
+    LEARNED_METHODS,
     PRETRAINED_DIR,
     SEEDS,
     EpisodeResult,
@@ -65,8 +66,7 @@ from sim.config import TaskConfig
 from sim.fov import in_fov
 from sim.landmark_env import observation_space
 
-LEARNED: tuple[str, ...] = ("ppo-att", "ppo-mlp", "ppo-att-noise", "ppo-mlp-noise")
-"""Learned methods (checkpoint folders under ``--checkpoints``)."""
+LEARNED = LEARNED_METHODS
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ seeded actor over all episodes of a configuration, batched.
 Methods:
     ppo-att, ppo-mlp              the pretrained policies (trained without noise)
     ppo-att-noise, ppo-mlp-noise  the same networks trained with motion noise 0.2
+    ppo-att-prior                 PPO-att trained with one well-known landmark in half the episodes
     icr                           iCR-landmark: open-loop gradient ascent from the initial estimates
     icr-online                    iCR re-planned every step over the remaining horizon
     oracle                        open-loop CEM planner that knows the true landmarks (the ceiling)
@@ -46,6 +47,7 @@ import torch
 
 from policies.evaluation import (
     EPISODES_FILE,
+    LEARNED_METHODS,
     PAPER_TABLE,
     PRETRAINED_DIR,
     SEEDS,
@@ -69,8 +71,7 @@ from policies.evaluation import (
 from policies.planners import PLANNERS, CEMConfig, ICRConfig, make_planner
 from sim.landmark_env import observation_space
 
-LEARNED: tuple[str, ...] = ("ppo-att", "ppo-mlp", "ppo-att-noise", "ppo-mlp-noise")
-"""Learned methods; each is the checkpoint folder ``<root>/<method>/n<N>/seed<S>/model.zip``."""
+LEARNED = LEARNED_METHODS
 
 METHODS: tuple[str, ...] = LEARNED + PLANNERS
 """Every method of the table, in table order."""

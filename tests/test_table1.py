@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from stable_baselines3 import PPO
 
-from policies.evaluation import SEEDS, checkpoint_path, episode_document, generate_episode_sets
+from policies.evaluation import LEARNED_METHODS, SEEDS, checkpoint_path, episode_document, generate_episode_sets
 from policies.networks import policy_class, policy_kwargs
 from sim.vec_env import LandmarkVecEnv
 
@@ -40,7 +40,7 @@ def checkpoints(tmp_path_factory):
     for model in ("ppo-att", "ppo-mlp"):
         env = LandmarkVecEnv(2, n_landmarks=3)
         ppo = PPO(policy_class(model), env, device="cpu", policy_kwargs=policy_kwargs(model), n_steps=16, batch_size=32)
-        for folder in (model, f"{model}-noise"):
+        for folder in (f for f in LEARNED_METHODS if f.startswith(model)):
             for seed in SEEDS:
                 path = checkpoint_path(folder, 3, seed, root)
                 path.parent.mkdir(parents=True)
@@ -74,7 +74,8 @@ def test_every_method_end_to_end_on_a_tiny_budget(tmp_path, checkpoints, episode
         [sys.executable, SCRIPT, *map(str, args)], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert proc.returncode == 0, proc.stderr
-    assert "[ 18/18]" in proc.stdout  # progress: 9 methods × 2 noise settings
+    total = 2 * len(table1.METHODS)  # every method × 2 noise settings
+    assert f"[{total:>3}/{total}]" in proc.stdout
     rows = json.loads((out / "results.json").read_text())["results"]
     assert [(r["method"], r["motion_noise"]) for r in rows[:2]] == [("ppo-att", 0.0), ("ppo-att", 0.2)]
     assert {r["method"] for r in rows} == set(table1.METHODS)
