@@ -243,7 +243,12 @@ class EvalCheckpointCallback(BaseCallback):
 
     def save_checkpoint(self) -> None:
         atomic_save(self.model, self.run.checkpoint)
-        self.state.update(steps=int(self.num_timesteps), next_eval=self._next_eval, next_checkpoint=self._next_ckpt)
+        self.state.update(
+            steps=int(self.num_timesteps),
+            next_eval=self._next_eval,
+            next_checkpoint=self._next_ckpt,
+            wall_s=self._wall_base + time.perf_counter() - self._started,
+        )
         atomic_write_json(self.run.state_file, self.state)
 
 

@@ -111,3 +111,12 @@ def test_fresh_process_loads_and_gives_same_actions(tmp_path):
     )
     subprocess.run([sys.executable, "-c", code], check=True, cwd=tmp_path, timeout=120)
     np.testing.assert_array_equal(np.load(tmp_path / "act.npy"), here)
+
+
+def test_wall_time_is_recorded_and_carried_over_resumes(tmp_path):
+    task = TaskConfig.preset(3)
+    run = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=2048, settings=SMALL)
+    first = train(run, resume=False, progress_bar=False, log_tensorboard=False)["wall_time_s"]
+    assert first > 0
+    more = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=4096, settings=SMALL)
+    assert train(more, resume=True, progress_bar=False, log_tensorboard=False)["wall_time_s"] > first
