@@ -55,9 +55,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--checkpoints", type=Path, default=PRETRAINED_DIR, help="root of <model>/n<N>/seed<S>/model.zip")
     p.add_argument(
         "--train-landmarks",
-        type=int,
+        type=str,
         default=None,
-        help="run the N-landmark checkpoints on every configuration (attention models serve any N)",
+        help="run the checkpoints of folder n<N> (e.g. 5, or 3-4-5-6-7-8 for the mixed-count model) on every "
+        "configuration (attention models serve any N)",
     )
     p.add_argument("--motion-noise", type=float, default=0.0, help="motion noise std per axis per step, m")
     p.add_argument("--landmarks", type=int, nargs="+", default=None, help="only these configurations")
@@ -114,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
         results = evaluate_actors([model_actor(m) for m in policies], episode_set, task)
         row = result_row(model, n, args.motion_noise, results)
         if args.train_landmarks:
-            row["train_landmarks"] = args.train_landmarks
+            label = args.train_landmarks
+            row["train_landmarks"] = int(label) if label.isdigit() else label
         rows.append(row)
         save_trajectory_figure(
             out / f"trajectories_{model}_n{n}.png",
