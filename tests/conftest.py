@@ -2,3 +2,29 @@ import os
 
 # Headless rendering everywhere in the tests; users may override.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def save_untrained_checkpoints(root, folders, n_landmarks=3, fov_shape="disc"):
+    """Save one untrained model per folder as ``root/<folder>/n<N>/seed<S>/model.zip`` for every seed.
+
+    Args:
+        root: Checkpoint root (a ``pathlib.Path``).
+        folders: ``{folder: "ppo-att" | "ppo-mlp"}``.
+        n_landmarks: Landmark count of the models.
+        fov_shape: FoV of the environment the models are built on.
+    """
+    from stable_baselines3 import PPO
+
+    from policies.evaluation import SEEDS, checkpoint_path
+    from policies.networks import policy_class, policy_kwargs
+    from sim.vec_env import LandmarkVecEnv
+
+    env = LandmarkVecEnv(2, n_landmarks=n_landmarks, fov_shape=fov_shape)
+    for model in sorted(set(folders.values())):
+        ppo = PPO(policy_class(model), env, device="cpu", policy_kwargs=policy_kwargs(model), n_steps=16, batch_size=32)
+        for folder in (f for f, m in folders.items() if m == model):
+            for seed in SEEDS:
+                path = checkpoint_path(folder, n_landmarks, seed, root)
+                path.parent.mkdir(parents=True)
+                ppo.save(path)
+    return root

@@ -7,11 +7,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from stable_baselines3 import PPO
+from conftest import save_untrained_checkpoints
 
-from policies.evaluation import SEEDS, checkpoint_path, episode_document, generate_episode_sets, load_episode_file
-from policies.networks import policy_class, policy_kwargs
-from sim.vec_env import LandmarkVecEnv
+from policies.evaluation import episode_document, generate_episode_sets, load_episode_file
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -29,15 +27,7 @@ def run(script, *args, timeout=300):
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
     """Tiny (untrained) PPO-att and PPO-mlp checkpoints for 3 landmarks, three seeds each."""
-    root = tmp_path_factory.mktemp("ckpt")
-    for model in ("ppo-att", "ppo-mlp"):
-        env = LandmarkVecEnv(2, n_landmarks=3)
-        ppo = PPO(policy_class(model), env, device="cpu", policy_kwargs=policy_kwargs(model), n_steps=16, batch_size=32)
-        for seed in SEEDS:
-            path = checkpoint_path(model, 3, seed, root)
-            path.parent.mkdir(parents=True)
-            ppo.save(path)
-    return root
+    return save_untrained_checkpoints(tmp_path_factory.mktemp("ckpt"), {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp"})
 
 
 @pytest.fixture(scope="module")

@@ -9,11 +9,9 @@ import sys
 from pathlib import Path
 
 import pytest
-from stable_baselines3 import PPO
+from conftest import save_untrained_checkpoints
 
-from policies.evaluation import LEARNED_METHODS, SEEDS, checkpoint_path, episode_document, generate_episode_sets
-from policies.networks import policy_class, policy_kwargs
-from sim.vec_env import LandmarkVecEnv
+from policies.evaluation import LEARNED_METHODS, episode_document, generate_episode_sets
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "reproduce_table1.py"
@@ -36,16 +34,8 @@ table1 = _load_script()
 @pytest.fixture(scope="module")
 def checkpoints(tmp_path_factory):
     """Untrained 3-landmark checkpoints for every learned method and seed (the script only needs them to load)."""
-    root = tmp_path_factory.mktemp("ckpt")
-    for model in ("ppo-att", "ppo-mlp"):
-        env = LandmarkVecEnv(2, n_landmarks=3)
-        ppo = PPO(policy_class(model), env, device="cpu", policy_kwargs=policy_kwargs(model), n_steps=16, batch_size=32)
-        for folder in (f for f in LEARNED_METHODS if f.startswith(model)):
-            for seed in SEEDS:
-                path = checkpoint_path(folder, 3, seed, root)
-                path.parent.mkdir(parents=True)
-                ppo.save(path)
-    return root
+    folders = {f: ("ppo-mlp" if f.startswith("ppo-mlp") else "ppo-att") for f in LEARNED_METHODS}
+    return save_untrained_checkpoints(tmp_path_factory.mktemp("ckpt"), folders)
 
 
 @pytest.fixture(scope="module")
