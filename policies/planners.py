@@ -342,12 +342,8 @@ def cem_optimize(
 
 
 # -- actors -------------------------------------------------------------------------------------
-class OpenLoopPlanner:
-    """Plans a control sequence at the first step of an episode, then replays it.
-
-    Subclasses implement :meth:`plan`. The planner counts its calls: call k of an
-    episode returns the k-th planned action; after ``horizon`` calls the next
-    call starts a new episode.
+class EpisodicPlanner:
+    """State shared by the planners: the task, a seeded generator, the step of the episode and its plan.
 
     Args:
         task: The task (horizon, action scale, sensor).
@@ -365,6 +361,15 @@ class OpenLoopPlanner:
         """Forget the current plan; the next call plans a new episode."""
         self._step = 0
         self._plan = None
+
+
+class OpenLoopPlanner(EpisodicPlanner):
+    """Plans a control sequence at the first step of an episode, then replays it.
+
+    Subclasses implement :meth:`plan`. The planner counts its calls: call k of an
+    episode returns the k-th planned action; after ``horizon`` calls the next
+    call starts a new episode.
+    """
 
     def plan(self, obs: np.ndarray) -> np.ndarray:
         """Controls (B, H, 2) in metres per step for the episodes starting at ``obs``."""
@@ -450,7 +455,7 @@ class OraclePlanner(OpenLoopPlanner):
         return controls
 
 
-class OnlineICRPlanner:
+class OnlineICRPlanner(EpisodicPlanner):
     """iCR re-planned at every step over the remaining horizon from the current estimates.
 
     The first plan of an episode starts from random controls like
@@ -465,16 +470,8 @@ class OnlineICRPlanner:
     """
 
     def __init__(self, task: TaskConfig, config: ICRConfig | None = None, seed: int = 0) -> None:
-        self.task = task
+        super().__init__(task, seed)
         self.config = config or ICRConfig()
-        self.rng = np.random.default_rng(seed)
-        self._step = 0
-        self._plan: np.ndarray | None = None
-
-    def reset(self) -> None:
-        """Start a new episode at the next call."""
-        self._step = 0
-        self._plan = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=float)
