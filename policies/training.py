@@ -292,6 +292,11 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
             **run.settings.ppo_kwargs(),
         )
         state = {"wall_s": 0.0}
+    # The code a run trains with is what this process loaded now, so record the commit now.
+    commit = git_commit()
+    state.setdefault("commit", commit)
+    if commit != state["commit"]:
+        state.setdefault("resumed_at_commits", []).append(commit)
     callback = EvalCheckpointCallback(run, state)
     remaining = run.total_steps - model.num_timesteps
     interrupted = False
@@ -320,7 +325,8 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
         "command": run.command,
         "model": run.model,
         "seed": run.seed,
-        "commit": git_commit(),
+        "commit": state["commit"],
+        "resumed_at_commits": state.get("resumed_at_commits", []),
         "steps": int(model.num_timesteps),
         "wall_time_s": round(state["wall_s"], 1),
         "task": asdict(run.task),
