@@ -54,7 +54,9 @@ class PPOSettings:
         ent_coef: Entropy bonus weight.
         vf_coef: Value loss weight.
         max_grad_norm: Gradient clipping norm.
-        torch_threads: torch intra-op threads (small networks run fastest on one).
+        torch_threads: torch intra-op threads (0: torch's default). Two use both
+            cores of the reference machine; these small networks gain nothing
+            beyond that. Run parallel trainings with one each.
         eval_every: Environment steps between validation evaluations.
         eval_episodes: Validation episodes per evaluation.
         checkpoint_every: Environment steps between atomic checkpoints.
@@ -73,7 +75,7 @@ class PPOSettings:
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    torch_threads: int = 1
+    torch_threads: int = 2
     eval_every: int = 50_000
     eval_episodes: int = 100
     checkpoint_every: int = 50_000
