@@ -44,8 +44,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--fov-shape", choices=FOV_SHAPES, default="disc")
     p.add_argument("--fov-size", type=float, default=2.0, help="disc radius or square half-side, m")
     p.add_argument("--motion-noise", type=float, default=0.0, help="motion noise std per axis per step, m")
-    p.add_argument("--high-info-prob", type=float, default=0.0,
-                   help="beyond the paper: probability that an episode starts with one landmark at information 25")
+    p.add_argument(
+        "--high-info-prob",
+        type=float,
+        default=0.0,
+        help="beyond the paper: probability that an episode starts with one landmark at information 25",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--steps", type=int, default=DEFAULT_STEPS, help="environment steps (default 1e6)")
     p.add_argument("--out", type=Path, default=None, help="run folder (default runs/<model>/n<N>/seed<S>)")

@@ -47,8 +47,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS))
     p.add_argument("--runs", type=Path, default=Path("runs"))
-    p.add_argument("--torch-threads", type=int, default=None,
-                   help="torch threads per training (the committed models: 1 each, two queues side by side)")
+    p.add_argument(
+        "--torch-threads",
+        type=int,
+        default=None,
+        help="torch threads per training (the committed models: 1 each, two queues side by side)",
+    )
     args = p.parse_args(argv)
     for group in args.groups:
         mixed = group.endswith("-mixed")

@@ -146,4 +146,3 @@ def test_benchmark_function():
     assert benchmark_mujoco_env(20) > 0
     with pytest.raises(ValueError):
         benchmark_mujoco_env(0)
-
