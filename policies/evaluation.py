@@ -130,6 +130,22 @@ def parse_episode_sets(data: Any, source: str = "<episodes>") -> dict[int, Episo
     return dict(sorted(sets.items()))
 
 
+def read_json_file(path: str | Path, what: str) -> Any:
+    """Decode the JSON file ``path``; ``what`` names it in the errors.
+
+    Raises:
+        ValueError: If the file is missing or not valid JSON.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {path} does not exist")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
+
+
 def load_episode_file(path: str | Path) -> dict[int, EpisodeSet]:
     """Read and validate an episode file (SPEC §3 schema).
 
@@ -138,13 +154,7 @@ def load_episode_file(path: str | Path) -> dict[int, EpisodeSet]:
 
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"episode file {path} does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"episode file {path} is not valid JSON: {exc}") from None
-    return parse_episode_sets(data, str(path))
+    return parse_episode_sets(read_json_file(path, "episode file"), str(path))
 
 
 def generate_episode_sets(counts: Sequence[int], n_episodes: int, seed: int) -> dict[int, EpisodeSet]:

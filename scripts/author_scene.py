@@ -15,7 +15,6 @@ file (SPEC §3 schema). The output folder holds ``scene.xml`` (which includes
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -38,12 +37,9 @@ def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
         ValueError: For a missing or malformed file or a missing configuration/episode.
 
     """
-    if not path.is_file():
-        raise ValueError(f"layout file {path} does not exist")
-    try:
-        data = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"layout file {path} is not valid JSON: {exc}") from None
+    from policies.evaluation import read_json_file
+
+    data = read_json_file(path, "layout file")
     if isinstance(data, dict) and "landmarks" in data and "configs" not in data:
         positions = np.asarray(data["landmarks"], dtype=float)
     else:
