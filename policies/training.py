@@ -9,6 +9,7 @@ defaults on one environment), kept for the benchmark.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -26,7 +27,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
 from policies.networks import MODELS, policy_class, policy_kwargs
-from sim.config import TaskConfig
+from sim.config import TaskConfig, check_positive, check_positive_int
 from sim.vec_env import LandmarkVecEnv
 
 VALIDATION_SEED = 7
@@ -54,6 +55,8 @@ class PPOSettings:
         ent_coef: Entropy bonus weight.
         vf_coef: Value loss weight.
         max_grad_norm: Gradient clipping norm.
+        log_std_init: Initial log standard deviation of the Gaussian policy, in
+            log units of the normalized action (0: std 1, SB3's default).
         torch_threads: torch intra-op threads (0: torch's default). Two use both
             cores of the reference machine; these small networks gain nothing
             beyond that. Run parallel trainings with one each.
@@ -75,10 +78,27 @@ class PPOSettings:
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
+    log_std_init: float = 0.0
     torch_threads: int = 2
     eval_every: int = 50_000
     eval_episodes: int = 100
     checkpoint_every: int = 50_000
+
+    def __post_init__(self) -> None:
+        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "eval_every", "eval_episodes", "checkpoint_every"):
+            check_positive_int(name, getattr(self, name))
+        for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
+            check_positive(name, getattr(self, name))
+        for name in ("lr_final_fraction", "gamma", "gae_lambda"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+        if not (isinstance(self.ent_coef, (int, float)) and math.isfinite(self.ent_coef) and self.ent_coef >= 0):
+            raise ValueError(f"ent_coef must be a finite number >= 0, got {self.ent_coef!r}")
+        if not (isinstance(self.log_std_init, (int, float)) and math.isfinite(self.log_std_init)):
+            raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
+        if isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 0:
+            raise ValueError(f"torch_threads must be an integer >= 0 (0: torch's default), got {self.torch_threads!r}")
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``stable_baselines3.PPO`` for these settings."""
@@ -288,7 +308,7 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
             env,
             seed=run.seed,
             device="cpu",
-            policy_kwargs=policy_kwargs(run.model),
+            policy_kwargs={**policy_kwargs(run.model), "log_std_init": run.settings.log_std_init},
             tensorboard_log=str(run.out / "tb") if log_tensorboard else None,
             verbose=0,
             **run.settings.ppo_kwargs(),

@@ -193,6 +193,9 @@ def test_train_script_tiny_budget_and_bad_input(tmp_path):
     assert res.returncode == 2 and "n_landmarks" in res.stderr
     res = run("train.py", "--bound", "-3", "--out", tmp_path / "y")
     assert res.returncode == 2 and "bound" in res.stderr
+    res = run("train.py", "--gamma", "1.5", "--out", tmp_path / "z")
+    assert res.returncode == 2 and "gamma must be a number in [0, 1]" in res.stderr
+    assert not (tmp_path / "z").exists() or not any((tmp_path / "z").iterdir())
 
 
 def test_benchmark_writes_json(tmp_path):

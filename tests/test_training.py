@@ -5,9 +5,11 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from policies.evaluation import load_policy, model_actor, run_batch
 from policies.training import PPOSettings, TrainRun, train, validation_set
@@ -35,6 +37,33 @@ def test_short_training_beats_random(tmp_path):
     assert trained > rand + 1.0, (trained, rand)
     assert manifest["steps"] >= 24_576 and manifest["seed"] == 0 and manifest["command"] == ""
     assert {"commit", "wall_time_s", "final_validation", "task", "settings"} <= manifest.keys()
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("n_envs", 0, "n_envs must be a positive integer"),
+        ("batch_size", 1.5, "batch_size must be a positive integer"),
+        ("learning_rate", -1e-3, "learning_rate must be a finite number > 0"),
+        ("lr_final_fraction", 1.5, r"lr_final_fraction must be a number in \[0, 1\]"),
+        ("gamma", -0.1, r"gamma must be a number in \[0, 1\]"),
+        ("ent_coef", float("inf"), "ent_coef must be a finite number >= 0"),
+        ("log_std_init", float("nan"), "log_std_init must be a finite number"),
+        ("torch_threads", -2, "torch_threads must be an integer >= 0"),
+    ],
+)
+def test_settings_reject_bad_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        PPOSettings(**{field: value})
+
+
+def test_settings_reach_the_model(tmp_path):
+    settings = replace(SMALL, log_std_init=-0.5, lr_final_fraction=0.0)
+    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=settings)
+    train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    model = load_policy(run.checkpoint)
+    np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -0.5, atol=0.05)
+    assert model.lr_schedule(0.0) == 0.0 and model.lr_schedule(1.0) == SMALL.learning_rate
 
 
 def test_resume_carries_the_step_count_on(tmp_path):
