@@ -79,6 +79,13 @@ METHODS: tuple[str, ...] = LEARNED + PLANNERS
 DEFAULT_MOTION_NOISE = 0.2
 """SPEC §1: motion noise std of the "w/ noise" rows, metres per axis per step."""
 
+NOISE_ROWS = {
+    "both": lambda std: (0.0, std),
+    "without": lambda std: (0.0,),
+    "with": lambda std: (std,),
+}
+"""``--noise`` choice -> the motion noise std of each row, given the ``--motion-noise`` value."""
+
 PAPER_NAMES = {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp", "icr": "iCR-landmark"}
 """Our method names that have a row in the paper's Table I, and that row's key in PAPER_TABLE."""
 
@@ -127,6 +134,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         type=float,
         default=DEFAULT_MOTION_NOISE,
         help="std of the 'w/ noise' rows, m per axis per step (default 0.2)",
+    )
+    p.add_argument(
+        "--noise",
+        choices=["both", "without", "with"],
+        default="both",
+        help="which rows to run: without and with motion noise (default), or only one of them",
     )
     p.add_argument("--checkpoints", type=Path, default=PRETRAINED_DIR, help="root of <model>/n<N>/seed<S>/model.zip")
     p.add_argument("--seeds", type=int, nargs="+", default=list(SEEDS), help="seed models (default 0 10 100)")
@@ -199,7 +212,7 @@ def plan_jobs(args: argparse.Namespace) -> tuple[list[Job], dict[tuple[str, int]
         for n, episode_set in sets.items()
         for method in methods
         if method not in LEARNED or (method, n) in models
-        for noise in (0.0, args.motion_noise)
+        for noise in NOISE_ROWS[args.noise](args.motion_noise)
     ]
     if not jobs:
         raise ValueError("nothing to run: every selected method was left out (see --skip-missing)")

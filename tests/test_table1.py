@@ -92,6 +92,17 @@ def test_a_seeded_run_is_reproducible(tmp_path, checkpoints, episodes):
     assert len(first) == 10
 
 
+@pytest.mark.parametrize(("choice", "noises"), [("without", {0.0}), ("with", {0.3})])
+def test_noise_choice_runs_only_those_rows(tmp_path, checkpoints, episodes, choice, noises):
+    out = tmp_path / "out"
+    args = ["--episodes", episodes, "--out", out, "--checkpoints", checkpoints, "--landmarks", "3", "--methods",
+            "greedy", "ppo-att", "--noise", choice, "--motion-noise", "0.3", *TINY]  # fmt: skip
+    assert table1.main(list(map(str, args))) == 0
+    rows = json.loads((out / "results.json").read_text())["results"]
+    assert {r["motion_noise"] for r in rows} == noises and len(rows) == 2
+    assert ("| w/o |" in (out / "table.md").read_text()) == (choice == "without")
+
+
 def test_skip_missing_leaves_out_learned_methods_without_checkpoints(tmp_path, checkpoints, episodes, capsys):
     out = tmp_path / "out"
     args = ["--episodes", episodes, "--out", out, "--checkpoints", checkpoints, "--methods", "ppo-mlp", "greedy",
