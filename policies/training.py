@@ -274,6 +274,22 @@ class EvalCheckpointCallback(BaseCallback):
         atomic_write_json(self.run.state_file, self.state)
 
 
+def new_model(
+    model: str, env: VecEnv, settings: PPOSettings, seed: int, tensorboard_log: str | Path | None = None
+) -> PPO:
+    """An untrained SB3 PPO of ``model`` (``"ppo-att"`` or ``"ppo-mlp"``) on ``env`` with ``settings``."""
+    return PPO(
+        policy_class(model),
+        env,
+        seed=seed,
+        device="cpu",
+        policy_kwargs={**policy_kwargs(model), "log_std_init": settings.log_std_init},
+        tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
+        verbose=0,
+        **settings.ppo_kwargs(),
+    )
+
+
 def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_tensorboard: bool = True) -> dict:
     """Train (or resume) ``run``; returns the manifest it writes.
 
@@ -303,15 +319,8 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
         state["wall_s"] = state.get("wall_s", 0.0)
         print(f"resuming {run.out} from step {model.num_timesteps}", file=sys.stderr)
     else:
-        model = PPO(
-            policy_class(run.model),
-            env,
-            seed=run.seed,
-            device="cpu",
-            policy_kwargs={**policy_kwargs(run.model), "log_std_init": run.settings.log_std_init},
-            tensorboard_log=str(run.out / "tb") if log_tensorboard else None,
-            verbose=0,
-            **run.settings.ppo_kwargs(),
+        model = new_model(
+            run.model, env, run.settings, run.seed, tensorboard_log=run.out / "tb" if log_tensorboard else None
         )
         state = {"wall_s": 0.0}
     # The code a run trains with is what this process loaded now, so record the commit now.

@@ -21,13 +21,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from policies.evaluation import atomic_write_json, ensure_writable_dir
-from policies.networks import policy_class, policy_kwargs
-from policies.training import PAPER_SETTINGS, PPOSettings, make_env
+from policies.training import PAPER_SETTINGS, PPOSettings, make_env, new_model
 from sim.config import TaskConfig
 from sim.landmark_env import LandmarkLocalization2DEnv
 from sim.vec_env import LandmarkVecEnv
@@ -65,14 +63,7 @@ def train_throughput(settings: PPOSettings, steps: int, paper_env: bool, n_landm
     else:
         env = make_env(task, settings, seed=0)
     torch.set_num_threads(settings.torch_threads if settings.torch_threads > 0 else torch.get_num_threads())
-    model = PPO(
-        policy_class("ppo-att"),
-        env,
-        seed=0,
-        device="cpu",
-        policy_kwargs=policy_kwargs("ppo-att"),
-        **settings.ppo_kwargs(),
-    )
+    model = new_model("ppo-att", env, settings, seed=0)
     start = time.perf_counter()
     model.learn(steps)
     return model.num_timesteps / (time.perf_counter() - start)
