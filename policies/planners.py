@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim.config import SensorConfig, TaskConfig, check_positive, check_positive_int
+from sim.config import SensorConfig, TaskConfig, check_non_negative_int, check_positive, check_positive_int
 from sim.dynamics import split_observation
 from sim.fov import soft_visibility
 from sim.information import information_update, log_det
@@ -193,12 +193,7 @@ class CEMConfig:
         check_positive("init_std", self.init_std)
         check_positive("min_std", self.min_std)
         check_positive("polish_step", self.polish_step)
-        if (
-            isinstance(self.polish_iterations, bool)
-            or not isinstance(self.polish_iterations, int)
-            or (self.polish_iterations < 0)
-        ):
-            raise ValueError(f"polish_iterations must be an integer >= 0, got {self.polish_iterations!r}")
+        check_non_negative_int("polish_iterations", self.polish_iterations)
         if not 0.0 < self.elite_fraction <= 1.0:
             raise ValueError(f"elite_fraction must be in (0, 1], got {self.elite_fraction!r}")
 

@@ -27,7 +27,14 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
 from policies.networks import MODELS, policy_class, policy_kwargs
-from sim.config import TaskConfig, check_positive, check_positive_int
+from sim.config import (
+    TaskConfig,
+    check_fraction,
+    check_non_negative,
+    check_non_negative_int,
+    check_positive,
+    check_positive_int,
+)
 from sim.vec_env import LandmarkVecEnv
 
 VALIDATION_SEED = 7
@@ -90,15 +97,11 @@ class PPOSettings:
         for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
             check_positive(name, getattr(self, name))
         for name in ("lr_final_fraction", "gamma", "gae_lambda"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-                raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
-        if not (isinstance(self.ent_coef, (int, float)) and math.isfinite(self.ent_coef) and self.ent_coef >= 0):
-            raise ValueError(f"ent_coef must be a finite number >= 0, got {self.ent_coef!r}")
+            check_fraction(name, getattr(self, name))
+        check_non_negative("ent_coef", self.ent_coef)
         if not (isinstance(self.log_std_init, (int, float)) and math.isfinite(self.log_std_init)):
             raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
-        if isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int) or self.torch_threads < 0:
-            raise ValueError(f"torch_threads must be an integer >= 0 (0: torch's default), got {self.torch_threads!r}")
+        check_non_negative_int("torch_threads (0: torch's default)", self.torch_threads)
 
     def ppo_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of ``stable_baselines3.PPO`` for these settings."""

@@ -122,10 +122,8 @@ class TaskConfig:
         for value in values:
             check_positive("init_info", value)
         check_positive("high_info", self.high_info)
-        if not (isinstance(self.high_info_prob, (int, float)) and 0.0 <= self.high_info_prob <= 1.0):
-            raise ValueError(f"high_info_prob must be a probability in [0, 1], got {self.high_info_prob!r}")
-        if not (math.isfinite(self.motion_noise) and self.motion_noise >= 0):
-            raise ValueError(f"motion_noise must be a finite number >= 0, got {self.motion_noise!r}")
+        check_fraction("high_info_prob", self.high_info_prob)
+        check_non_negative("motion_noise", self.motion_noise)
 
     @classmethod
     def preset(cls, n_landmarks: int, **overrides: object) -> TaskConfig:
@@ -166,3 +164,21 @@ def check_positive_int(name: str, value: int) -> None:
     """Raise a ValueError naming ``name`` unless ``value`` is a positive integer (not a bool)."""
     if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
+
+
+def check_non_negative(name: str, value: float) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is a finite number >= 0."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+def check_non_negative_int(name: str, value: int) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is an integer >= 0 (not a bool)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+
+
+def check_fraction(name: str, value: float) -> None:
+    """Raise a ValueError naming ``name`` unless ``value`` is a number in [0, 1]."""
+    if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
+        raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")

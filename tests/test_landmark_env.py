@@ -105,6 +105,8 @@ def test_initial_information_per_landmark_kwarg():
         ({"fov_shape": "hexagon"}, "fov_shape"),
         ({"sigma": float("nan")}, "sigma"),
         ({"init_info": [1.0, 2.0]}, "init_info"),
+        ({"motion_noise": -0.1}, "motion_noise must be a finite number >= 0"),
+        ({"motion_noise": float("inf")}, "motion_noise must be a finite number >= 0"),
     ],
 )
 def test_bad_construction_arguments(kwargs, match):

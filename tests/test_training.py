@@ -49,7 +49,7 @@ def test_short_training_beats_random(tmp_path):
         ("gamma", -0.1, r"gamma must be a number in \[0, 1\]"),
         ("ent_coef", float("inf"), "ent_coef must be a finite number >= 0"),
         ("log_std_init", float("nan"), "log_std_init must be a finite number"),
-        ("torch_threads", -2, "torch_threads must be an integer >= 0"),
+        ("torch_threads", -2, r"torch_threads \(0: torch.s default\) must be an integer >= 0"),
     ],
 )
 def test_settings_reject_bad_values(field, value, match):
