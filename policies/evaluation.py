@@ -8,10 +8,7 @@ simulator faces exactly the same episodes.
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -23,8 +20,9 @@ import numpy as np
 from stable_baselines3 import PPO
 
 from sim.config import TaskConfig
-from sim.dynamics import landmark_count
+from sim.io import read_json_file, save_figure
 from sim.landmark_env import make_task, mean_absolute_error
+from sim.observation import landmark_count, pad
 from sim.vec_env import LandmarkVecEnv
 
 EVAL_SEED = 20230529
@@ -130,22 +128,6 @@ def parse_episode_sets(data: Any, source: str = "<episodes>") -> dict[int, Episo
     return dict(sorted(sets.items()))
 
 
-def read_json_file(path: str | Path, what: str) -> Any:
-    """Decode the JSON file ``path``; ``what`` names it in the errors.
-
-    Raises:
-        ValueError: If the file is missing or not valid JSON.
-
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"{what} {path} does not exist")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
-
-
 def load_episode_file(path: str | Path) -> dict[int, EpisodeSet]:
     """Read and validate an episode file (SPEC §3 schema).
 
@@ -184,41 +166,6 @@ def episode_document(sets: dict[int, EpisodeSet]) -> dict[str, Any]:
 
 
 # -- files ---------------------------------------------------------------------------------
-def ensure_writable_dir(path: str | Path) -> Path:
-    """Create ``path`` if needed and check it can be written, before any work starts.
-
-    Raises:
-        ValueError: If the folder cannot be created or written.
-
-    """
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        with tempfile.NamedTemporaryFile(dir=path, prefix=".write-check-"):
-            pass
-    except OSError as exc:
-        raise ValueError(f"output folder {path} cannot be written: {exc.strerror or exc}") from None
-    return path
-
-
-def atomic_write_text(path: str | Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file and a rename (never a partial file)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
-def atomic_write_json(path: str | Path, data: Any) -> None:
-    """Write ``data`` as indented JSON atomically."""
-    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
-
-
 # -- policies ----------------------------------------------------------------------------
 def checkpoint_path(model: str, n_landmarks: int | str, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
     """Path of a pretrained checkpoint: ``root/<model>/n<N>/seed<S>/model.zip``.
@@ -292,16 +239,8 @@ Actor = Callable[[np.ndarray], np.ndarray]
 
 
 def pad_observations(obs: np.ndarray, n_max: int) -> np.ndarray:
-    """Pad observations of n landmarks to ``n_max`` slots (information 0, mean 0: masked out)."""
-    obs = np.asarray(obs, dtype=np.float32)
-    n = landmark_count(obs.shape[-1])
-    if n == n_max:
-        return obs
-    info = np.zeros((len(obs), n_max, 2), np.float32)
-    mean = np.zeros((len(obs), n_max, 2), np.float32)
-    info[:, :n] = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
-    mean[:, :n] = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
-    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+    """Pad observations of n landmarks to ``n_max`` slots (see :func:`sim.observation.pad`)."""
+    return pad(obs, n_max)
 
 
 def model_actor(model: PPO, deterministic: bool = True) -> Actor:
@@ -476,8 +415,5 @@ def save_trajectory_figure(
         )
     fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    save_figure(fig, path, dpi=90)
     plt.close(fig)
-    os.replace(tmp, path)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -25,7 +24,7 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.utils import LinearSchedule
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from policies.evaluation import EpisodeSet, atomic_write_json, generate_episode_sets, model_actor, run_batch
+from policies.evaluation import EpisodeSet, generate_episode_sets, model_actor, run_batch
 from policies.networks import MODELS, policy_class, policy_kwargs
 from sim.config import (
     TaskConfig,
@@ -35,6 +34,7 @@ from sim.config import (
     check_positive,
     check_positive_int,
 )
+from sim.io import atomic_write_json, save_model
 from sim.vec_env import LandmarkVecEnv
 
 VALIDATION_SEED = 7
@@ -187,13 +187,6 @@ def git_commit() -> str:
         return "unknown"
 
 
-def atomic_save(model: PPO, path: Path) -> None:
-    """Save an SB3 model through a temporary file and a rename."""
-    tmp = path.with_name(f".{path.stem}.tmp.zip")
-    model.save(tmp)
-    os.replace(tmp, path)
-
-
 def make_env(
     task: TaskConfig, settings: PPOSettings, seed: int, landmark_counts: tuple[int, ...] | None = None
 ) -> VecEnv:
@@ -263,11 +256,11 @@ class EvalCheckpointCallback(BaseCallback):
         if score["reward_mean"] > self.state.get("best_reward", -np.inf):
             self.state["best_reward"] = score["reward_mean"]
             self.state["best_steps"] = int(self.num_timesteps)
-            atomic_save(self.model, self.run.best_model)
+            save_model(self.model, self.run.best_model)
         return score
 
     def save_checkpoint(self) -> None:
-        atomic_save(self.model, self.run.checkpoint)
+        save_model(self.model, self.run.checkpoint)
         self.state.update(
             steps=int(self.num_timesteps),
             next_eval=self._next_eval,
@@ -385,7 +378,7 @@ def export_policy(checkpoint: Path, dest: Path) -> None:
     policy = model.policy
     policy.optimizer = policy.optimizer_class(policy.parameters(), lr=model.lr_schedule(1), **policy.optimizer_kwargs)
     dest.parent.mkdir(parents=True, exist_ok=True)
-    atomic_save(model, dest)
+    save_model(model, dest)
 
 
 def with_overrides(settings: PPOSettings, **overrides: Any) -> PPOSettings:

@@ -37,7 +37,7 @@ def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
         ValueError: For a missing or malformed file or a missing configuration/episode.
 
     """
-    from policies.evaluation import read_json_file
+    from sim.io import read_json_file
 
     data = read_json_file(path, "layout file")
     if isinstance(data, dict) and "landmarks" in data and "configs" not in data:

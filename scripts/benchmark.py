@@ -24,9 +24,9 @@ import torch
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from policies.evaluation import atomic_write_json, ensure_writable_dir
 from policies.training import PAPER_SETTINGS, PPOSettings, make_env, new_model
 from sim.config import TaskConfig
+from sim.io import atomic_write_json, ensure_writable_dir
 from sim.landmark_env import LandmarkLocalization2DEnv
 from sim.vec_env import LandmarkVecEnv
 

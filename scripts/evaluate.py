@@ -22,10 +22,7 @@ from policies.evaluation import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     SEEDS,
-    atomic_write_json,
-    atomic_write_text,
     checkpoint_path,
-    ensure_writable_dir,
     evaluate_actors,
     load_episode_file,
     load_policy,
@@ -35,6 +32,7 @@ from policies.evaluation import (
     save_trajectory_figure,
 )
 from sim.config import FOV_SHAPES
+from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir
 from sim.landmark_env import observation_space
 
 

@@ -10,13 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from policies.evaluation import (
-    EPISODES_FILE,
-    atomic_write_json,
-    ensure_writable_dir,
-    episode_document,
-    generate_episode_sets,
-)
+from policies.evaluation import EPISODES_FILE, episode_document, generate_episode_sets
+from sim.io import atomic_write_json, ensure_writable_dir
 
 TEST_SEED = 2023
 """Seed of the committed test layouts."""

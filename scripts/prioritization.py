@@ -50,10 +50,7 @@ from policies.evaluation import (
     SEEDS,
     EpisodeResult,
     EpisodeSet,
-    atomic_write_json,
-    atomic_write_text,
     checkpoint_path,
-    ensure_writable_dir,
     episode_seeds,
     load_episode_file,
     load_policy,
@@ -64,6 +61,7 @@ from policies.evaluation import (
 from policies.planners import PLANNERS, make_planner
 from sim.config import TaskConfig
 from sim.fov import in_fov
+from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir
 from sim.landmark_env import observation_space
 
 LEARNED = LEARNED_METHODS

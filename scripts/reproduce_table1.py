@@ -53,10 +53,7 @@ from policies.evaluation import (
     SEEDS,
     EpisodeResult,
     EpisodeSet,
-    atomic_write_json,
-    atomic_write_text,
     checkpoint_path,
-    ensure_writable_dir,
     episode_seeds,
     evaluate_actors,
     load_episode_file,
@@ -69,6 +66,7 @@ from policies.evaluation import (
     save_trajectory_figure,
 )
 from policies.planners import PLANNERS, CEMConfig, ICRConfig, make_planner
+from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir
 from sim.landmark_env import observation_space
 
 LEARNED = LEARNED_METHODS

@@ -19,10 +19,10 @@ import shlex
 import sys
 from pathlib import Path
 
-from policies.evaluation import ensure_writable_dir
 from policies.networks import MODELS
 from policies.training import PPOSettings, TrainRun, train, with_overrides
 from sim.config import FOV_SHAPES
+from sim.io import ensure_writable_dir
 from sim.landmark_env import make_task
 
 DEFAULT_STEPS = 1_000_000

@@ -35,15 +35,13 @@ from policies.evaluation import (  # noqa: E402
     PRETRAINED_DIR,
     SEEDS,
     EpisodeResult,
-    atomic_write_json,
-    atomic_write_text,
     checkpoint_path,
-    ensure_writable_dir,
     episode_seeds,
     load_episode_file,
     load_policy,
     protocol_chunks,
 )
+from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir  # noqa: E402
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task  # noqa: E402
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig  # noqa: E402
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # noqa: E402

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim import observation as obs_layout
 from sim.config import SensorConfig, TaskConfig
 from sim.fov import in_fov
 
@@ -49,30 +50,13 @@ def sense_analytic(
 
 
 def observation(agent: np.ndarray, info: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """S = [x, diag(Y), μ] as float32: (..., 2 + 4n).
-
-    ``diag(Y)`` lists (Y_xx, Y_yy) landmark by landmark, then μ as (x, y) pairs.
-    """
-    lead = agent.shape[:-1]
-    return np.concatenate([agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1).astype(np.float32)
+    """S = [x, diag(Y), μ] as float32: (..., 2 + 4n) (layout: :mod:`sim.observation`)."""
+    return obs_layout.build(agent, info, mean)
 
 
 def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of :func:`observation`: ``(agent, info, mean)`` from (..., 2 + 4n)."""
-    obs = np.asarray(obs)
-    n = landmark_count(obs.shape[-1])
-    lead = obs.shape[:-1]
-    agent = obs[..., :2]
-    info = obs[..., 2 : 2 + 2 * n].reshape(*lead, n, 2)
-    mean = obs[..., 2 + 2 * n :].reshape(*lead, n, 2)
-    return agent, info, mean
-
-
-def landmark_count(obs_dim: int) -> int:
-    """Number of landmarks in an observation of size ``obs_dim`` = 2 + 4n."""
-    if obs_dim < 6 or (obs_dim - 2) % 4:
-        raise ValueError(f"observation size must be 2 + 4n with n >= 1, got {obs_dim}")
-    return (obs_dim - 2) // 4
+    return tuple(obs_layout.split(np.asarray(obs)))
 
 
 @dataclass

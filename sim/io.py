@@ -1,0 +1,191 @@
+"""File input and output, in one place: atomic writes, staged output folders, JSON reading.
+
+Every file the project writes (results, tables, manifests, training state, models,
+figures) goes through :func:`atomic_write`: a temporary sibling is written, flushed
+and renamed over the target, so a reader sees the old file or the new one, never a
+partial one. Temporary files are created with mode 0666 filtered by the process
+umask (like any ``open(..., "w")``), not ``mkstemp``'s 0600, and are removed when a
+write fails.
+
+An output folder that a command fills with several files is built by
+:func:`staged_dir` in a hidden sibling and renamed into place at the end, so a
+folder never mixes the files of two runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import secrets
+import shutil
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+TMP_PREFIX = ".tmp-"
+"""Prefix of every temporary file or folder this module creates (hidden, and easy to find)."""
+
+
+def temp_sibling(path: str | Path, suffix: str = "") -> Path:
+    """A fresh hidden name beside ``path`` (not created)."""
+    path = Path(path)
+    return path.with_name(f"{TMP_PREFIX}{path.name}.{secrets.token_hex(4)}{suffix}")
+
+
+def _open_new(path: Path) -> int:
+    # O_EXCL: never clobber someone else's file; 0o666 lets the umask decide the mode.
+    return os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
+
+
+def atomic_write(path: str | Path, writer: Callable[[Path], None], suffix: str = "") -> None:
+    """Write ``path`` atomically: ``writer(tmp)`` fills a temporary sibling, then a rename.
+
+    Args:
+        path: The file to write.
+        writer: Called with the temporary path (already created, empty); it writes the
+            content there. ``suffix`` lets libraries that pick a format from the file
+            name (``.zip``, ``.png``) see the right one.
+        suffix: Extension of the temporary file.
+
+    """
+    path = Path(path)
+    tmp = temp_sibling(path, suffix or path.suffix)
+    try:
+        os.close(_open_new(tmp))
+        writer(tmp)
+        with open(tmp, "rb+") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically."""
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    atomic_write_bytes(path, text.encode("utf-8"))
+
+
+def atomic_write_json(path: str | Path, data: Any) -> None:
+    """Write ``data`` as indented JSON atomically (a trailing newline, stable key order as given)."""
+    atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+
+
+def save_figure(fig: Any, path: str | Path, **savefig_kwargs: Any) -> None:
+    """Save a matplotlib figure atomically."""
+    atomic_write(path, lambda tmp: fig.savefig(tmp, **savefig_kwargs))
+
+
+def save_model(model: Any, path: str | Path) -> None:
+    """Save an SB3 model (anything with ``save(path)``) atomically as a ``.zip``."""
+    atomic_write(path, lambda tmp: model.save(tmp), suffix=".zip")
+
+
+def remove_temporaries(folder: str | Path) -> list[Path]:
+    """Delete the temporary files and folders this module left in ``folder`` (after a kill).
+
+    Returns:
+        The paths removed.
+
+    """
+    removed = []
+    for p in Path(folder).glob(f"{TMP_PREFIX}*"):
+        if p.is_dir():
+            shutil.rmtree(p, ignore_errors=True)
+        else:
+            p.unlink(missing_ok=True)
+        removed.append(p)
+    return removed
+
+
+def ensure_writable_dir(path: str | Path) -> Path:
+    """Create ``path`` if needed and check it can be written, before any work starts.
+
+    Raises:
+        ValueError: If ``path`` is a file, or the folder cannot be created or written.
+
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"output folder {path} is a file; give a folder path")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = temp_sibling(path / "write-check")
+        os.close(_open_new(probe))
+        probe.unlink()
+    except OSError as exc:
+        raise ValueError(f"output folder {path} cannot be written: {exc.strerror or exc}") from None
+    return path
+
+
+def check_output_location(path: str | Path) -> Path:
+    """Check that the folder ``path`` could be created or replaced, without creating it.
+
+    Raises:
+        ValueError: If ``path`` is a file or its parent cannot be written.
+
+    """
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"output folder {path} is a file; give a folder path")
+    parent = path.absolute().parent
+    while not parent.exists():
+        parent = parent.parent
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"output folder {path} cannot be created: {parent} is not writable")
+    return path
+
+
+@contextlib.contextmanager
+def staged_dir(final: str | Path) -> Iterator[Path]:
+    """Build an output folder in a hidden sibling and move it into place when the block ends.
+
+    On success ``final`` is replaced as a whole (an older folder of the same name is
+    removed after the new one is in place); on any error the staging folder is removed
+    and ``final`` is left as it was. So a reader of ``final`` never sees a mix of two runs.
+
+    Raises:
+        ValueError: If ``final`` is a file or its parent cannot be written.
+
+    """
+    final = Path(final)
+    check_output_location(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    stage = temp_sibling(final)
+    stage.mkdir()
+    try:
+        yield stage
+    except BaseException:
+        shutil.rmtree(stage, ignore_errors=True)
+        raise
+    old = temp_sibling(final, ".old") if final.exists() else None
+    if old is not None:
+        os.replace(final, old)
+    os.replace(stage, final)
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def read_json_file(path: str | Path, what: str) -> Any:
+    """Decode the JSON file ``path``; ``what`` names it in the errors ("episode file").
+
+    Raises:
+        ValueError: If the file is missing, not UTF-8 or not valid JSON; the message
+            names the file.
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{what} {path} does not exist")
+    try:
+        return json.loads(path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{what} {path} is not UTF-8 text (byte {exc.start}); save it as UTF-8 JSON") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{what} {path} is not valid JSON: {exc}") from None
