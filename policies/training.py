@@ -221,14 +221,7 @@ class EvalCheckpointCallback(BaseCallback):
         self.run = run
         self.state = state
         counts = run.landmark_counts or (run.task.n_landmarks,)
-        self.tasks = (
-            [run.task]
-            if not run.landmark_counts
-            else [
-                replace(TaskConfig.preset(n), sensor=run.task.sensor, motion_noise=run.task.motion_noise)
-                for n in counts
-            ]
-        )
+        self.tasks = [run.task.for_landmark_count(n) for n in counts] if run.landmark_counts else [run.task]
         self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
         self._wall_base = float(state.get("wall_s", 0.0))
         self._started = time.perf_counter()

@@ -132,6 +132,22 @@ class TaskConfig:
         base = cls(n_landmarks=n_landmarks, horizon=horizon, bound=bound)
         return replace(base, **overrides) if overrides else base
 
+    def for_landmark_count(self, n_landmarks: int) -> TaskConfig:
+        """The same task with ``n_landmarks`` landmarks and that count's preset horizon and bound.
+
+        Every other option (sensor, noise, initial information and its
+        randomization, start area, action scale) is kept, so mixed-count training
+        and validation face the same task at every count.
+
+        Raises:
+            ValueError: If ``init_info`` holds one value per landmark (it cannot follow the count).
+
+        """
+        if isinstance(self.init_info, tuple):
+            raise ValueError("mixed landmark counts need a scalar init_info (one value for every landmark)")
+        horizon, bound = preset_horizon_bound(n_landmarks)
+        return replace(self, n_landmarks=n_landmarks, horizon=horizon, bound=bound)
+
     @property
     def position_limit(self) -> float:
         """A finite bound on every position coordinate the task can reach, metres.

@@ -73,20 +73,7 @@ class LandmarkVecEnv(VecEnv):
     def _count_tasks(task: TaskConfig, counts: Sequence[int] | None) -> dict[int, TaskConfig]:
         if not counts:
             return {task.n_landmarks: task}
-        counts = sorted({int(c) for c in counts})
-        if isinstance(task.init_info, tuple):
-            raise ValueError("landmark_counts needs a scalar init_info (one value for every landmark)")
-        return {
-            c: replace(
-                TaskConfig.preset(c),
-                sensor=task.sensor,
-                motion_noise=task.motion_noise,
-                init_info=task.init_info,
-                agent_start_bound=task.agent_start_bound,
-                action_scale=task.action_scale,
-            )
-            for c in counts
-        }
+        return {c: task.for_landmark_count(c) for c in sorted({int(c) for c in counts})}
 
     # -- resets -------------------------------------------------------------------
     def _reset_env(self, i: int) -> None:

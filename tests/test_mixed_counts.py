@@ -7,7 +7,7 @@ from stable_baselines3 import PPO
 
 from policies.evaluation import pad_observations
 from policies.networks import policy_class, policy_kwargs
-from sim.config import SensorConfig, preset_horizon_bound
+from sim.config import SensorConfig, TaskConfig, preset_horizon_bound
 from sim.information import filter_update
 from sim.vec_env import LandmarkVecEnv
 
@@ -83,7 +83,6 @@ def test_attention_ignores_padding_slots():
 
 def test_short_mixed_training_and_validation(tmp_path):
     from policies.training import PPOSettings, TrainRun, train
-    from sim.config import TaskConfig
 
     settings = PPOSettings(
         n_envs=8, n_steps=32, batch_size=256, n_epochs=1, eval_every=512, eval_episodes=4, checkpoint_every=512
@@ -92,3 +91,11 @@ def test_short_mixed_training_and_validation(tmp_path):
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
     assert manifest["landmark_counts"] == [3, 8]
     assert set(manifest["final_validation"]["per_count"]) == {"3", "8"}
+
+
+def test_every_task_option_reaches_every_count():
+    task = TaskConfig.preset(8, high_info_prob=0.5, high_info=30.0, motion_noise=0.2, init_info=0.7)
+    venv = LandmarkVecEnv(4, task=task, landmark_counts=(3, 5, 8))
+    for n, t in venv.tasks.items():
+        assert (t.n_landmarks, t.horizon, t.bound) == (n, *preset_horizon_bound(n))
+        assert (t.high_info_prob, t.high_info, t.motion_noise, t.init_info) == (0.5, 30.0, 0.2, 0.7)
