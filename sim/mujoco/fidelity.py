@@ -1,0 +1,241 @@
+"""Sensor fidelity of the MuJoCo test: the stage settings and their composition.
+
+The MuJoCo sensor is a chain of stages, each a pure function with a frozen
+config of its own module:
+
+    flight (sim.mujoco.flight)        path, attitude from thrust, gimbal or rigid camera
+    render                            true depth, segmentation, RGB
+    depth (perception.depth)          stereo noise σ_z = z² σ_d / (f B), invalid pixels
+    segmentation                      ground truth with boundary errors (perception.segmentation)
+                                      or the RGB detector (perception.rgb_detector)
+    own pose (perception.pose)        Gauss–Markov position and attitude errors
+    back-projection                   perception.detection.detect_landmarks at the estimated pose
+    measurement                       (z, V): V from the pixel count, the depth σ and the pose errors
+
+:class:`FidelityConfig` holds one setting of every stage; three presets name
+the settings the transfer test reports (:data:`PRESETS`). :func:`perceive`
+runs the chain from the rendered images to a detection.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from perception.camera import CameraPose, Intrinsics
+from perception.depth import D435_STEREO, IDEAL_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
+from perception.detection import Detection, DetectionConfig, detect_landmarks
+from perception.pose import (
+    PERFECT_POSE,
+    RTK_POSE,
+    STANDARD_GNSS_POSE,
+    PoseError,
+    PoseErrorConfig,
+    estimated_camera_pose,
+)
+from perception.rgb_detector import RGBDetectorConfig, detect_rgb
+from perception.segmentation import (
+    NO_BOUNDARY_ERRORS,
+    BoundaryErrorConfig,
+    mask_invalid_depth,
+    perturb_boundaries,
+)
+from sim.mujoco.config import CALIBRATED_MEASUREMENT
+from sim.mujoco.flight import CameraMountConfig, FlightConfig
+
+PRESETS = ("ideal", "realistic", "harsh")
+"""Named sensor settings, from today's sensor to a low-cost drone."""
+SEGMENTATION_SOURCES = ("ground_truth", "rgb_detector")
+"""Where the landmark pixels come from."""
+
+_HOVER_JITTER_DEG = 1.0
+"""Roll/pitch disturbance of a small multicopter hovering in light wind, degrees (a modelling choice)."""
+
+
+@dataclass(frozen=True)
+class FidelityConfig:
+    """One setting of every sensor stage.
+
+    Attributes:
+        name: Preset name, or ``"custom"``.
+        flight: Velocity profile, limits and hover attitude disturbance.
+        mount: Gimbal (with its residual) or rigid camera.
+        pose: The drone's own navigation errors.
+        depth: Stereo depth noise and invalid pixels.
+        segmentation: One of :data:`SEGMENTATION_SOURCES`.
+        boundary: Boundary errors of the ground-truth segmentation.
+        detector: RGB detector settings (``segmentation="rgb_detector"``).
+        detection: Pixel threshold and truncation/occlusion rules of back-projection.
+        measurement: Pixel-count and depth-noise part of V.
+
+    """
+
+    name: str = "custom"
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    mount: CameraMountConfig = field(default_factory=CameraMountConfig)
+    pose: PoseErrorConfig = PERFECT_POSE
+    depth: StereoDepthConfig = IDEAL_DEPTH
+    segmentation: str = "ground_truth"
+    boundary: BoundaryErrorConfig = NO_BOUNDARY_ERRORS
+    detector: RGBDetectorConfig = field(default_factory=RGBDetectorConfig)
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    measurement: object = CALIBRATED_MEASUREMENT
+
+    def __post_init__(self) -> None:
+        if self.segmentation not in SEGMENTATION_SOURCES:
+            raise ValueError(
+                f"unknown segmentation source {self.segmentation!r}; choose from {list(SEGMENTATION_SOURCES)}"
+            )
+        expected = {
+            "flight": FlightConfig,
+            "mount": CameraMountConfig,
+            "pose": PoseErrorConfig,
+            "depth": StereoDepthConfig,
+            "boundary": BoundaryErrorConfig,
+            "detector": RGBDetectorConfig,
+            "detection": DetectionConfig,
+        }
+        for name, cls in expected.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"FidelityConfig.{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        if not callable(getattr(self.measurement, "variance", None)):
+            raise ValueError("FidelityConfig.measurement must have a variance(pixels, noise_std) method")
+
+    @classmethod
+    def preset(cls, name: str) -> FidelityConfig:
+        """One of :data:`PRESETS`.
+
+        - ``ideal``: today's sensor: constant-velocity flight with a level
+          body, perfect pose, 2 cm Gaussian depth noise, ground-truth segmentation.
+        - ``realistic``: minimum-jerk flight within PX4's default limits with a
+          1° hover disturbance, camera on a 3-axis gimbal (0.1° residual),
+          RTK-GNSS + INS pose, D435-like stereo depth with 2% invalid pixels,
+          ground-truth segmentation with 1 px boundary errors.
+        - ``harsh``: the same flight with a rigidly mounted camera, standard
+          GNSS + autopilot attitude, D435-like depth with 5% invalid pixels,
+          the RGB detector with gated Hungarian association (no ids).
+
+        Raises:
+            ValueError: For an unknown name (the message lists :data:`PRESETS`).
+
+        """
+        if name == "ideal":
+            return cls(
+                name="ideal",
+                flight=FlightConfig(profile="linear", step_duration=1.0, max_speed=1e3),
+                mount=CameraMountConfig(mount="gimbal", residual_std=0.0),
+                pose=PERFECT_POSE,
+                depth=IDEAL_DEPTH,
+                segmentation="ground_truth",
+                boundary=NO_BOUNDARY_ERRORS,
+            )
+        if name == "realistic":
+            return cls(
+                name="realistic",
+                flight=FlightConfig(profile="min_jerk", attitude_jitter_std=_HOVER_JITTER_DEG),
+                mount=CameraMountConfig(mount="gimbal"),
+                pose=RTK_POSE,
+                depth=D435_STEREO,
+                segmentation="ground_truth",
+                boundary=BoundaryErrorConfig(),
+            )
+        if name == "harsh":
+            return cls(
+                name="harsh",
+                flight=FlightConfig(profile="min_jerk", attitude_jitter_std=_HOVER_JITTER_DEG),
+                mount=CameraMountConfig(mount="rigid"),
+                pose=STANDARD_GNSS_POSE,
+                depth=replace(D435_STEREO, dropout=0.05),
+                segmentation="rgb_detector",
+                boundary=NO_BOUNDARY_ERRORS,
+            )
+        raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
+
+    def depth_std(self, altitude: float, focal_px: float) -> float:
+        """Depth σ at the ground below the camera, metres."""
+        return float(self.depth.std_at(altitude, focal_px))
+
+    def measurement_variance(
+        self, pixels: np.ndarray, altitude: float, focal_px: float, radius: float = 0.0
+    ) -> np.ndarray:
+        """Per-axis V of each detection, m².
+
+        The calibrated image part at the depth σ, plus what the unknown pose
+        errors add to a ground point (:meth:`PoseErrorConfig.planar_variance`)
+        and, for a gimbal, its residual tilt levered over the altitude.
+
+        Args:
+            pixels: Pixel count of each detection.
+            altitude: Camera height above the ground, metres.
+            focal_px: Focal length, pixels.
+            radius: Typical distance of a detection from the nadir, metres.
+
+        """
+        var = np.asarray(self.measurement.variance(pixels, self.depth_std(altitude, focal_px)), dtype=float)
+        extra = self.pose.planar_variance(altitude, radius)
+        if self.mount.mount == "gimbal":
+            extra += (altitude * np.radians(self.mount.residual_std)) ** 2
+            extra -= (altitude * np.radians(self.pose.tilt_std)) ** 2  # a gimbal levels itself
+        return var + max(extra, 0.0)
+
+
+@dataclass(frozen=True)
+class SensorFrame:
+    """What the renderer and the flight model give the perception for one image.
+
+    Attributes:
+        depth: True depth (H, W), metres.
+        labels: Ground-truth landmark ids (H, W), background −1.
+        rgb: RGB image (H, W, 3), uint8 (needed by the RGB detector only).
+        camera: The camera's true pose.
+        commanded_rotation: For a gimbal, the rotation it was commanded to; None for a rigid mount.
+        intrinsics: Intrinsics.
+
+    """
+
+    depth: np.ndarray
+    labels: np.ndarray
+    rgb: np.ndarray | None
+    camera: CameraPose
+    commanded_rotation: np.ndarray | None
+    intrinsics: Intrinsics
+
+
+def perceive(
+    frame: SensorFrame,
+    pose_error: PoseError,
+    means: np.ndarray,
+    mean_std: np.ndarray | float,
+    config: FidelityConfig,
+    rng: np.random.Generator,
+) -> tuple[Detection, np.ndarray, np.ndarray]:
+    """Run the sensor chain on one rendered frame.
+
+    Args:
+        frame: The rendered images and the true camera pose.
+        pose_error: The current navigation error.
+        means: Current landmark estimates (n, 2), metres (for the RGB detector's association).
+        mean_std: Their σ, metres (the association gate).
+        config: The stage settings.
+        rng: The random generator (depth, segmentation and detector noise, in that order).
+
+    Returns:
+        ``(detection, depth, labels)``: the detection at the estimated pose and
+        the noisy depth and labels it was made from.
+
+    """
+    intr = frame.intrinsics
+    depth = stereo_depth(frame.depth, config.depth, intr.fx, rng)
+    estimate = estimated_camera_pose(frame.camera, pose_error, frame.commanded_rotation)
+    if config.segmentation == "ground_truth":
+        labels = perturb_boundaries(frame.labels, config.boundary, rng)
+    else:
+        if frame.rgb is None:
+            raise ValueError("the RGB detector needs the frame's RGB image")
+        std = np.hypot(mean_std, config.pose.horizontal_std)
+        labels = detect_rgb(frame.rgb, means, std, intr, estimate, config.detector, rng)
+    labels = mask_invalid_depth(labels, valid_depth(depth))
+    n = len(np.asarray(means).reshape(-1, 2))
+    det = detect_landmarks(depth, labels, intr, estimate, n, config.detection)
+    return det, depth, labels
