@@ -214,7 +214,8 @@ def thrust_attitude(acceleration: np.ndarray, yaw: float = 0.0, gravity: float =
     """Body rotation(s) of a multicopter flying with ``acceleration`` (differential flatness).
 
     The body z axis is the thrust direction (a + g·ẑ)/‖a + g·ẑ‖; the body x axis
-    is the heading ``yaw`` projected into the plane normal to it. For a constant
+    is normal to it and to the horizontal direction left of the heading, so the
+    ZYX yaw is ``yaw``. For a constant
     horizontal acceleration a the tilt is atan(a / g).
 
     Args:
@@ -234,10 +235,11 @@ def thrust_attitude(acceleration: np.ndarray, yaw: float = 0.0, gravity: float =
     if np.any(norm < 1e-9):
         raise ValueError("zero thrust: the acceleration cancels gravity")
     z = thrust / norm
-    heading = np.broadcast_to(np.array([math.cos(yaw), math.sin(yaw), 0.0]), z.shape)
-    y = np.cross(z, heading)
-    y /= np.linalg.norm(y, axis=-1, keepdims=True)
-    x = np.cross(y, z)
+    # Mellinger & Kumar (ICRA 2011): x_b ⊥ y_c = (−sin ψ, cos ψ, 0), so the ZYX yaw is exactly ψ.
+    side = np.broadcast_to(np.array([-math.sin(yaw), math.cos(yaw), 0.0]), z.shape)
+    x = np.cross(side, z)
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    y = np.cross(z, x)
     return np.stack([x, y, z], axis=-1)
 
 
