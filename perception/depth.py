@@ -102,14 +102,24 @@ def valid_depth(depth: np.ndarray) -> np.ndarray:
     return np.isfinite(depth) & (depth > 0)
 
 
-def stereo_depth(depth: np.ndarray, config: StereoDepthConfig, focal_px: float, rng: np.random.Generator) -> np.ndarray:
+def stereo_depth(
+    depth: np.ndarray,
+    config: StereoDepthConfig,
+    focal_px: float,
+    rng: np.random.Generator,
+    where: np.ndarray | None = None,
+) -> np.ndarray:
     """Noisy, partly invalid depth image from a true one.
 
     Args:
         depth: True depth (H, W), metres.
         config: The noise model.
         focal_px: The image's focal length, pixels.
-        rng: The random generator (one normal and, with dropout, one uniform draw per pixel).
+        rng: The random generator (one normal and, with dropout, one uniform
+            draw per pixel that gets noise).
+        where: Pixels to corrupt, bool (H, W); None: all. Back-projection reads
+            only landmark pixels, so the chain corrupts only those (the other
+            pixels keep the true depth), which costs a tenth of the full image.
 
     Returns:
         Float32 depth (H, W): true + σ_z(true)·ε, at least a small positive
@@ -117,12 +127,15 @@ def stereo_depth(depth: np.ndarray, config: StereoDepthConfig, focal_px: float, 
 
     """
     depth = np.asarray(depth, dtype=np.float32)
+    noisy = depth.copy()
+    index = np.nonzero(np.asarray(where, dtype=bool).ravel())[0] if where is not None else slice(None)
+    flat = noisy.reshape(-1)
+    values = flat[index]
     if config.subpixel_std > 0 or config.constant_std > 0:
-        std = config.std_at(depth, focal_px).astype(np.float32)
-        noisy = depth + std * rng.standard_normal(depth.shape, dtype=np.float32)
-        np.maximum(noisy, np.finfo(np.float32).eps, out=noisy)
-    else:
-        noisy = depth.copy()
+        std = config.std_at(values, focal_px).astype(np.float32)
+        values = values + std * rng.standard_normal(values.shape, dtype=np.float32)
+        np.maximum(values, np.finfo(np.float32).eps, out=values)
     if config.dropout > 0:
-        noisy[rng.random(depth.shape, dtype=np.float32) < config.dropout] = INVALID_DEPTH
+        values = np.where(rng.random(values.shape, dtype=np.float32) < config.dropout, INVALID_DEPTH, values)
+    flat[index] = values
     return noisy

@@ -123,7 +123,7 @@ def foreground_mask(rgb: np.ndarray, config: RGBDetectorConfig) -> np.ndarray:
     img = rgb.astype(np.float32) + 1.0  # +1: black pixels keep a defined chromaticity
     total = img.sum(axis=2)
     chroma = img[..., :2] / total[..., None]
-    ground = np.median(img.reshape(-1, 3), axis=0)
+    ground = np.median(img[::3, ::3].reshape(-1, 3), axis=0)  # a ninth of the pixels is plenty for the mode
     ground_total = float(ground.sum())
     ground_chroma = ground[:2] / ground_total
     dist = np.linalg.norm(chroma - ground_chroma, axis=2)

@@ -93,21 +93,25 @@ def perturb_boundaries(labels: np.ndarray, config: BoundaryErrorConfig, rng: np.
     if not config.enabled:
         return labels.copy()
     out = labels.copy()
-    ids = np.unique(labels)
-    ids = ids[ids != BACKGROUND]
-    if config.max_shift_px > 0 and len(ids):
+    if config.max_shift_px > 0:
+        counts = np.bincount((labels[labels != BACKGROUND]).ravel())  # ids present (faster than np.unique)
+        ids = np.nonzero(counts)[0]
         shifts = rng.integers(-config.max_shift_px, config.max_shift_px + 1, len(ids))
         grown = []
         for j, shift in zip(ids, shifts, strict=True):
             if shift == 0:
                 continue
-            mask = (labels == j).astype(np.uint8)
+            own = labels == j
+            mask = own.view(np.uint8)
             if shift < 0:
-                out[(labels == j) & ~cv2.erode(mask, _CROSS, iterations=int(-shift)).astype(bool)] = BACKGROUND
+                out[own & ~cv2.erode(mask, _CROSS, iterations=int(-shift)).view(bool)] = BACKGROUND
             else:
-                grown.append((j, cv2.dilate(mask, _CROSS, iterations=int(shift)).astype(bool)))
+                grown.append((j, cv2.dilate(mask, _CROSS, iterations=int(shift)).view(bool)))
+        free = (labels == BACKGROUND) & (out == BACKGROUND)
         for j, mask in grown:  # dilation claims background only (never another landmark's pixels)
-            out[mask & (labels == BACKGROUND) & (out == BACKGROUND)] = j
+            claimed = mask & free
+            out[claimed] = j
+            free &= ~claimed
     if config.flip_probability > 0:
         rows, cols = np.nonzero(boundary_mask(out))
         flip = rng.random(len(rows)) < config.flip_probability

@@ -25,7 +25,7 @@ import numpy as np
 
 from perception.camera import CameraPose, Intrinsics
 from perception.depth import D435_STEREO, IDEAL_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
-from perception.detection import Detection, DetectionConfig, detect_landmarks
+from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks
 from perception.pose import (
     PERFECT_POSE,
     RTK_POSE,
@@ -218,15 +218,14 @@ def perceive(
         means: Current landmark estimates (n, 2), metres (for the RGB detector's association).
         mean_std: Their σ, metres (the association gate).
         config: The stage settings.
-        rng: The random generator (depth, segmentation and detector noise, in that order).
+        rng: The random generator (segmentation or detector noise, then depth noise).
 
     Returns:
         ``(detection, depth, labels)``: the detection at the estimated pose and
-        the noisy depth and labels it was made from.
+        the depth (noisy on landmark pixels) and labels it was made from.
 
     """
     intr = frame.intrinsics
-    depth = stereo_depth(frame.depth, config.depth, intr.fx, rng)
     estimate = estimated_camera_pose(frame.camera, pose_error, frame.commanded_rotation)
     if config.segmentation == "ground_truth":
         labels = perturb_boundaries(frame.labels, config.boundary, rng)
@@ -235,6 +234,8 @@ def perceive(
             raise ValueError("the RGB detector needs the frame's RGB image")
         std = np.hypot(mean_std, config.pose.horizontal_std)
         labels = detect_rgb(frame.rgb, means, std, intr, estimate, config.detector, rng)
+    # Depth noise only where back-projection reads it (landmark pixels); the rest keeps the true depth.
+    depth = stereo_depth(frame.depth, config.depth, intr.fx, rng, where=labels != BACKGROUND)
     labels = mask_invalid_depth(labels, valid_depth(depth))
     n = len(np.asarray(means).reshape(-1, 2))
     det = detect_landmarks(depth, labels, intr, estimate, n, config.detection)
