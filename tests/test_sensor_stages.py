@@ -272,3 +272,13 @@ def test_chain_on_a_synthetic_frame():
     harsh = FidelityConfig.preset("harsh")
     with pytest.raises(ValueError, match="RGB"):
         perceive(frame, zero, truth, 0.5, harsh, np.random.default_rng(1))
+
+
+def test_depth_noise_only_where_asked():
+    plane = np.full((50, 50), 6.0, dtype=np.float32)
+    where = np.zeros((50, 50), dtype=bool)
+    where[10:20, 10:30] = True
+    noisy = stereo_depth(plane, StereoDepthConfig(dropout=0.1), INTR.fx, np.random.default_rng(11), where=where)
+    assert np.array_equal(noisy[~where], plane[~where])
+    assert (noisy[where] != 6.0).all()
+    assert (noisy[where] == INVALID_DEPTH).any()
