@@ -28,5 +28,6 @@ test-slow: setup
 bench: setup
 	$(PY) scripts/benchmark.py --json outputs/bench.json
 
+# The same checks as .pre-commit-config.yaml; .ci/run runs them first, so style errors fail fast.
 lint: setup
 	$(VENV)/bin/ruff check . && $(VENV)/bin/ruff format --check .
