@@ -38,4 +38,13 @@ if importlib.util.find_spec("mujoco") is not None and ENV_ID_MUJOCO not in gym.r
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 
+# Joint exploration and landmark localization (docs/EXPLORATION.md).
+ENV_ID_EXPLORATION = "JointExploration2D-v0"
+if ENV_ID_EXPLORATION not in gym.registry:
+    gym.register(
+        id=ENV_ID_EXPLORATION,
+        entry_point="sim.exploration_env:JointExploration2DEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+
 __all__ = ["ENV_ID_2D", "ENV_ID_MUJOCO", "MAX_EPISODE_STEPS", "PRESETS", "SensorConfig", "TaskConfig"]
