@@ -1,0 +1,346 @@
+"""The joint exploration experiment (paper Sec. IV-D, Fig. 5): test layouts, evaluation, figures.
+
+Every method runs the same fixed test layouts (landmarks in [20, 25]², agent start,
+obstacles) at each ρ; episode i always uses the noise seed ``EVAL_SEED + i``. Per method
+and ρ: coverage over time, final map error, landmark MAE, the joint reward and both of
+its (unweighted) terms. Method: docs/METHOD.md §8; choices: docs/EXPLORATION.md.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from policies.evaluation import EVAL_SEED
+from policies.exploration_baselines import BASELINES, EnvActor, make_baseline, model_env_actor
+from sim.exploration import MapConfig, sample_obstacles, validate_obstacles
+from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, map_metrics
+from sim.io import read_json_file, save_figure
+
+TEST_LANDMARK_AREA = (20.0, 25.0)
+"""Test landmarks are concentrated here (paper Sec. IV-D)."""
+
+LAYOUT_SEED = 2023
+"""Seed of the committed test layouts (policies/pretrained/exploration_episodes.json)."""
+
+LAYOUT_COMMAND = "python scripts/make_exploration_episodes.py --out policies/pretrained/exploration_episodes.json"
+"""The command that wrote the committed test layouts."""
+
+EPISODES_FILE = Path(__file__).resolve().parent.parent / "pretrained" / "exploration_episodes.json"
+"""The committed test layouts."""
+
+SNAPSHOT_STEPS = (0, 5, 10, 15)
+"""Time steps of the Fig. 5-style snapshots."""
+
+RHOS = (0.2, 1.0)
+"""The paper's two weights: exploration-exploitation and exploitation."""
+
+
+# -- layouts -------------------------------------------------------------------------------------
+def generate_layouts(n_episodes: int = 30, seed: int = LAYOUT_SEED, config: ExplorationConfig | None = None) -> dict:
+    """Test layouts: landmarks uniform in [20, 25]², start uniform in the start area, obstacles.
+
+    Drawn from ``numpy.random.default_rng(seed)`` per episode in the order landmarks,
+    agent, obstacles (the training distribution of :func:`sim.exploration.sample_obstacles`).
+    """
+    config = config or ExplorationConfig()
+    rng = np.random.default_rng(seed)
+    episodes = []
+    for _ in range(n_episodes):
+        landmarks = rng.uniform(*TEST_LANDMARK_AREA, size=(config.n_landmarks, 2))
+        agent = rng.uniform(*config.agent_area, size=2)
+        obstacles = sample_obstacles(rng, config.map)
+        episodes.append(
+            {
+                "landmarks": np.round(landmarks, 4).tolist(),
+                "agent": np.round(agent, 4).tolist(),
+                "obstacles": obstacles.tolist(),
+            }
+        )
+    return {
+        "task": "JointExploration2D-v0",
+        "seed": seed,
+        "command": LAYOUT_COMMAND,
+        "n_landmarks": config.n_landmarks,
+        "horizon": config.horizon,
+        "landmark_area": list(TEST_LANDMARK_AREA),
+        "area": config.map.size,
+        "episodes": episodes,
+    }
+
+
+def load_layouts(path: str | Path) -> list[dict[str, Any]]:
+    """The episodes of a layout file, validated.
+
+    Raises:
+        ValueError: If the file is not a layout document or an episode is malformed.
+
+    """
+    doc = read_json_file(path, "exploration episode file")
+    if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), list) or not doc["episodes"]:
+        raise ValueError(f"exploration episode file {path} needs a non-empty 'episodes' list")
+    map_config = MapConfig(size=float(doc.get("area", MapConfig().size)))
+    for i, ep in enumerate(doc["episodes"]):
+        if not isinstance(ep, dict) or not {"landmarks", "agent"} <= set(ep):
+            raise ValueError(f"{path}: episode {i} needs 'landmarks' and 'agent' (and optionally 'obstacles')")
+        validate_obstacles(ep.get("obstacles", []), map_config)
+    return doc["episodes"]
+
+
+# -- running ----------------------------------------------------------------------------------------
+@dataclass
+class ExplorationResult:
+    """Outcome of one method at one ρ over the test layouts (arrays over episodes)."""
+
+    method: str
+    rho: float
+    coverage: np.ndarray
+    """Coverage over time (episodes, horizon + 1)."""
+    map_error: np.ndarray
+    map_error_observed: np.ndarray
+    mae: np.ndarray
+    reward: np.ndarray
+    """Joint reward, episode sum (weighted at this ρ)."""
+    reward_land: np.ndarray
+    """Unweighted Σ r_land."""
+    reward_map: np.ndarray
+    """Unweighted Σ r_map."""
+    trajectory: np.ndarray
+    """Agent positions (episodes, horizon + 1, 2)."""
+    snapshots: dict[int, dict[str, np.ndarray]]
+    """Per snapshot step, the figure episode's map information, estimate and landmark estimates."""
+
+    def row(self) -> dict[str, Any]:
+        """The results row ``{method, rho, coverage, map_error, mae, reward_mean, ...}``."""
+        return {
+            "method": self.method,
+            "rho": self.rho,
+            "coverage": round(float(self.coverage[:, -1].mean()), 4),
+            "map_error": round(float(self.map_error.mean()), 4),
+            "map_error_observed": round(float(self.map_error_observed.mean()), 4),
+            "mae": round(float(self.mae.mean()), 4),
+            "reward_mean": round(float(self.reward.mean()), 4),
+            "reward_std": round(float(self.reward.std()), 4),
+            "reward_land": round(float(self.reward_land.mean()), 4),
+            "reward_map": round(float(self.reward_map.mean()), 4),
+            "episodes": len(self.reward),
+        }
+
+
+def run_layouts(
+    actor: EnvActor,
+    config: ExplorationConfig,
+    layouts: Sequence[dict[str, Any]],
+    method: str = "",
+    figure_episode: int = 0,
+) -> ExplorationResult:
+    """Run ``actor`` on every layout side by side (noise seed ``EVAL_SEED + i`` for episode i)."""
+    n = len(layouts)
+    venv = ExplorationVecEnv(n, config=config, auto_reset=False)
+    venv._seeds = [EVAL_SEED + i for i in range(n)]
+    venv.set_options([{k: ep[k] for k in ("landmarks", "agent", "obstacles") if k in ep} for ep in layouts])
+    venv.reset()
+    occupancy = venv.occupancy.copy()
+    cover = [map_metrics(venv.state, occupancy)["coverage"]]
+    trajectory = [venv.state.agent.copy()]
+    total = np.zeros(n)
+    snapshots: dict[int, dict[str, np.ndarray]] = {}
+
+    def snap(step: int) -> None:
+        if step in SNAPSHOT_STEPS:
+            s = venv.state
+            snapshots[step] = {
+                "map_info": s.map_info[figure_episode].copy(),
+                "count": s.count[figure_episode].copy(),
+                "map_mean": s.map_mean[figure_episode].copy(),
+                "mean": s.mean[figure_episode].copy(),
+                "info": s.info[figure_episode].copy(),
+            }
+
+    snap(0)
+    for k in range(config.horizon):
+        _, rewards, _, _ = venv.step(actor(venv))
+        total += rewards
+        cover.append(map_metrics(venv.state, occupancy)["coverage"])
+        trajectory.append(venv.state.agent.copy())
+        snap(k + 1)
+    final = map_metrics(venv.state, occupancy)
+    mae = np.abs(venv.landmarks - venv.state.mean).mean(axis=(-2, -1))
+    return ExplorationResult(
+        method=method,
+        rho=config.rho,
+        coverage=np.stack(cover, axis=1),
+        map_error=final["map_error"],
+        map_error_observed=final["map_error_observed"],
+        mae=mae,
+        reward=total,
+        reward_land=venv.sum_land.copy(),
+        reward_map=venv.sum_map.copy(),
+        trajectory=np.stack(trajectory, axis=1),
+        snapshots=snapshots,
+    )
+
+
+def evaluate(
+    layouts: Sequence[dict[str, Any]],
+    methods: Sequence[str] = BASELINES,
+    rhos: Sequence[float] = RHOS,
+    models: dict[str, dict[float, Any]] | None = None,
+    config: ExplorationConfig | None = None,
+    seed: int = 0,
+    figure_episode: int = 0,
+    progress: Callable[[str], None] | None = None,
+) -> list[ExplorationResult]:
+    """Every baseline in ``methods`` and every model at every ρ in ``rhos``.
+
+    Args:
+        layouts: Test layouts.
+        methods: Baseline names (:data:`policies.exploration_baselines.BASELINES`).
+        rhos: Weights ρ.
+        models: ``{name: {rho: SB3 model}}``: each model runs at the ρ it was trained for.
+        config: Base task (its ρ is replaced).
+        seed: Seed of the random baseline.
+        figure_episode: Which layout the snapshots record.
+        progress: Called with a line per finished (method, ρ).
+
+    """
+    base = config or ExplorationConfig()
+    results = []
+    for rho in rhos:
+        cfg = replace(base, rho=float(rho))
+        actors: list[tuple[str, EnvActor]] = [(m, make_baseline(m, seed)) for m in methods]
+        for name, per_rho in (models or {}).items():
+            if float(rho) in per_rho:
+                actors.append((name, model_env_actor(per_rho[float(rho)])))
+        for name, actor in actors:
+            result = run_layouts(actor, cfg, layouts, name, figure_episode)
+            results.append(result)
+            if progress is not None:
+                row = result.row()
+                progress(f"{name} rho={rho}: coverage {row['coverage']}, reward {row['reward_mean']}, mae {row['mae']}")
+    return results
+
+
+# -- outputs -----------------------------------------------------------------------------------------
+def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The results rows as a Markdown table."""
+    keys = ["method", "rho", "coverage", "map_error", "mae", "reward_mean", "reward_land", "reward_map", "episodes"]
+    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    for row in rows:
+        lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def save_coverage_figure(results: Sequence[ExplorationResult], path: str | Path) -> None:
+    """Mean coverage over time of every (method, ρ), with ±1 std bands."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in results:
+        mean, std = r.coverage.mean(axis=0), r.coverage.std(axis=0)
+        steps = np.arange(len(mean))
+        (line,) = ax.plot(steps, mean, label=f"{r.method}, ρ={r.rho:g}", ls="-" if r.rho < 1 else "--")
+        ax.fill_between(steps, mean - std, mean + std, color=line.get_color(), alpha=0.12)
+    ax.set_xlabel("time step")
+    ax.set_ylabel("coverage (share of tiles measured)")
+    ax.set_ylim(0, None)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def save_snapshot_figure(
+    results: Sequence[ExplorationResult],
+    layout: dict[str, Any],
+    config: ExplorationConfig,
+    path: str | Path,
+    episode: int = 0,
+) -> None:
+    """Fig. 5-style snapshots: one row per result, columns at steps 0, 5, 10, 15.
+
+    Background: log Ȳ of the tiles; true obstacles outlined; true landmarks as crosses,
+    estimates as dots with 1-σ ellipses; the trajectory up to the step.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Ellipse, Rectangle
+
+    size, side = config.map.size, config.map.side
+    vmax = np.log(config.map.info_limit(config.horizon))
+    fig, axes = plt.subplots(len(results), len(SNAPSHOT_STEPS), figsize=(3 * len(SNAPSHOT_STEPS), 3 * len(results)))
+    axes = np.atleast_2d(axes)
+    landmarks = np.asarray(layout["landmarks"], dtype=float)
+    ep = episode
+    for row, r in zip(axes, results, strict=True):
+        for ax, step in zip(row, SNAPSHOT_STEPS, strict=True):
+            snap = r.snapshots.get(step)
+            if snap is None:
+                ax.axis("off")
+                continue
+            img = np.log(snap["map_info"]).reshape(side, side)
+            ax.imshow(img, origin="lower", extent=(0, size, 0, size), cmap="viridis", vmin=0, vmax=vmax)
+            for x0, y0, x1, y1 in layout.get("obstacles", []):
+                ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="white", lw=0.8, ls=":"))
+            ax.plot(*r.trajectory[ep, : step + 1].T, "-o", color="red", ms=2, lw=1)
+            ax.plot(landmarks[:, 0], landmarks[:, 1], "x", color="white", ms=5)
+            for mu, info in zip(snap["mean"], snap["info"], strict=True):
+                ax.add_patch(Ellipse(mu, 2 / np.sqrt(info[0]), 2 / np.sqrt(info[1]), fill=False, ec="orange", lw=0.8))
+            ax.plot(snap["mean"][:, 0], snap["mean"][:, 1], ".", color="orange", ms=3)
+            ax.set_xlim(0, size)
+            ax.set_ylim(0, size)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            ax.set_title(f"{r.method}, ρ={r.rho:g}, k={step}", fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=100)
+    plt.close(fig)
+
+
+def write_outputs(
+    results: Sequence[ExplorationResult],
+    layouts: Sequence[dict[str, Any]],
+    out: Path,
+    config: ExplorationConfig | None = None,
+    figure_episode: int = 0,
+    meta: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write results.json, results.md, coverage.png and one snapshot figure per method into ``out``."""
+    from sim.io import atomic_write_json, atomic_write_text
+
+    config = config or ExplorationConfig()
+    rows = [r.row() for r in results]
+    doc = {
+        **(meta or {}),
+        "rows": rows,
+        "coverage_over_time": [
+            {"method": r.method, "rho": r.rho, "mean": np.round(r.coverage.mean(axis=0), 4).tolist()} for r in results
+        ],
+        "per_episode": [
+            {
+                "method": r.method,
+                "rho": r.rho,
+                "reward": np.round(r.reward, 4).tolist(),
+                "coverage": np.round(r.coverage[:, -1], 4).tolist(),
+                "mae": np.round(r.mae, 4).tolist(),
+            }
+            for r in results
+        ],
+    }
+    atomic_write_json(out / "results.json", doc)
+    atomic_write_text(out / "results.md", markdown_table(rows))
+    save_coverage_figure(results, out / "coverage.png")
+    for method in dict.fromkeys(r.method for r in results):
+        chosen = sorted((r for r in results if r.method == method), key=lambda r: -r.rho)
+        save_snapshot_figure(chosen, layouts[figure_episode], config, out / f"snapshots_{method}.png", figure_episode)
+    return doc
