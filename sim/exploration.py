@@ -37,7 +37,7 @@ class MapConfig:
         prior_info: Initial information of each tile, Ȳ₀ (and of its Kalman estimate).
             1 is the inverse variance of the uniform prior over m ∈ {−1, 1}.
         blocks: Inclusive range of the number of rectangular obstacle blocks per layout.
-        block_tiles: Inclusive range of a block's width and height, in tiles.
+        block_tiles: Inclusive range of a block's width and height, in tiles (at most the map's side).
 
     """
 
@@ -62,10 +62,8 @@ class MapConfig:
             raise ValueError(f"blocks must be a range (lo, hi) with 0 <= lo <= hi, got {self.blocks!r}")
         lo, hi = self.block_tiles
         check_positive_int("block_tiles[0]", lo)
-        if hi < lo or hi > self.side:
-            raise ValueError(
-                f"block_tiles must be (lo, hi) with 1 <= lo <= hi <= {self.side}, got {self.block_tiles!r}"
-            )
+        if hi < lo:
+            raise ValueError(f"block_tiles must be a range (lo, hi) with 1 <= lo <= hi, got {self.block_tiles!r}")
 
     @property
     def side(self) -> int:
@@ -211,7 +209,8 @@ def sample_obstacles(rng: np.random.Generator, config: MapConfig) -> np.ndarray:
     """
     lo, hi = config.blocks
     k = int(rng.integers(lo, hi + 1))
-    b_lo, b_hi = config.block_tiles
+    # Blocks never exceed the map (a small map clamps the side range).
+    b_lo, b_hi = (min(b, config.side) for b in config.block_tiles)
     rects = np.zeros((k, 4))
     for i in range(k):
         w, h = rng.integers(b_lo, b_hi + 1, size=2)

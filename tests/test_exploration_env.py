@@ -1,0 +1,136 @@
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gym_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import sim
+from sim.exploration_env import (
+    ALPHA_MAP,
+    ExplorationConfig,
+    ExplorationVecEnv,
+    JointExploration2DEnv,
+    calibrate_normalizers,
+)
+from sim.information import filter_update
+
+
+def test_registered_and_checkers_pass_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(gym.make(sim.ENV_ID_EXPLORATION).unwrapped)
+        gym_check_env(gym.make(sim.ENV_ID_EXPLORATION, render_mode="rgb_array").unwrapped)
+        sb3_check_env(JointExploration2DEnv())
+
+
+def test_spaces_and_defaults():
+    env = JointExploration2DEnv()
+    assert set(env.observation_space.spaces) == {"landmarks", "map"}
+    assert env.observation_space["landmarks"].shape == (22,)
+    assert env.observation_space["map"].shape == (2 * 30 * 30,)
+    obs, _ = env.reset(seed=3)
+    assert np.all((obs["landmarks"][:2] >= 13) & (obs["landmarks"][:2] <= 17))
+    assert np.all((env.episode.landmarks >= 5) & (env.episode.landmarks <= 25))
+    assert env.config.horizon == 15 and env.config.n_landmarks == 5
+
+
+@pytest.mark.parametrize("rho", [-0.1, 1.5, float("nan")])
+def test_rho_validated(rho):
+    with pytest.raises(ValueError, match="rho"):
+        JointExploration2DEnv(rho=rho)
+
+
+def test_bad_tile_and_obstacles_raise():
+    with pytest.raises(ValueError, match="tile size"):
+        JointExploration2DEnv(tile=0.0)
+    env = JointExploration2DEnv()
+    with pytest.raises(ValueError, match="outside the area"):
+        env.reset(seed=0, options={"obstacles": [[28.0, 28.0, 31.0, 29.0]]})
+    with pytest.raises(ValueError, match="unknown reset options"):
+        env.reset(seed=0, options={"walls": []})
+
+
+def _rollout(env, seed, actions):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs, r, term, info["reward_terms"]))
+    return out
+
+
+def test_same_seed_same_episode():
+    actions = np.random.default_rng(0).uniform(-1, 1, size=(15, 2))
+    a, b = _rollout(JointExploration2DEnv(), 5, actions), _rollout(JointExploration2DEnv(), 5, actions)
+    for x, y in zip(a[1:], b[1:], strict=True):
+        np.testing.assert_array_equal(x[0]["map"], y[0]["map"])
+        np.testing.assert_array_equal(x[0]["landmarks"], y[0]["landmarks"])
+        assert x[1] == y[1]
+    assert a[-1][2] is True
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.2, 1.0])
+def test_reward_terms_sum_to_reward_and_reuse_the_landmark_filter(rho):
+    env = JointExploration2DEnv(rho=rho)
+    env.reset(seed=1)
+    rng = np.random.default_rng(1)
+    for t in range(15):
+        before = env.state
+        ep = env.episode
+        _, reward, _, _, info = env.step(rng.uniform(-1, 1, 2))
+        terms = info["reward_terms"]
+        assert set(terms) == {"land", "map"}
+        assert terms["land"] + terms["map"] == reward
+        assert terms["land"] == pytest.approx(rho * env.config.alpha_land * info["r_land"])
+        assert terms["map"] == pytest.approx((1 - rho) * env.config.alpha_map * info["r_map"])
+        measured = info["measured"]
+        belief = filter_update(
+            env.state.agent, before.mean, before.info, ep.landmarks + ep.meas_noise[t], measured, env.config.sensor
+        )
+        assert info["r_land"] == pytest.approx(belief.gains.sum())
+        np.testing.assert_allclose(env.state.mean, belief.mean)
+        assert 0.0 <= info["coverage"] <= 1.0 and 0.0 <= info["map_error"] <= 1.0
+
+
+def test_fixing_the_layout_keeps_the_noise():
+    env = JointExploration2DEnv()
+    env.reset(seed=4)
+    free = env.episode
+    env.reset(seed=4, options={"obstacles": [[0.0, 0.0, 3.0, 3.0]], "agent": [15.0, 15.0]})
+    fixed = env.episode
+    np.testing.assert_array_equal(free.map_noise, fixed.map_noise)
+    np.testing.assert_array_equal(free.landmarks, fixed.landmarks)
+    assert fixed.occupancy.reshape(30, 30)[:3, :3].min() == 1.0 and fixed.occupancy.sum() == 9 - 891
+
+
+def test_vec_env_matches_gymnasium_envs():
+    n, seed = 3, 7
+    venv = ExplorationVecEnv(n)
+    venv.seed(seed)
+    envs = [JointExploration2DEnv() for _ in range(n)]
+    obs_v = venv.reset()
+    obs_s = [e.reset(seed=seed + i)[0] for i, e in enumerate(envs)]
+    rng = np.random.default_rng(0)
+    for _ in range(2 * 15):  # two episodes: across the auto-reset
+        actions = rng.uniform(-1, 1, size=(n, 2))
+        obs_v, rew_v, done_v, infos = venv.step(actions)
+        for i, e in enumerate(envs):
+            o, r, term, _, info = e.step(actions[i])
+            assert done_v[i] == term
+            assert rew_v[i] == pytest.approx(r, rel=1e-6, abs=1e-6)
+            if term:
+                for key in ("landmarks", "map"):
+                    np.testing.assert_allclose(infos[i]["terminal_observation"][key], o[key], rtol=1e-6)
+                assert infos[i]["coverage"] == pytest.approx(info["coverage"])
+                assert infos[i]["mae"] == pytest.approx(info["mae"])
+                o, _ = e.reset()
+            obs_s[i] = o
+        for key in ("landmarks", "map"):
+            np.testing.assert_allclose(obs_v[key], np.stack([o[key] for o in obs_s]), rtol=1e-6, atol=1e-6)
+
+
+def test_normalizer_matches_its_calibration():
+    cal = calibrate_normalizers(ExplorationConfig(), episodes=400, seed=1)
+    assert cal["alpha_map"] == pytest.approx(ALPHA_MAP, rel=0.15)
