@@ -1,0 +1,138 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from policies.experiments.exploration import (
+    EPISODES_FILE,
+    LAYOUT_SEED,
+    evaluate,
+    generate_layouts,
+    load_layouts,
+    run_layouts,
+)
+from policies.exploration_baselines import (
+    FrontierExplorer,
+    JointGreedy,
+    frontier_cells,
+    make_baseline,
+    predicted_rewards,
+    toward,
+)
+from sim.exploration_env import ExplorationConfig, ExplorationVecEnv
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_committed_layouts_are_the_seeded_draw():
+    doc = json.loads(EPISODES_FILE.read_text())
+    assert doc == json.loads(json.dumps(generate_layouts(30, LAYOUT_SEED)))
+    layouts = load_layouts(EPISODES_FILE)
+    assert len(layouts) == 30
+    for ep in layouts:
+        lm = np.asarray(ep["landmarks"])
+        assert lm.shape == (5, 2) and np.all((lm >= 20) & (lm <= 25))
+        assert np.all((np.asarray(ep["agent"]) >= 13) & (np.asarray(ep["agent"]) <= 17))
+
+
+def test_load_layouts_rejects_bad_files(tmp_path):
+    bad = tmp_path / "bad.json"
+    episode = {"landmarks": [[1, 1]] * 5, "agent": [1, 1], "obstacles": [[0, 0, 40, 1]]}
+    bad.write_text(json.dumps({"episodes": [episode]}))
+    with pytest.raises(ValueError, match="outside the area"):
+        load_layouts(bad)
+    bad.write_text("{}")
+    with pytest.raises(ValueError, match="episodes"):
+        load_layouts(bad)
+
+
+def test_frontier_cells_hand_made():
+    est = np.zeros((5, 5), dtype=int)
+    est[1:4, 1:4] = -1  # a known free 3x3 block in unknown space
+    est[2, 2] = 1
+    f = frontier_cells(est, min_size=1)
+    expected = np.zeros((5, 5), dtype=bool)
+    expected[1:4, 1:4] = True
+    expected[2, 2] = False  # occupied
+    np.testing.assert_array_equal(f, expected)
+    # The ring is one 8-connected region of 8 tiles: dropped below min_size 9.
+    assert not frontier_cells(est, min_size=9).any()
+    assert not frontier_cells(np.full((4, 4), -1)).any()
+
+
+def test_toward_is_full_speed():
+    a = toward(np.array([[0.0, 0.0], [1.0, 1.0]]), np.array([[3.0, 1.5], [1.0, 1.0]]), 3.0)
+    np.testing.assert_allclose(a, [[1.0, 0.5], [0.0, 0.0]])
+
+
+def _venv(n=2, rho=0.2, seed=0):
+    venv = ExplorationVecEnv(n, config=ExplorationConfig(rho=rho), auto_reset=False)
+    venv.seed(seed)
+    venv.reset()
+    return venv
+
+
+def test_frontier_explorer_heads_for_the_frontier():
+    venv = _venv()
+    explorer = FrontierExplorer()
+    venv.step(np.zeros((2, 2)))  # measure around the start
+    targets = explorer.targets(venv)
+    d = np.linalg.norm(targets - venv.state.agent, axis=-1)
+    assert np.all(d > 0) and np.all(d < 3.5)
+    before = venv.state.count.astype(bool).sum(axis=-1)
+    venv.step(explorer(venv))
+    assert np.all(venv.state.count.astype(bool).sum(axis=-1) > before)
+
+
+def test_greedy_map_prediction_is_exact():
+    venv = _venv(rho=0.0)
+    greedy = JointGreedy()
+    actions = greedy(venv)
+    predicted = predicted_rewards(venv, greedy.candidates)
+    best = predicted.max(axis=1)
+    _, rewards, _, _ = venv.step(actions)
+    np.testing.assert_allclose(rewards, best, rtol=1e-5)
+
+
+def test_greedy_exploits_at_rho_one_and_explores_below():
+    layouts = load_layouts(EPISODES_FILE)[:4]
+    exploit = run_layouts(make_baseline("greedy"), ExplorationConfig(rho=1.0), layouts, "greedy")
+    explore = run_layouts(make_baseline("greedy"), ExplorationConfig(rho=0.2), layouts, "greedy")
+    assert explore.coverage[:, -1].mean() > exploit.coverage[:, -1].mean()
+    assert exploit.reward_land.mean() > explore.reward_land.mean()
+    assert np.all(np.diff(explore.coverage, axis=1) >= 0)
+
+
+def test_evaluate_rows():
+    layouts = load_layouts(EPISODES_FILE)[:3]
+    results = evaluate(layouts, ["random", "frontier"], [0.2])
+    rows = [r.row() for r in results]
+    keys = {"method", "rho", "coverage", "map_error", "mae", "reward_mean", "reward_land", "reward_map", "episodes"}
+    assert all(keys <= set(row) for row in rows)
+    assert [r["method"] for r in rows] == ["random", "frontier"] and rows[0]["episodes"] == 3
+    for r in results:
+        land, mapped = 0.2 * r.reward_land, 0.8 * ExplorationConfig().alpha_map * r.reward_map
+        np.testing.assert_allclose(r.reward, land + mapped, rtol=1e-5)
+
+
+def test_cli_writes_outputs(tmp_path):
+    out = tmp_path / "eval"
+    cmd = [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--limit", "3"]
+    cmd += ["--methods", "random", "greedy", "--rho", "0.2", "1.0"]
+    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("results.json", "results.md", "coverage.png", "snapshots_random.png", "snapshots_greedy.png"):
+        assert (out / name).is_file()
+    rows = json.loads((out / "results.json").read_text())["rows"]
+    assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "greedy") for r in (0.2, 1.0)}
+    bad = subprocess.run(
+        [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--model", "nonsense"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert bad.returncode == 2 and "NAME:RHO=PATH" in bad.stderr
