@@ -1,0 +1,128 @@
+"""What the experiment commands share: flag types with ranges, one-line errors, staged output.
+
+Every command parses its flags with :class:`Parser`, whose errors are ``ValueError`` s
+(one line naming the flag and the allowed range), loads and checks every input, and
+only then builds its output folder with :func:`write_staged` (in a hidden sibling,
+renamed into place), so a bad flag or a broken input file leaves nothing behind and a
+reader never sees a folder that mixes two runs. :func:`fail` reports such an error as
+one line on stderr with exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from sim.io import check_output_location, staged_dir
+
+
+class OutputError(ValueError):
+    """The output folder cannot be built."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An argument parser whose errors raise ``ValueError`` instead of printing usage and exiting."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise ValueError(message)
+
+
+def _number(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _integer(text: str) -> int:
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    value = _number(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A finite number >= 0."""
+    value = _number(text)
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def unit_fraction(text: str) -> float:
+    """A number in (0, 1]."""
+    value = _number(text)
+    if not 0 < value <= 1:
+        raise argparse.ArgumentTypeError(f"must be a number in (0, 1], got {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """An integer > 0."""
+    value = _integer(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    """An integer >= 0."""
+    value = _integer(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text}")
+    return value
+
+
+def check_output(path: str | Path) -> Path:
+    """Check, without creating anything, that the output folder ``path`` can be built.
+
+    Raises:
+        ValueError: If ``path`` or the nearest existing folder above it is a file, or that
+            folder cannot be written.
+
+    """
+    path = Path(path)
+    above = path.absolute().parent
+    while not above.exists():
+        above = above.parent
+    if not above.is_dir():
+        raise ValueError(f"output folder {path} cannot be written: {above} is a file")
+    try:
+        return check_output_location(path)
+    except ValueError as exc:
+        raise ValueError(str(exc).replace("cannot be created", "cannot be written")) from None
+
+
+def write_staged(out: str | Path, fill: Callable[[Path], Any]) -> Any:
+    """Build the folder ``out`` with ``fill(stage)`` in a hidden sibling, then rename it into place.
+
+    Returns:
+        What ``fill`` returns.
+
+    Raises:
+        OutputError: If the folder cannot be built (the old ``out``, if any, is left as it was).
+
+    """
+    try:
+        with staged_dir(out) as stage:
+            return fill(stage)
+    except OSError as exc:
+        raise OutputError(f"output folder {out} cannot be written: {exc.strerror or exc}") from None
+
+
+def fail(exc: BaseException) -> int:
+    """Report an input error as one line on stderr; returns the exit code 2."""
+    print(f"error: {exc}", file=sys.stderr)
+    return 2

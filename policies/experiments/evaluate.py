@@ -1,0 +1,140 @@
+"""The evaluation command: trained policies on fixed test episodes with the protocol of docs/METHOD.md §6.
+
+For every configuration of the episode file and every model, the three seed models
+(0, 10, 100) run 10 episodes each (seed index i runs episodes 10i … 10i+9) with
+deterministic actions and seeded noise. Writes ``DIR/results.json`` (seeded numbers
+only, so a rerun is byte-identical), ``DIR/timings.json`` (wall time per decision),
+``DIR/table.md`` (beside the paper's Table I) and ``DIR/trajectories_<model>_n<N>.png``.
+
+Examples:
+    python scripts/evaluate.py --episodes policies/pretrained/episodes.json --models ppo-att ppo-mlp --out outputs/eval
+    python scripts/evaluate.py --train-landmarks 5 --models ppo-att --out outputs/att5-everywhere
+
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from policies.checkpoints import SEEDS, checkpoint_path, load_family, trained_sensor
+from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, EpisodeSet, load_episode_file, select_configurations
+from policies.experiments import cli
+from policies.reporting import decision_ms, markdown_table, result_row, save_trajectory_figure, timing_row
+from policies.rollouts import evaluate_actors, model_actor
+from sim.config import FOV_SHAPES, TaskConfig
+from sim.io import atomic_write_json, atomic_write_text
+from sim.landmark_env import observation_space
+
+
+@dataclass
+class EvaluationJob:
+    """One model on one configuration, with its seed models loaded.
+
+    Attributes:
+        model: Model folder name.
+        episode_set: The configuration's episodes.
+        task: The task it runs (the trained FoV unless overridden, the motion noise asked for).
+        policies: The loaded seed models.
+
+    """
+
+    model: str
+    episode_set: EpisodeSet
+    task: TaskConfig
+    policies: list[Any]
+
+
+def train_label(text: str) -> str:
+    """``--train-landmarks``: a count like 5 or counts like 3-5-8."""
+    if not all(part.isdigit() and int(part) > 0 for part in text.split("-")):
+        raise argparse.ArgumentTypeError(f"must be a count like 5 or counts like 3-5-8, got {text}")
+    return text
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags."""
+    p = cli.Parser(prog="evaluate.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--episodes", type=Path, default=EPISODES_FILE, help="episode file (docs/METHOD.md §6 schema)")
+    p.add_argument("--models", nargs="+", default=["ppo-att", "ppo-mlp"], help="model folders under --checkpoints")
+    p.add_argument("--out", type=Path, default=Path("outputs/eval"), help="output folder (replaced as a whole)")
+    p.add_argument("--checkpoints", type=Path, default=PRETRAINED_DIR, help="root of <model>/n<N>/seed<S>/model.zip")
+    p.add_argument(
+        "--train-landmarks",
+        type=train_label,
+        default=None,
+        help="run the checkpoints of folder n<N> (e.g. 5, or 3-4-5-6-7-8 for the mixed-count model) on every "
+        "configuration (attention models serve any N)",
+    )
+    p.add_argument("--motion-noise", type=cli.non_negative_float, default=0.0, help="motion noise std, m (>= 0)")
+    p.add_argument("--landmarks", type=cli.positive_int, nargs="+", default=None, help="only these configurations")
+    p.add_argument("--seeds", type=cli.non_negative_int, nargs="+", default=list(SEEDS), help="seed models")
+    p.add_argument("--fov-shape", choices=FOV_SHAPES, default=None, help="default: as trained (manifest)")
+    p.add_argument("--fov-size", type=cli.positive_float, default=None, help="> 0; default: as trained (manifest)")
+    return p
+
+
+def plan(args: argparse.Namespace) -> list[EvaluationJob]:
+    """Read the episode file and load every checkpoint and manifest, before anything runs.
+
+    Raises:
+        ValueError: Naming the first missing or broken input.
+
+    """
+    sets = select_configurations(load_episode_file(args.episodes), args.landmarks, args.episodes)
+    jobs = []
+    for model in args.models:
+        for n, episode_set in sets.items():
+            folder = args.train_landmarks or n
+            first = checkpoint_path(model, folder, args.seeds[0], args.checkpoints)
+            sensor = trained_sensor(first) if first.is_file() else {}
+            if args.fov_shape is not None:
+                sensor["fov_shape"] = args.fov_shape
+            if args.fov_size is not None:
+                sensor["fov_size"] = args.fov_size
+            task = episode_set.task(motion_noise=args.motion_noise, **sensor)
+            policies = load_family(args.checkpoints, model, folder, args.seeds, observation_space(task))
+            jobs.append(EvaluationJob(model, episode_set, task, policies))
+    return jobs
+
+
+def run(jobs: list[EvaluationJob], args: argparse.Namespace, out: Path) -> None:
+    """Run every job and write results, timings, table and figures into ``out``."""
+    rows, timings = [], []
+    for job in jobs:
+        n = job.episode_set.n_landmarks
+        results = evaluate_actors([model_actor(m) for m in job.policies], job.episode_set, job.task)
+        row = result_row(job.model, n, args.motion_noise, results)
+        if args.train_landmarks:
+            label = args.train_landmarks
+            row["train_landmarks"] = int(label) if label.isdigit() else label
+        rows.append(row)
+        timings.append(timing_row(job.model, n, args.motion_noise, decision_ms=decision_ms(results)))
+        save_trajectory_figure(
+            out / f"trajectories_{job.model}_n{n}.png",
+            results,
+            job.task,
+            f"{job.model}, {n} landmarks (trained on {args.train_landmarks or n})",
+        )
+        print(f"{job.model:>10} n={n}: reward {row['reward_mean']:.2f} ± {row['reward_std']:.2f}, MAE {row['mae']:.3f}")
+    atomic_write_json(out / "results.json", {"results": rows})
+    atomic_write_json(out / "timings.json", {"timings": timings})
+    atomic_write_text(out / "table.md", markdown_table(rows))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
+    try:
+        args = build_parser().parse_args(argv)
+        cli.check_output(args.out)
+        jobs = plan(args)
+    except ValueError as exc:
+        return cli.fail(exc)
+    try:
+        cli.write_staged(args.out, lambda stage: run(jobs, args, stage))
+    except cli.OutputError as exc:
+        return cli.fail(exc)
+    print(f"wrote {args.out / 'results.json'}, timings.json, table.md and trajectory figures")
+    return 0
