@@ -1,30 +1,16 @@
-"""scripts/prioritization.py: the metrics, a planner that must skip the known landmark, the CLI."""
+"""policies.experiments.prioritization: the metrics, a planner that must skip the known landmark, the CLI."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from policies.evaluation import EpisodeResult, EpisodeSet, episode_document, generate_episode_sets
+from policies.episodes import EpisodeSet, episode_document, generate_episode_sets
+from policies.experiments import prioritization as prio
+from policies.rollouts import EpisodeResult
 from sim.config import TaskConfig
-
-SCRIPT = Path(__file__).resolve().parent.parent / "scripts" / "prioritization.py"
-
-
-def _load_script():
-    spec = importlib.util.spec_from_file_location("prioritization", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-prio = _load_script()
 
 
 @pytest.fixture(scope="module")
@@ -72,6 +58,37 @@ def test_the_oracle_skips_the_high_information_landmark_when_time_is_short():
     assert len(pairs) == 1 and len(pairs[0]) == 2
 
 
+def test_summary_shares_of_hand_built_records():
+    """Four episodes with known shares: two clearly less (below half), one merely less, one more."""
+    shares = [(0.1, 0.5), (0.3, 0.5), (0.6, 0.5), (0.0, 0.4)]
+
+    def metrics(share, last, never):
+        return {"sensing_share": share, "logdet_share": share / 2, "first_measured": -1 if never else 1,
+                "never": never, "last": last, "reward": 10.0 * share}  # fmt: skip
+
+    records = [
+        {
+            "episode": i,
+            "high_landmark": 0,
+            "non_uniform": metrics(a, i == 0, i == 3),
+            "uniform": metrics(b, False, False),
+        }
+        for i, (a, b) in enumerate(shares)
+    ]
+    config = prio.PrioritizationConfig(clear_ratio=0.5, target=0.8)
+    summary = prio.summarize("hand", prio.compare(records, config), config)
+    assert [r["clearly_less"] for r in records] == [True, False, False, True]
+    assert [r["less"] for r in records] == [True, True, False, True]
+    assert summary["clearly_less_fraction"] == 0.5 and summary["less_fraction"] == 0.75
+    assert not summary["meets_target"]
+    assert summary["non_uniform"]["sensing_share"] == pytest.approx(0.25)
+    assert summary["non_uniform"]["last_fraction"] == 0.25 and summary["non_uniform"]["never_fraction"] == 0.25
+    assert summary["non_uniform"]["last_or_never_fraction"] == 0.5
+    assert summary["uniform"]["last_or_never_fraction"] == 0.0
+    lenient = prio.PrioritizationConfig(clear_ratio=0.5, target=0.5)
+    assert prio.summarize("hand", records, lenient)["meets_target"]
+
+
 def test_cli_end_to_end(tmp_path, episodes):
     out = tmp_path / "out"
     args = ["--episodes", episodes, "--out", out, "--landmarks", "3", "--methods", "greedy", "random",
@@ -80,7 +97,10 @@ def test_cli_end_to_end(tmp_path, episodes):
     document = json.loads((out / "prioritization.json").read_text())
     assert [s["method"] for s in document["summary"]] == ["greedy", "random"]
     for s in document["summary"]:
-        assert s["episodes"] == 3 and 0 <= s["clearly_less_fraction"] <= 1
+        records = document["episodes"][s["method"]]
+        assert s["episodes"] == 3 and s["clearly_less_fraction"] == pytest.approx(
+            sum(r["non_uniform"]["sensing_share"] < 0.5 * r["uniform"]["sensing_share"] for r in records) / 3, abs=1e-4
+        )
         assert set(s["non_uniform"]) == set(s["uniform"]) and "last_or_never_fraction" in s["uniform"]
     assert len(document["episodes"]["greedy"]) == 3
     assert (out / "prioritization_greedy.png").stat().st_size > 0
@@ -95,11 +115,39 @@ def test_cli_end_to_end(tmp_path, episodes):
         (["--landmarks", "8"], "no configuration"),
         (["--methods", "ppo-att", "--checkpoints", "/nonexistent"], "does not exist"),
         (["--high-landmark", "7"], "not a landmark index"),
+        (["--base-info", "inf"], "argument --base-info: must be a finite number > 0"),
+        (["--target", "nan"], "argument --target: must be a number in (0, 1]"),
+        (["--episodes-limit", "0"], "argument --episodes-limit: must be a positive integer"),
+        (["--figure-episodes", "-1"], "argument --figure-episodes: must be an integer >= 0"),
     ],
 )
 def test_bad_input_exits_2_without_outputs(tmp_path, episodes, capsys, extra, message):
     out = tmp_path / "out"
     args = ["--episodes", episodes, "--out", out, "--landmarks", "3", "--methods", "random", *extra]
     assert prio.main(list(map(str, args))) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_a_truncated_checkpoint_is_one_line_and_nothing_is_written(tmp_path, episodes, capsys):
+    from conftest import save_untrained_checkpoints
+
+    root = save_untrained_checkpoints(tmp_path / "ckpt", {"ppo-att": "ppo-att"})
+    broken = root / "ppo-att" / "n3" / "seed100" / "model.zip"
+    broken.write_bytes(broken.read_bytes()[:1000])
+    out = tmp_path / "out"
+    args = ["--episodes", episodes, "--out", out, "--landmarks", "3", "--methods", "ppo-att", "--checkpoints", root]
+    assert prio.main(list(map(str, args))) == 2
+    err = capsys.readouterr().err
+    assert str(broken) in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_results_file_of_a_rerun_is_byte_identical(tmp_path, episodes):
+    out = tmp_path / "out"
+    args = ["--episodes", episodes, "--out", out, "--landmarks", "3", "--methods", "greedy", "--figure-episodes", "0"]
+    assert prio.main(list(map(str, args))) == 0
+    first = (out / "prioritization.json").read_bytes()
+    assert prio.main(list(map(str, args))) == 0
+    assert (out / "prioritization.json").read_bytes() == first and b"runtime_s" not in first
