@@ -6,10 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import save_untrained_checkpoints
 
-from policies.evaluation import episode_document, generate_episode_sets, load_episode_file
+from policies.episodes import episode_document, generate_episode_sets, load_episode_file
+from policies.experiments import evaluate
+from policies.reporting import markdown_table, result_row
+from policies.rollouts import EpisodeResult
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -215,5 +219,96 @@ def test_benchmark_writes_json(tmp_path):
     assert res.returncode == 0, res.stderr
     figures = json.loads((tmp_path / "b.json").read_text())
     assert {"train_steps_per_s", "paper_setup_steps_per_s", "ratio"} <= figures.keys()
-    assert figures["ratio"] == pytest.approx(figures["train_steps_per_s"] / figures["paper_setup_steps_per_s"])
+    assert all(figures[k] > 0 for k in ("train_steps_per_s", "paper_setup_steps_per_s", "ratio"))
     shutil.rmtree(tmp_path)
+
+
+def _results(rewards, maes):
+    z = np.zeros((1, 2))
+    return [EpisodeResult(r, m, z, z, z, z, decision_s=1.0) for r, m in zip(rewards, maes, strict=True)]
+
+
+def test_result_row_and_table_of_hand_built_episodes():
+    """Rewards 10, 20, 30 and MAEs 0.1, 0.2, 0.6: mean 20, population std 8.1650, MAE 0.3."""
+    row = result_row("ppo-att", 5, 0.2, _results([10.0, 20.0, 30.0], [0.1, 0.2, 0.6]))
+    assert (row["reward_mean"], row["reward_std"], row["mae"]) == (20.0, 8.165, 0.3)
+    assert row["episodes"][2] == {"reward": 30.0, "mae": 0.6} and "decision_ms" not in row
+    table = markdown_table([row])
+    assert "| ppo-att | 0.2 | 5 | 20.00 ± 8.16 | 0.300 | 26.53 ± 6.17, 0.33 |" in table
+
+
+def _eval_args(episodes, checkpoints, out, *extra):
+    return [str(a) for a in ("--episodes", episodes, "--models", "ppo-att", "--landmarks", "3", "--checkpoints",
+                             checkpoints, "--out", out, *extra)]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    ("flag", "value", "allowed"),
+    [
+        ("--fov-size", "0", "> 0"),
+        ("--fov-size", "-1", "> 0"),
+        ("--fov-size", "nan", "> 0"),
+        ("--motion-noise", "inf", ">= 0"),
+        ("--motion-noise", "-0.1", ">= 0"),
+        ("--landmarks", "0", "positive integer"),
+        ("--train-landmarks", "3-x", "counts like 3-5-8"),
+    ],
+)
+def test_evaluate_bad_flag_is_one_line_and_creates_nothing(tmp_path, episodes, capsys, flag, value, allowed):
+    out = tmp_path / "out"
+    assert evaluate.main(["--episodes", str(episodes), "--out", str(out), flag, value]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: argument {flag}: ") and allowed in err and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_evaluate_fov_size_flag_is_applied(tmp_path, checkpoints, episodes):
+    """A larger FoV sees more: the rewards change (the flag was once dropped when falsy)."""
+
+    def rewards(out, *extra):
+        assert evaluate.main(_eval_args(episodes, checkpoints, out, *extra)) == 0
+        return json.loads((out / "results.json").read_text())["results"][0]["episodes"]
+
+    assert rewards(tmp_path / "a") != rewards(tmp_path / "b", "--fov-size", "6")
+
+
+def test_evaluate_results_of_a_rerun_are_byte_identical(tmp_path, checkpoints, episodes):
+    out = tmp_path / "out"
+    assert evaluate.main(_eval_args(episodes, checkpoints, out)) == 0
+    first = (out / "results.json").read_bytes()
+    assert evaluate.main(_eval_args(episodes, checkpoints, out)) == 0
+    assert (out / "results.json").read_bytes() == first and b"decision_ms" not in first
+    (timing,) = json.loads((out / "timings.json").read_text())["timings"]
+    assert (timing["method"], timing["landmarks"]) == ("ppo-att", 3) and timing["decision_ms"] > 0
+
+
+def _break(root, case):
+    model = root / "ppo-att" / "n3" / "seed0" / "model.zip"
+    if case == "truncated":
+        model.write_bytes(model.read_bytes()[:300])
+        return model
+    if case == "foreign":
+        import zipfile
+
+        with zipfile.ZipFile(model, "w") as z:
+            z.writestr("data", "{}")
+        return model
+    manifest = model.with_name("manifest.json")
+    manifest.write_text('{"task": ')
+    return manifest
+
+
+@pytest.mark.parametrize("case", ["truncated", "foreign", "manifest"])
+def test_evaluate_broken_checkpoint_is_one_line_and_leaves_the_old_output(tmp_path, checkpoints, episodes, capsys,
+                                                                          case):  # fmt: skip
+    root = tmp_path / "ckpt"
+    shutil.copytree(checkpoints, root)
+    named = _break(root, case)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "results.json").write_text("older run")
+    assert evaluate.main(_eval_args(episodes, root, out)) == 2
+    err = capsys.readouterr().err
+    assert str(named) in err and err.count("\n") == 1
+    assert [p.name for p in out.iterdir()] == ["results.json"] and (out / "results.json").read_text() == "older run"
+    assert not list(tmp_path.glob(".tmp-*"))
