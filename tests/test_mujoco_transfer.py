@@ -1,16 +1,16 @@
-"""scripts/transfer_eval.py end to end, with a tiny PPO-att model trained in the test."""
+"""policies.experiments.transfer (scripts/transfer_eval.py) end to end, with a tiny PPO-att model trained here."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 from stable_baselines3 import PPO
 
+from policies.episodes import EpisodeSet, episode_seeds
+from policies.experiments import transfer
 from policies.networks import policy_class, policy_kwargs
+from policies.rollouts import model_actor, run_batch, run_episode
 from sim.landmark_env import LandmarkLocalization2DEnv
 
-ROOT = Path(__file__).resolve().parents[1]
 SEEDS = (0, 10, 100)
 
 
@@ -48,18 +48,8 @@ def episodes_file(tmp_path_factory):
     return path
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("transfer_eval", ROOT / "scripts" / "transfer_eval.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-TRANSFER_EVAL = load_script()
-
-
 def run_script(capsys, *args):
-    rc = TRANSFER_EVAL.main([str(a) for a in args])
+    rc = transfer.main([str(a) for a in args])
     captured = capsys.readouterr()
     return rc, captured.out, captured.err
 
@@ -87,3 +77,55 @@ def test_transfer_eval_reports_missing_models(episodes_file, tmp_path, capsys):
     assert rc == 2 and "missing checkpoints" in err
     rc, _, err = run_script(capsys, "--episodes", tmp_path / "nope.json", "--out", tmp_path / "o")
     assert rc == 2 and "does not exist" in err
+
+
+def test_gap_row_of_hand_built_rows():
+    """2-D 20.0 / MAE 0.30 against MuJoCo 18.0 / 0.34: ratio 0.9 and gap +0.04 meet both criteria."""
+    flat = {"env": "2d", "landmarks": 5, "reward_mean": 20.0, "mae": 0.30}
+    assert transfer.gap_row(flat, {**flat, "env": "mujoco", "reward_mean": 18.0, "mae": 0.34}) == {
+        "landmarks": 5, "reward_ratio": 0.9, "mae_gap": 0.04, "meets_target": True}  # fmt: skip
+    low = transfer.gap_row(flat, {**flat, "reward_mean": 17.9, "mae": 0.30})
+    assert low["reward_ratio"] == 0.895 and not low["meets_target"]
+    far = transfer.gap_row(flat, {**flat, "reward_mean": 25.0, "mae": 0.36})
+    assert far["mae_gap"] == 0.06 and not far["meets_target"]
+
+
+def test_single_env_rollout_matches_the_batched_one(tiny_models, episodes_file):
+    """The transfer's 2-D column runs the same episodes as the batched evaluation (same numbers to float32)."""
+    data = json.loads(episodes_file.read_text())["configs"]["3"]
+    es = EpisodeSet(3, data["horizon"], data["bound"], data["episodes"])
+    task = transfer.transfer_task(es)
+    actor = model_actor(PPO.load(tiny_models / "n3" / "seed0" / "model.zip", device="cpu"))
+    seeds = episode_seeds(range(3))
+    batched = run_batch(actor, task, es.episodes, seeds)
+    env = LandmarkLocalization2DEnv(task=task)
+    single = [run_episode(actor, env, ep, s) for ep, s in zip(es.episodes, seeds, strict=True)]
+    for a, b in zip(batched, single, strict=True):
+        assert a.reward == pytest.approx(b.reward, rel=1e-6) and a.mae == pytest.approx(b.mae, rel=1e-5)
+        assert a.trajectory == pytest.approx(b.trajectory, abs=1e-5) and b.measurements >= 0
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--limit", "0"], "argument --limit: must be a positive integer"),
+        (["--depth-noise", "nan"], "argument --depth-noise: must be a finite number >= 0"),
+        (["--landmarks", "-3"], "argument --landmarks: must be a positive integer"),
+    ],
+)
+def test_transfer_eval_bad_flags_are_one_line(episodes_file, tmp_path, capsys, extra, message):
+    rc, _, err = run_script(capsys, "--episodes", episodes_file, "--out", tmp_path / "o", *extra)
+    assert rc == 2 and message in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()
+
+
+def test_transfer_eval_truncated_checkpoint_is_one_line(tiny_models, episodes_file, tmp_path, capsys):
+    import shutil
+
+    root = tmp_path / "models"
+    shutil.copytree(tiny_models, root)
+    broken = root / "n3" / "seed100" / "model.zip"
+    broken.write_bytes(broken.read_bytes()[:400])
+    rc, _, err = run_script(capsys, "--episodes", episodes_file, "--models", root, "--out", tmp_path / "o")
+    assert rc == 2 and str(broken) in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()

@@ -1,4 +1,4 @@
-"""policies.experiments.table1 (scripts/reproduce_table1.py) end to end on a tiny budget, its reproducibility and errors."""
+"""policies.experiments.table1 (scripts/reproduce_table1.py) on a tiny budget: outputs, reproducibility, errors."""
 
 from __future__ import annotations
 
