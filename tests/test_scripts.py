@@ -312,3 +312,9 @@ def test_evaluate_broken_checkpoint_is_one_line_and_leaves_the_old_output(tmp_pa
     assert str(named) in err and err.count("\n") == 1
     assert [p.name for p in out.iterdir()] == ["results.json"] and (out / "results.json").read_text() == "older run"
     assert not list(tmp_path.glob(".tmp-*"))
+
+
+def test_make_episodes_bad_count_is_one_line(tmp_path):
+    res = run("make_episodes.py", "--out", tmp_path / "e.json", "--episodes", "0")
+    assert res.returncode == 2 and res.stderr.count("\n") == 1
+    assert "argument --episodes: must be a positive integer" in res.stderr and not (tmp_path / "e.json").exists()
