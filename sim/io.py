@@ -26,6 +26,11 @@ from typing import Any
 TMP_PREFIX = ".tmp-"
 """Prefix of every temporary file or folder this module creates (hidden, and easy to find)."""
 
+OUTPUT_MARKER = ".active-perception-output"
+"""File that :func:`staged_dir` puts in every folder it builds: only such a folder (or an
+empty one) may be replaced by a later run, so pointing ``--out`` at a folder of other
+files never deletes them."""
+
 
 def temp_sibling(path: str | Path, suffix: str = "") -> Path:
     """A fresh hidden name beside ``path`` (not created)."""
@@ -127,13 +132,22 @@ def ensure_writable_dir(path: str | Path) -> Path:
 def check_output_location(path: str | Path) -> Path:
     """Check that the folder ``path`` could be created or replaced, without creating it.
 
+    A folder that exists may be replaced only if it is empty or was written by
+    :func:`staged_dir` (it holds :data:`OUTPUT_MARKER`).
+
     Raises:
-        ValueError: If ``path`` is a file or its parent cannot be written.
+        ValueError: If ``path`` is a file, holds files of something else, or its parent
+            cannot be written.
 
     """
     path = Path(path)
     if path.exists() and not path.is_dir():
         raise ValueError(f"output folder {path} is a file; give a folder path")
+    if path.is_dir() and any(path.iterdir()) and not (path / OUTPUT_MARKER).is_file():
+        raise ValueError(
+            f"output folder {path} already holds files that no earlier run of this project wrote; "
+            "give a new or empty folder (it is replaced as a whole)"
+        )
     parent = path.absolute().parent
     while not parent.exists():
         parent = parent.parent
@@ -149,9 +163,10 @@ def staged_dir(final: str | Path) -> Iterator[Path]:
     On success ``final`` is replaced as a whole (an older folder of the same name is
     removed after the new one is in place); on any error the staging folder is removed
     and ``final`` is left as it was. So a reader of ``final`` never sees a mix of two runs.
+    A folder that holds anything other than an earlier output is never replaced.
 
     Raises:
-        ValueError: If ``final`` is a file or its parent cannot be written.
+        ValueError: See :func:`check_output_location`.
 
     """
     final = Path(final)
@@ -159,6 +174,7 @@ def staged_dir(final: str | Path) -> Iterator[Path]:
     final.parent.mkdir(parents=True, exist_ok=True)
     stage = temp_sibling(final)
     stage.mkdir()
+    (stage / OUTPUT_MARKER).write_text("written by active-perception; replaced as a whole by the next run\n")
     try:
         yield stage
     except BaseException:

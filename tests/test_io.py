@@ -46,16 +46,28 @@ def test_remove_temporaries_finds_what_a_kill_leaves(tmp_path):
 
 def test_staged_dir_replaces_the_whole_folder_or_nothing(tmp_path):
     out = tmp_path / "out"
-    out.mkdir()
-    (out / "old_figure.png").write_text("old run")
+    with io.staged_dir(out) as stage:
+        (stage / "old_figure.png").write_text("old run")
     with pytest.raises(RuntimeError), io.staged_dir(out) as stage:
         (stage / "results.json").write_text("{}")
         raise RuntimeError("bad input")
-    assert [p.name for p in out.iterdir()] == ["old_figure.png"]
+    assert sorted(p.name for p in out.iterdir()) == [io.OUTPUT_MARKER, "old_figure.png"]
     with io.staged_dir(out) as stage:
         (stage / "results.json").write_text("{}")
-    assert [p.name for p in out.iterdir()] == ["results.json"]
+    assert sorted(p.name for p in out.iterdir()) == [io.OUTPUT_MARKER, "results.json"]
     assert [p.name for p in tmp_path.iterdir()] == ["out"]
+
+
+def test_staged_dir_never_replaces_a_folder_of_other_files(tmp_path):
+    (tmp_path / "notes.txt").write_text("the user's own file")
+    with pytest.raises(ValueError, match="no earlier run of this project wrote"), io.staged_dir(tmp_path):
+        pass
+    assert [p.name for p in tmp_path.iterdir()] == ["notes.txt"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    with io.staged_dir(empty) as stage:
+        (stage / "a.json").write_text("{}")
+    assert (empty / "a.json").is_file()
 
 
 def test_output_location_errors_name_the_path(tmp_path):

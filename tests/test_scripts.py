@@ -14,6 +14,7 @@ from policies.episodes import episode_document, generate_episode_sets, load_epis
 from policies.experiments import evaluate
 from policies.reporting import markdown_table, result_row
 from policies.rollouts import EpisodeResult
+from sim.io import OUTPUT_MARKER
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -306,11 +307,13 @@ def test_evaluate_broken_checkpoint_is_one_line_and_leaves_the_old_output(tmp_pa
     named = _break(root, case)
     out = tmp_path / "out"
     out.mkdir()
+    (out / OUTPUT_MARKER).write_text("")
     (out / "results.json").write_text("older run")
     assert evaluate.main(_eval_args(episodes, root, out)) == 2
     err = capsys.readouterr().err
     assert str(named) in err and err.count("\n") == 1
-    assert [p.name for p in out.iterdir()] == ["results.json"] and (out / "results.json").read_text() == "older run"
+    assert sorted(p.name for p in out.iterdir()) == [OUTPUT_MARKER, "results.json"]
+    assert (out / "results.json").read_text() == "older run"
     assert not list(tmp_path.glob(".tmp-*"))
 
 

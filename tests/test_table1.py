@@ -13,6 +13,7 @@ from conftest import save_untrained_checkpoints
 from policies.checkpoints import LEARNED_METHODS
 from policies.episodes import episode_document, generate_episode_sets
 from policies.experiments import table1
+from sim.io import OUTPUT_MARKER
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "scripts" / "reproduce_table1.py"
@@ -218,8 +219,9 @@ def test_bad_flag_values_are_one_line_naming_the_flag(tmp_path, episodes, capsys
 def test_an_older_output_folder_is_replaced_whole_not_mixed(tmp_path, checkpoints, episodes):
     out = tmp_path / "out"
     out.mkdir()
+    (out / OUTPUT_MARKER).write_text("")
     (out / "trajectories_icr_n3.png").write_text("from an older run")
     args = ["--episodes", episodes, "--out", out, "--landmarks", "3", "--methods", "random", "--noise", "without",
             *TINY]  # fmt: skip
     assert table1.main(list(map(str, args))) == 0
-    assert sorted(p.name for p in out.iterdir()) == ["results.json", "table.md", "timings.json"]
+    assert sorted(p.name for p in out.iterdir()) == [OUTPUT_MARKER, "results.json", "table.md", "timings.json"]
