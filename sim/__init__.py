@@ -1,12 +1,17 @@
 """Information-theoretic active landmark localization: the task, its math and its environments.
 
 Importing ``sim`` registers ``LandmarkLocalization2D-v0`` (and, when MuJoCo is
-available, ``LandmarkLocalizationMuJoCo-v0``) with gymnasium.
+available, ``LandmarkLocalizationMuJoCo-v0``) with gymnasium. Both are created
+under a TimeLimit at the episode's own horizon (``spec.max_episode_steps`` of the
+made environment), so ``gym.make(..., horizon=500)`` runs 500 steps; episodes end
+by termination at that horizon (a finite-horizon task: PPO must not bootstrap
+past it).
 """
 
 from __future__ import annotations
 
 import importlib.util
+from typing import Any
 
 import gymnasium as gym
 
@@ -15,27 +20,23 @@ from sim.config import PRESETS, SensorConfig, TaskConfig
 ENV_ID_2D = "LandmarkLocalization2D-v0"
 ENV_ID_MUJOCO = "LandmarkLocalizationMuJoCo-v0"
 
-MAX_EPISODE_STEPS = 200
-"""TimeLimit of the registered environments: a safety net above every preset horizon.
 
-Episodes end by termination at the task's own ``horizon`` (a finite-horizon task,
-so PPO must not bootstrap past it); the TimeLimit only guards custom horizons.
-"""
+def make_mujoco_time_limited(**kwargs: Any) -> gym.Env:
+    """Entry point of ``LandmarkLocalizationMuJoCo-v0``: the environment under a TimeLimit at its horizon."""
+    from gymnasium.wrappers import TimeLimit
+
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    env = LandmarkLocalizationMuJoCoEnv(**kwargs)
+    return TimeLimit(env, max_episode_steps=env.task.horizon)
+
 
 if ENV_ID_2D not in gym.registry:
-    gym.register(
-        id=ENV_ID_2D,
-        entry_point="sim.landmark_env:LandmarkLocalization2DEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+    gym.register(id=ENV_ID_2D, entry_point="sim.landmark_env:make_time_limited")
 
 # Guarded and lazy: registering must not import mujoco, whose OpenGL backend is chosen by
 # sim.mujoco before the first import.
 if importlib.util.find_spec("mujoco") is not None and ENV_ID_MUJOCO not in gym.registry:
-    gym.register(
-        id=ENV_ID_MUJOCO,
-        entry_point="sim.mujoco.env:LandmarkLocalizationMuJoCoEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+    gym.register(id=ENV_ID_MUJOCO, entry_point="sim:make_mujoco_time_limited")
 
-__all__ = ["ENV_ID_2D", "ENV_ID_MUJOCO", "MAX_EPISODE_STEPS", "PRESETS", "SensorConfig", "TaskConfig"]
+__all__ = ["ENV_ID_2D", "ENV_ID_MUJOCO", "PRESETS", "SensorConfig", "TaskConfig"]

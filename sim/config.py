@@ -1,14 +1,18 @@
 """Frozen configuration of the landmark localization task.
 
-Every default comes from ``SPEC.md`` §1 (the paper's Sec. IV-A). Lengths are in
-metres (the paper's "units"), times in environment steps.
+Every default comes from docs/METHOD.md §1 (the paper's Sec. IV-A). Lengths are in
+metres (the paper's "units"), times in environment steps. The validators at the end
+of this file serve every configuration of the project.
 """
 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 from typing import Literal
+
+import numpy as np
 
 FovShape = Literal["disc", "square"]
 FOV_SHAPES: tuple[str, ...] = ("disc", "square")
@@ -36,13 +40,11 @@ class SensorConfig:
     fov_size: float = 2.0
 
     def __post_init__(self) -> None:
-        check_positive("sigma", self.sigma)
-        check_positive("kappa", self.kappa)
-        check_positive("fov_size", self.fov_size)
-        if not math.isfinite(self.probit_shift):
-            raise ValueError(f"probit_shift must be finite, got {self.probit_shift!r}")
-        if self.fov_shape not in FOV_SHAPES:
-            raise ValueError(f"fov_shape must be one of {FOV_SHAPES}, got {self.fov_shape!r}")
+        _set(self, "sigma", check_positive("sigma", self.sigma))
+        _set(self, "kappa", check_positive("kappa", self.kappa))
+        _set(self, "probit_shift", check_finite("probit_shift", self.probit_shift))
+        _set(self, "fov_shape", check_choice("fov_shape", self.fov_shape, FOV_SHAPES))
+        _set(self, "fov_size", check_positive("fov_size", self.fov_size))
 
     @property
     def measurement_info(self) -> float:
@@ -50,23 +52,23 @@ class SensorConfig:
         return 1.0 / self.sigma**2
 
 
-# Episode presets of SPEC §1: landmark count -> (horizon in steps, bound in metres).
+# Episode presets of docs/METHOD.md §1: landmark count -> (horizon in steps, bound in metres).
 PRESETS: dict[int, tuple[int, float]] = {3: (8, 8.0), 5: (15, 10.0), 8: (18, 12.0)}
 
 
 def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
-    """Horizon and bound for ``n_landmarks``: SPEC presets, interpolated otherwise.
+    """Horizon and bound for ``n_landmarks``: the presets, interpolated otherwise.
 
     Args:
         n_landmarks: Number of landmarks (positive).
 
     Returns:
-        ``(horizon, bound)``: the SPEC preset for 3, 5 and 8; linear interpolation
+        ``(horizon, bound)``: the preset for 3, 5 and 8; linear interpolation
         between presets (rounded horizon) for 4, 6 and 7; the nearest segment's
         slope beyond them (horizon at least 2 steps, bound at least 4 m).
 
     """
-    check_positive_int("n_landmarks", n_landmarks)
+    n_landmarks = check_positive_int("n_landmarks", n_landmarks)
     if n_landmarks in PRESETS:
         return PRESETS[n_landmarks]
     counts = sorted(PRESETS)
@@ -83,7 +85,7 @@ def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
 
 @dataclass(frozen=True)
 class TaskConfig:
-    """One landmark localization task (SPEC §1).
+    """One landmark localization task (docs/METHOD.md §1).
 
     Attributes:
         n_landmarks: Number of landmarks n.
@@ -94,8 +96,11 @@ class TaskConfig:
         motion_noise: Std of Gaussian noise on each position update, metres per
             axis per step (0 disables it).
         init_info: Initial information per landmark and axis, 1/m²: a scalar for
-            the uniform case (SPEC: 0.5) or one value per landmark (paper Fig. 4).
+            the uniform case (0.5) or one value per landmark (paper Fig. 4).
         sensor: The sensor and its field of view.
+        high_info_prob: Training randomization: the probability that an episode
+            gives one random landmark the initial information ``high_info``.
+        high_info: That landmark's initial information per axis, 1/m².
 
     """
 
@@ -111,23 +116,28 @@ class TaskConfig:
     high_info: float = 25.0
 
     def __post_init__(self) -> None:
-        check_positive_int("n_landmarks", self.n_landmarks)
-        check_positive_int("horizon", self.horizon)
-        check_positive("bound", self.bound)
-        check_positive("agent_start_bound", self.agent_start_bound)
-        check_positive("action_scale", self.action_scale)
-        values = self.init_info if isinstance(self.init_info, tuple) else (self.init_info,)
-        if isinstance(self.init_info, tuple) and len(values) != self.n_landmarks:
-            raise ValueError(f"init_info needs one value per landmark ({self.n_landmarks}), got {len(values)}")
-        for value in values:
-            check_positive("init_info", value)
-        check_positive("high_info", self.high_info)
-        check_fraction("high_info_prob", self.high_info_prob)
-        check_non_negative("motion_noise", self.motion_noise)
+        _set(self, "n_landmarks", check_positive_int("n_landmarks", self.n_landmarks))
+        _set(self, "horizon", check_positive_int("horizon", self.horizon))
+        _set(self, "bound", check_positive("bound", self.bound))
+        _set(self, "agent_start_bound", check_positive("agent_start_bound", self.agent_start_bound))
+        _set(self, "action_scale", check_positive("action_scale", self.action_scale))
+        _set(self, "motion_noise", check_non_negative("motion_noise", self.motion_noise))
+        if isinstance(self.init_info, tuple):
+            if len(self.init_info) != self.n_landmarks:
+                raise ValueError(
+                    f"init_info needs one value per landmark ({self.n_landmarks}), got {len(self.init_info)}"
+                )
+            _set(self, "init_info", tuple(check_positive("init_info", v) for v in self.init_info))
+        else:
+            _set(self, "init_info", check_positive("init_info", self.init_info))
+        _set(self, "high_info", check_positive("high_info", self.high_info))
+        _set(self, "high_info_prob", check_fraction("high_info_prob", self.high_info_prob))
+        if not isinstance(self.sensor, SensorConfig):
+            raise ValueError(f"sensor must be a SensorConfig, got {_describe(self.sensor)}")
 
     @classmethod
     def preset(cls, n_landmarks: int, **overrides: object) -> TaskConfig:
-        """The SPEC configuration for ``n_landmarks`` with optional overrides."""
+        """The preset configuration for ``n_landmarks`` (docs/METHOD.md §1) with optional overrides."""
         horizon, bound = preset_horizon_bound(n_landmarks)
         base = cls(n_landmarks=n_landmarks, horizon=horizon, bound=bound)
         return replace(base, **overrides) if overrides else base
@@ -159,6 +169,20 @@ class TaskConfig:
         margin = max(10.0, 10.0 * (self.motion_noise * math.sqrt(self.horizon) + self.sensor.sigma))
         return max(reach, self.bound) + margin
 
+    def reset_limits(self) -> tuple[float, float]:
+        """Allowed ranges of the positions ``reset(options=...)`` may fix, metres per coordinate.
+
+        Returns:
+            ``(agent, landmarks)``: a start within ±agent keeps every position the
+            agent can reach in the episode (full speed, 10-sigma motion noise) inside
+            :attr:`position_limit`; landmarks within ±landmarks keep their estimates
+            (drawn 10 sigma around them at most) inside it too.
+
+        """
+        limit = self.position_limit
+        agent = limit - self.action_scale * self.horizon - 10.0 * self.motion_noise * math.sqrt(self.horizon)
+        return agent, limit - 10.0 * self.sensor.sigma
+
     def info_limit(self, init_info_max: float | None = None) -> float:
         """Upper bound on any diagonal information entry, 1/m²."""
         if init_info_max is None:
@@ -170,31 +194,118 @@ class TaskConfig:
         return float(start + self.horizon * self.sensor.measurement_info)
 
 
-def check_positive(name: str, value: float) -> None:
-    """Raise a ValueError naming ``name`` unless ``value`` is a finite number > 0."""
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+def _set(config: object, name: str, value: object) -> None:
+    """Store a validated (normalized) field of a frozen dataclass."""
+    object.__setattr__(config, name, value)
 
 
-def check_positive_int(name: str, value: int) -> None:
-    """Raise a ValueError naming ``name`` unless ``value`` is a positive integer (not a bool)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+# -- shared validators ------------------------------------------------------------------------
+# Every configuration of the project (task, sensor, planners, PPO settings) checks its
+# fields with these. Numpy scalars pass wherever Python numbers do; bools and strings
+# never pass. Each returns the value as a plain Python int or float, so a config can
+# store it in that form (JSON-ready).
 
 
-def check_non_negative(name: str, value: float) -> None:
-    """Raise a ValueError naming ``name`` unless ``value`` is a finite number >= 0."""
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+def _describe(value: object) -> str:
+    return f"{value!r} ({type(value).__name__})"
 
 
-def check_non_negative_int(name: str, value: int) -> None:
-    """Raise a ValueError naming ``name`` unless ``value`` is an integer >= 0 (not a bool)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+def _is_bool(value: object) -> bool:
+    return isinstance(value, (bool, np.bool_))
 
 
-def check_fraction(name: str, value: float) -> None:
-    """Raise a ValueError naming ``name`` unless ``value`` is a number in [0, 1]."""
-    if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0.0 <= value <= 1.0):
-        raise ValueError(f"{name} must be a number in [0, 1], got {value!r}")
+def check_number(
+    name: str,
+    value: object,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    high_open: bool = False,
+    allowed: str | None = None,
+) -> float:
+    """Validate a finite real number in an interval and return it as a Python float.
+
+    Args:
+        name: The field's name, quoted in the message.
+        value: The value to check (a Python or numpy real number; not a bool or a string).
+        low: Lower end of the allowed range, or None for none.
+        high: Upper end of the allowed range, or None for none.
+        low_open: Exclude ``low`` itself.
+        high_open: Exclude ``high`` itself.
+        allowed: How to describe the range in the message (derived from the ends if None).
+
+    Raises:
+        ValueError: Naming ``name``, the allowed range and the value given.
+
+    """
+    if allowed is None:
+        parts = []
+        if low is not None:
+            parts.append(f"{'>' if low_open else '>='} {low:g}")
+        if high is not None:
+            parts.append(f"{'<' if high_open else '<='} {high:g}")
+        allowed = "a finite number" + (" " + " and ".join(parts) if parts else "")
+    ok = isinstance(value, numbers.Real) and not _is_bool(value) and math.isfinite(value)
+    if ok and low is not None:
+        ok = value > low if low_open else value >= low
+    if ok and high is not None:
+        ok = value < high if high_open else value <= high
+    if not ok:
+        raise ValueError(f"{name} must be {allowed}, got {_describe(value)}")
+    return float(value)
+
+
+def check_integer(name: str, value: object, *, low: int = 0) -> int:
+    """Validate an integer >= ``low`` (Python or numpy; not a bool, float or string) and return it as int.
+
+    Raises:
+        ValueError: Naming ``name``, the allowed range and the value given.
+
+    """
+    if not isinstance(value, numbers.Integral) or _is_bool(value) or value < low:
+        allowed = "a positive integer (1, 2, ...)" if low == 1 else f"an integer >= {low}"
+        raise ValueError(f"{name} must be {allowed}, got {_describe(value)}")
+    return int(value)
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    """Validate that ``value`` is one of the strings ``choices`` and return it.
+
+    Raises:
+        ValueError: Naming ``name`` and the choices.
+
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {_describe(value)}")
+    return value
+
+
+def check_finite(name: str, value: object) -> float:
+    """Validate any finite real number; returns it as a float."""
+    return check_number(name, value)
+
+
+def check_positive(name: str, value: object) -> float:
+    """Validate a finite number > 0; returns it as a float."""
+    return check_number(name, value, low=0.0, low_open=True)
+
+
+def check_non_negative(name: str, value: object) -> float:
+    """Validate a finite number >= 0; returns it as a float."""
+    return check_number(name, value, low=0.0)
+
+
+def check_fraction(name: str, value: object) -> float:
+    """Validate a number in [0, 1]; returns it as a float."""
+    return check_number(name, value, low=0.0, high=1.0, allowed="a number in [0, 1]")
+
+
+def check_positive_int(name: str, value: object) -> int:
+    """Validate an integer >= 1; returns it as an int."""
+    return check_integer(name, value, low=1)
+
+
+def check_non_negative_int(name: str, value: object) -> int:
+    """Validate an integer >= 0; returns it as an int."""
+    return check_integer(name, value, low=0)

@@ -9,6 +9,7 @@ no generator at all.
 
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from sim.fov import in_fov
 
 
 def move(agent: np.ndarray, action: np.ndarray, action_scale: float, noise: np.ndarray) -> np.ndarray:
-    """X' = x + scale · a + w: the single-integrator motion of SPEC §1.
+    """X' = x + scale · a + w: the single-integrator motion (docs/METHOD.md §1).
 
     Args:
         agent: Positions (..., 2).
@@ -81,14 +82,36 @@ class Episode:
     motion_noise: np.ndarray
 
 
-def initial_info_array(value: float | np.ndarray | list, n: int) -> np.ndarray:
+def as_numbers(value: object, what: str) -> np.ndarray:
+    """``value`` as a float array, refusing anything but real numbers (strings and bools included).
+
+    ``np.asarray(["1", "2"], dtype=float)`` would quietly parse strings; this does not.
+
+    Raises:
+        ValueError: Naming ``what`` for a non-numeric entry or a ragged nesting.
+
+    """
+    try:
+        arr = np.asarray(value)
+    except ValueError:  # ragged nesting
+        raise ValueError(f"{what} must be an array of numbers, got {value!r}") from None
+    if arr.dtype.kind == "O":
+        flat = arr.ravel().tolist()
+        if not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in flat):
+            raise ValueError(f"{what} must hold numbers only, got {value!r}")
+    elif arr.dtype.kind not in "iuf":
+        raise ValueError(f"{what} must hold numbers only (not {arr.dtype.name} values), got {value!r}")
+    return arr.astype(float)
+
+
+def initial_info_array(value: object, n: int) -> np.ndarray:
     """Initial information as (n, 2) from a scalar, per-landmark (n,) or (n, 2) value.
 
     Raises:
-        ValueError: For a wrong shape or a non-positive or non-finite entry.
+        ValueError: For a wrong shape, a non-numeric entry, or a non-positive or non-finite entry.
 
     """
-    arr = np.asarray(value, dtype=float)
+    arr = as_numbers(value, "initial information")
     if arr.ndim == 0:
         arr = np.full((n, 2), float(arr))
     elif arr.shape == (n,):
@@ -102,14 +125,30 @@ def initial_info_array(value: float | np.ndarray | list, n: int) -> np.ndarray:
     return arr
 
 
-def as_points(value: object, n: int | None, what: str) -> np.ndarray:
-    """Validate a (n, 2) array of finite planar points; ``n=None`` accepts any n >= 1."""
-    arr = np.asarray(value, dtype=float)
+def as_points(value: object, n: int | None, what: str, limit: float | None = None) -> np.ndarray:
+    """Validate a (n, 2) array of finite planar points; ``n=None`` accepts any n >= 1.
+
+    Args:
+        value: The points.
+        n: Required count, or None.
+        what: Name for the messages.
+        limit: If given, every coordinate must lie in [−limit, limit] (metres).
+
+    Raises:
+        ValueError: For non-numbers, a wrong shape, non-finite entries or a coordinate beyond ``limit``.
+
+    """
+    arr = as_numbers(value, what)
     if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 1 or (n is not None and arr.shape[0] != n):
         want = f"{n}x2" if n is not None else "Nx2 (N >= 1)"
         raise ValueError(f"{what} must be an {want} array of [x, y] pairs, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{what} must be finite")
+    if limit is not None and np.abs(arr).max() > limit:
+        raise ValueError(
+            f"{what} must lie in [-{limit:g}, {limit:g}] m per coordinate (the task's observation bounds), "
+            f"got {np.abs(arr).max():g}"
+        )
     return arr
 
 
@@ -117,28 +156,34 @@ RESET_OPTIONS = ("agent", "info", "landmarks")
 """Keys ``reset(options=...)`` accepts to fix parts of an episode."""
 
 
-def parse_reset_options(options: dict, n: int) -> dict[str, np.ndarray]:
+def parse_reset_options(options: dict, task: TaskConfig) -> dict[str, np.ndarray]:
     """Validate ``reset`` options into keyword arguments of :func:`sample_episode`.
 
     Args:
         options: ``{"landmarks": n×2, "agent": [x, y], "info": scalar | n | n×2}``, any subset.
-        n: Landmark count of the environment.
+        task: The environment's task: gives n and the allowed ranges of the positions
+            (:meth:`TaskConfig.reset_limits`), which keep every observation of the
+            episode inside the observation space.
 
     Raises:
-        ValueError: For an unknown key or a value of the wrong shape.
+        ValueError: For an unknown key, a value of the wrong shape or type, or a position out of range.
 
     """
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
         raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
+    n = task.n_landmarks
+    agent_limit, landmark_limit = task.reset_limits()
     fixed: dict[str, np.ndarray] = {}
     if "landmarks" in options:
-        fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']")
+        fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']", landmark_limit)
     if "agent" in options:
-        agent = np.asarray(options["agent"], dtype=float)
+        agent = as_numbers(options["agent"], "options['agent']")
         if agent.shape != (2,):
             raise ValueError(f"options['agent'] must be [x, y], got shape {agent.shape}")
-        fixed["agent"] = as_points(agent[None], 1, "options['agent']")[0]
+        fixed["agent"] = as_points(agent[None], 1, "options['agent']", agent_limit)[0]
     if "info" in options:
         fixed["info"] = initial_info_array(options["info"], n)
     return fixed
@@ -151,7 +196,7 @@ def sample_episode(
     agent: np.ndarray | None = None,
     info: np.ndarray | None = None,
 ) -> Episode:
-    """Draw one episode of ``task`` (SPEC §1 distributions), optionally fixing parts.
+    """Draw one episode of ``task`` (the distributions of docs/METHOD.md §1), optionally fixing parts.
 
     Args:
         rng: The episode's generator.

@@ -1,9 +1,20 @@
-"""Kalman filter and information updates and the log-det reward (SPEC §1, steps 3-5).
+"""Kalman filter and information updates, the log-det reward and the sensed information.
 
 The information matrix of the n landmarks is block diagonal with 2×2 blocks, and
 with H = I₂ and V = σ² I₂ every block stays diagonal, so it is stored as its
 diagonal: an array of shape (..., n, 2). All functions broadcast over leading
 batch dimensions and are pure.
+
+Two information matrices are kept per landmark (docs/METHOD.md §3 and §4):
+
+* Y, the paper's: it grows by (1 − Φ(d)) M at every step, with the soft field of
+  view evaluated at the estimates, for every landmark (:func:`filter_update`). The
+  reward is its log-det gain, and diag Y is the policy's observation.
+* Yₛ, the *sensed* information: it grows by a full measurement's information only
+  for the landmarks the sensor actually measured (:func:`sensed_update`). It does
+  not enter the policy's observation or reward; it is what evaluations report
+  beside the reward, because it moves when perception fails (a missed detection,
+  occlusion, truncation at the image border) where Y cannot.
 """
 
 from __future__ import annotations
@@ -126,3 +137,54 @@ def filter_update(
     # Padding slots hold information 0; give the gain formula a stand-in there (their gain is 0).
     prior = np.where(mask[..., None], info, 1.0)
     return BeliefUpdate(new_mean, new_info, visibility, log_det_gain(prior, prior + (new_info - info)))
+
+
+class SensedUpdate(NamedTuple):
+    """Result of one sensed-information step."""
+
+    info: np.ndarray
+    """Updated sensed information diagonals Yₛ', (..., n, 2)."""
+    gains: np.ndarray
+    """Per-landmark log-det gains log det Yₛ'^(j) − log det Yₛ^(j), (..., n); 0 where not measured."""
+
+
+def sensed_update(
+    sensed_info: np.ndarray,
+    measured: np.ndarray,
+    sensor: SensorConfig,
+    meas_var: float | np.ndarray | None = None,
+    mask: np.ndarray | None = None,
+) -> SensedUpdate:
+    """The sensed information update Yₛ ← Yₛ + M_j for each landmark j actually measured.
+
+    M_j = I₂ / V_j with the variance V_j the sensor reported for that measurement
+    (the same V the Kalman mean update uses), and M = I₂ / σ² when it reports none;
+    in the 2-D environment the two coincide with the M of the paper's reward. So
+    Yₛ is the information the filter's measurements really carry (docs/METHOD.md §4).
+
+    Args:
+        sensed_info: Sensed information diagonals Yₛ, (..., n, 2), positive on real slots.
+        measured: Which landmarks were measured this step, bool (..., n).
+        sensor: Sensor configuration (gives σ).
+        meas_var: Optional measurement variance per axis, m²: a scalar or an array
+            broadcasting to (..., n, 2); only read where ``measured``.
+        mask: Optional bool (..., n): which landmark slots are real. Padding slots
+            (information 0) are never measured, gain nothing and stay 0.
+
+    Returns:
+        The :class:`SensedUpdate`.
+
+    """
+    measured = np.asarray(measured, dtype=bool)
+    if mask is not None:
+        measured = measured & mask
+    hit = measured[..., None]
+    if meas_var is None:
+        added = np.where(hit, sensor.measurement_info, 0.0)
+    else:
+        # Unmeasured entries may carry any placeholder variance (inf, nan, 0): never divide by them.
+        var = np.broadcast_to(np.asarray(meas_var, dtype=float), np.broadcast_shapes(hit.shape, np.shape(meas_var)))
+        added = np.where(hit, 1.0 / np.where(hit, var, 1.0), 0.0)
+    new_info = sensed_info + added
+    prior = sensed_info if mask is None else np.where(mask[..., None], sensed_info, 1.0)
+    return SensedUpdate(new_info, log_det_gain(prior, prior + added))

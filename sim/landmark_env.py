@@ -1,29 +1,26 @@
-"""``LandmarkLocalization2D-v0``: active landmark localization in the plane (SPEC §1).
+"""``LandmarkLocalization2D-v0``: active landmark localization in the plane (docs/METHOD.md §1).
 
 The environment only holds state; every computation is a pure function of
 ``sim.dynamics``, ``sim.fov`` and ``sim.information``. Subclasses change the
 sensor alone (:meth:`LandmarkLocalization2DEnv._sense`), as the MuJoCo
-environment does, so filter, reward and observation are the same code.
+environment does, so filter, reward, sensed information and observation are the
+same code.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.wrappers import TimeLimit
 
+from sim import observation as obs_layout
 from sim.config import SensorConfig, TaskConfig
-from sim.dynamics import (
-    Episode,
-    move,
-    observation,
-    parse_reset_options,
-    sample_episode,
-    sense_analytic,
-)
-from sim.information import filter_update
+from sim.dynamics import Episode, move, parse_reset_options, sample_episode, sense_analytic
+from sim.information import filter_update, sensed_update
 from sim.render2d import render_frame
 
 
@@ -36,24 +33,35 @@ def make_task(
     sigma: float = 0.5,
     kappa: float = 0.5,
     motion_noise: float = 0.0,
-    init_info: float | list[float] | tuple[float, ...] = 0.5,
+    init_info: float | Sequence[float] | np.ndarray = 0.5,
     high_info_prob: float = 0.0,
     high_info: float = 25.0,
 ) -> TaskConfig:
     """Build a :class:`TaskConfig` from the environment's keyword arguments.
 
-    ``horizon`` and ``bound`` default to the SPEC preset of ``n_landmarks``;
-    ``high_info_prob`` and ``high_info`` randomize the initial information for
-    training (see :class:`TaskConfig`).
+    ``horizon`` and ``bound`` default to the preset of ``n_landmarks``
+    (docs/METHOD.md §1); ``init_info`` is one number for every landmark or one per
+    landmark (a list, tuple or 1-D array); ``high_info_prob`` and ``high_info``
+    randomize the initial information for training (see :class:`TaskConfig`).
+    Numpy scalars are accepted wherever numbers are.
+
+    Raises:
+        ValueError: Naming the first setting out of its allowed range.
+
     """
     base = TaskConfig.preset(n_landmarks)
-    info = tuple(float(v) for v in init_info) if isinstance(init_info, (list, tuple)) else init_info
+    if isinstance(init_info, np.ndarray):
+        if init_info.ndim > 1:
+            raise ValueError(f"init_info must be a number or one number per landmark, got shape {init_info.shape}")
+        init_info = init_info.item() if init_info.ndim == 0 else tuple(init_info.tolist())
+    elif isinstance(init_info, (list, tuple)):
+        init_info = tuple(init_info)
     return TaskConfig(
         n_landmarks=n_landmarks,
         horizon=base.horizon if horizon is None else horizon,
         bound=base.bound if bound is None else bound,
         motion_noise=motion_noise,
-        init_info=info,
+        init_info=init_info,
         high_info_prob=high_info_prob,
         high_info=high_info,
         sensor=SensorConfig(sigma=sigma, kappa=kappa, fov_shape=fov_shape, fov_size=fov_size),
@@ -63,9 +71,9 @@ def make_task(
 def observation_space(task: TaskConfig) -> spaces.Box:
     """The Box of s = [x, diag(Y), μ] with finite bounds derived from the task."""
     n, pos, info = task.n_landmarks, task.position_limit, task.info_limit()
-    low = np.concatenate([np.full(2, -pos), np.zeros(2 * n), np.full(2 * n, -pos)])
-    high = np.concatenate([np.full(2, pos), np.full(2 * n, info), np.full(2 * n, pos)])
-    return spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+    low = obs_layout.build(np.full(2, -pos), np.zeros((n, 2)), np.full((n, 2), -pos))
+    high = obs_layout.build(np.full(2, pos), np.full((n, 2), info), np.full((n, 2), pos))
+    return spaces.Box(low, high, dtype=np.float32)
 
 
 def check_action(action: Any) -> np.ndarray:
@@ -79,24 +87,37 @@ def check_action(action: Any) -> np.ndarray:
 
 
 def mean_absolute_error(landmarks: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """SPEC's MAE: mean absolute error over all landmark coordinates, (..., n, 2) -> (...)."""
+    """The reported MAE: mean absolute error over all landmark coordinates, (..., n, 2) -> (...)."""
     return np.abs(landmarks - mean).mean(axis=(-2, -1))
 
 
 class LandmarkLocalization2DEnv(gym.Env):
     """Fly a point robot with velocity commands to localize n landmarks.
 
-    Observation ``[x, diag(Y), μ]`` (2 + 4n, float32); action in [−1, 1]²,
-    scaled by ``action_scale`` (3 m a step). The episode terminates after
-    ``horizon`` steps; the reward is the log-det gain of the information.
+    Observation ``[x, diag(Y), μ]`` (2 + 4n, float32; layout: :mod:`sim.observation`);
+    action in [−1, 1]², scaled by ``action_scale`` (3 m a step). The episode
+    terminates after ``horizon`` steps; the reward is the log-det gain of the
+    information Y (docs/METHOD.md §3).
 
     ``reset(options=...)`` accepts ``"landmarks"`` (n×2), ``"agent"`` ([x, y])
-    and ``"info"`` (scalar, n values or n×2) to fix an episode.
+    and ``"info"`` (scalar, n values or n×2) to fix an episode; positions must lie
+    within :meth:`TaskConfig.reset_limits`.
 
-    ``info`` of ``step`` carries ``reward_terms`` (per-landmark log-det gains,
-    summing to the reward), ``landmarks``, ``estimates``, ``information``,
-    ``measured`` (bool per landmark), ``measurements`` ({landmark index: [x, y]} for
-    the measured ones) and ``mae``.
+    ``info`` of ``reset`` and ``step`` carries ``landmarks``, ``estimates``,
+    ``information`` (Y, n×2), ``sensed_information`` (Yₛ, n×2), ``agent``, ``mae``
+    and ``sensed_return``; ``step`` adds ``reward_terms`` (per-landmark log-det
+    gains of Y, summing to the reward), ``measured`` (bool per landmark),
+    ``measurements`` ({landmark index: [x, y]} for the measured ones),
+    ``sensed_gain`` and ``sensed_reward``.
+
+    The sensed information (docs/METHOD.md §4) is kept beside Y for evaluation
+    only: Yₛ starts at Y₀ and grows by M = I / V (V the sensor's measurement
+    variance, σ² here) for each landmark actually measured
+    (:func:`sim.information.sensed_update`). ``sensed_gain`` is its per-landmark
+    log-det gain of the step (float array (n,), 0 where not measured),
+    ``sensed_reward`` their sum (float), ``sensed_return`` the sum of
+    ``sensed_reward`` over the episode so far (float; 0 at reset), i.e.
+    log det Yₛ − log det Y₀.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -104,6 +125,7 @@ class LandmarkLocalization2DEnv(gym.Env):
     def __init__(
         self,
         n_landmarks: int = 5,
+        *,
         horizon: int | None = None,
         bound: float | None = None,
         fov_shape: str = "disc",
@@ -111,7 +133,9 @@ class LandmarkLocalization2DEnv(gym.Env):
         sigma: float = 0.5,
         kappa: float = 0.5,
         motion_noise: float = 0.0,
-        init_info: float | list[float] | tuple[float, ...] = 0.5,
+        init_info: float | Sequence[float] | np.ndarray = 0.5,
+        high_info_prob: float = 0.0,
+        high_info: float = 25.0,
         render_mode: str | None = None,
         task: TaskConfig | None = None,
     ) -> None:
@@ -119,20 +143,34 @@ class LandmarkLocalization2DEnv(gym.Env):
 
         Args:
             n_landmarks: Number of landmarks (positive).
-            horizon: Episode length in steps (default: SPEC preset).
-            bound: Landmark area half-width, metres (default: SPEC preset).
+            horizon: Episode length in steps (default: the preset's).
+            bound: Landmark area half-width, metres (default: the preset's).
             fov_shape: ``"disc"`` or ``"square"``.
             fov_size: Disc radius or square half-side, metres.
             sigma: Measurement noise std, metres.
             kappa: Soft-FoV smoothing, metres.
             motion_noise: Motion noise std per axis per step, metres.
             init_info: Initial information, scalar or one value per landmark.
+            high_info_prob: Probability of one landmark starting at ``high_info``.
+            high_info: That landmark's initial information, 1/m².
             render_mode: ``None`` or ``"rgb_array"``.
             task: A full :class:`TaskConfig`; overrides the other task arguments.
 
         """
+        if task is not None and not isinstance(task, TaskConfig):
+            raise ValueError(f"task must be a TaskConfig, got {type(task).__name__}")
         self.task = task or make_task(
-            n_landmarks, horizon, bound, fov_shape, fov_size, sigma, kappa, motion_noise, init_info
+            n_landmarks,
+            horizon=horizon,
+            bound=bound,
+            fov_shape=fov_shape,
+            fov_size=fov_size,
+            sigma=sigma,
+            kappa=kappa,
+            motion_noise=motion_noise,
+            init_info=init_info,
+            high_info_prob=high_info_prob,
+            high_info=high_info,
         )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -147,7 +185,9 @@ class LandmarkLocalization2DEnv(gym.Env):
         """Measure from the current position.
 
         Returns:
-            ``(measured (n,), z (n, 2), meas_var)``; ``meas_var`` None means σ².
+            ``(measured (n,), z (n, 2), meas_var)``; ``meas_var`` None means σ²,
+            otherwise the variance per axis of each measurement (broadcasting to
+            (n, 2)), used by the Kalman mean update and the sensed information.
 
         """
         ep = self._episode
@@ -162,12 +202,14 @@ class LandmarkLocalization2DEnv(gym.Env):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        fixed = parse_reset_options(options or {}, self.task.n_landmarks)
+        fixed = parse_reset_options(options or {}, self.task)
         self._episode = sample_episode(self.np_random, self.task, **fixed)
         self.t = 0
         self.agent = self._episode.agent.copy()
         self.mean = self._episode.mean.copy()
         self.info = self._episode.info.copy()
+        self.sensed_info = self._episode.info.copy()
+        self.sensed_return = 0.0
         self._trajectory = [self.agent.copy()]
         self._on_reset()
         return self._obs(), self._info_dict()
@@ -179,19 +221,26 @@ class LandmarkLocalization2DEnv(gym.Env):
             raise RuntimeError("episode is over (horizon reached); call reset()")
         action = check_action(action)
         ep, task = self._episode, self.task
-        # SPEC §1 order: move, measure, Kalman mean update, soft information update, reward.
+        # docs/METHOD.md §3 order: move, measure, Kalman mean update, soft information update,
+        # reward; then the sensed information of what was measured (§4).
         self.agent = move(self.agent, action, task.action_scale, ep.motion_noise[self.t])
         measured, z, meas_var = self._sense()
         belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, meas_var)
         self.mean, self.info = belief.mean, belief.info
+        sensed = sensed_update(self.sensed_info, measured, task.sensor, meas_var)
+        self.sensed_info = sensed.info
+        sensed_reward = float(sensed.gains.sum())
+        self.sensed_return += sensed_reward
         self.t += 1
         self._trajectory.append(self.agent.copy())
         terms = {f"landmark_{j}": float(g) for j, g in enumerate(belief.gains)}
         info = self._info_dict()
         info.update(
             reward_terms=terms,
-            measured=measured.copy(),
+            measured=np.array(measured, dtype=bool),
             measurements={int(j): z[j].copy() for j in np.flatnonzero(measured)},
+            sensed_gain=sensed.gains,
+            sensed_reward=sensed_reward,
         )
         return self._obs(), float(belief.gains.sum()), self.t >= task.horizon, False, info
 
@@ -220,13 +269,28 @@ class LandmarkLocalization2DEnv(gym.Env):
         return np.array(self._trajectory)
 
     def _obs(self) -> np.ndarray:
-        return observation(self.agent, self.info, self.mean)
+        return obs_layout.build(self.agent, self.info, self.mean)
 
     def _info_dict(self) -> dict[str, Any]:
         return {
             "landmarks": self._episode.landmarks.copy(),
             "estimates": self.mean.copy(),
             "information": self.info.copy(),
+            "sensed_information": self.sensed_info.copy(),
+            "sensed_return": self.sensed_return,
             "agent": self.agent.copy(),
             "mae": float(mean_absolute_error(self._episode.landmarks, self.mean)),
         }
+
+
+def make_time_limited(**kwargs: Any) -> gym.Env:
+    """Entry point of ``LandmarkLocalization2D-v0``: the environment under a TimeLimit at its own horizon.
+
+    ``gym.make(..., horizon=500)`` thus runs 500 steps (a fixed registered limit
+    would cut it short), and ``spec.max_episode_steps`` is the episode's horizon.
+    The last step is ``terminated`` (the task's finite horizon, so no bootstrapping
+    past it); the TimeLimit marks it ``truncated`` as well, which gymnasium and SB3
+    read as a termination.
+    """
+    env = LandmarkLocalization2DEnv(**kwargs)
+    return TimeLimit(env, max_episode_steps=env.task.horizon)

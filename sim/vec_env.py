@@ -19,9 +19,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from sim.config import TaskConfig
+from sim.config import TaskConfig, check_positive_int
 from sim.dynamics import move, observation, parse_reset_options, sample_episode, sense_analytic
-from sim.information import filter_update
+from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
 
@@ -32,7 +32,18 @@ class LandmarkVecEnv(VecEnv):
         num_envs: Number of environments.
         task: Task configuration; if None, built from ``env_kwargs`` like the
             gymnasium environment's keyword arguments.
-        **env_kwargs: ``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...
+        auto_reset: Reset an environment as soon as its episode ends (SB3's convention).
+        landmark_counts: Landmark counts to draw each episode's count from (padded
+            to the largest, with each count's preset horizon and bound); None: the
+            task's count only.
+        **env_kwargs: Keyword arguments of :func:`sim.landmark_env.make_task`
+            (``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...).
+
+    Each step's per-environment info carries the sensed information keys of the
+    gymnasium environment: ``sensed_gain`` (float array (n,) of that episode's
+    real landmarks), ``sensed_reward`` and ``sensed_return`` (floats; docs/METHOD.md
+    §4); the last step of an episode adds ``terminal_observation``,
+    ``TimeLimit.truncated`` (False) and ``mae``.
 
     """
 
@@ -46,8 +57,9 @@ class LandmarkVecEnv(VecEnv):
         landmark_counts: Sequence[int] | None = None,
         **env_kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs <= 0:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        num_envs = check_positive_int("num_envs", num_envs)
+        if task is not None and not isinstance(task, TaskConfig):
+            raise ValueError(f"task must be a TaskConfig, got {type(task).__name__}")
         self.task = task or make_task(**env_kwargs)
         self.tasks = self._count_tasks(self.task, landmark_counts)
         self.mixed = len(self.tasks) > 1
@@ -62,6 +74,8 @@ class LandmarkVecEnv(VecEnv):
         self.agent = np.zeros((b, 2))
         self.mean = np.zeros((b, n, 2))
         self.info = np.ones((b, n, 2))
+        self.sensed_info = np.ones((b, n, 2))
+        self.sensed_return = np.zeros(b)
         self.meas_noise = np.zeros((b, h, n, 2))
         self.motion_noise = np.zeros((b, h, 2))
         self.t = np.zeros(b, dtype=np.int64)
@@ -73,7 +87,8 @@ class LandmarkVecEnv(VecEnv):
     def _count_tasks(task: TaskConfig, counts: Sequence[int] | None) -> dict[int, TaskConfig]:
         if not counts:
             return {task.n_landmarks: task}
-        return {c: task.for_landmark_count(c) for c in sorted({int(c) for c in counts})}
+        counts = sorted({check_positive_int("landmark_counts", c) for c in counts})
+        return {c: task.for_landmark_count(c) for c in counts}
 
     # -- resets -------------------------------------------------------------------
     def _reset_env(self, i: int) -> None:
@@ -88,8 +103,8 @@ class LandmarkVecEnv(VecEnv):
         else:
             task = self.task
         n, h = task.n_landmarks, task.horizon
-        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], n))
-        for array in (self.landmarks, self.mean, self.info, self.meas_noise, self.motion_noise):
+        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], task))
+        for array in (self.landmarks, self.mean, self.info, self.sensed_info, self.meas_noise, self.motion_noise):
             array[i] = 0.0
         self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (
             ep.landmarks,
@@ -97,6 +112,8 @@ class LandmarkVecEnv(VecEnv):
             ep.mean,
             ep.info,
         )
+        self.sensed_info[i, :n] = ep.info
+        self.sensed_return[i] = 0.0
         self.meas_noise[i, :h, :n], self.motion_noise[i, :h] = ep.meas_noise, ep.motion_noise
         self.mask[i] = np.arange(self.mask.shape[1]) < n
         self.horizon[i] = h
@@ -127,25 +144,41 @@ class LandmarkVecEnv(VecEnv):
         if np.any(k >= self.horizon):
             raise RuntimeError("some environments finished their episode; call reset() first")
         mask = self.mask if self.mixed else None
-        # SPEC §1 order: move, measure, Kalman mean update, soft information update, reward.
+        # docs/METHOD.md §3 order: move, measure, Kalman mean update, soft information update,
+        # reward; then the sensed information of what was measured (§4).
         self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
         measured, z = sense_analytic(self.agent, self.landmarks, self.meas_noise[rows, k], task.sensor)
         belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, mask=mask)
         self.mean, self.info = belief.mean, belief.info
+        sensed = sensed_update(self.sensed_info, measured, task.sensor, mask=mask)
+        self.sensed_info = sensed.info
+        sensed_rewards = sensed.gains.sum(axis=-1)
+        self.sensed_return += sensed_rewards
         self.t += 1
         rewards = belief.gains.sum(axis=-1).astype(np.float32)
         dones = self.t >= self.horizon
         obs = self._obs()
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        counts = self.mask.sum(axis=1)
+        # The sensed keys of the gymnasium environment's step info, per environment.
+        infos: list[dict[str, Any]] = [
+            {
+                "sensed_gain": sensed.gains[i, : counts[i]].copy(),
+                "sensed_reward": float(sensed_rewards[i]),
+                "sensed_return": float(self.sensed_return[i]),
+            }
+            for i in range(self.num_envs)
+        ]
         if dones.any():
             # Padding slots hold 0 for both truth and estimate, so rescale to the real coordinates.
-            mae = mean_absolute_error(self.landmarks, self.mean) * self.mask.shape[1] / self.mask.sum(axis=1)
+            mae = mean_absolute_error(self.landmarks, self.mean) * self.mask.shape[1] / counts
             for i in np.flatnonzero(dones):
-                infos[i] = {
-                    "terminal_observation": obs[i].copy(),
-                    "TimeLimit.truncated": False,
-                    "mae": float(mae[i]),
-                }
+                infos[i].update(
+                    {
+                        "terminal_observation": obs[i].copy(),
+                        "TimeLimit.truncated": False,
+                        "mae": float(mae[i]),
+                    }
+                )
                 if self.auto_reset:
                     self._reset_env(i)
                     obs[i] = observation(self.agent[i], self.info[i], self.mean[i])

@@ -5,13 +5,14 @@ import pytest
 from scipy.linalg import block_diag
 
 from sim.config import SensorConfig
-from sim.fov import soft_visibility
+from sim.fov import in_fov, probit, soft_visibility
 from sim.information import (
     filter_update,
     information_update,
     kalman_mean_update,
     log_det,
     log_det_gain,
+    sensed_update,
 )
 
 
@@ -98,3 +99,106 @@ def test_information_stays_symmetric_positive_definite():
         full = full_matrix(info)
         np.testing.assert_array_equal(full, full.T)
         assert np.all(np.linalg.eigvalsh(full) > 0)
+
+
+# -- the sensed information (docs/METHOD.md §4) ------------------------------------------
+def brute_force_sensed(sensed_info, measured, meas_var):
+    """Yₛ += V⁻¹ for each measured landmark, with full 2×2 matrices and slogdet, one landmark at a time."""
+    new, gains = sensed_info.copy(), np.zeros(measured.shape)
+    for idx in np.ndindex(measured.shape):
+        if not measured[idx]:
+            continue
+        before = np.diag(sensed_info[idx])
+        after = before + np.linalg.inv(np.diag(meas_var[idx]))
+        new[idx] = np.diag(after)
+        gains[idx] = np.linalg.slogdet(after)[1] - np.linalg.slogdet(before)[1]
+    return new, gains
+
+
+def test_sensed_update_matches_a_brute_force_loop():
+    sensor = SensorConfig()
+    rng = np.random.default_rng(6)
+    ys = rng.uniform(0.5, 30, (4, 6, 2))
+    measured = rng.random((4, 6)) < 0.5
+    # Default: M = I / σ², the reward's M.
+    out = sensed_update(ys, measured, sensor)
+    ref_info, ref_gains = brute_force_sensed(ys, measured, np.full((4, 6, 2), sensor.sigma**2))
+    np.testing.assert_allclose(out.info, ref_info, rtol=1e-12)
+    np.testing.assert_allclose(out.gains, ref_gains, rtol=1e-10, atol=1e-13)
+    assert np.all(out.gains[~measured] == 0) and np.all(out.gains[measured] > 0)
+    # A per-measurement variance (one per landmark, or per axis) replaces σ².
+    var = rng.uniform(0.05, 2.0, (4, 6, 1))
+    out = sensed_update(ys, measured, sensor, meas_var=var)
+    ref_info, ref_gains = brute_force_sensed(ys, measured, np.repeat(var, 2, axis=-1))
+    np.testing.assert_allclose(out.info, ref_info, rtol=1e-12)
+    np.testing.assert_allclose(out.gains, ref_gains, rtol=1e-10, atol=1e-13)
+
+
+def test_sensed_update_ignores_placeholder_variances_and_padding():
+    sensor = SensorConfig()
+    ys = np.array([[1.0, 1.0], [2.0, 2.0], [0.0, 0.0]])
+    measured = np.array([True, False, True])
+    var = np.array([[0.25], [np.nan], [0.0]])  # unmeasured and padding slots carry junk
+    with np.errstate(all="raise"):
+        out = sensed_update(ys, measured, sensor, meas_var=var, mask=np.array([True, True, False]))
+    np.testing.assert_array_equal(out.info, [[5.0, 5.0], [2.0, 2.0], [0.0, 0.0]])
+    np.testing.assert_allclose(out.gains, [2 * np.log(5.0), 0.0, 0.0])
+
+
+def walk(landmarks, agents, estimates_exact, rng, sensor):
+    """Run the filter and the sensed update along ``agents``; per-landmark totals (reward, sensed)."""
+    n = len(landmarks)
+    mean = landmarks.copy() if estimates_exact else landmarks + rng.normal(0, sensor.sigma, (n, 2))
+    info = np.full((n, 2), 0.5)
+    sensed = info.copy()
+    reward, sensed_total = np.zeros(n), np.zeros(n)
+    for agent in agents:
+        measured = in_fov(agent, landmarks, sensor)
+        z = landmarks if estimates_exact else landmarks + rng.normal(0, sensor.sigma, (n, 2))
+        belief = filter_update(agent, mean, info, z, measured, sensor)
+        step = sensed_update(sensed, measured, sensor)
+        reward += belief.gains
+        sensed_total += step.gains
+        mean, info, sensed = belief.mean, belief.info, step.info
+    return reward, sensed_total
+
+
+def test_never_measured_landmark_gains_reward_but_no_sensed_information():
+    sensor = SensorConfig()
+    landmarks = np.array([[2.3, 0.0], [0.5, 0.0]])  # the first just outside the hard FoV, the second inside
+    agents = np.zeros((6, 2))
+    reward, sensed = walk(landmarks, agents, True, np.random.default_rng(0), sensor)
+    assert sensed[0] == 0.0 and reward[0] > 1.0  # the soft FoV margin still pays the paper's reward
+    assert sensed[1] > 1.0
+
+
+def test_sensed_information_is_bounded_by_the_reward_only_up_to_the_probit_at_the_boundary():
+    """What holds between the two (docs/METHOD.md §4), measuring inside the hard FoV only.
+
+    With the estimates on the truth, a measured landmark has d ≤ 0, so Y gains at
+    least (1 − Φ(0)) M whenever Yₛ gains M, hence per landmark and episode
+    sensed ≤ reward − 2 log(1 − Φ(0)). The plain "sensed ≤ reward" does not hold: a
+    landmark inside the FoV but near its edge gains a full M of sensed information
+    and only (1 − Φ(d)) M < M of the paper's. With noisy estimates nothing bounds
+    the sensed gain by the reward: a landmark measured while its estimate lies
+    outside the FoV gains little reward.
+    """
+    sensor = SensorConfig()
+    rng = np.random.default_rng(7)
+    slack = -2 * np.log(1 - probit(0.0, sensor.kappa, sensor.probit_shift))
+    measured_any = 0
+    for _ in range(50):
+        landmarks = rng.uniform(-6, 6, (5, 2))
+        agents = np.cumsum(rng.uniform(-2, 2, (10, 2)), axis=0)
+        reward, sensed = walk(landmarks, agents, True, rng, sensor)
+        assert np.all(sensed <= reward + slack + 1e-12)
+        measured_any += int(np.sum(sensed > 0))
+    assert measured_any > 20
+    # Near the edge: strictly more sensed information than reward.
+    reward, sensed = walk(np.array([[1.9, 0.0]]), np.zeros((3, 2)), True, rng, sensor)
+    assert sensed[0] > reward[0]
+    # Truth inside, estimate far outside: the reward misses what the sensor measured.
+    belief = filter_update(np.zeros(2), np.array([[4.5, 0.0]]), np.full((1, 2), 25.0),
+                           np.array([[1.9, 0.0]]), np.array([True]), sensor)  # fmt: skip
+    step = sensed_update(np.full((1, 2), 25.0), np.array([True]), sensor)
+    assert step.gains[0] > 5 * belief.gains[0]

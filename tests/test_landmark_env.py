@@ -35,8 +35,9 @@ def test_checkers_pass_without_warnings(kwargs):
 
 
 def test_registration_and_spaces():
+    assert gym.make(sim.ENV_ID_2D).spec.max_episode_steps == 15  # the default preset's horizon
     env = gym.make(sim.ENV_ID_2D, n_landmarks=8)
-    assert env.spec.max_episode_steps == sim.MAX_EPISODE_STEPS
+    assert env.spec.max_episode_steps == 18
     assert env.observation_space.shape == (2 + 4 * 8,)
     assert env.action_space.shape == (2,)
     assert env.unwrapped.task.horizon == 18 and env.unwrapped.task.bound == 12
@@ -168,3 +169,64 @@ def test_initial_information_randomization_for_training():
     assert np.all(fixed == 0.5)
     with pytest.raises(ValueError, match="high_info_prob"):
         make_task(4, high_info_prob=1.5)
+
+
+def run_to_end(env, seed=0):
+    env.reset(seed=seed)
+    steps = 0
+    while True:
+        _, _, term, trunc, _ = env.step(np.zeros(2))
+        steps += 1
+        if term or trunc:
+            return steps, term
+
+
+@pytest.mark.parametrize("horizon", [3, 250])
+def test_registered_time_limit_follows_the_horizon(horizon):
+    env = gym.make(sim.ENV_ID_2D, n_landmarks=3, horizon=horizon)
+    assert env.spec.max_episode_steps == horizon
+    assert run_to_end(env) == (horizon, True)
+
+
+def test_sensed_information_in_step_info():
+    env = LandmarkLocalization2DEnv(n_landmarks=3)
+    landmarks = [[0.5, 0.0], [2.6, 0.0], [-9.0, 9.0]]  # measured, soft margin only, far away
+    _, info0 = env.reset(seed=0, options={"landmarks": landmarks, "agent": [0.0, 0.0]})
+    np.testing.assert_array_equal(info0["sensed_information"], info0["information"])
+    assert info0["sensed_return"] == 0.0
+    total, reward_terms = 0.0, np.zeros(3)
+    for _ in range(env.task.horizon):
+        _, _, term, _, info = env.step(np.zeros(2))
+        gain = info["sensed_gain"]
+        assert isinstance(gain, np.ndarray) and gain.shape == (3,)
+        assert np.all(gain[~info["measured"]] == 0) and np.all(gain[info["measured"]] > 0)
+        assert info["sensed_reward"] == pytest.approx(gain.sum(), abs=1e-12)
+        total += info["sensed_reward"]
+        assert info["sensed_return"] == pytest.approx(total, rel=1e-12)
+        reward_terms += [info["reward_terms"][f"landmark_{j}"] for j in range(3)]
+    assert term
+    # Every step measured landmark 0 alone: Yₛ = Y₀ + T · I / σ² there, Y₀ elsewhere.
+    t, m = env.task.horizon, 1 / env.task.sensor.sigma**2
+    np.testing.assert_allclose(info["sensed_information"], [[0.5 + t * m] * 2, [0.5] * 2, [0.5] * 2])
+    assert info["sensed_return"] == pytest.approx(2 * np.log((0.5 + t * m) / 0.5), rel=1e-12)
+    assert reward_terms[1] > 1.0  # the paper's reward gains from the soft margin; the sensed does not
+
+
+class VarianceSensor(LandmarkLocalization2DEnv):
+    """A subclass whose sensor reports a variance per measurement (as the MuJoCo environment does)."""
+
+    def _sense(self):
+        measured, z, _ = super()._sense()
+        var = np.where(measured, 0.1 * (1 + np.arange(len(measured))), np.inf)[:, None]
+        return measured, z, var
+
+
+def test_sensed_information_uses_the_sensors_variance():
+    env = VarianceSensor(n_landmarks=2)
+    env.reset(seed=0, options={"landmarks": [[0.5, 0.0], [0.0, -1.0]], "agent": [0.0, 0.0]})
+    _, _, _, _, info = env.step(np.zeros(2))
+    assert info["measured"].tolist() == [True, True]
+    np.testing.assert_allclose(info["sensed_information"], [[0.5 + 10.0] * 2, [0.5 + 5.0] * 2])
+    np.testing.assert_allclose(info["sensed_gain"], 2 * np.log([10.5 / 0.5, 5.5 / 0.5]))
+    # The paper's information keeps M = I / σ² whatever the sensor reports.
+    assert np.all(info["information"] < 0.5 + 4.0 + 1e-9)

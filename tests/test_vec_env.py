@@ -18,6 +18,7 @@ def test_batched_equals_single_envs_over_several_episodes(kwargs):
     np.testing.assert_array_equal(batched.reset(), dummy.reset())
     rng = np.random.default_rng(0)
     horizon = batched.task.horizon
+    sensed = 0.0
     for _ in range(3 * horizon + 2):  # crosses several auto-resets
         actions = rng.uniform(-1, 1, (n_envs, 2)).astype(np.float32)
         ob, rb, db, ib = batched.step(actions)
@@ -26,9 +27,16 @@ def test_batched_equals_single_envs_over_several_episodes(kwargs):
         np.testing.assert_array_equal(rb, rd)
         np.testing.assert_array_equal(db, dd)
         for a, b in zip(ib, id_, strict=True):
+            np.testing.assert_array_equal(a["sensed_gain"], b["sensed_gain"])
+            assert a["sensed_gain"].shape == (batched.task.n_landmarks,)
+            assert a["sensed_reward"] == b["sensed_reward"]
+            assert a["sensed_return"] == b["sensed_return"]
+            sensed += a["sensed_reward"]
+            assert ("terminal_observation" in a) == ("terminal_observation" in b)
             if "terminal_observation" in b:
                 np.testing.assert_array_equal(a["terminal_observation"], b["terminal_observation"])
                 assert a["TimeLimit.truncated"] == b["TimeLimit.truncated"]
+    assert sensed > 0  # some landmark was measured, so the sensed keys were exercised
 
 
 def test_reset_options_per_env_and_no_auto_reset():
