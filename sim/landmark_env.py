@@ -26,6 +26,7 @@ from sim.render2d import render_frame
 
 def make_task(
     n_landmarks: int = 5,
+    *,
     horizon: int | None = None,
     bound: float | None = None,
     fov_shape: str = "disc",
@@ -37,7 +38,7 @@ def make_task(
     high_info_prob: float = 0.0,
     high_info: float = 25.0,
 ) -> TaskConfig:
-    """Build a :class:`TaskConfig` from the environment's keyword arguments.
+    """Build a :class:`TaskConfig` from the environment's keyword arguments (keyword-only after ``n_landmarks``).
 
     ``horizon`` and ``bound`` default to the preset of ``n_landmarks``
     (docs/METHOD.md §1); ``init_info`` is one number for every landmark or one per

@@ -230,3 +230,13 @@ def test_sensed_information_uses_the_sensors_variance():
     np.testing.assert_allclose(info["sensed_gain"], 2 * np.log([10.5 / 0.5, 5.5 / 0.5]))
     # The paper's information keeps M = I / σ² whatever the sensor reports.
     assert np.all(info["information"] < 0.5 + 4.0 + 1e-9)
+
+
+def test_settings_are_forwarded_by_keyword_only():
+    from sim.landmark_env import make_task
+
+    with pytest.raises(TypeError):
+        make_task(3, 8)  # a positional horizon could silently land in the wrong field
+    with pytest.raises(TypeError):
+        LandmarkLocalization2DEnv(3, 8)
+    assert make_task(n_landmarks=3, horizon=9, bound=7.0).horizon == 9
