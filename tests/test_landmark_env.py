@@ -240,3 +240,79 @@ def test_settings_are_forwarded_by_keyword_only():
     with pytest.raises(TypeError):
         LandmarkLocalization2DEnv(3, 8)
     assert make_task(n_landmarks=3, horizon=9, bound=7.0).horizon == 9
+
+
+def test_numpy_scalars_and_arrays_are_accepted_like_python_numbers():
+    env = LandmarkLocalization2DEnv(
+        n_landmarks=np.int64(5), horizon=np.int32(7), sigma=np.float32(0.5), init_info=np.ones(5)
+    )
+    assert env.task.n_landmarks == 5 and type(env.task.n_landmarks) is int
+    assert env.task.horizon == 7 and env.task.init_info == (1.0,) * 5
+    assert type(env.task.sensor.sigma) is float
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (22,) and np.all(info["information"] == 1.0)
+    gym_env = gym.make(sim.ENV_ID_2D, n_landmarks=np.int64(3), init_info=np.float64(0.7))
+    assert gym_env.spec.max_episode_steps == 8 and gym_env.unwrapped.task.init_info == 0.7
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"n_landmarks": "5"}, r"n_landmarks must be a positive integer .*'5' \(str\)"),
+        ({"n_landmarks": True}, r"n_landmarks must be a positive integer .*True \(bool\)"),
+        ({"n_landmarks": 5.0}, "n_landmarks must be a positive integer"),
+        ({"horizon": np.bool_(True)}, "horizon must be a positive integer"),
+        ({"sigma": "0.5"}, r"sigma must be a finite number > 0, got '0.5' \(str\)"),
+        ({"kappa": True}, "kappa must be a finite number > 0"),
+        ({"init_info": ["0.5"] * 5}, "init_info must be a finite number > 0"),
+        ({"init_info": "0.5"}, "init_info must be a finite number > 0"),
+        ({"init_info": np.ones((5, 2))}, "init_info must be a number or one number per landmark"),
+        ({"high_info_prob": np.float32(1.5)}, r"high_info_prob must be a number in \[0, 1\]"),
+        ({"fov_shape": 3}, "fov_shape must be one of"),
+    ],
+)
+def test_strings_bools_and_wrong_kinds_are_refused_by_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        LandmarkLocalization2DEnv(**kwargs)
+
+
+def test_shared_validators_accept_numpy_scalars():
+    from sim.config import check_fraction, check_non_negative_int, check_positive, check_positive_int
+
+    assert check_positive_int("n", np.int64(5)) == 5
+    assert check_non_negative_int("n", np.uint8(0)) == 0
+    assert check_positive("x", np.float32(0.5)) == 0.5
+    assert check_fraction("p", np.float64(1.0)) == 1.0
+    for bad in ("5", b"5", True, np.bool_(False), None, [5]):
+        with pytest.raises(ValueError, match="^n must be a positive integer"):
+            check_positive_int("n", bad)
+        with pytest.raises(ValueError, match="^x must be a finite number > 0"):
+            check_positive("x", bad)
+
+
+@pytest.mark.parametrize(
+    "options, match",
+    [
+        ({"landmarks": [["1", "2"]] * 5}, "numbers only"),
+        ({"landmarks": [[1, 2], [3, 4], [5, 6], [7, 8], ["9", 10]]}, "numbers only"),
+        ({"landmarks": [[True, False]] * 5}, "numbers only"),
+        ({"agent": ["0", "0"]}, "numbers only"),
+        ({"info": "0.5"}, "numbers only"),
+        ({"agent": [1e6, 0.0]}, r"options\['agent'\] must lie in \[-12, 12\] m"),
+        ({"landmarks": [[0, 0]] * 4 + [[0, -1e4]]}, r"options\['landmarks'\] must lie in \[-52, 52\] m"),
+    ],
+)
+def test_reset_options_refuse_strings_and_positions_outside_the_observation_bounds(options, match):
+    env = LandmarkLocalization2DEnv()
+    with pytest.raises(ValueError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_reset_positions_at_the_limits_keep_observations_in_the_space():
+    env = LandmarkLocalization2DEnv(n_landmarks=2, motion_noise=0.2)
+    agent_limit, landmark_limit = env.task.reset_limits()
+    obs, _ = env.reset(seed=0, options={"agent": [agent_limit] * 2, "landmarks": [[landmark_limit] * 2] * 2})
+    assert env.observation_space.contains(obs)
+    for _ in range(env.task.horizon):
+        obs, *_ = env.step(np.ones(2))
+        assert env.observation_space.contains(obs)
