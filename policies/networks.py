@@ -1,4 +1,4 @@
-"""Actor-critic networks for SB3: the attention network of SPEC §2 and the MLP baseline.
+"""Actor-critic networks for SB3: the attention network and the MLP baseline (docs/METHOD.md §5).
 
 Both plug into Stable-Baselines3 through its extension points: PPO-att is an
 ``ActorCriticPolicy`` subclass whose ``mlp_extractor`` is the attention network
@@ -20,6 +20,8 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
+
+from sim import observation as obs_layout
 
 MODELS: tuple[str, ...] = ("ppo-att", "ppo-mlp")
 
@@ -44,20 +46,17 @@ class InputScaling:
 def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Scaled agent features (B, 2), per-landmark features (B, n, 4) = (μ, diag Y), and the mask (B, n).
 
-    Padding slots of a mixed-count batch carry information 0, which no real
-    landmark has (information starts positive and only grows); the mask is
-    False there.
+    The layout is :mod:`sim.observation`'s. Padding slots of a mixed-count batch
+    carry information 0, which no real landmark has (information starts positive
+    and only grows); the mask (:func:`sim.observation.padding_mask`) is False there.
 
     Args:
         obs: Observations [x, diag(Y), μ], (B, 2 + 4n).
         scaling: The input scaling.
 
     """
-    n = (obs.shape[-1] - 2) // 4
-    agent = obs[:, :2]
-    info = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)
-    mean = obs[:, 2 + 2 * n :].reshape(-1, n, 2)
-    mask = info[..., 0] > 0
+    agent, info, mean = obs_layout.split(obs)
+    mask = obs_layout.padding_mask(info)
     if scaling.relative:
         mean = mean - agent[:, None, :]
     if scaling.log_info:
@@ -93,7 +92,7 @@ class GroupedLinear(nn.Module):
 
 
 class AttentionNetwork(nn.Module):
-    """The paper's attention network (SPEC §2), one copy per group (actor, critic).
+    """The paper's attention network (docs/METHOD.md §5), one copy per group (actor, critic).
 
     agent x → FC 32 → FC 32 (ReLU) = e_x; each landmark (μ, diag Y) → FC 64 →
     FC 32 (ReLU) = E_l; weights softmax(e_x E_lᵀ / temperature); ReLU of the
@@ -106,7 +105,7 @@ class AttentionNetwork(nn.Module):
         agent_dim: Width of the agent and landmark embeddings.
         landmark_hidden: Hidden width of the landmark embedding.
         latent_dim: Width of the two output layers.
-        temperature: Divisor of the attention logits (SPEC: 4).
+        temperature: Divisor of the attention logits (the paper's 4).
         scaling: Input scaling.
 
     """
@@ -232,7 +231,7 @@ def policy_class(model: str) -> type[ActorCriticPolicy] | str:
 
 
 def policy_kwargs(model: str, scaling: InputScaling | None = None) -> dict[str, Any]:
-    """SB3 ``policy_kwargs`` for ``"ppo-att"`` or ``"ppo-mlp"`` (SPEC §2).
+    """SB3 ``policy_kwargs`` for ``"ppo-att"`` or ``"ppo-mlp"`` (docs/METHOD.md §5).
 
     PPO-att: separate attention networks for actor and critic, each ending in
     the 64-unit latent, then SB3's linear action and value heads. PPO-mlp:

@@ -1,13 +1,13 @@
 """Planning baselines of Table I, acting through the same interface as the learned policies.
 
 Every planner here is a batched :data:`policies.evaluation.Actor`: called with the
-observations (B, 2 + 4n) of B episodes, it returns their actions (B, 2) in
+observations (B, 2 + 4n; layout: :mod:`sim.observation`) of B episodes, it returns their actions (B, 2) in
 [−1, 1]. All of them score control sequences with the *planning objective*
 
     J(u) = log det Y_T − log det Y_0,   Y_T = Y_0 + Σ_k (1 − Φ(d(q(x_k, p), F))) M,
     x_k = x_0 + u_0 + … + u_{k−1},
 
-the differentiable-FoV information of SPEC §1 with the landmark points p held
+the differentiable-FoV information of docs/METHOD.md §2-§3 with the landmark points p held
 fixed over the horizon (the current estimates μ for iCR and greedy, the true
 landmarks for the oracle). :func:`planning_objective` builds it from the single
 numpy definition in :mod:`sim.fov` and :mod:`sim.information`;
@@ -17,7 +17,7 @@ agree.
 
 Planners:
 
-* :class:`ICRPlanner` — iCR-landmark (Koga et al. 2021; SPEC §2): open-loop
+* :class:`ICRPlanner` — iCR-landmark (Koga et al. 2021; docs/METHOD.md §5): open-loop
   projected gradient ascent on the control sequence from the initial estimates.
 * :class:`OnlineICRPlanner` — the same, re-planned at every step from the current
   estimates over the remaining horizon (receding horizon), warm-started.
@@ -41,8 +41,16 @@ from typing import Any
 import numpy as np
 import torch
 
-from sim.config import SensorConfig, TaskConfig, check_non_negative_int, check_positive, check_positive_int
-from sim.dynamics import split_observation
+from sim import observation as obs_layout
+from sim.config import (
+    SensorConfig,
+    TaskConfig,
+    check_integer,
+    check_non_negative_int,
+    check_number,
+    check_positive,
+    check_positive_int,
+)
 from sim.fov import soft_visibility
 from sim.information import information_update, log_det
 
@@ -135,7 +143,7 @@ def planning_objective_torch(
 # -- configurations ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ICRConfig:
-    """iCR gradient ascent (SPEC §2).
+    """iCR gradient ascent (docs/METHOD.md §5).
 
     Attributes:
         iterations: Gradient steps per plan.
@@ -194,8 +202,9 @@ class CEMConfig:
         check_positive("min_std", self.min_std)
         check_positive("polish_step", self.polish_step)
         check_non_negative_int("polish_iterations", self.polish_iterations)
-        if not 0.0 < self.elite_fraction <= 1.0:
-            raise ValueError(f"elite_fraction must be in (0, 1], got {self.elite_fraction!r}")
+        check_number(
+            "elite_fraction", self.elite_fraction, low=0.0, high=1.0, low_open=True, allowed="a number in (0, 1]"
+        )
 
     @property
     def population_samples(self) -> int:
@@ -224,8 +233,7 @@ class GreedyConfig:
     min_gain: float = 1e-6
 
     def __post_init__(self) -> None:
-        if isinstance(self.grid_points, bool) or not isinstance(self.grid_points, int) or self.grid_points < 2:
-            raise ValueError(f"grid_points must be an integer >= 2, got {self.grid_points!r}")
+        check_integer("grid_points", self.grid_points, low=2)
         check_positive("min_gain", self.min_gain)
 
 
@@ -382,7 +390,7 @@ class OpenLoopPlanner(EpisodicPlanner):
 
 
 class ICRPlanner(OpenLoopPlanner):
-    """iCR-landmark: open-loop gradient ascent from the initial estimates (SPEC §2).
+    """iCR-landmark: open-loop gradient ascent from the initial estimates (docs/METHOD.md §5).
 
     Args:
         task: The task.
@@ -396,7 +404,7 @@ class ICRPlanner(OpenLoopPlanner):
         self.config = config or ICRConfig()
 
     def plan(self, obs: np.ndarray) -> np.ndarray:
-        agent, info, mean = split_observation(obs)
+        agent, info, mean = obs_layout.split(obs)
         scale, horizon = self.task.action_scale, self.task.horizon
         initial = self.rng.uniform(-scale, scale, size=(obs.shape[0], horizon, 2))
         return icr_optimize(
@@ -441,7 +449,7 @@ class OraclePlanner(OpenLoopPlanner):
             raise ValueError(
                 f"oracle knows {self.landmarks.shape[0]} episode layouts, called with {obs.shape[0]} observations"
             )
-        agent, info, _ = split_observation(obs)
+        agent, info, _ = obs_layout.split(obs)
         controls, objective = cem_optimize(
             agent, self.landmarks, info, self.task.sensor, self.task.horizon, self.task.action_scale,
             self.config, self.rng,
@@ -470,7 +478,7 @@ class OnlineICRPlanner(EpisodicPlanner):
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         obs = np.asarray(obs, dtype=float)
-        agent, info, mean = split_observation(obs)
+        agent, info, mean = obs_layout.split(obs)
         scale, horizon = self.task.action_scale, self.task.horizon
         if self._step == 0 or self._plan is None:
             initial = self.rng.uniform(-scale, scale, size=(obs.shape[0], horizon, 2))
@@ -503,7 +511,7 @@ class GreedyPlanner:
         self.candidates = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        agent, info, mean = split_observation(np.asarray(obs, dtype=float))
+        agent, info, mean = obs_layout.split(np.asarray(obs, dtype=float))
         controls = self.task.action_scale * self.candidates[None, :, None, :]  # (1, C, 1, 2): one step
         gains = planning_objective(controls, agent[:, None], mean[:, None], info[:, None], self.task.sensor)
         best = self.candidates[gains.argmax(axis=1)]

@@ -1,4 +1,6 @@
-"""Motion, the analytic 2-D sensor, episode sampling and the observation layout.
+"""Motion, the analytic 2-D sensor, episode sampling and the validation of reset options.
+
+The observation layout lives in :mod:`sim.observation`.
 
 Pure functions over batches (leading dimensions). All randomness of an episode is
 drawn at reset from the episode's generator in one fixed order (landmarks, agent,
@@ -14,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim import observation as obs_layout
 from sim.config import SensorConfig, TaskConfig
 from sim.fov import in_fov
 
@@ -48,16 +49,6 @@ def sense_analytic(
 
     """
     return in_fov(agent, landmarks, sensor), landmarks + noise
-
-
-def observation(agent: np.ndarray, info: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """S = [x, diag(Y), μ] as float32: (..., 2 + 4n) (layout: :mod:`sim.observation`)."""
-    return obs_layout.build(agent, info, mean)
-
-
-def split_observation(obs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Inverse of :func:`observation`: ``(agent, info, mean)`` from (..., 2 + 4n)."""
-    return tuple(obs_layout.split(np.asarray(obs)))
 
 
 @dataclass

@@ -1,4 +1,4 @@
-"""The differentiable field of view: probit, signed distances, soft visibility.
+"""The differentiable field of view: probit, signed distances, soft visibility (docs/METHOD.md §2).
 
 Pure numpy functions broadcasting over any leading batch dimensions. This is the
 single definition of the FoV used by the 2-D environment, the vectorized

@@ -106,7 +106,7 @@ def filter_update(
     meas_var: float | np.ndarray | None = None,
     mask: np.ndarray | None = None,
 ) -> BeliefUpdate:
-    """Steps 3-5 of SPEC §1: Kalman mean update, soft information update, reward.
+    """Steps 3-5 of one step (docs/METHOD.md §3): Kalman mean update, soft information update, reward.
 
     Args:
         agent: Agent positions after the move, (..., 2).

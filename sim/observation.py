@@ -1,4 +1,4 @@
-"""The observation layout ``s = [x, diag(Y), μ]``, defined once.
+"""The observation layout ``s = [x, diag(Y), μ]`` (docs/METHOD.md §3), defined once.
 
 An observation of n landmarks is a flat vector of ``2 + 4n`` numbers: the agent
 position (2), then the diagonal of each landmark's information matrix as

@@ -19,8 +19,9 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from sim import observation as obs_layout
 from sim.config import TaskConfig, check_positive_int
-from sim.dynamics import move, observation, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import move, parse_reset_options, sample_episode, sense_analytic
 from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
@@ -181,12 +182,12 @@ class LandmarkVecEnv(VecEnv):
                 )
                 if self.auto_reset:
                     self._reset_env(i)
-                    obs[i] = observation(self.agent[i], self.info[i], self.mean[i])
+                    obs[i] = obs_layout.build(self.agent[i], self.info[i], self.mean[i])
         self._actions = None
         return obs, rewards, dones, infos
 
     def _obs(self) -> np.ndarray:
-        return observation(self.agent, self.info, self.mean)
+        return obs_layout.build(self.agent, self.info, self.mean)
 
     # -- VecEnv plumbing ------------------------------------------------------------
     def close(self) -> None:

@@ -38,7 +38,7 @@ def test_probit_matches_scalar_erf():
 
 
 def test_probit_paper_values():
-    # SPEC §1: Φ(0) ≈ 0.0023 and half-point at 2√2 κ outside the boundary.
+    # docs/METHOD.md §2: Φ(0) ≈ 0.0023 and half-point at 2√2 κ outside the boundary.
     assert probit(0.0, 0.5) == pytest.approx(0.5 * (1 + math.erf(-2)), rel=1e-12)
     assert float(probit(0.0, 0.5)) == pytest.approx(0.00234, abs=1e-5)
     assert float(probit(2 * math.sqrt(2) * 0.5, 0.5)) == pytest.approx(0.5, abs=1e-12)

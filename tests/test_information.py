@@ -85,20 +85,27 @@ def test_filter_update_follows_spec_order():
     assert out.gains.sum() == pytest.approx(log_det(out.info) - log_det(info))
 
 
-def test_information_stays_symmetric_positive_definite():
+def test_information_grows_by_at_most_one_measurement_per_step_and_accumulates():
+    """Each step adds visibility · M with visibility in [0, 1], and the episode's Y is Y₀ plus their sum."""
     sensor = SensorConfig()
     rng = np.random.default_rng(5)
     mean = rng.uniform(-5, 5, (8, 2))
-    info = np.full((8, 2), 0.5)
+    info0 = np.full((8, 2), 0.5)
+    info, added = info0, np.zeros(8)
     for _ in range(30):
         agent = rng.uniform(-5, 5, 2)
         measured = rng.random(8) < 0.5
         out = filter_update(agent, mean, info, mean + rng.normal(0, 0.5, (8, 2)), measured, sensor)
-        assert np.all(out.info >= info)
+        step = out.info - info
+        np.testing.assert_array_equal(step[:, 0], step[:, 1])  # isotropic: M = I / σ²
+        assert np.all(step >= 0) and np.all(step <= sensor.measurement_info)
+        # The gain of a landmark is at most that of a full measurement.
+        assert np.all(out.gains <= 2 * np.log1p(sensor.measurement_info / info[:, 0]) + 1e-12)
+        np.testing.assert_allclose(step[:, 0], out.visibility * sensor.measurement_info, rtol=1e-9, atol=1e-12)
+        added += out.visibility
         mean, info = out.mean, out.info
-        full = full_matrix(info)
-        np.testing.assert_array_equal(full, full.T)
-        assert np.all(np.linalg.eigvalsh(full) > 0)
+    np.testing.assert_allclose(info, info0 + added[:, None] * sensor.measurement_info, rtol=1e-12)
+    assert np.all(np.linalg.eigvalsh(full_matrix(info)) > 0)
 
 
 # -- the sensed information (docs/METHOD.md §4) ------------------------------------------

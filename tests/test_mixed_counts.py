@@ -5,15 +5,11 @@ import pytest
 import torch
 from stable_baselines3 import PPO
 
-from policies.evaluation import pad_observations
 from policies.networks import policy_class, policy_kwargs
+from sim import observation as layout
 from sim.config import SensorConfig, TaskConfig, preset_horizon_bound
 from sim.information import filter_update
 from sim.vec_env import LandmarkVecEnv
-
-
-def pad(obs, n, n_max):
-    return pad_observations(obs, n_max)
 
 
 def test_masked_filter_update_equals_update_of_the_real_slots():
@@ -42,15 +38,18 @@ def test_mixed_env_draws_counts_with_their_presets():
     venv = LandmarkVecEnv(32, landmark_counts=(3, 5, 8))
     venv.seed(1)
     obs = venv.reset()
-    assert obs.shape == (32, 2 + 4 * 8)
+    assert obs.shape == (32, layout.observation_size(8))
     counts = venv.mask.sum(axis=1)
     assert set(counts) == {3, 5, 8}
     for i, n in enumerate(counts):
         assert venv.horizon[i] == preset_horizon_bound(int(n))[0]
         assert np.all(venv.info[i, n:] == 0) and np.all(venv.info[i, :n] == 0.5)
     for _ in range(40):
+        counts = venv.mask.sum(axis=1)
         obs, rewards, dones, infos = venv.step(np.random.default_rng(0).uniform(-1, 1, (32, 2)))
         assert np.all(np.isfinite(obs)) and np.all(np.isfinite(rewards))
+        # The sensed information covers each episode's real landmarks only.
+        assert [len(info["sensed_gain"]) for info in infos] == counts.tolist()
         assert all(0 < infos[i]["mae"] < 5 for i in np.flatnonzero(dones))
     with pytest.raises(ValueError, match="fixed landmark count"):
         venv.set_options({"agent": [0, 0]})
@@ -72,13 +71,21 @@ def test_attention_ignores_padding_slots():
     small.seed(2)
     obs = small.reset()
     obs, *_ = small.step(np.full((5, 2), 0.4))
+    padded = layout.pad(obs, 8)
+    assert padded.shape == (5, layout.observation_size(8))
+    assert layout.padding_mask(layout.split(padded).info).sum(axis=1).tolist() == [3] * 5
+    # Padding slots that looked like real landmarks (information > 0) would change the output.
+    agent, info, mean = layout.split(padded)
+    unmasked = layout.build(agent, np.where(info == 0, 0.5, info), np.where(info == 0, agent[:, None], mean))
     with torch.no_grad():
         a = model.policy._predict(torch.as_tensor(obs), deterministic=True)
-        b = model.policy._predict(torch.as_tensor(pad(obs, 3, 8)), deterministic=True)
+        b = model.policy._predict(torch.as_tensor(padded), deterministic=True)
+        c = model.policy._predict(torch.as_tensor(unmasked), deterministic=True)
+        v1 = model.policy.predict_values(torch.as_tensor(obs))
+        v2 = model.policy.predict_values(torch.as_tensor(padded))
     torch.testing.assert_close(a, b)
-    v1 = model.policy.predict_values(torch.as_tensor(obs))
-    v2 = model.policy.predict_values(torch.as_tensor(pad(obs, 3, 8)))
     torch.testing.assert_close(v1, v2)
+    assert (a - c).abs().max() > 1e-4
 
 
 def test_short_mixed_training_and_validation(tmp_path):

@@ -6,16 +6,15 @@ import torch
 from stable_baselines3 import PPO
 
 from policies.networks import AttentionNetwork, InputScaling, policy_class, policy_kwargs, split_landmarks
+from sim import observation as layout
 from sim.config import TaskConfig
 from sim.landmark_env import observation_space
 from sim.vec_env import LandmarkVecEnv
 
 
 def permute_landmarks(obs, perm):
-    n = len(perm)
-    info = obs[:, 2 : 2 + 2 * n].reshape(-1, n, 2)[:, perm]
-    mean = obs[:, 2 + 2 * n :].reshape(-1, n, 2)[:, perm]
-    return np.concatenate([obs[:, :2], info.reshape(len(obs), -1), mean.reshape(len(obs), -1)], axis=1)
+    agent, info, mean = layout.split(obs)
+    return layout.build(agent, info[:, perm], mean[:, perm])
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +41,7 @@ def sample_obs(n, count=6, seed=0):
 
 
 def test_split_landmarks_layout():
-    obs = torch.arange(2 + 4 * 3, dtype=torch.float32)[None] + 1
+    obs = torch.arange(layout.observation_size(3), dtype=torch.float32)[None] + 1
     agent, lm, mask = split_landmarks(obs, InputScaling(position_scale=1.0, log_info=False, relative=False))
     assert agent.tolist() == [[1, 2]]
     # landmark j: (mu_x, mu_y, Y_xx, Y_yy)
@@ -67,8 +66,20 @@ def test_five_landmark_model_runs_on_eight(att_model, tmp_path):
 
     att_model.save(tmp_path / "m.zip")
     model = load_policy(tmp_path / "m.zip", observation_space(TaskConfig.preset(8)))
-    actions, _ = model.predict(sample_obs(8), deterministic=True)
-    assert actions.shape == (6, 2) and np.all(np.abs(actions) <= 1)
+    obs = sample_obs(8)
+    actions, _ = model.predict(obs, deterministic=True)
+    assert actions.shape == (6, 2)
+    # The loaded, re-spaced model is the trained network: same actions as the original on 8 landmarks.
+    with torch.no_grad():
+        direct = att_model.policy._predict(torch.as_tensor(obs), deterministic=True).numpy()
+    np.testing.assert_allclose(actions, np.clip(direct, -1, 1), atol=1e-6)
+    # ... and it reads all 8 landmarks: dropping the last three changes the actions.
+    agent, info, mean = layout.split(obs)
+    with torch.no_grad():
+        fewer = model.policy._predict(
+            torch.as_tensor(layout.build(agent, info[:, :5], mean[:, :5])), deterministic=True
+        )
+    assert np.abs(np.clip(fewer.numpy(), -1, 1) - actions).max() > 1e-4
 
 
 def test_mlp_cannot_serve_other_counts(tmp_path):
@@ -85,10 +96,11 @@ def test_mlp_cannot_serve_other_counts(tmp_path):
 
 def test_attention_network_matches_spec_shapes():
     net = AttentionNetwork(groups=2)
-    e_x, w, e_l = net.attention(torch.rand(4, 22) + 0.5)
+    size = layout.observation_size(5)
+    e_x, w, e_l = net.attention(torch.rand(4, size) + 0.5)
     assert e_x.shape == (2, 4, 32) and w.shape == (2, 4, 5) and e_l.shape == (2, 4, 5, 32)
     torch.testing.assert_close(w.sum(-1), torch.ones(2, 4))
-    assert net(torch.rand(4, 22) + 0.5).shape == (2, 4, 64)
+    assert net(torch.rand(4, size) + 0.5).shape == (2, 4, 64)
 
 
 def test_actor_and_critic_are_separate_networks(att_model):

@@ -23,6 +23,7 @@ from policies.planners import (
     probit_torch,
     soft_visibility_torch,
 )
+from sim import observation as layout
 from sim.config import SensorConfig, TaskConfig
 from sim.fov import probit, soft_visibility
 
@@ -137,17 +138,45 @@ def test_icr_ascent_improves_and_stays_in_bounds():
 
 
 # -- the actors ----------------------------------------------------------------------------
+class PlanRecorder(Recorder):
+    """A :class:`Recorder` that also keeps the planner's unclipped plan after every call."""
+
+    def __init__(self, actor) -> None:
+        super().__init__(actor)
+        self.plans = []
+
+    def __call__(self, obs):
+        a = super().__call__(obs)
+        plan = getattr(self.actor, "_plan", None)
+        self.plans.append(None if plan is None else plan.copy())
+        return a
+
+
 @pytest.mark.parametrize("name", PLANNERS)
-def test_planners_never_leave_the_action_bounds(name):
+def test_planners_execute_their_plans_within_the_action_bounds(name):
+    """The actors clip what they return, so check what they *planned*: a plan that left the
+    bounds would be scored by the objective but executed clipped, i.e. a different path."""
     _, eps = _episodes()
     task = TaskConfig.preset(3, horizon=5, motion_noise=0.2)
     big = ICRConfig(iterations=5, step_size=10.0, online_iterations=3)  # a huge step would overshoot without clipping
-    actor = Recorder(make_planner(name, task, eps, seed=1, icr=big, cem=FAST_CEM))
+    actor = PlanRecorder(make_planner(name, task, eps, seed=1, icr=big, cem=FAST_CEM))
     results = run_batch(actor, task, eps, episode_seeds(range(len(eps))))
     actions = np.stack(actor.actions)
     assert actions.shape == (task.horizon, len(eps), 2)
     assert np.all(np.isfinite(actions)) and np.abs(actions).max() <= 1.0
     assert all(np.isfinite(r.reward) for r in results)
+    scale = task.action_scale
+    for k, plan in enumerate(actor.plans):
+        if plan is None:  # greedy and random return their actions unclipped: checked above
+            continue
+        assert np.abs(plan).max() <= scale + 1e-12
+        # The executed action is the planned control, unchanged by the final clip.
+        step = 0 if name == "icr-online" else k
+        np.testing.assert_allclose(actions[k] * scale, plan[:, step], rtol=0, atol=1e-12)
+    if name in ("greedy", "random"):
+        assert all(plan is None for plan in actor.plans)
+    else:
+        assert all(plan is not None for plan in actor.plans)
 
 
 @pytest.mark.parametrize("name", ["icr", "icr-online", "oracle", "random"])
@@ -211,10 +240,11 @@ def test_oracle_needs_one_layout_per_observation():
 
 def test_greedy_heads_for_the_nearest_estimate_when_nothing_is_in_reach():
     task = TaskConfig.preset(1, horizon=3)
-    obs = np.array([[0.0, 0.0, 0.5, 0.5, 40.0, -30.0]])  # agent, info, one estimate far away
+    info = np.full((1, 1, 2), 0.5)
+    obs = layout.build(np.zeros((1, 2)), info, np.array([[[40.0, -30.0]]]))  # one estimate far away
     action = GreedyPlanner(task)(obs)
     assert np.allclose(action, [[1.0, -0.75]])
-    close = np.array([[0.0, 0.0, 0.5, 0.5, 3.0, 0.0]])  # reachable: greedy steps onto it
+    close = layout.build(np.zeros((1, 2)), info, np.array([[[3.0, 0.0]]]))  # reachable: greedy steps onto it
     assert np.allclose(GreedyPlanner(task)(close), [[1.0, 0.0]])
 
 
