@@ -53,7 +53,7 @@ class EpisodeSet:
 
     def task(self, **overrides: Any) -> TaskConfig:
         """The :class:`TaskConfig` of this configuration (keyword overrides as in ``make_task``)."""
-        return make_task(self.n_landmarks, self.horizon, self.bound, **overrides)
+        return make_task(self.n_landmarks, horizon=self.horizon, bound=self.bound, **overrides)
 
     def limited(self, limit: int | None) -> EpisodeSet:
         """The same configuration with only its first ``limit`` episodes (all for ``None``)."""

@@ -86,8 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         counts = tuple(sorted(set(args.landmarks)))
         task = make_task(
             max(counts),
-            args.horizon,
-            args.bound,
+            horizon=args.horizon,
+            bound=args.bound,
             fov_shape=args.fov_shape,
             fov_size=args.fov_size,
             motion_noise=args.motion_noise,

@@ -66,7 +66,9 @@ TRAIN_HINT = (
 def transfer_task(episode_set: EpisodeSet) -> TaskConfig:
     """The 2-D task of a configuration with the square FoV of the camera footprint."""
     half = SceneConfig().camera.footprint_half_side
-    return make_task(episode_set.n_landmarks, episode_set.horizon, episode_set.bound, fov_shape="square", fov_size=half)
+    return make_task(
+        episode_set.n_landmarks, horizon=episode_set.horizon, bound=episode_set.bound, fov_shape="square", fov_size=half
+    )
 
 
 def summary_row(env_name: str, n: int, results: Sequence[EpisodeResult]) -> dict:
