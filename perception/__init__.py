@@ -5,7 +5,7 @@ image, the camera intrinsics and the camera pose go in; one planar centre per
 visible landmark comes out. ``sim.mujoco`` renders the images and calls these.
 """
 
-from perception.calibration import MeasurementModel, fit_measurement_model
+from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.camera import CameraPose, Intrinsics, backproject, intrinsics_from_fovy, project
 from perception.detection import Detection, DetectionConfig, detect_landmarks, planar_centre
 from perception.noise import DepthNoise, add_depth_noise

@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.mujoco_steps > 0:
         try:
-            from sim.mujoco import benchmark_mujoco_env
+            from sim.mujoco.benchmark import benchmark_mujoco_env
         except ImportError as exc:
             print(f"MuJoCo environment not available: {exc}")
         else:

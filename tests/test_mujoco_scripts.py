@@ -8,8 +8,8 @@ import cv2
 import numpy as np
 import pytest
 
-from perception.calibration import fit_measurement_model
-from sim.mujoco.calibration import collect_samples
+from perception.measurement_model import fit_measurement_model
+from sim.mujoco.variance_calibration import collect_samples
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,7 +1,8 @@
 """The MuJoCo aerial simulator: scene authoring, off-screen rendering, the environment.
 
 Importing this package selects the headless OpenGL backend (EGL, else OSMesa)
-before MuJoCo is imported; see :mod:`sim.mujoco.gl`.
+before MuJoCo is imported; see :mod:`sim.mujoco.gl`. The environment's throughput
+benchmark is :func:`sim.mujoco.benchmark.benchmark_mujoco_env`.
 """
 
 from sim import ENV_ID_MUJOCO
@@ -11,14 +12,4 @@ BACKEND = configure_backend()
 """The OpenGL backend MuJoCo renders with (``MUJOCO_GL``), None if none is installed."""
 
 
-def benchmark_mujoco_env(steps: int = 500) -> float:
-    """Environment steps per second of ``LandmarkLocalizationMuJoCo-v0`` (5 landmarks, defaults).
-
-    Imported lazily so ``import sim.mujoco`` stays cheap; see :mod:`sim.mujoco.benchmark`.
-    """
-    from sim.mujoco.benchmark import benchmark_mujoco_env as run
-
-    return run(steps)
-
-
-__all__ = ["BACKEND", "ENV_ID_MUJOCO", "benchmark_mujoco_env"]
+__all__ = ["BACKEND", "ENV_ID_MUJOCO"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from perception.calibration import MeasurementModel
+from perception.measurement_model import MeasurementModel
 from perception.detection import DetectionConfig
 from perception.noise import DepthNoise
 
@@ -101,7 +101,7 @@ class SceneConfig:
 
 
 CALIBRATED_MEASUREMENT = MeasurementModel(floor=2.65e-5, noise_coef=0.321, pixel_coef=0.0)
-"""Per-axis variance of a detection's centre, m², from ``python -m sim.mujoco.calibration --poses 150``.
+"""Per-axis variance of a detection's centre, m², from ``python -m sim.mujoco.variance_calibration --poses 150``.
 
 Fitted on 5490 detections of the six library objects at the default camera
 (6 m, 100 px, square footprint of half-side 2 m) with depth noise 0-0.1 m:

@@ -1,12 +1,16 @@
 """``LandmarkLocalizationMuJoCo-v0``: the landmark task seen through a rendered camera.
 
-A subclass of ``LandmarkLocalization2D-v0`` that replaces only the sensor: each
-step moves the quadrotor (a mocap body, interpolated over physics substeps),
-renders depth and segmentation from its downward camera, detects the landmarks
-and back-projects their pixels to planar centres. Filter, information update,
-reward and observation are the parent's code, so a policy trained in 2-D runs
-unchanged and any gap in the transfer table is the perception's doing. The soft
-FoV is the camera footprint: a square of half-side 2 m on the ground.
+A subclass of ``LandmarkLocalization2D-v0`` that replaces only the sensor. Each
+step has two explicit stages: *fly* (:meth:`LandmarkLocalizationMuJoCoEnv.fly`
+moves the quadrotor, a mocap body, to the position the 2-D kinematics give,
+interpolated over physics substeps), then *sense* (the parent's ``_sense`` hook
+asks a :class:`~sim.mujoco.sensor.RenderedSensor` to render depth and
+segmentation from the downward camera, detect the landmarks and back-project
+their pixels to planar centres; it never moves the quadrotor). Filter,
+information update, reward and observation are the parent's code, so a policy
+trained in 2-D runs unchanged and any gap in the transfer table is the
+perception's doing. The soft FoV is the camera footprint: a square of half-side
+2 m on the ground. The sensing model is described in ``docs/METHOD.md`` §7.
 """
 
 from __future__ import annotations
@@ -18,15 +22,16 @@ import cv2
 import mujoco
 import numpy as np
 
-from perception.camera import CameraPose, intrinsics_from_fovy
-from perception.detection import BACKGROUND, Detection, detect_landmarks
-from perception.noise import add_depth_noise
+from perception.camera import CameraPose
+from perception.detection import BACKGROUND
 from sim.config import TaskConfig
-from sim.landmark_env import LandmarkLocalization2DEnv, make_task
+from sim.dynamics import move
+from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import TRAIL_RGBA, build_scene, compile_spec, library_objects
+from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
+from sim.mujoco.sensor import RenderedSensor, SensorReading
 
 PANEL_PX = 160
 """Side of each sensor panel (RGB, depth, segmentation) in the composite frame, pixels."""
@@ -87,8 +92,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
         Args:
             n_landmarks: Number of landmarks.
-            horizon: Episode length in steps (default: SPEC preset).
-            bound: Landmark area half-width, metres (default: SPEC preset).
+            horizon: Episode length in steps (default: the task preset of ``n_landmarks``).
+            bound: Landmark area half-width, metres (default: the task preset);
+                at most the ground's half-size.
             sigma: σ of the information update M = I / σ², metres.
             kappa: Soft-FoV smoothing, metres.
             motion_noise: Motion noise std per axis per step, metres.
@@ -102,7 +108,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 smooth videos (see :meth:`pop_substep_frames`).
 
         Raises:
-            ValueError: For a task whose FoV is not the camera footprint, or bad settings.
+            ValueError: For a task whose FoV is not the camera footprint, a
+                landmark area larger than the ground, unknown objects, or bad settings.
 
         """
         self.scene_config = scene or SceneConfig()
@@ -110,46 +117,64 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         cam = self.scene_config.camera
         half = cam.footprint_half_side
         if task is None:
-            task = make_task(n_landmarks, horizon, bound, "square", half, sigma, kappa, motion_noise, init_info)
+            task = make_task(
+                n_landmarks=n_landmarks,
+                horizon=horizon,
+                bound=bound,
+                fov_shape="square",
+                fov_size=half,
+                sigma=sigma,
+                kappa=kappa,
+                motion_noise=motion_noise,
+                init_info=init_info,
+            )
         elif task.sensor.fov_shape != "square" or not np.isclose(task.sensor.fov_size, half):
             raise ValueError(
                 f"the MuJoCo camera sees a square of half-side {half} m; the task's FoV is "
                 f"{task.sensor.fov_shape} of size {task.sensor.fov_size}"
             )
+        ground = self.scene_config.ground_half_size
+        if task.bound > ground:
+            raise ValueError(
+                f"landmark area half-width {task.bound} m exceeds the ground plane: MuJoCo landmarks must lie "
+                f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
+            )
+        self._objects = library_objects(objects)
         super().__init__(task=task, render_mode=render_mode)
         n = task.n_landmarks
-        self._objects = library_objects(objects)
         spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config)
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
         self._landmark_mocap = np.array([self._mocap_id(A.landmark_body(j)) for j in range(n)])
-        self._geom_labels = np.full(self.model.ngeom, BACKGROUND, dtype=np.int32)
-        for j in range(n):
-            self._geom_labels[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))] = j
-        self._down_cam = camera_id(self.model, A.DOWN_CAMERA)
         self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
-        self._down_option = groups_option(A.DOWN_CAMERA_GROUPS)
         self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
-        self.intrinsics = intrinsics_from_fovy(cam.fovy_deg, cam.resolution, cam.resolution)
         self.renderer = OffscreenRenderer(
             self.model,
             max(cam.resolution, self.scene_config.chase_width),
             max(cam.resolution, self.scene_config.chase_height),
         )
+        self.sensor = RenderedSensor(self.renderer, cam, self.sensor_config, n)
+        """The downward camera's sensor (shares :attr:`renderer` with the chase view)."""
+        self.intrinsics = self.sensor.intrinsics
+        self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
         self._substep_frames: list[np.ndarray] = []
         self._depth_eps: np.ndarray | None = None
-        self._last_images: tuple[np.ndarray, np.ndarray] | None = None
-        self._last_detection: Detection | None = None
-        self._last_var: np.ndarray | None = None
+        self._last_reading: SensorReading | None = None
 
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
 
-    # -- the sensor ---------------------------------------------------------------------
+    # -- episode state --------------------------------------------------------------------
     def _on_reset(self) -> None:
         n, cam = self.task.n_landmarks, self.scene_config.camera
+        ground = self.scene_config.ground_half_size
+        try:
+            check_layout(self._episode.landmarks, ground_half_size=ground)
+        except ValueError as exc:
+            self._episode = None
+            raise ValueError(f"{exc}: MuJoCo landmarks must lie in [-{ground}, {ground}]² (the ground plane)") from None
         # Drawn after the parent's episode, so the 2-D part of the episode is the same as in 2-D.
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
         noise = self.sensor_config.depth_noise
@@ -162,11 +187,41 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.data.mocap_pos[self._quad_mocap] = [self.agent[0], self.agent[1], cam.altitude]
         mujoco.mj_forward(self.model, self.data)
         self._substep_frames = []
-        self._last_images = None
-        self._last_detection = None
-        self._last_var = None
+        self._last_reading = None
 
-    def _fly_to(self, target: np.ndarray) -> None:
+    # -- one step: fly, then sense ---------------------------------------------------------
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        target = None
+        if self._episode is not None and self.t < self.task.horizon:  # else the parent raises
+            target = self._next_position(action)
+            self.fly(target)
+        obs, reward, terminated, truncated, info = super().step(action)  # senses through _sense
+        if target is not None and not np.allclose(self.agent, target):
+            raise RuntimeError(f"the quadrotor flew to {target.tolist()} but the task moved to {self.agent.tolist()}")
+        reading = self._last_reading
+        det = reading.detection
+        info.update(
+            pixel_counts=det.pixels.copy(),
+            truncated=det.truncated.copy(),
+            occluded=det.occluded.copy(),
+            meas_var=None if reading.variance is None else reading.variance.copy(),
+        )
+        return obs, reward, terminated, truncated, info
+
+    def _next_position(self, action: Any) -> np.ndarray:
+        """Where the 2-D kinematics take the agent this step (the parent's ``move``, same noise)."""
+        noise = self._episode.motion_noise[self.t]
+        return move(self.agent, check_action(action), self.task.action_scale, noise)
+
+    def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Measure from where the quadrotor is (it has flown already; this never moves it)."""
+        eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
+        reading = self.sensor.measure(self.data, eps)
+        self._last_reading = reading
+        det = reading.detection
+        return det.detected, det.centres, None if reading.variance is None else reading.variance[:, None]
+
+    def fly(self, target: np.ndarray) -> None:
         """Move the quadrotor to ``target`` (x, y) over the physics substeps."""
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
@@ -181,56 +236,22 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
     def sensor_images(self) -> tuple[np.ndarray, np.ndarray]:
         """Render the downward camera now: ``(depth (H, W) metres with noise, labels (H, W))``."""
-        cam = self.scene_config.camera
-        depth, labels = self.renderer.depth_and_segmentation(
-            self.data, self._down_cam, cam.resolution, cam.resolution, self._down_option, self._geom_labels
-        )
-        noise = self.sensor_config.depth_noise
-        if self._depth_eps is not None:
-            depth = add_depth_noise(depth, self._depth_eps[min(self.t, self.task.horizon - 1)], noise)
-        return depth, labels
+        eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
+        return self.sensor.images(self.data, eps)
 
     def downward_rgb(self) -> np.ndarray:
         """Render the downward camera's RGB image now, (H, W, 3) uint8."""
-        res = self.scene_config.camera.resolution
-        return self.renderer.rgb(self.data, self._down_cam, res, res, self._down_option)
+        return self.sensor.rgb(self.data)
 
     @property
     def last_sensor_images(self) -> tuple[np.ndarray, np.ndarray] | None:
-        """``(depth, labels)`` the last step measured from (None before the first step)."""
-        return self._last_images
+        """``(depth, labels)`` the last step measured from (None after a reset, before the first step)."""
+        reading = self._last_reading
+        return None if reading is None else (reading.depth, reading.labels)
 
     def camera_pose(self) -> CameraPose:
         """Current pose of the downward camera."""
-        return CameraPose.from_opengl(self.data.cam_xpos[self._down_cam], self.data.cam_xmat[self._down_cam])
-
-    def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        self._fly_to(self.agent)
-        depth, labels = self.sensor_images()
-        self._last_images = (depth, labels)
-        sensor = self.sensor_config
-        det = detect_landmarks(
-            depth, labels, self.intrinsics, self.camera_pose(), self.task.n_landmarks, sensor.detection
-        )
-        self._last_detection = det
-        if sensor.measurement is None:
-            self._last_var = None
-            return det.detected, det.centres, None
-        noise_std = float(sensor.depth_noise.std_at(self.scene_config.camera.altitude))
-        var = sensor.measurement.variance(det.pixels, noise_std)
-        self._last_var = var
-        return det.detected, det.centres, var[:, None]
-
-    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = super().step(action)
-        det = self._last_detection
-        info.update(
-            pixel_counts=det.pixels.copy(),
-            truncated=det.truncated.copy(),
-            occluded=det.occluded.copy(),
-            meas_var=None if self._last_var is None else self._last_var.copy(),
-        )
-        return obs, reward, terminated, truncated, info
+        return self.sensor.pose(self.data)
 
     # -- rendering -------------------------------------------------------------------------
     def pop_substep_frames(self) -> list[np.ndarray]:
@@ -281,12 +302,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             self.data, self._chase_cam, cfg.chase_width, cfg.chase_height, self._chase_option, self._decorate
         )
         rgb = self.downward_rgb()
-        if sensor_images or self._last_images is None:
+        if sensor_images or self._last_reading is None:
             depth, labels = self.sensor_images()
-            if self._last_images is None:
-                self._last_images = (depth, labels)
         else:
-            depth, labels = self._last_images
+            depth, labels = self._last_reading.depth, self._last_reading.labels
         ground = float(self.data.cam_xpos[self._down_cam][2])
         scaled = np.clip((ground - depth) / DEPTH_RANGE, 0.0, 1.0)
         depth_img = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)[..., ::-1]

@@ -2,12 +2,23 @@
 
 MuJoCo and PyOpenGL fix their backend when first imported, from ``MUJOCO_GL``
 and ``PYOPENGL_PLATFORM``, so :func:`configure_backend` runs when ``sim.mujoco``
-is imported, before anything imports ``mujoco``. A value the user set is kept.
+is imported, before anything imports ``mujoco``. A value the user set is kept;
+if it names a backend whose library is not installed, MuJoCo is imported with
+its OpenGL disabled (scene authoring still works) and the renderer raises
+:class:`RenderBackendError` with :func:`missing_backend_message`.
+
+A process that has created an OpenGL context cannot create one in a ``fork``-ed
+child: EGL (and Mesa's rasterizer threads) inherit a state that never recovers,
+and the child hangs forever in context creation. :func:`note_context_created`
+records the context and :func:`check_fork_safety` turns the hang into an error
+that names the fix (worker start method ``"spawn"`` or ``"forkserver"``).
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes.util
+import importlib
 import os
 import sys
 
@@ -25,6 +36,58 @@ _LIBRARIES = {"egl": "EGL", "osmesa": "OSMesa"}
 
 class RenderBackendError(RuntimeError):
     """No headless OpenGL backend could be used."""
+
+
+class ForkedContextError(RuntimeError):
+    """An OpenGL context was requested in a fork of a process that already had one."""
+
+
+_context_pid: int | None = None
+"""Id of the process that created an OpenGL context here (None: none was created)."""
+_forked_after_context = False
+"""True in a ``fork``-ed child of a process that had created an OpenGL context."""
+
+
+def note_context_created() -> None:
+    """Record that this process created an OpenGL context (called by the renderer)."""
+    global _context_pid
+    _context_pid = os.getpid()
+
+
+def _after_fork_in_child() -> None:
+    global _forked_after_context, _context_pid
+    if _context_pid is not None:
+        _forked_after_context = True
+        _context_pid = None
+
+
+os.register_at_fork(after_in_child=_after_fork_in_child)
+
+
+def forked_after_context() -> bool:
+    """Whether this process is a ``fork``-ed child of a process that had an OpenGL context."""
+    return _forked_after_context
+
+
+def fork_message() -> str:
+    """The error text for a renderer created in a fork of a rendering process."""
+    return (
+        f"cannot create an OpenGL context in process {os.getpid()}: it was forked from a process that "
+        "had already created one, and the context creation would hang forever. Start worker processes "
+        'with start_method "spawn" or "forkserver" (e.g. SubprocVecEnv(..., start_method="spawn"), '
+        'multiprocessing.get_context("spawn")), or create no renderer in the parent before forking.'
+    )
+
+
+def check_fork_safety() -> None:
+    """Raise instead of hanging when an OpenGL context is about to be created in such a fork.
+
+    Raises:
+        ForkedContextError: In a ``fork``-ed child of a process that created a context.
+
+    """
+    if _forked_after_context:
+        raise ForkedContextError(fork_message())
 
 
 def library_available(backend: str) -> bool:
@@ -53,7 +116,24 @@ def configure_backend() -> str | None:
             os.environ["MUJOCO_GL"] = chosen
     if chosen in BACKENDS:
         os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+        if not library_available(chosen) and "mujoco" not in sys.modules:
+            _import_mujoco_without_gl()
     return chosen
+
+
+def _import_mujoco_without_gl() -> None:
+    """Import MuJoCo with its OpenGL disabled, then restore the user's ``MUJOCO_GL``.
+
+    MuJoCo imports the backend named by ``MUJOCO_GL`` when it is first imported, and
+    PyOpenGL fails with an AttributeError when that backend's library is missing.
+    """
+    saved = os.environ["MUJOCO_GL"]
+    os.environ["MUJOCO_GL"] = "disable"
+    try:
+        with contextlib.suppress(Exception):  # a broken MuJoCo install fails later, with its own error
+            importlib.import_module("mujoco")
+    finally:
+        os.environ["MUJOCO_GL"] = saved
 
 
 def missing_backend_message(detail: str = "") -> str:
@@ -78,6 +158,10 @@ def gl_context_class(backend: str | None) -> type:
     """
     if backend is None:
         raise RenderBackendError(missing_backend_message())
+    if backend in BACKENDS and not library_available(backend):
+        raise RenderBackendError(
+            missing_backend_message(f"MUJOCO_GL={backend}, but the {_LIBRARIES[backend]} library is not installed")
+        )
     try:
         if backend == "egl":
             from mujoco.egl import GLContext

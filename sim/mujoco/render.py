@@ -15,7 +15,13 @@ import mujoco
 import numpy as np
 
 from sim.mujoco import BACKEND
-from sim.mujoco.gl import RenderBackendError, gl_context_class, missing_backend_message
+from sim.mujoco.gl import (
+    RenderBackendError,
+    check_fork_safety,
+    gl_context_class,
+    missing_backend_message,
+    note_context_created,
+)
 
 MAX_GEOMS = 2000
 """Scene geom capacity (model geoms plus trajectory decorations)."""
@@ -52,6 +58,8 @@ class OffscreenRenderer:
 
         Raises:
             RenderBackendError: If no OpenGL context can be created.
+            ForkedContextError: In a ``fork``-ed child of a process that has
+                rendered (the context creation would hang; use ``"spawn"``).
 
         """
         self.model = model
@@ -71,9 +79,11 @@ class OffscreenRenderer:
         glob.offwidth = max(int(glob.offwidth), int(width))
         glob.offheight = max(int(glob.offheight), int(height))
         self._free_contexts()
+        check_fork_safety()
         cls = gl_context_class(self._backend)
         try:
             self._gl = cls(glob.offwidth, glob.offheight)
+            note_context_created()
             self._gl.make_current()
             self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
         except RenderBackendError:

@@ -55,9 +55,18 @@ def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkO
     """The committed library objects, with absolute mesh paths.
 
     Raises:
-        ValueError: For an unknown name or a missing mesh file (run ``scripts/make_assets.py``).
+        ValueError: For no names, a name outside :data:`~sim.mujoco.assets.LANDMARK_LIBRARY`
+            (the quadrotor is no landmark) or a missing mesh file (run ``scripts/make_assets.py``).
 
     """
+    if isinstance(names, str):
+        raise ValueError(f"objects must be a list of library object names, got the string {names!r}")
+    names = list(names)
+    if not names:
+        raise ValueError(f"give at least one landmark object; choose from {list(A.LANDMARK_LIBRARY)}")
+    unknown = [n for n in names if n not in A.LANDMARK_LIBRARY]
+    if unknown:
+        raise ValueError(f"unknown landmark object(s) {unknown}; the library objects are {list(A.LANDMARK_LIBRARY)}")
     objects = []
     for name in names:
         path = A.library_mesh_path(name)

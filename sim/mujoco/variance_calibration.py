@@ -2,11 +2,11 @@
 
 Renders every library object at random positions and headings in the view,
 adds depth noise of several strengths, runs the detection, and fits
-:class:`perception.calibration.MeasurementModel` to the squared centre errors.
+:class:`perception.measurement_model.MeasurementModel` to the squared centre errors.
 The fitted coefficients are committed as ``CALIBRATED_MEASUREMENT`` in
 ``sim/mujoco/config.py``; re-run after changing the camera or the library:
 
-    python -m sim.mujoco.calibration --poses 150 --out outputs/calibration.json
+    python -m sim.mujoco.variance_calibration --poses 150 --out outputs/calibration.json
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import mujoco  # noqa: E402
 import numpy as np
 
 import sim.mujoco  # noqa: F401  (backend before mujoco)
-from perception.calibration import MeasurementModel, fit_measurement_model  # noqa: E402
+from perception.measurement_model import MeasurementModel, fit_measurement_model  # noqa: E402
 from perception.camera import CameraPose, intrinsics_from_fovy  # noqa: E402
 from perception.detection import DetectionConfig, detect_landmarks  # noqa: E402
 from perception.noise import DepthNoise, add_depth_noise  # noqa: E402
