@@ -5,9 +5,9 @@ image, the camera intrinsics and the camera pose go in; one planar centre per
 visible landmark comes out. ``sim.mujoco`` renders the images and calls these.
 """
 
-from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.camera import CameraPose, Intrinsics, backproject, intrinsics_from_fovy, project
 from perception.detection import Detection, DetectionConfig, detect_landmarks, planar_centre
+from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.noise import DepthNoise, add_depth_noise
 
 __all__ = [

@@ -1,31 +1,40 @@
 """MuJoCo scenes, rendering and back-projection accuracy (analytic checks)."""
 
 import json
+import os
 import subprocess
 import sys
+import textwrap
 from pathlib import Path
 
-import mujoco  # noqa: E402
+# First: importing sim.mujoco selects the OpenGL backend (MUJOCO_GL) before mujoco loads.
+from sim.mujoco.gl import RenderBackendError, gl_context_class, missing_backend_message  # isort: split
+
+import mujoco
 import numpy as np
 import pytest
 import trimesh
 
-import sim.mujoco  # noqa: F401  (selects the OpenGL backend before mujoco is imported)
-from perception.camera import CameraPose, intrinsics_from_fovy  # noqa: E402
-from perception.detection import detect_landmarks  # noqa: E402
-from sim.mujoco import assets as A  # noqa: E402
-from sim.mujoco.authoring import check_authored_layout, write_scene_files  # noqa: E402
-from sim.mujoco.config import CameraConfig, SceneConfig  # noqa: E402
-from sim.mujoco.gl import RenderBackendError, gl_context_class, missing_backend_message  # noqa: E402
-from sim.mujoco.meshes import load_mesh, load_user_meshes  # noqa: E402
-from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option  # noqa: E402
-from sim.mujoco.scene import build_scene, compile_spec, library_objects, step_warnings  # noqa: E402
+from perception.camera import CameraPose, intrinsics_from_fovy
+from perception.detection import detect_landmarks
+from sim.mujoco import assets as A
+from sim.mujoco.authoring import check_authored_layout, write_scene_files
+from sim.mujoco.config import CameraConfig, SceneConfig
+from sim.mujoco.meshes import load_mesh, load_user_meshes
+from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+from sim.mujoco.scene import build_scene, compile_spec, library_objects, step_warnings
 
 ROOT = Path(__file__).resolve().parents[1]
 CFG = SceneConfig()
 RES = CFG.camera.resolution
-ACCURACY = 0.03
-"""Issue 3: back-projected centre of a fully visible object within 3 cm (no depth noise)."""
+ACCURACY = 0.025
+"""Back-projected centre of a fully visible object within 2.5 cm of the truth (no depth noise)."""
+MEAN_ACCURACY = 0.01
+"""Mean centre error of each library object over its poses, metres."""
+POSES_PER_OBJECT = 200
+"""Random poses per library object in the centre-error test (plus nine fixed ones)."""
+IN_VIEW = 1.4
+"""Half-side of the square of positions where every library object is fully in view, metres."""
 
 
 def scene(objects, positions, yaws=None, config=CFG):
@@ -118,27 +127,19 @@ def test_segmentation_ids_match_landmark_geoms(library):
 
 
 def test_back_projected_centre_accuracy_for_every_library_object(library):
+    # Six objects x (9 fixed + 200 random) poses, each fully in view, random headings, no depth noise.
     rng = np.random.default_rng(0)
     intr = intrinsics_from_fovy(CFG.camera.fovy_deg, RES, RES)
-    worst = {}
+    fixed = [(0, 0), (1.4, 0), (-1.4, 0), (0, 1.4), (0, -1.4), (1.3, 1.3), (-1.3, 1.3), (1.3, -1.3), (-1.3, -1.3)]
+    worst, mean = {}, {}
     for obj in library:
         model, data = scene([obj], np.zeros((1, 2)))
         labels = labels_of(model, 1)
         cid = camera_id(model, A.DOWN_CAMERA)
+        poses = [*fixed, *rng.uniform(-IN_VIEW, IN_VIEW, (POSES_PER_OBJECT, 2))]
         errors = []
         with OffscreenRenderer(model, RES, RES) as renderer:
-            # Nadir, edges and corners of the view (fully visible) with random headings.
-            for x, y in [
-                (0, 0),
-                (1.4, 0),
-                (-1.4, 0),
-                (0, 1.4),
-                (0, -1.4),
-                (1.3, 1.3),
-                (-1.3, 1.3),
-                (1.3, -1.3),
-                (-1.3, -1.3),
-            ]:
+            for x, y in poses:
                 yaw = rng.uniform(0, 2 * np.pi)
                 data.mocap_pos[1] = [x, y, 0.0]
                 data.mocap_quat[1] = [np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)]
@@ -148,8 +149,13 @@ def test_back_projected_centre_accuracy_for_every_library_object(library):
                 det = detect_landmarks(depth, seg, intr, pose, 1)
                 assert det.detected[0] and not det.truncated[0], (obj.name, x, y)
                 errors.append(np.linalg.norm(det.centres[0] - [x, y]))
+        assert len(errors) == POSES_PER_OBJECT + len(fixed)
         worst[obj.name] = max(errors)
+        mean[obj.name] = float(np.mean(errors))
+    print({k: (round(mean[k] * 1000, 1), round(worst[k] * 1000, 1)) for k in worst}, "mm (mean, max)")
+    assert len(worst) == 6
     assert max(worst.values()) < ACCURACY, worst
+    assert max(mean.values()) < MEAN_ACCURACY, mean
 
 
 def test_render_larger_than_buffer_grows_it(library):
@@ -171,6 +177,121 @@ def test_backend_error_names_system_packages():
     assert "libegl1" in message and "libosmesa6" in message and "MUJOCO_GL=osmesa" in message
     with pytest.raises(RenderBackendError, match="libosmesa6"):
         gl_context_class(None)
+
+
+@pytest.mark.parametrize("module", ["sim.mujoco.variance_calibration", "sim.mujoco.env", "sim.mujoco.render"])
+def test_importing_a_module_selects_the_backend_before_mujoco_loads(module):
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    code = textwrap.dedent(f"""
+        import builtins, os, sys
+        seen = []
+        real_import = builtins.__import__
+        def spy(name, *args, **kwargs):
+            if name == "mujoco" and "mujoco" not in sys.modules:
+                seen.append(os.environ.get("MUJOCO_GL"))
+            return real_import(name, *args, **kwargs)
+        builtins.__import__ = spy
+        import {module}
+        print(seen[0], os.environ.get("MUJOCO_GL"))
+    """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    at_import, after = run.stdout.split()
+    assert at_import == after == sim_backend()
+
+
+def test_this_test_module_selects_the_backend_before_mujoco_loads():
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    code = textwrap.dedent(f"""
+        import builtins, importlib.util, os, sys
+        seen = []
+        real_import = builtins.__import__
+        def spy(name, *args, **kwargs):
+            if name == "mujoco" and "mujoco" not in sys.modules:
+                seen.append(os.environ.get("MUJOCO_GL"))
+            return real_import(name, *args, **kwargs)
+        builtins.__import__ = spy
+        spec = importlib.util.spec_from_file_location("scene_tests", {str(Path(__file__))!r})
+        spec.loader.exec_module(importlib.util.module_from_spec(spec))
+        print(seen[0])
+    """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.split() == [sim_backend()]
+
+
+def sim_backend():
+    from sim.mujoco.gl import BACKENDS, library_available
+
+    return next(b for b in BACKENDS if library_available(b))
+
+
+def test_missing_osmesa_library_gives_the_documented_message():
+    # MUJOCO_GL=osmesa where the OSMesa library is missing (simulated where it is installed):
+    # importing works (scene authoring needs no OpenGL), rendering names the packages.
+    env = {**os.environ, "MUJOCO_GL": "osmesa"}
+    env.pop("PYOPENGL_PLATFORM", None)
+    code = textwrap.dedent("""
+        import ctypes.util
+        real = ctypes.util.find_library
+        ctypes.util.find_library = lambda name: None if name == "OSMesa" else real(name)
+        import numpy as np
+        from sim.mujoco.gl import RenderBackendError
+        from sim.mujoco.scene import build_scene, compile_spec, library_objects
+        from sim.mujoco.render import OffscreenRenderer
+        model = compile_spec(build_scene(library_objects()[:1], np.zeros((1, 2))))
+        try:
+            OffscreenRenderer(model, 16, 16)
+        except RenderBackendError as exc:
+            print(exc)
+        else:
+            print("no error")
+    """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "libosmesa6" in run.stdout and "OSMesa library is not installed" in run.stdout, run.stdout
+    assert "doctor.py" in run.stdout
+
+
+def test_renderer_in_a_fork_of_a_rendering_process_raises_instead_of_hanging():
+    code = textwrap.dedent("""
+        import os
+        import numpy as np
+        from sim.mujoco.render import OffscreenRenderer
+        from sim.mujoco.scene import build_scene, compile_spec, library_objects
+        model = compile_spec(build_scene(library_objects()[:1], np.zeros((1, 2))))
+        OffscreenRenderer(model, 16, 16).close()
+        pid = os.fork()
+        if pid == 0:
+            try:
+                OffscreenRenderer(model, 16, 16)
+            except RuntimeError as exc:
+                print("child:", exc, flush=True)
+                os._exit(3)
+            os._exit(0)
+        _, status = os.waitpid(pid, 0)
+        print("exit", os.waitstatus_to_exitcode(status))
+    """)
+    # A regression would hang in the child's context creation: the timeout turns it into a failure.
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=90)
+    assert run.returncode == 0, run.stderr
+    assert "exit 3" in run.stdout, run.stdout
+    assert '"spawn"' in run.stdout and '"forkserver"' in run.stdout
+
+
+def test_sb3_fork_workers_after_rendering_fail_fast():
+    # The real case: SubprocVecEnv(start_method="fork") after the parent made a MuJoCo env.
+    code = textwrap.dedent("""
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+        from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+        LandmarkLocalizationMuJoCoEnv(n_landmarks=1).close()
+        try:
+            SubprocVecEnv([lambda: LandmarkLocalizationMuJoCoEnv(n_landmarks=1)], start_method="fork")
+        except Exception as exc:
+            print("raised", type(exc).__name__)
+    """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=90)
+    assert "start_method" in run.stderr + run.stdout, (run.stdout, run.stderr[-2000:])
 
 
 # -- user meshes and layouts -----------------------------------------------------------

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.camera import CameraPose, backproject, intrinsics_from_fovy, pixel_rays, project
 from perception.detection import BACKGROUND, DetectionConfig, detect_landmarks, planar_centre
+from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.noise import DepthNoise, add_depth_noise
 
 ALT = 6.0

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from perception.measurement_model import MeasurementModel
 from perception.detection import DetectionConfig
+from perception.measurement_model import MeasurementModel
 from perception.noise import DepthNoise
 
 

@@ -120,7 +120,9 @@ class RenderedSensor:
 
         """
         depth, labels = self.images(data, depth_eps)
-        det = detect_landmarks(depth, labels, self.intrinsics, self.pose(data), self.n_landmarks, self.settings.detection)
+        det = detect_landmarks(
+            depth, labels, self.intrinsics, self.pose(data), self.n_landmarks, self.settings.detection
+        )
         model = self.settings.measurement
         variance = None
         if model is not None:

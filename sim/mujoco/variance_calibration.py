@@ -17,18 +17,21 @@ from collections.abc import Sequence
 from dataclasses import asdict
 from pathlib import Path
 
-import mujoco  # noqa: E402
+# sim.mujoco (imported first, as this module's package) selects the OpenGL backend before mujoco loads.
+from sim.mujoco import BACKEND  # isort: split
+
+import mujoco
 import numpy as np
 
-import sim.mujoco  # noqa: F401  (backend before mujoco)
-from perception.measurement_model import MeasurementModel, fit_measurement_model  # noqa: E402
-from perception.camera import CameraPose, intrinsics_from_fovy  # noqa: E402
-from perception.detection import DetectionConfig, detect_landmarks  # noqa: E402
-from perception.noise import DepthNoise, add_depth_noise  # noqa: E402
-from sim.mujoco import assets as A  # noqa: E402
-from sim.mujoco.config import SceneConfig  # noqa: E402
-from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option  # noqa: E402
-from sim.mujoco.scene import build_scene, compile_spec, library_objects  # noqa: E402
+from perception.camera import CameraPose, intrinsics_from_fovy
+from perception.detection import DetectionConfig, detect_landmarks
+from perception.measurement_model import MeasurementModel, fit_measurement_model
+from perception.noise import DepthNoise, add_depth_noise
+from sim.io import atomic_write_json
+from sim.mujoco import assets as A
+from sim.mujoco.config import SceneConfig
+from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+from sim.mujoco.scene import build_scene, compile_spec, library_objects
 
 NOISE_LEVELS: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
 """Depth noise stds sampled, metres."""
@@ -88,7 +91,7 @@ def calibrate(poses_per_object: int, config: SceneConfig | None = None) -> tuple
         f"{std:g}": round(float(np.sqrt(samples["sq_error"][samples["noise_std"] == std].mean())), 5)
         for std in NOISE_LEVELS
     }
-    summary = {"samples": int(len(samples["pixels"])), "rmse_per_axis_by_noise": rmse}
+    summary = {"samples": int(len(samples["pixels"])), "rmse_per_axis_by_noise": rmse, "backend": BACKEND}
     return fit, summary
 
 
@@ -103,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(doc, indent=2))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(json.dumps(doc, indent=2) + "\n")
+        atomic_write_json(args.out, doc)
     return 0
 
 
