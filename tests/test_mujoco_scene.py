@@ -18,6 +18,7 @@ import trimesh
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import detect_landmarks
 from sim.mujoco import assets as A
+from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import check_authored_layout, write_scene_files
 from sim.mujoco.config import CameraConfig, SceneConfig
 from sim.mujoco.meshes import load_mesh, load_user_meshes
@@ -69,6 +70,15 @@ def test_committed_scene_loads_and_steps_without_warnings():
     robot = mujoco.MjModel.from_xml_path(str(A.ASSETS_DIR / A.ROBOT_FILE))
     assert mujoco.mj_name2id(robot, mujoco.mjtObj.mjOBJ_CAMERA, A.DOWN_CAMERA) >= 0
     assert step_warnings(robot) == {}
+
+
+def test_committed_assets_are_what_the_generator_writes(tmp_path):
+    write_assets(tmp_path)
+    written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
+    committed = sorted(p.relative_to(A.ASSETS_DIR) for p in A.ASSETS_DIR.rglob("*") if p.is_file())
+    assert written == committed
+    for rel in written:
+        assert (tmp_path / rel).read_bytes() == (A.ASSETS_DIR / rel).read_bytes(), f"assets/{rel} is stale"
 
 
 def test_committed_assets_are_small_and_documented():

@@ -13,6 +13,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from sim.io import atomic_write, atomic_write_text
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MeshInfo
@@ -92,6 +93,10 @@ def write_scene_files(
 ) -> Path:
     """Write ``scene.xml``, ``quadrotor.xml`` and ``meshes/`` to ``out_dir``.
 
+    Everything is validated before anything is written, so a bad layout leaves no
+    folder behind; callers that want a whole-folder replacement write into
+    :func:`sim.io.staged_dir`.
+
     Args:
         out_dir: Output folder (created).
         meshes: Normalized landmark meshes; landmark j shows ``meshes[j % len]``.
@@ -111,32 +116,39 @@ def write_scene_files(
     config = config or SceneConfig()
     out = Path(out_dir)
     mesh_dir = out / A.MESH_SUBDIR
-    mesh_dir.mkdir(parents=True, exist_ok=True)
+    if not meshes:
+        raise ValueError("a scene needs at least one landmark mesh")
+    check_layout(positions, len(meshes), config.ground_half_size)
     footprints = [meshes[j % len(meshes)].footprint for j in range(len(positions))]
     check_authored_layout(positions, footprints, config.ground_half_size)
     colours = list(rgba) if rgba is not None else [A.USER_RGBA[i % len(A.USER_RGBA)] for i in range(len(meshes))]
+    if len(colours) != len(meshes):
+        raise ValueError(f"got {len(colours)} colours for {len(meshes)} meshes")
+    quad_src = Path(quadrotor_mesh) if quadrotor_mesh else A.library_mesh_path(A.QUADROTOR_MESH)
+    if not quad_src.is_file():
+        raise ValueError(f"quadrotor mesh {quad_src} does not exist")
+    mesh_dir.mkdir(parents=True, exist_ok=True)
     objects = []
     for info, colour in zip(meshes, colours, strict=True):
         file = f"{info.name}{A.MESH_EXT}"
-        info.mesh.export(str(mesh_dir / file))
+        atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))
         objects.append(LandmarkObject(info.name, file, colour, info.watertight))
-    quad_src = Path(quadrotor_mesh) if quadrotor_mesh else A.library_mesh_path(A.QUADROTOR_MESH)
     quad_file = f"{A.QUADROTOR_MESH}{A.MESH_EXT}"
     if quad_src.resolve() != (mesh_dir / quad_file).resolve():
-        shutil.copyfile(quad_src, mesh_dir / quad_file)
+        atomic_write(mesh_dir / quad_file, lambda tmp: shutil.copyfile(quad_src, tmp))
 
     robot = new_spec(config, A.ROBOT_CLASS, A.MESH_SUBDIR)
     # to_xml compiles the spec, which resolves meshdir against the model file's folder.
     robot.modelfiledir = str(out)
     add_quadrotor(robot, config, quad_file)
-    (out / A.ROBOT_FILE).write_text(robot.to_xml())
+    atomic_write_text(out / A.ROBOT_FILE, robot.to_xml())
 
     world = new_spec(config, "landmark_scene", A.MESH_SUBDIR)
     world.modelfiledir = str(out)
     add_world(world, config)
     add_landmarks(world, objects, positions, yaws)
     scene_path = out / A.SCENE_FILE
-    scene_path.write_text(_with_include(world.to_xml(), A.ROBOT_FILE))
+    atomic_write_text(scene_path, _with_include(world.to_xml(), A.ROBOT_FILE))
     try:
         mujoco.MjModel.from_xml_path(str(scene_path))
     except Exception as exc:  # mujoco's compile errors are plain exceptions
