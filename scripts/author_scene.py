@@ -4,9 +4,12 @@ Meshes are validated (missing, empty, degenerate, unreadable files and duplicate
 names are refused with a clear error), normalized (base at z = 0, planar centre
 at the origin, largest footprint ``--footprint`` metres unless ``--keep-scale``)
 and placed at random non-overlapping positions or at a layout from an episode
-file (SPEC §3 schema). The output folder holds ``scene.xml`` (which includes
+file (the format of ``policies/pretrained/episodes.json``). The output folder holds ``scene.xml`` (which includes
 ``quadrotor.xml``) and ``meshes/``; open it with
-``python -m mujoco.viewer --mjcf OUT/scene.xml``.
+``python -m mujoco.viewer --mjcf OUT/scene.xml``. Every input is checked before
+anything is written, and the folder is built beside ``OUT`` and moved into place
+at the end, so an error leaves no partial folder. Errors are one line on stderr,
+exit status 2.
 
     python scripts/author_scene.py --meshes a.obj b.stl --landmarks 5 --bound 10 --seed 0 --out my_scene
     python scripts/author_scene.py --meshes a.obj --layout policies/pretrained/episodes.json --landmarks 5 --out s
@@ -20,25 +23,24 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from sim.mujoco.authoring import random_layout, write_scene_files  # noqa: E402
-from sim.mujoco.meshes import load_user_meshes  # noqa: E402
-from sim.mujoco.scene import check_layout  # noqa: E402
+from sim.io import check_output_location, read_json_file, staged_dir
+from sim.mujoco import assets as A
+from sim.mujoco.authoring import check_authored_layout, random_layout, write_scene_files
+from sim.mujoco.config import SceneConfig
+from sim.mujoco.meshes import load_user_meshes
+from sim.mujoco.scene import check_layout
 
 DEFAULT_FOOTPRINT = 0.6
 """Largest planar extent user meshes are scaled to, metres (the library's size)."""
 
 
 def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
-    """Landmark positions from an episode file (SPEC §3) or ``{"landmarks": [[x, y], ...]}``.
+    """Landmark positions from an episode file (as ``policies/pretrained/episodes.json``) or ``{"landmarks": ...}``.
 
     Raises:
         ValueError: For a missing or malformed file or a missing configuration/episode.
 
     """
-    from sim.io import read_json_file
-
     data = read_json_file(path, "layout file")
     if isinstance(data, dict) and "landmarks" in data and "configs" not in data:
         positions = np.asarray(data["landmarks"], dtype=float)
@@ -65,13 +67,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--landmarks", type=int, default=None, help="number of landmarks (default: one per mesh)")
     parser.add_argument("--bound", type=float, default=10.0, help="random layout half-width, metres")
     parser.add_argument("--seed", type=int, default=0, help="seed of the random layout and headings")
-    parser.add_argument("--layout", type=Path, default=None, help="episode file (SPEC §3) or {'landmarks': ...}")
+    parser.add_argument("--layout", type=Path, default=None, help="episode file or {'landmarks': ...}")
     parser.add_argument("--episode", type=int, default=0, help="episode index in --layout")
     parser.add_argument("--footprint", type=float, default=DEFAULT_FOOTPRINT, help="scale meshes to this size (m)")
     parser.add_argument("--keep-scale", action="store_true", help="keep the meshes' own scale (metres)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     args = parser.parse_args(argv)
     try:
+        check_output_location(args.out)
         if args.landmarks is not None and args.landmarks < 1:
             raise ValueError(f"--landmarks must be >= 1, got {args.landmarks}")
         if not (np.isfinite(args.bound) and args.bound > 0):
@@ -85,9 +88,14 @@ def main(argv: list[str] | None = None) -> int:
             footprints = [meshes[j % len(meshes)].footprint for j in range(n)]
             positions = random_layout(rng, n, args.bound, footprints)
         yaws = rng.uniform(0, 2 * np.pi, len(positions))
-        scene = write_scene_files(args.out, meshes, positions, yaws)
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+        footprints = [meshes[j % len(meshes)].footprint for j in range(len(positions))]
+        check_authored_layout(positions, footprints, SceneConfig().ground_half_size)
+        with staged_dir(args.out) as stage:
+            write_scene_files(stage, meshes, positions, yaws)
+        scene = args.out / A.SCENE_FILE
+    except (ValueError, OSError) as exc:
+        message = " ".join(str(exc).split())  # one line, whatever the cause (MuJoCo's errors span lines)
+        print(f"error: {message}", file=sys.stderr)
         return 2
     for info in meshes:
         note = "" if info.watertight else "  (not watertight: shell inertia)"

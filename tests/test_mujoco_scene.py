@@ -349,6 +349,70 @@ def test_author_scene_script(tmp_path):
     assert bad.returncode == 2
 
 
+def author(*args):
+    script = str(ROOT / "scripts" / "author_scene.py")
+    return subprocess.run([sys.executable, script, *map(str, args)], capture_output=True, text=True, timeout=120)
+
+
+def assert_one_line_error(run):
+    assert run.returncode == 2, (run.stdout, run.stderr)
+    assert "Traceback" not in run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), run.stderr
+
+
+def test_author_scene_refuses_a_file_or_unwritable_out_before_writing(tmp_path):
+    trimesh.creation.icosphere().export(tmp_path / "ball.stl")
+    (tmp_path / "taken").write_text("not a folder")
+    run = author("--meshes", tmp_path / "ball.stl", "--out", tmp_path / "taken")
+    assert_one_line_error(run)
+    assert "is a file" in run.stderr and (tmp_path / "taken").read_text() == "not a folder"
+    run = author("--meshes", tmp_path / "ball.stl", "--out", tmp_path / "taken" / "scene")  # under a file
+    assert_one_line_error(run)
+    assert "cannot be created" in run.stderr
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir()
+        locked.chmod(0o500)
+        try:
+            run = author("--meshes", tmp_path / "ball.stl", "--out", locked / "scene")
+            assert_one_line_error(run)
+            assert "not writable" in run.stderr
+        finally:
+            locked.chmod(0o700)
+
+
+def test_author_scene_layout_error_leaves_nothing_behind(tmp_path):
+    trimesh.creation.icosphere().export(tmp_path / "ball.stl")
+    (tmp_path / "layout.json").write_text(json.dumps({"landmarks": [[0.0, 0.0], [0.1, 0.0]]}))  # overlapping
+    out = tmp_path / "out"
+    run = author("--meshes", tmp_path / "ball.stl", "--layout", tmp_path / "layout.json", "--out", out)
+    assert_one_line_error(run)
+    assert "overlap" in run.stderr
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ball.stl", "layout.json"]  # no staging folder either
+
+
+def test_author_scene_replaces_an_old_folder_whole(tmp_path):
+    trimesh.creation.icosphere().export(tmp_path / "ball.stl")
+    out = tmp_path / "out"
+    (out / "meshes").mkdir(parents=True)
+    (out / "meshes" / "stale.stl").write_text("old")
+    run = author("--meshes", tmp_path / "ball.stl", "--out", out)
+    assert run.returncode == 0, run.stderr
+    assert sorted(p.name for p in (out / "meshes").iterdir()) == ["ball.stl", "quadrotor.stl"]
+
+
+def test_obj_with_a_latin1_comment_loads(tmp_path):
+    path = tmp_path / "tetra.obj"
+    body = b"v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+    path.write_bytes(b"# mod\xe8le \xe0 la main\n" + body)  # Latin-1, not UTF-8
+    (info,) = load_user_meshes([path], footprint=0.6)
+    assert len(info.mesh.faces) == 4 and info.footprint == pytest.approx(0.6)
+    run = author("--meshes", path, "--out", tmp_path / "out")
+    assert run.returncode == 0, run.stderr
+
+
 def write(path, text):
     path.write_text(text)
     return path

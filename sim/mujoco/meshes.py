@@ -8,6 +8,7 @@ the perception uses) at the origin, and optionally a given footprint.
 
 from __future__ import annotations
 
+import io
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -23,6 +24,9 @@ MESH_SUFFIXES: tuple[str, ...] = (".obj", ".stl", ".ply", ".glb", ".gltf", ".off
 
 MIN_EXTENT = 1e-3
 """Smallest size along any axis for a mesh to count as a solid object, metres."""
+
+TEXT_SUFFIXES: tuple[str, ...] = (".obj", ".off")
+"""Text mesh formats: read as UTF-8, else Latin-1 (any byte is valid), then parsed from memory."""
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_]+")
 
@@ -71,12 +75,32 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
     if path.stat().st_size == 0:
         raise ValueError(f"mesh file {path} is empty")
     try:
-        loaded = trimesh.load(str(path), force="mesh")
+        loaded = _read_mesh(path)
     except Exception as exc:  # trimesh raises many types for unreadable files
         raise ValueError(f"mesh file {path} is not a readable mesh: {exc}") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError(f"mesh file {path} is not a triangle mesh (got {type(loaded).__name__})")
     return check_mesh(loaded, str(path))
+
+
+def _read_mesh(path: Path) -> object:
+    """Parse a mesh file with trimesh, decoding text formats ourselves.
+
+    trimesh guesses the encoding of text that is not UTF-8 with the optional
+    ``charset_normalizer``; decoding here (UTF-8, else Latin-1, which accepts any
+    byte, e.g. a comment written in Latin-1) keeps a valid file readable without it.
+    """
+    suffix = path.suffix.lower()
+    if suffix not in TEXT_SUFFIXES:
+        return trimesh.load(str(path), force="mesh")
+    raw = path.read_bytes()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    resolver = trimesh.resolvers.FilePathResolver(str(path.parent))
+    data = io.BytesIO(text.encode("utf-8"))
+    return trimesh.load(data, file_type=suffix[1:], force="mesh", resolver=resolver)
 
 
 def check_mesh(mesh: trimesh.Trimesh, what: str = "mesh") -> trimesh.Trimesh:
