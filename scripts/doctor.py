@@ -11,15 +11,13 @@ backend works.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from sim.io import atomic_write_json
 
 SIZES = (64, 128, 256)
 """Square image sizes timed, pixels."""
@@ -41,7 +39,7 @@ print("ok", sim.mujoco.BACKEND, img.shape)
 
 def probe(backend: str) -> tuple[bool, str]:
     """Try rendering one frame with ``backend`` in a subprocess; (works, last line of output)."""
-    env = {**os.environ, "MUJOCO_GL": backend, "PYTHONPATH": str(ROOT)}
+    env = {**os.environ, "MUJOCO_GL": backend}
     env.pop("PYOPENGL_PLATFORM", None)
     try:
         run = subprocess.run(
@@ -121,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{report['mujoco_env_steps_per_s']:.0f} steps/s"
     )
     if args.json:
-        args.json.write_text(json.dumps(report, indent=2) + "\n")
+        atomic_write_json(args.json, report)
     return 0
 
 

@@ -21,12 +21,11 @@ import json
 import sys
 from pathlib import Path
 
+import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-import sim.mujoco  # noqa: E402, F401  (selects the OpenGL backend first)
-from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # noqa: E402
+from sim.io import atomic_write, atomic_write_json, check_output_location, staged_dir
+from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # its package selects the OpenGL backend first
 
 MM_PER_M = 1000.0
 """Depth PNGs store millimetres."""
@@ -54,7 +53,6 @@ def load_waypoints(path: Path, as_actions: bool) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import cv2
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--landmarks", type=int, default=5)
@@ -67,6 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, required=True)
     args = p.parse_args(argv)
     try:
+        check_output_location(args.out)
         if args.landmarks < 1:
             raise ValueError("--landmarks must be >= 1")
         env = LandmarkLocalizationMuJoCoEnv(n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True)
@@ -76,14 +75,13 @@ def main(argv: list[str] | None = None) -> int:
 
             model = load_policy(args.policy, env.observation_space)
         path = load_waypoints(args.trajectory, args.actions) if args.trajectory else None
-        frames_dir = args.out / "frames"
-        frames_dir.mkdir(parents=True, exist_ok=True)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     rng = np.random.default_rng(args.seed)
     obs, _ = env.reset(seed=args.seed)
     video = [env.render()]
+    images: dict[str, np.ndarray] = {}
     log = []
     scale = env.task.action_scale
     for t in range(env.task.horizon):
@@ -100,9 +98,9 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_frames:
             depth, labels = env.last_sensor_images
             rgb = env.downward_rgb()
-            cv2.imwrite(str(frames_dir / f"rgb_{t:03d}.png"), rgb[..., ::-1])
-            cv2.imwrite(str(frames_dir / f"depth_{t:03d}.png"), np.clip(depth * MM_PER_M, 0, 65535).astype(np.uint16))
-            cv2.imwrite(str(frames_dir / f"seg_{t:03d}.png"), (labels + 1).astype(np.uint8))
+            images[f"rgb_{t:03d}.png"] = rgb[..., ::-1]
+            images[f"depth_{t:03d}.png"] = np.clip(depth * MM_PER_M, 0, 65535).astype(np.uint16)
+            images[f"seg_{t:03d}.png"] = (labels + 1).astype(np.uint8)
         log.append(
             {
                 "step": t + 1,
@@ -116,14 +114,31 @@ def main(argv: list[str] | None = None) -> int:
         if terminated:
             break
     env.close()
-    h, w = video[0].shape[:2]
-    writer = cv2.VideoWriter(str(args.out / "episode.mp4"), cv2.VideoWriter_fourcc(*"mp4v"), VIDEO_FPS, (w, h))
-    for frame in video:
+    # Built beside --out and moved into place whole: a folder never mixes two runs.
+    with staged_dir(args.out) as stage:
+        if images:
+            (stage / "frames").mkdir()
+        for name, image in images.items():
+            atomic_write(stage / "frames" / name, lambda tmp, image=image: write_png(tmp, image))
+        write_video(stage / "episode.mp4", video)
+        atomic_write_json(stage / "episode.json", {"seed": args.seed, "steps": log})
+    print(f"wrote {len(video)} video frames to {args.out / 'episode.mp4'} and {len(log)} steps to {args.out}")
+    return 0
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """Write ``image`` (BGR, 16-bit or 8-bit) to ``path`` as PNG."""
+    if not cv2.imwrite(str(path), image):
+        raise OSError(f"could not write {path}")
+
+
+def write_video(path: Path, frames: list[np.ndarray]) -> None:
+    """Write RGB ``frames`` as an MP4 (mp4v) at ``VIDEO_FPS``."""
+    h, w = frames[0].shape[:2]
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), VIDEO_FPS, (w, h))
+    for frame in frames:
         writer.write(np.ascontiguousarray(frame[..., ::-1]))
     writer.release()
-    (args.out / "episode.json").write_text(json.dumps({"seed": args.seed, "steps": log}, indent=2) + "\n")
-    print(f"wrote {len(video)} video frames to {args.out / 'episode.mp4'} and {len(log)} steps to {frames_dir}")
-    return 0
 
 
 if __name__ == "__main__":
