@@ -9,13 +9,18 @@ import numpy as np
 import pytest
 
 import sim
-import sim.mujoco  # noqa: F401  (selects the OpenGL backend before mujoco is imported)
 from perception.noise import DepthNoise
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
+from sim.mujoco import assets as A
 from sim.mujoco.benchmark import benchmark_mujoco_env
-from sim.mujoco.config import MuJoCoSensorConfig
+from sim.mujoco.config import CALIBRATED_MEASUREMENT, MuJoCoSensorConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.sensor import RenderedSensor, SensorReading
+
+NO_NOISE = MuJoCoSensorConfig(depth_noise=DepthNoise())
+CENTRE_BOUND = 0.03
+"""A detection's centre lies within 3 cm of the true landmark (depth noise 2 cm or none)."""
 
 
 def rollout(env, seed, actions, options=None):
@@ -82,10 +87,140 @@ def test_same_episode_as_2d_and_measurements_near_truth():
     assert np.linalg.norm(info["measurements"][1] - [3.0, 0.0]) < 0.03
     for key in ("pixel_counts", "truncated", "occluded", "meas_var", "landmarks", "estimates", "mae"):
         assert key in info
-    assert info["pixel_counts"][1] > 0 and info["meas_var"].shape == (3,)
+    # Landmark 1 shows the barrel (library order): its pixels are those of its 0.28 m lid at 0.88 m.
+    assert info["pixel_counts"][1] == pytest.approx(footprint_pixels("barrel", env), rel=0.05)
+    assert info["pixel_counts"][0] == 0 and info["pixel_counts"][2] == 0  # out of view now
+    np.testing.assert_allclose(info["meas_var"], CALIBRATED_MEASUREMENT.variance(info["pixel_counts"], 0.0))
     # With a calibrated variance far below σ² the estimate jumps to the measurement.
     assert np.abs(info["estimates"][1] - [3.0, 0.0]).max() < 0.05
     env.close()
+
+
+def polygon_area(radius, sections=24):
+    return 0.5 * sections * radius**2 * np.sin(2 * np.pi / sections)
+
+
+TOP_OUTLINES = {
+    # object: (area of the outline seen from straight above, m², height of that outline, m)
+    "crate": (0.54**2, 0.46),  # the lid
+    "barrel": (polygon_area(0.28), 0.88),  # the chamfered lid's rim (24-sided revolve)
+    "bucket": (polygon_area(0.27), 0.45),  # the rim
+}
+
+
+def footprint_pixels(name, env):
+    """Pixels of a library object's top outline at nadir: its area over the pixel's ground size at its height."""
+    area, height = TOP_OUTLINES[name]
+    cam = env.scene_config.camera
+    pixel = cam.ground_sample_distance * (cam.altitude - height) / cam.altitude
+    return area / pixel**2
+
+
+@pytest.mark.parametrize("name", sorted(TOP_OUTLINES))
+def test_pixel_count_at_nadir_is_the_analytic_footprint(name):
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=1, objects=[name], sensor=NO_NOISE)
+    expected = footprint_pixels(name, env)
+    for seed in range(3):  # random headings
+        env.reset(seed=seed, options={"landmarks": [[0.0, 0.0]], "agent": [0.0, 0.0]})
+        _, _, _, _, info = env.step([0.0, 0.0])
+        assert info["measured"][0]
+        assert info["pixel_counts"][0] == pytest.approx(expected, rel=0.1), (name, seed)
+        np.testing.assert_allclose(info["measurements"][0], [0.0, 0.0], atol=1e-3)
+    env.close()
+
+
+def test_every_detection_is_near_its_landmark_over_random_episodes():
+    rng = np.random.default_rng(5)
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=5, bound=3.0)  # small area: many detections
+    noise_std = env.sensor_config.depth_noise.std
+    detections = 0
+    for episode in range(3):
+        env.reset(seed=episode)
+        for _ in range(env.task.horizon):
+            _, _, terminated, _, info = env.step(rng.uniform(-1, 1, 2))
+            measured = info["measured"]
+            assert sorted(info["measurements"]) == np.flatnonzero(measured).tolist()
+            for j, z in info["measurements"].items():
+                assert np.linalg.norm(z - info["landmarks"][j]) < CENTRE_BOUND, (episode, j)
+                assert info["pixel_counts"][j] >= env.sensor_config.detection.min_pixels
+                # seen from inside the footprint: the landmark is within the square plus an object's size
+                assert np.abs(info["landmarks"][j] - env.agent).max() < env.scene_config.camera.footprint_half_side
+            detections += int(measured.sum())
+            var = CALIBRATED_MEASUREMENT.variance(info["pixel_counts"], noise_std)
+            np.testing.assert_allclose(info["meas_var"], var)
+    assert detections >= 10
+    env.close()
+
+
+def test_step_flies_then_senses_and_sense_never_moves_the_quadrotor():
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, sensor=NO_NOISE)
+    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
+    quad = env.model.body_mocapid[env.model.body(A.QUADROTOR_BODY).id]
+    env.step([1.0, 0.0])
+    np.testing.assert_allclose(env.data.mocap_pos[quad], [3.0, 0.0, env.scene_config.camera.altitude])
+    np.testing.assert_allclose(env.camera_pose().position[:2], [3.0, 0.0], atol=1e-9)
+    before = env.data.mocap_pos[quad].copy()
+    env.agent = np.array([-5.0, 5.0])  # the sensor hook must measure from where the quadrotor is
+    measured, _, _ = env._sense()
+    np.testing.assert_array_equal(env.data.mocap_pos[quad], before)
+    assert not measured.any()
+    env.close()
+
+
+def test_a_composed_sensor_replaces_the_rendered_one():
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, sensor=NO_NOISE)
+    assert isinstance(env.sensor, RenderedSensor)
+    calls = []
+
+    class Recording:
+        def __init__(self, inner):
+            self.inner = inner
+
+        def measure(self, data, depth_eps=None):
+            calls.append(data.mocap_pos[0].copy())
+            return self.inner.measure(data, depth_eps)
+
+    env.sensor = Recording(env.sensor)
+    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
+    _, _, _, _, info = env.step([0.0, 0.0])
+    assert len(calls) == 1 and info["measured"].tolist() == [True, False]
+    assert isinstance(env._last_reading, SensorReading)
+    env.close()
+
+
+def test_last_sensor_images_is_none_until_the_first_step():
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, render_mode="rgb_array")
+    env.reset(seed=0)
+    assert env.last_sensor_images is None
+    frame = env.render()
+    assert env.last_sensor_images is None
+    assert frame.std() > 0
+    env.step([0.0, 0.0])
+    depth, labels = env.last_sensor_images
+    res = env.scene_config.camera.resolution
+    assert depth.shape == labels.shape == (res, res)
+    env.reset(seed=1)
+    assert env.last_sensor_images is None
+    env.close()
+
+
+def test_landmarks_must_lie_on_the_ground_plane():
+    ground = LandmarkLocalizationMuJoCoEnv(n_landmarks=1).scene_config.ground_half_size
+    with pytest.raises(ValueError, match=rf"\[-{ground}, {ground}\]"):
+        LandmarkLocalizationMuJoCoEnv(n_landmarks=2, bound=ground + 20)
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
+    with pytest.raises(ValueError, match=rf"ground plane.*\[-{ground}, {ground}\]|\[-{ground}, {ground}\].*ground"):
+        env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [ground + 5.0, 0.0]]})
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step([0.0, 0.0])
+    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [ground - 1.0, 0.0]]})
+    env.close()
+
+
+@pytest.mark.parametrize("objects", [["quadrotor"], ["crate", "teapot"], [], "crate"])
+def test_unknown_objects_name_the_library(objects):
+    with pytest.raises(ValueError, match="crate"):
+        LandmarkLocalizationMuJoCoEnv(n_landmarks=2, objects=objects)
 
 
 def test_measured_set_matches_hard_fov_away_from_the_border():
@@ -110,10 +245,12 @@ def test_composite_render_and_substep_frames():
     env.reset(seed=0)
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8
+    assert frame.std() > 10  # a scene, not a blank frame
     env.step([0.5, 0.5])
     frames = env.pop_substep_frames()
     assert len(frames) == env.scene_config.substeps - 1
     assert all(f.shape == frame.shape for f in frames)
+    assert not np.array_equal(frames[0], frames[-1])  # the quadrotor moves between substeps
     assert env.pop_substep_frames() == []
     env.close()
 
@@ -143,6 +280,7 @@ def test_creating_and_closing_envs_does_not_grow_memory():
 
 
 def test_benchmark_function():
-    assert benchmark_mujoco_env(20) > 0
+    steps_per_s = benchmark_mujoco_env(20)
+    assert np.isfinite(steps_per_s) and 1 < steps_per_s < 1e5
     with pytest.raises(ValueError):
         benchmark_mujoco_env(0)
