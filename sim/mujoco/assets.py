@@ -9,10 +9,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-"""The repository root (``assets/`` lives beside ``sim/``)."""
+ASSET_PACKAGE = "asset_files"
+"""Name of the asset folder inside ``sim/mujoco/`` of an installed wheel (``pyproject.toml`` maps ``assets/`` there)."""
 
-ASSETS_DIR = REPO_ROOT / "assets"
+REPO_ROOT = Path(__file__).resolve().parents[2]
+"""The repository root of a checkout (``assets/`` lives beside ``sim/``)."""
+
+
+def find_assets_dir() -> Path:
+    """The asset folder: shipped inside the installed package, else ``assets/`` of the checkout."""
+    installed = Path(__file__).resolve().parent / ASSET_PACKAGE
+    if (installed / "scene.xml").is_file():
+        return installed
+    return REPO_ROOT / "assets"
+
+
+ASSETS_DIR = find_assets_dir()
 """Menagerie-style asset folder: ``scene.xml`` includes ``quadrotor.xml``."""
 
 MESH_SUBDIR = "meshes"

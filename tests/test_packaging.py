@@ -1,0 +1,88 @@
+"""A wheel of the project works outside the checkout: packages, assets and pretrained policies."""
+
+import os
+import shutil
+import subprocess
+import sys
+import textwrap
+import zipfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SKIP = shutil.ignore_patterns(
+    ".git", ".venv", "outputs", "build", "dist", "*.egg-info", "__pycache__", ".*_cache", "tests", "*.pyc"
+)
+
+STEP = textwrap.dedent("""
+    import json, sys
+    import numpy as np
+    import sim, policies
+    from sim.mujoco import assets as A
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+    from policies.evaluation import checkpoint_path
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
+    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
+    _, _, _, _, info = env.step(np.zeros(2))
+    env.close()
+    print(json.dumps({
+        "sim": sim.__file__,
+        "policies": policies.__file__,
+        "assets": str(A.ASSETS_DIR),
+        "scene": str(A.ASSETS_DIR / A.SCENE_FILE),
+        "measured": info["measured"].tolist(),
+        "checkpoint": str(checkpoint_path("ppo-att-square", 5, 0)),
+    }))
+""")
+
+
+def repo_packages():
+    return sorted(
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("sim", "perception", "policies")
+        for p in (ROOT / top).rglob("__init__.py")
+        if "__pycache__" not in p.parts
+    )
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("packaging")
+    src = tmp / "src"
+    shutil.copytree(ROOT, src, ignore=SKIP)  # builds write build/ and *.egg-info: never into the checkout
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q"]
+    subprocess.run([*pip, "wheel", "--no-deps", "--no-build-isolation", "-w", tmp / "dist", src], check=True)
+    (wheel,) = (tmp / "dist").glob("*.whl")
+    target = tmp / "target"
+    subprocess.run([*pip, "install", "--no-deps", "--no-index", "--target", target, wheel], check=True)
+    return wheel, target
+
+
+def test_wheel_holds_every_package_the_assets_and_the_policies(installed):
+    wheel, _ = installed
+    names = set(zipfile.ZipFile(wheel).namelist())
+    for package in repo_packages():
+        assert f"{package.replace('.', '/')}/__init__.py" in names, f"package {package} is missing from the wheel"
+    for asset in (ROOT / "assets").rglob("*"):
+        if asset.is_file():
+            assert f"sim/mujoco/asset_files/{asset.relative_to(ROOT / 'assets').as_posix()}" in names, asset
+    assert "policies/pretrained/episodes.json" in names
+    assert any(n.startswith("policies/pretrained/ppo-att-square/") and n.endswith("model.zip") for n in names)
+
+
+def test_installed_wheel_runs_a_mujoco_step_from_another_directory(installed, tmp_path):
+    import json
+
+    _, target = installed
+    env = {**os.environ, "PYTHONPATH": str(target)}
+    env.pop("MUJOCO_GL", None)  # the installed package selects the backend itself
+    run = subprocess.run(
+        [sys.executable, "-c", STEP], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert run.returncode == 0, run.stderr[-3000:]
+    out = json.loads(run.stdout.strip().splitlines()[-1])
+    for key in ("sim", "policies", "assets", "scene", "checkpoint"):
+        assert Path(out[key]).resolve().is_relative_to(target.resolve()), (key, out[key])
+    assert Path(out["scene"]).is_file() and Path(out["checkpoint"]).is_file()
+    assert out["measured"] == [True, False]
