@@ -1,4 +1,4 @@
-"""Depth noise model: Gaussian per pixel, as in the paper's Unity test (SPEC §5)."""
+"""Depth noise model: Gaussian per pixel, as in the paper's Unity test (docs/METHOD.md §7)."""
 
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
 The meshes and how they are made live in :mod:`sim.mujoco.asset_library`; this
 script writes them. Re-running it reproduces the committed files exactly (a test
-checks it). The folder is built beside the target and moved into place at the
+checks it). The folder is built beside ``--out`` and moved into place at the
 end, so an interrupted run leaves the old folder whole.
 
     python scripts/make_assets.py [--out assets]
