@@ -66,7 +66,7 @@ def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkO
         raise ValueError(f"give at least one landmark object; choose from {list(A.LANDMARK_LIBRARY)}")
     unknown = [n for n in names if n not in A.LANDMARK_LIBRARY]
     if unknown:
-        raise ValueError(f"unknown landmark object(s) {unknown}; the library objects are {list(A.LANDMARK_LIBRARY)}")
+        raise ValueError(f"unknown library object(s) {unknown}; choose landmarks from {list(A.LANDMARK_LIBRARY)}")
     objects = []
     for name in names:
         path = A.library_mesh_path(name)
