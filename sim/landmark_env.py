@@ -112,9 +112,10 @@ class LandmarkLocalization2DEnv(gym.Env):
     ``sensed_gain`` and ``sensed_reward``.
 
     The sensed information (docs/METHOD.md §4) is kept beside Y for evaluation
-    only: Yₛ starts at Y₀ and grows by M = I / V (V the sensor's measurement
-    variance, σ² here) for each landmark actually measured
-    (:func:`sim.information.sensed_update`). ``sensed_gain`` is its per-landmark
+    only: Yₛ starts at Y₀ and grows by the reward's M = I / σ² for each landmark
+    actually measured (:func:`sim.information.sensed_update`), whatever variance
+    the sensor reports, so the paper's reward and the sensed reward count
+    information in the same unit and differ only in what the sensor really saw. ``sensed_gain`` is its per-landmark
     log-det gain of the step (float array (n,), 0 where not measured),
     ``sensed_reward`` their sum (float), ``sensed_return`` the sum of
     ``sensed_reward`` over the episode so far (float; 0 at reset), i.e.
@@ -188,7 +189,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         Returns:
             ``(measured (n,), z (n, 2), meas_var)``; ``meas_var`` None means σ²,
             otherwise the variance per axis of each measurement (broadcasting to
-            (n, 2)), used by the Kalman mean update and the sensed information.
+            (n, 2)), used by the Kalman mean update.
 
         """
         ep = self._episode
@@ -228,7 +229,8 @@ class LandmarkLocalization2DEnv(gym.Env):
         measured, z, meas_var = self._sense()
         belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, meas_var)
         self.mean, self.info = belief.mean, belief.info
-        sensed = sensed_update(self.sensed_info, measured, task.sensor, meas_var)
+        # The same M as the reward, not 1/V: sensed and paper's reward are then comparable.
+        sensed = sensed_update(self.sensed_info, measured, task.sensor)
         self.sensed_info = sensed.info
         sensed_reward = float(sensed.gains.sum())
         self.sensed_return += sensed_reward

@@ -221,15 +221,16 @@ class VarianceSensor(LandmarkLocalization2DEnv):
         return measured, z, var
 
 
-def test_sensed_information_uses_the_sensors_variance():
+def test_sensed_information_counts_the_rewards_m_whatever_variance_the_sensor_reports():
     env = VarianceSensor(n_landmarks=2)
     env.reset(seed=0, options={"landmarks": [[0.5, 0.0], [0.0, -1.0]], "agent": [0.0, 0.0]})
     _, _, _, _, info = env.step(np.zeros(2))
     assert info["measured"].tolist() == [True, True]
-    np.testing.assert_allclose(info["sensed_information"], [[0.5 + 10.0] * 2, [0.5 + 5.0] * 2])
-    np.testing.assert_allclose(info["sensed_gain"], 2 * np.log([10.5 / 0.5, 5.5 / 0.5]))
-    # The paper's information keeps M = I / σ² whatever the sensor reports.
-    assert np.all(info["information"] < 0.5 + 4.0 + 1e-9)
+    m = env.task.sensor.measurement_info
+    np.testing.assert_allclose(info["sensed_information"], [[0.5 + m] * 2, [0.5 + m] * 2])
+    np.testing.assert_allclose(info["sensed_gain"], 2 * np.log([(0.5 + m) / 0.5] * 2))
+    # The paper's information keeps M = I / σ² too; the variance only reaches the Kalman gain.
+    assert np.all(info["information"] < 0.5 + m + 1e-9)
 
 
 def test_settings_are_forwarded_by_keyword_only():

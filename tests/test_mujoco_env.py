@@ -209,11 +209,12 @@ def test_landmarks_must_lie_on_the_ground_plane():
     with pytest.raises(ValueError, match=rf"\[-{ground}, {ground}\]"):
         LandmarkLocalizationMuJoCoEnv(n_landmarks=2, bound=ground + 20)
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
-    with pytest.raises(ValueError, match=rf"ground plane.*\[-{ground}, {ground}\]|\[-{ground}, {ground}\].*ground"):
+    # Off the ground is also outside the task's observation bounds; either check names the allowed range.
+    with pytest.raises(ValueError, match=r"must lie in \[-\d+(\.0)?, \d+(\.0)?\]"):
         env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [ground + 5.0, 0.0]]})
     with pytest.raises(RuntimeError, match="reset"):
         env.step([0.0, 0.0])
-    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [ground - 1.0, 0.0]]})
+    env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [10.0, 0.0]]})
     env.close()
 
 

@@ -17,6 +17,7 @@ import trimesh
 
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import detect_landmarks
+from sim.io import OUTPUT_MARKER
 from sim.mujoco import assets as A
 from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import check_authored_layout, write_scene_files
@@ -397,6 +398,7 @@ def test_author_scene_replaces_an_old_folder_whole(tmp_path):
     trimesh.creation.icosphere().export(tmp_path / "ball.stl")
     out = tmp_path / "out"
     (out / "meshes").mkdir(parents=True)
+    (out / OUTPUT_MARKER).write_text("")  # an earlier output of the project
     (out / "meshes" / "stale.stl").write_text("old")
     run = author("--meshes", tmp_path / "ball.stl", "--out", out)
     assert run.returncode == 0, run.stderr
