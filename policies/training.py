@@ -1,41 +1,78 @@
-"""PPO training with periodic evaluation, atomic checkpoints and resume.
+"""PPO training with periodic evaluation, checkpoints that carry their own state, and resume.
 
-The default settings are the project's fast setup: a native batched environment
-(:class:`sim.vec_env.LandmarkVecEnv`) with several environments, larger
-minibatches and one torch thread. ``PAPER_SETTINGS`` is the paper's setup (SB3
-defaults on one environment), kept for the benchmark.
+The default settings (:class:`policies.settings.PPOSettings`) are the project's
+fast setup: a native batched environment (:class:`sim.vec_env.LandmarkVecEnv`)
+with several environments, larger minibatches and two torch threads.
+``PAPER_SETTINGS`` is the paper's setup (SB3 defaults on one environment), kept
+for the benchmark. The policies, PPO, seeds and the step budget are described in
+docs/METHOD.md §5.
+
+A run folder holds:
+
+``checkpoint.zip``
+    The latest model, with the training state (step count, evaluations, best
+    model's step, wall time, the run's settings) inside the same zip as the
+    member ``train_state.json``: one atomic file, so the model and its state are
+    always written together.
+``model.zip``
+    The best model on the validation episodes. It is written right after the
+    checkpoint that records it, and a resume rewrites it from that checkpoint if
+    a kill came in between.
+``manifest.json``
+    Written last, when the run has reached its step budget and has been
+    evaluated at its final step: the mark of a complete run.
+``tb/``
+    TensorBoard logs.
+
+Checkpoints and evaluations happen at rollout boundaries (after a PPO update),
+so a resumed run continues exactly where the checkpoint was taken and always ends
+on the same step count. SIGINT and SIGTERM request a checkpoint and a stop at the
+next environment step. Rerunning a finished run completes what a kill left
+undone (final evaluation, best model, manifest).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
-import math
+import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
-from dataclasses import asdict, dataclass, field, replace
+import zipfile
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.utils import LinearSchedule
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.evaluation import EpisodeSet, generate_episode_sets, model_actor, run_batch
 from policies.networks import MODELS, policy_class, policy_kwargs
-from sim.config import (
-    TaskConfig,
-    check_fraction,
-    check_non_negative,
-    check_non_negative_int,
-    check_positive,
-    check_positive_int,
-)
-from sim.io import atomic_write_json, save_model
+from policies.settings import PAPER_SETTINGS, PPOSettings, with_overrides
+from sim.config import TaskConfig, check_non_negative_int, check_positive_int
+from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model
+from sim.landmark_env import make_task
 from sim.vec_env import LandmarkVecEnv
+
+__all__ = [
+    "PAPER_SETTINGS",
+    "PPOSettings",
+    "RunMismatch",
+    "TrainRun",
+    "TrainingInterrupted",
+    "export_run",
+    "read_checkpoint_state",
+    "train",
+    "training_task",
+    "with_overrides",
+]
 
 VALIDATION_SEED = 7
 """Seed of the validation layouts used to pick the best model (never the test episodes')."""
@@ -43,88 +80,47 @@ VALIDATION_SEED = 7
 VALIDATION_NOISE_SEED = 1_000_000
 """Base seed of the validation episodes' estimate and sensor noise."""
 
+STATE_MEMBER = "train_state.json"
+"""Name of the training state inside ``checkpoint.zip`` (and beside an exported model)."""
 
-@dataclass(frozen=True)
-class PPOSettings:
-    """PPO hyper-parameters and the training loop's settings.
+RUN_FILES = ("manifest.json", "checkpoint.zip", "model.zip", "train_state.json", "tb")
+"""What a run folder holds (``train_state.json``: beside checkpoints of older versions), in removal order."""
+
+
+class RunMismatch(ValueError):
+    """A resumed run was asked for other settings than its checkpoint was trained with.
 
     Attributes:
-        n_envs: Environments stepped in parallel (batched).
-        n_steps: Steps per environment per rollout.
-        batch_size: Minibatch size, samples.
-        n_epochs: Passes over each rollout.
-        learning_rate: Adam step size at the start.
-        lr_final_fraction: The step size decays linearly to this fraction of
-            ``learning_rate`` over the run (1 keeps it constant).
-        gamma: Discount factor.
-        gae_lambda: GAE λ.
-        clip_range: PPO ratio clip ε.
-        ent_coef: Entropy bonus weight.
-        vf_coef: Value loss weight.
-        max_grad_norm: Gradient clipping norm.
-        log_std_init: Initial log standard deviation of the Gaussian policy, in
-            log units of the normalized action (0: std 1, SB3's default).
-        torch_threads: torch intra-op threads (0: torch's default). Two use both
-            cores of the reference machine; these small networks gain nothing
-            beyond that. Run parallel trainings with one each.
-        eval_every: Environment steps between validation evaluations.
-        eval_episodes: Validation episodes per evaluation.
-        checkpoint_every: Environment steps between atomic checkpoints.
+        differences: ``(key, checkpoint's value, requested value)`` for each
+            setting that differs; keys are ``model``, ``seed``,
+            ``landmark_counts``, ``task.<field>`` (``task.sensor.<field>``) and
+            ``settings.<field>``.
 
     """
 
-    n_envs: int = 64
-    n_steps: int = 32
-    batch_size: int = 1024
-    n_epochs: int = 10
-    learning_rate: float = 2e-3
-    lr_final_fraction: float = 1.0
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    log_std_init: float = 0.0
-    torch_threads: int = 2
-    eval_every: int = 50_000
-    eval_episodes: int = 100
-    checkpoint_every: int = 50_000
-
-    def __post_init__(self) -> None:
-        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "eval_every", "eval_episodes", "checkpoint_every"):
-            check_positive_int(name, getattr(self, name))
-        for name in ("learning_rate", "clip_range", "vf_coef", "max_grad_norm"):
-            check_positive(name, getattr(self, name))
-        for name in ("lr_final_fraction", "gamma", "gae_lambda"):
-            check_fraction(name, getattr(self, name))
-        check_non_negative("ent_coef", self.ent_coef)
-        if not (isinstance(self.log_std_init, (int, float)) and math.isfinite(self.log_std_init)):
-            raise ValueError(f"log_std_init must be a finite number, got {self.log_std_init!r}")
-        check_non_negative_int("torch_threads (0: torch's default)", self.torch_threads)
-
-    def ppo_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of ``stable_baselines3.PPO`` for these settings."""
-        return {
-            "n_steps": self.n_steps,
-            "batch_size": self.batch_size,
-            "n_epochs": self.n_epochs,
-            "learning_rate": (
-                self.learning_rate
-                if self.lr_final_fraction == 1.0
-                else LinearSchedule(self.learning_rate, self.learning_rate * self.lr_final_fraction, 1.0)
-            ),
-            "gamma": self.gamma,
-            "gae_lambda": self.gae_lambda,
-            "clip_range": self.clip_range,
-            "ent_coef": self.ent_coef,
-            "vf_coef": self.vf_coef,
-            "max_grad_norm": self.max_grad_norm,
-        }
+    def __init__(self, checkpoint: Path, differences: list[tuple[str, Any, Any]]) -> None:
+        self.checkpoint = checkpoint
+        self.differences = differences
+        listed = ", ".join(f"{k} (checkpoint {a!r}, now {b!r})" for k, a, b in differences)
+        super().__init__(
+            f"{checkpoint} was trained with other settings: {listed}; "
+            "rerun with the checkpoint's settings or start over with --fresh"
+        )
 
 
-PAPER_SETTINGS = PPOSettings(n_envs=1, n_steps=2048, batch_size=64, n_epochs=10, learning_rate=3e-4, torch_threads=0)
-"""The paper's setup: SB3's PPO defaults on one environment (torch_threads 0 = torch's default)."""
+class TrainingInterrupted(KeyboardInterrupt):
+    """Training stopped on SIGINT or SIGTERM after writing a checkpoint.
+
+    Attributes:
+        signum: The signal that stopped it.
+        steps: The step count of the checkpoint written.
+
+    """
+
+    def __init__(self, signum: int, steps: int) -> None:
+        super().__init__(f"stopped by signal {signum} at step {steps}")
+        self.signum = signum
+        self.steps = steps
 
 
 @dataclass
@@ -134,11 +130,14 @@ class TrainRun:
     Attributes:
         out: Run folder (checkpoint, best model, manifest, TensorBoard logs).
         model: ``"ppo-att"`` or ``"ppo-mlp"``.
-        task: Training task.
+        task: Training task (with several landmark counts: the largest count's).
         seed: Training seed.
-        total_steps: Environment steps to train for.
+        total_steps: Environment steps to train for (the run ends on the first
+            multiple of ``settings.rollout_steps`` at or beyond it).
         settings: PPO settings.
         command: The command line that started it (for the manifest).
+        landmark_counts: Landmark counts of mixed-count training (ppo-att only),
+            or None for ``task.n_landmarks`` alone.
 
     """
 
@@ -151,6 +150,19 @@ class TrainRun:
     command: str = ""
     landmark_counts: tuple[int, ...] | None = None
 
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        if self.model not in MODELS:
+            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
+        if self.landmark_counts and self.model != "ppo-att":
+            raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
+        check_non_negative_int("seed", self.seed)
+        check_positive_int("steps", self.total_steps)
+        if self.landmark_counts:
+            for n in self.landmark_counts:
+                check_positive_int("landmark count", n)
+            self.landmark_counts = tuple(self.landmark_counts)
+
     @property
     def checkpoint(self) -> Path:
         return self.out / "checkpoint.zip"
@@ -160,14 +172,165 @@ class TrainRun:
         return self.out / "model.zip"
 
     @property
-    def state_file(self) -> Path:
-        return self.out / "train_state.json"
-
-    @property
     def manifest(self) -> Path:
         return self.out / "manifest.json"
 
+    @property
+    def final_steps(self) -> int:
+        """The step count the run ends on: ``total_steps`` rounded up to whole rollouts."""
+        rollout = self.settings.rollout_steps
+        return -(-self.total_steps // rollout) * rollout
 
+    def identity(self) -> dict[str, Any]:
+        """What the run trains (everything but the step budget and the command), as JSON values."""
+        return _jsonable(
+            {
+                "model": self.model,
+                "seed": self.seed,
+                "landmark_counts": list(self.landmark_counts) if self.landmark_counts else None,
+                "task": asdict(self.task),
+                "settings": asdict(self.settings),
+            }
+        )
+
+
+def _jsonable(data: Any) -> Any:
+    return json.loads(json.dumps(data))
+
+
+def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
+    if not isinstance(data, dict):
+        return {prefix: data}
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        flat.update(_flatten(value, f"{prefix}.{key}" if prefix else key))
+    return flat
+
+
+def run_differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[tuple[str, Any, Any]]:
+    """``(key, saved value, wanted value)`` for every setting where two :meth:`TrainRun.identity` differ."""
+    a, b = _flatten(saved), _flatten(wanted)
+    return [(k, a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
+
+
+def training_task(counts: tuple[int, ...] | list[int], **options: Any) -> TaskConfig:
+    """The training task for the landmark ``counts`` (the largest count's; see :class:`TrainRun`).
+
+    Args:
+        counts: One landmark count, or several for mixed-count training.
+        options: Keyword arguments of :func:`sim.landmark_env.make_task`
+            (``horizon``, ``bound``, ``fov_shape``, ...); None values keep its
+            defaults (the presets of docs/METHOD.md §1–3).
+
+    Raises:
+        ValueError: For an invalid option, or ``horizon``/``bound`` with several counts.
+
+    """
+    given = {k: v for k, v in options.items() if v is not None}
+    if len(set(counts)) > 1 and ({"horizon", "bound"} & given.keys()):
+        raise ValueError(
+            "--horizon and --bound follow each count's preset (docs/METHOD.md §1–3) when training on several counts"
+        )
+    for n in counts:
+        check_positive_int("n_landmarks", n)
+    return make_task(max(counts), **given)
+
+
+# -- checkpoints -------------------------------------------------------------------------
+def save_checkpoint(model: PPO, path: Path, state: dict[str, Any]) -> None:
+    """Save ``model`` with the training ``state`` inside, as one atomic file."""
+
+    def write(tmp: Path) -> None:
+        model.save(tmp)
+        with zipfile.ZipFile(tmp, "a") as archive:
+            archive.writestr(STATE_MEMBER, json.dumps(state, indent=2) + "\n")
+
+    atomic_write(path, write, suffix=".zip")
+
+
+def read_checkpoint_state(path: str | Path) -> dict[str, Any]:
+    """The training state stored inside the checkpoint ``path``.
+
+    Raises:
+        ValueError: If the file is not a readable zip, holds no training state
+            (an older checkpoint format) or a corrupt one; the message names the file.
+
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as archive:
+            if STATE_MEMBER not in archive.namelist():
+                raise ValueError(
+                    f"checkpoint {path} holds no training state (an older format); start over with --fresh"
+                )
+            state = json.loads(archive.read(STATE_MEMBER).decode("utf-8"))
+    except (OSError, zipfile.BadZipFile, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"checkpoint {path} is corrupt ({_one_line(exc)}); start over with --fresh") from None
+    if not isinstance(state, dict) or not isinstance(state.get("steps"), int) or "run" not in state:
+        raise ValueError(f"checkpoint {path} holds a corrupt training state; start over with --fresh")
+    return state
+
+
+def saved_steps(path: str | Path) -> int | None:
+    """The step count of the SB3 model saved in ``path``, or None if it is missing or unreadable."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            return int(json.loads(archive.read("data"))["num_timesteps"])
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
+        return None
+
+
+def load_checkpoint(path: Path, env: VecEnv) -> PPO:
+    """Load the checkpoint ``path`` on ``env``.
+
+    Raises:
+        ValueError: If it cannot be loaded; the message names the file.
+
+    """
+    try:
+        model = PPO.load(path, env=env, device="cpu")
+    except Exception as exc:  # SB3 and torch raise many kinds on a damaged file
+        raise ValueError(f"checkpoint {path} cannot be loaded ({_one_line(exc)}); start over with --fresh") from None
+    model._last_obs = None  # the environment is new: learn() resets it
+    return model
+
+
+def _one_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def remove_run_temporaries(out: Path) -> list[Path]:
+    """Delete the temporary files that killed writes left in the run folder ``out``.
+
+    Those of :mod:`sim.io` (``.tmp-*``) and those of older versions of this
+    module (``.train_state.json.<random>``, ``.checkpoint.tmp.zip``, ...).
+    """
+    removed = remove_temporaries(out)
+    for name in RUN_FILES:
+        stem = name.split(".")[0]
+        for p in [*out.glob(f".{name}.*"), out / f".{stem}.tmp.zip"]:
+            if p.is_file():
+                p.unlink()
+                removed.append(p)
+    return removed
+
+
+def clear_run(out: Path) -> None:
+    """Remove a previous run's files from ``out``, the manifest first.
+
+    Without its manifest the old run no longer looks complete, so a reader never
+    takes a mix of the old run and the new one for a finished run.
+    """
+    for name in RUN_FILES:
+        path = out / name
+        if path.is_dir():
+            shutil.rmtree(path)
+        else:
+            path.unlink(missing_ok=True)
+
+
+# -- the loop ------------------------------------------------------------------------------
 def git_commit() -> str:
     """The current git commit (with ``-dirty`` for local changes), or ``unknown``."""
     root = Path(__file__).resolve().parent.parent
@@ -213,11 +376,26 @@ def validate(model: PPO, task: TaskConfig, episodes: EpisodeSet) -> dict[str, fl
     }
 
 
-class EvalCheckpointCallback(BaseCallback):
-    """Validates every ``eval_every`` steps (keeping the best model) and checkpoints atomically."""
+def new_state(run: TrainRun, commit: str) -> dict[str, Any]:
+    """The training state of a run that has not started."""
+    return {
+        "run": run.identity(),
+        "steps": 0,
+        "next_eval": run.settings.eval_every,
+        "next_checkpoint": run.settings.checkpoint_every,
+        "wall_s": 0.0,
+        "evaluations": [],
+        "best_reward": None,
+        "best_steps": None,
+        "commit": commit,
+        "resumed_at_commits": [],
+    }
+
+
+class Progress:
+    """A run's state and the actions that change it: evaluate, checkpoint, keep the best model."""
 
     def __init__(self, run: TrainRun, state: dict[str, Any]) -> None:
-        super().__init__()
         self.run = run
         self.state = state
         counts = run.landmark_counts or (run.task.n_landmarks,)
@@ -225,42 +403,144 @@ class EvalCheckpointCallback(BaseCallback):
         self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
         self._wall_base = float(state.get("wall_s", 0.0))
         self._started = time.perf_counter()
-        self._next_eval = state.get("next_eval", run.settings.eval_every)
-        self._next_ckpt = state.get("next_checkpoint", run.settings.checkpoint_every)
 
-    def _on_step(self) -> bool:
-        steps = self.num_timesteps
-        if steps >= self._next_eval:
-            self._next_eval += self.run.settings.eval_every
-            self.evaluate()
-        if steps >= self._next_ckpt:
-            self._next_ckpt += self.run.settings.checkpoint_every
-            self.save_checkpoint()
-        return True
+    def at_rollout_start(self, model: PPO, log: bool = True) -> None:
+        """Evaluate and checkpoint if due (the model has just been updated)."""
+        steps = int(model.num_timesteps)
+        eval_due = steps >= self.state["next_eval"]
+        if not eval_due and steps < self.state["next_checkpoint"]:
+            return
+        new_best = self.evaluate(model, log) if eval_due else False
+        self.checkpoint(model)
+        if new_best:
+            save_model(model, self.run.best_model)
 
-    def evaluate(self) -> dict[str, float]:
-        scores = [validate(self.model, t, e) for t, e in zip(self.tasks, self.episodes, strict=True)]
-        score = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
+    def evaluate(self, model: PPO, log: bool = False) -> bool:
+        """Validate ``model``, record the score; True if it is the best so far (not saved yet)."""
+        scores = [validate(model, t, e) for t, e in zip(self.tasks, self.episodes, strict=True)]
+        score: dict[str, Any] = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
         if len(scores) > 1:
             score["per_count"] = {str(t.n_landmarks): s for t, s in zip(self.tasks, scores, strict=True)}
-        self.logger.record("eval/reward_mean", score["reward_mean"])
-        self.logger.record("eval/mae", score["mae"])
-        self.state.setdefault("evaluations", []).append({"steps": int(self.num_timesteps), **score})
-        if score["reward_mean"] > self.state.get("best_reward", -np.inf):
+        steps = int(model.num_timesteps)
+        if log:
+            model.logger.record("eval/reward_mean", score["reward_mean"])
+            model.logger.record("eval/mae", score["mae"])
+        self.state["evaluations"].append({"steps": steps, **score})
+        while self.state["next_eval"] <= steps:
+            self.state["next_eval"] += self.run.settings.eval_every
+        best = self.state.get("best_reward")
+        if best is None or score["reward_mean"] > best:
             self.state["best_reward"] = score["reward_mean"]
-            self.state["best_steps"] = int(self.num_timesteps)
-            save_model(self.model, self.run.best_model)
-        return score
+            self.state["best_steps"] = steps
+            return True
+        return False
 
-    def save_checkpoint(self) -> None:
-        save_model(self.model, self.run.checkpoint)
-        self.state.update(
-            steps=int(self.num_timesteps),
-            next_eval=self._next_eval,
-            next_checkpoint=self._next_ckpt,
-            wall_s=self._wall_base + time.perf_counter() - self._started,
+    def checkpoint(self, model: PPO) -> None:
+        """Write ``model`` and the state as one atomic checkpoint."""
+        steps = int(model.num_timesteps)
+        while self.state["next_checkpoint"] <= steps:
+            self.state["next_checkpoint"] += self.run.settings.checkpoint_every
+        self.state.update(steps=steps, wall_s=self._wall_base + time.perf_counter() - self._started)
+        save_checkpoint(model, self.run.checkpoint, self.state)
+
+    def restore_best(self, model: PPO) -> None:
+        """Rewrite ``model.zip`` from the checkpoint if a kill came between the two writes.
+
+        Raises:
+            ValueError: If the best model is missing or foreign and cannot be restored.
+
+        """
+        best_steps = self.state.get("best_steps")
+        if best_steps is None or saved_steps(self.run.best_model) == best_steps:
+            return
+        if best_steps == self.state["steps"] == model.num_timesteps:
+            save_model(model, self.run.best_model)
+            return
+        raise ValueError(
+            f"best model {self.run.best_model} is missing or is not the step-{best_steps} model that "
+            f"{self.run.checkpoint} records; start over with --fresh"
         )
-        atomic_write_json(self.run.state_file, self.state)
+
+    def finish(self, model: PPO) -> dict[str, Any]:
+        """Evaluate at the final step, checkpoint, keep the best model and write the manifest."""
+        steps = int(model.num_timesteps)
+        evaluations = self.state["evaluations"]
+        if not evaluations or evaluations[-1]["steps"] != steps:
+            new_best = self.evaluate(model)
+            self.checkpoint(model)
+            if new_best:
+                save_model(model, self.run.best_model)
+        elif self.state["steps"] != steps:
+            self.checkpoint(model)
+        self.restore_best(model)
+        manifest = self.manifest(model)
+        atomic_write_json(self.run.manifest, manifest)
+        return manifest
+
+    def manifest(self, model: PPO) -> dict[str, Any]:
+        run, state = self.run, self.state
+        return {
+            "command": run.command,
+            "model": run.model,
+            "seed": run.seed,
+            "commit": state["commit"],
+            "resumed_at_commits": state.get("resumed_at_commits", []),
+            "steps": int(model.num_timesteps),
+            "step_budget": run.total_steps,
+            "wall_time_s": round(state["wall_s"], 1),
+            "task": asdict(run.task),
+            "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
+            "settings": asdict(run.settings),
+            "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
+            "final_validation": state["evaluations"][-1],
+            "torch": torch.__version__,
+        }
+
+
+class EvalCheckpointCallback(BaseCallback):
+    """Drives :class:`Progress` from SB3's loop and stops on request (SIGINT, SIGTERM)."""
+
+    def __init__(self, progress: Progress, stop_requests: list[int]) -> None:
+        super().__init__()
+        self.progress = progress
+        self.stop_requests = stop_requests
+        self._rollout_start = 0
+
+    def _on_rollout_start(self) -> None:
+        self.progress.at_rollout_start(self.model)
+        self._rollout_start = int(self.model.num_timesteps)
+
+    def _on_step(self) -> bool:
+        if not self.stop_requests:
+            return True
+        # The policy has not changed since the rollout started: checkpoint it as of then.
+        self.model.num_timesteps = self._rollout_start
+        self.progress.checkpoint(self.model)
+        return False
+
+
+@contextlib.contextmanager
+def stop_requests() -> Iterator[list[int]]:
+    """While active, SIGINT and SIGTERM append their number to the yielded list instead of stopping.
+
+    Only the main thread can handle signals; elsewhere the list stays empty.
+    """
+    requests: list[int] = []
+    if threading.current_thread() is not threading.main_thread():
+        yield requests
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        if not requests:
+            print(f"signal {signum}: checkpointing and stopping at the next step", file=sys.stderr)
+        requests.append(signum)
+
+    previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield requests
+    finally:
+        for s, h in previous.items():
+            signal.signal(s, h)
 
 
 def new_model(
@@ -280,86 +560,75 @@ def new_model(
 
 
 def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_tensorboard: bool = True) -> dict:
-    """Train (or resume) ``run``; returns the manifest it writes.
+    """Train ``run``, resume it from its checkpoint, or complete a finished one; returns its manifest.
 
     Args:
         run: The run.
-        resume: Continue from ``run.checkpoint`` if one exists.
+        resume: Continue from ``run.checkpoint`` if one exists; otherwise (or if
+            there is none) the folder's previous run files are removed first.
         progress_bar: Show SB3's progress bar.
-        log_tensorboard: Write TensorBoard logs under ``run.out / "tb"``.
+        log_tensorboard: Write TensorBoard logs under ``run.out / "tb"`` (new runs).
 
     Returns:
         The manifest dictionary (also written to ``run.manifest``).
 
+    Raises:
+        RunMismatch: If ``run`` asks for other settings than its checkpoint's
+            (before anything on disk changes).
+        ValueError: If the checkpoint is corrupt (the message names it).
+        TrainingInterrupted: On SIGINT or SIGTERM, after a checkpoint.
+
     """
-    if run.model not in MODELS:
-        raise ValueError(f"model must be one of {MODELS}, got {run.model!r}")
-    if run.landmark_counts and run.model != "ppo-att":
-        raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
+    resuming = resume and run.checkpoint.is_file()
+    state = read_checkpoint_state(run.checkpoint) if resuming else None
+    if state is not None:
+        differences = run_differences(state["run"], run.identity())
+        if differences:
+            raise RunMismatch(run.checkpoint, differences)
+    with stop_requests() as requests:
+        model, progress = _start(run, state, log_tensorboard)
+        remaining = run.total_steps - model.num_timesteps
+        if remaining > 0 and not requests:
+            callback = EvalCheckpointCallback(progress, requests)
+            model.learn(
+                remaining, callback=callback, reset_num_timesteps=False, progress_bar=progress_bar, tb_log_name="ppo"
+            )
+        if requests:
+            if progress.state["steps"] != model.num_timesteps or not run.checkpoint.is_file():
+                progress.checkpoint(model)
+            raise TrainingInterrupted(requests[0], int(model.num_timesteps))
+        return progress.finish(model)
+
+
+def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -> tuple[PPO, Progress]:
+    """The model and progress of ``run``: loaded from its checkpoint's ``state``, or new (None)."""
     run.out.mkdir(parents=True, exist_ok=True)
+    remove_run_temporaries(run.out)
     if run.settings.torch_threads > 0:
         torch.set_num_threads(run.settings.torch_threads)
     env = make_env(run.task, run.settings, run.seed, run.landmark_counts)
-    state: dict[str, Any] = {}
-    if resume and run.checkpoint.is_file():
-        model = PPO.load(run.checkpoint, env=env, device="cpu")
-        if run.state_file.is_file():
-            state = json.loads(run.state_file.read_text())
-        state["wall_s"] = state.get("wall_s", 0.0)
-        print(f"resuming {run.out} from step {model.num_timesteps}", file=sys.stderr)
-    else:
-        model = new_model(
-            run.model, env, run.settings, run.seed, tensorboard_log=run.out / "tb" if log_tensorboard else None
-        )
-        state = {"wall_s": 0.0}
     # The code a run trains with is what this process loaded now, so record the commit now.
     commit = git_commit()
-    state.setdefault("commit", commit)
-    if commit != state["commit"]:
-        state.setdefault("resumed_at_commits", []).append(commit)
-    callback = EvalCheckpointCallback(run, state)
-    remaining = run.total_steps - model.num_timesteps
-    interrupted = False
-    try:
-        if remaining > 0:
-            model.learn(
-                remaining,
-                callback=CallbackList([callback]),
-                reset_num_timesteps=False,
-                progress_bar=progress_bar,
-                tb_log_name="ppo",
-            )
-    except KeyboardInterrupt:
-        interrupted = True
-    callback.save_checkpoint()
-    if interrupted:
-        print(f"interrupted at step {model.num_timesteps}; rerun the same command to resume", file=sys.stderr)
-        raise KeyboardInterrupt
-    final = (
-        callback.evaluate()
-        if not state.get("evaluations") or state["evaluations"][-1]["steps"] != model.num_timesteps
-        else state["evaluations"][-1]
-    )
-    callback.save_checkpoint()
-    manifest = {
-        "command": run.command,
-        "model": run.model,
-        "seed": run.seed,
-        "commit": state["commit"],
-        "resumed_at_commits": state.get("resumed_at_commits", []),
-        "steps": int(model.num_timesteps),
-        "wall_time_s": round(state["wall_s"], 1),
-        "task": asdict(run.task),
-        "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
-        "settings": asdict(run.settings),
-        "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
-        "final_validation": final,
-        "torch": torch.__version__,
-    }
-    atomic_write_json(run.manifest, manifest)
-    return manifest
+    if state is None:
+        clear_run(run.out)
+        tb = run.out / "tb" if log_tensorboard else None
+        model = new_model(run.model, env, run.settings, run.seed, tensorboard_log=tb)
+        return model, Progress(run, new_state(run, commit))
+    model = load_checkpoint(run.checkpoint, env)
+    if model.num_timesteps != state["steps"]:
+        raise ValueError(f"checkpoint {run.checkpoint} is corrupt (its model and state disagree on the step count)")
+    if commit != state["commit"] and commit not in state["resumed_at_commits"]:
+        state["resumed_at_commits"].append(commit)
+    progress = Progress(run, state)
+    progress.restore_best(model)
+    if model.num_timesteps >= run.total_steps:
+        print(f"{run.out} has trained its {model.num_timesteps} steps; completing it", file=sys.stderr)
+    else:
+        print(f"resuming {run.out} from step {model.num_timesteps}", file=sys.stderr)
+    return model, progress
 
 
+# -- distribution --------------------------------------------------------------------------
 def export_policy(checkpoint: Path, dest: Path) -> None:
     """Copy a trained model for distribution, without its optimizer moments.
 
@@ -374,6 +643,27 @@ def export_policy(checkpoint: Path, dest: Path) -> None:
     save_model(model, dest)
 
 
-def with_overrides(settings: PPOSettings, **overrides: Any) -> PPOSettings:
-    """``settings`` with the non-None ``overrides`` applied."""
-    return replace(settings, **{k: v for k, v in overrides.items() if v is not None})
+def export_run(out: Path, dest: Path) -> dict[str, Any]:
+    """Export the best model of the complete run in ``out`` to ``dest`` (a ``model.zip`` path).
+
+    Beside it go ``train_state.json`` (the run's evaluations) and, last, its
+    ``manifest.json`` with ``exported_from`` added; each is written atomically,
+    so a destination with a manifest is complete.
+
+    Returns:
+        The exported manifest.
+
+    Raises:
+        ValueError: If the run is not complete.
+
+    """
+    manifest_path = out / "manifest.json"
+    if not manifest_path.is_file():
+        raise ValueError(f"run {out} is not complete (no manifest.json); rerun its training to complete it")
+    manifest = read_json_file(manifest_path, "manifest")
+    state = read_checkpoint_state(out / "checkpoint.zip")
+    export_policy(out / "model.zip", dest)
+    atomic_write_json(dest.with_name(STATE_MEMBER), state)
+    manifest["exported_from"] = str(out / "model.zip")
+    atomic_write_json(dest.with_name("manifest.json"), manifest)
+    return manifest

@@ -1,24 +1,98 @@
-"""Training: improvement over random, resume, atomic checkpoints, fresh-process loading."""
+"""Training: improvement over random, settings and their flags, resume, checkpoints, reruns, export."""
 
+import importlib.util
+import io
 import json
+import os
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import replace
+import typing
+import zipfile
+from contextlib import redirect_stderr, redirect_stdout
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
+import sim.io
 from policies.evaluation import load_policy, model_actor, run_batch
-from policies.training import PPOSettings, TrainRun, train, validation_set
+from policies.settings import CHECKS, PPOSettings, field_docs
+from policies.training import (
+    RunMismatch,
+    TrainRun,
+    read_checkpoint_state,
+    saved_steps,
+    train,
+    validation_set,
+)
 from sim.config import TaskConfig
 
 ROOT = Path(__file__).resolve().parent.parent
 SMALL = PPOSettings(
-    n_envs=16, n_steps=32, batch_size=256, n_epochs=10, eval_every=4096, eval_episodes=32, checkpoint_every=4096
+    n_envs=16,
+    n_steps=32,
+    batch_size=256,
+    n_epochs=10,
+    eval_every=4096,
+    eval_episodes=32,
+    checkpoint_every=4096,
+    torch_threads=1,
 )
+TINY_FLAGS = [
+    "--landmarks",
+    "3",
+    "--n-envs",
+    "4",
+    "--n-steps",
+    "32",
+    "--batch-size",
+    "64",
+    "--n-epochs",
+    "1",
+    "--eval-every",
+    "256",
+    "--eval-episodes",
+    "4",
+    "--checkpoint-every",
+    "128",
+    "--torch-threads",
+    "1",
+    "--no-progress",
+]
+RUN_FILES = {"checkpoint.zip", "model.zip", "manifest.json", "tb"}
+
+
+def script(name):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def call(module, *argv):
+    """``module.main(argv)`` in this process: (exit code, stdout, stderr)."""
+    out, err = io.StringIO(), io.StringIO()
+    threads = torch.get_num_threads()
+    try:
+        with redirect_stdout(out), redirect_stderr(err):
+            code = module.main([str(a) for a in argv])
+    finally:
+        torch.set_num_threads(threads)
+    return code, out.getvalue(), err.getvalue()
+
+
+def assert_only_run_files(folder):
+    """Every entry of ``folder`` is a run file: no temporary of any name is left."""
+    names = {p.name for p in Path(folder).iterdir()}
+    assert names <= RUN_FILES, names - RUN_FILES
+
+
+def snapshot(folder):
+    return {str(p.relative_to(folder)): (p.stat().st_size, p.stat().st_mtime_ns) for p in Path(folder).rglob("*")}
 
 
 def random_actor(seed):
@@ -35,7 +109,7 @@ def test_short_training_beats_random(tmp_path):
     trained = np.mean([r.reward for r in run_batch(model_actor(load_policy(run.best_model)), task, episodes, seeds)])
     rand = np.mean([r.reward for r in run_batch(random_actor(0), task, episodes, seeds)])
     assert trained > rand + 1.0, (trained, rand)
-    assert manifest["steps"] >= 24_576 and manifest["seed"] == 0 and manifest["command"] == ""
+    assert manifest["steps"] == 24_576 and manifest["seed"] == 0 and manifest["command"] == ""
     assert {"commit", "wall_time_s", "final_validation", "task", "settings"} <= manifest.keys()
 
 
@@ -50,11 +124,40 @@ def test_short_training_beats_random(tmp_path):
         ("ent_coef", float("inf"), "ent_coef must be a finite number >= 0"),
         ("log_std_init", float("nan"), "log_std_init must be a finite number"),
         ("torch_threads", -2, r"torch_threads \(0: torch.s default\) must be an integer >= 0"),
+        ("vf_coef", 0.0, "vf_coef must be a finite number > 0"),
+        ("eval_episodes", 0, "eval_episodes must be a positive integer"),
     ],
 )
 def test_settings_reject_bad_values(field, value, match):
     with pytest.raises(ValueError, match=match):
         PPOSettings(**{field: value})
+
+
+def test_every_setting_is_documented_checked_and_a_flag():
+    names = [f.name for f in fields(PPOSettings)]
+    docs = field_docs(PPOSettings)
+    assert sorted(docs) == sorted(names) and all(len(docs[n]) > 10 for n in names)
+    assert sorted(CHECKS) == sorted(names)
+    train_script = script("train")
+    hints = typing.get_type_hints(PPOSettings)
+    help_text = " ".join(
+        subprocess.run(
+            [sys.executable, str(ROOT / "scripts" / "train.py"), "--help"], capture_output=True, text=True, check=True
+        ).stdout.split()
+    )
+    for f in fields(PPOSettings):
+        flag = "--" + f.name.replace("_", "-")
+        assert f"{flag} {hints[f.name].__name__.upper()} {docs[f.name]} (default {f.default})" in help_text
+        value = hints[f.name]("3")
+        assert getattr(train_script.parse_args([flag, "3"]), f.name) == value, flag
+        assert getattr(train_script.parse_args([]), f.name) is None  # unset: the dataclass's default applies
+    # The flags the README uses.
+    args = train_script.parse_args(
+        "--lr-final-fraction 0 --clip-range 0.1 --log-std-init -0.5 --steps 10 --landmarks 3 5 --model ppo-mlp "
+        "--seed 4 --fresh".split()
+    )
+    assert (args.lr_final_fraction, args.clip_range, args.log_std_init, args.steps) == (0.0, 0.1, -0.5, 10)
+    assert (args.landmarks, args.model, args.seed, args.fresh) == ([3, 5], "ppo-mlp", 4, True)
 
 
 def test_settings_reach_the_model(tmp_path):
@@ -66,21 +169,37 @@ def test_settings_reach_the_model(tmp_path):
     assert model.lr_schedule(0.0) == 0.0 and model.lr_schedule(1.0) == SMALL.learning_rate
 
 
-def test_resume_carries_the_step_count_on(tmp_path):
+def test_resume_carries_the_step_count_on_and_leaves_no_temporaries(tmp_path):
     task = TaskConfig.preset(3)
-    first = TrainRun(tmp_path / "run", "ppo-mlp", task, seed=1, total_steps=4096, settings=SMALL)
-    train(first, resume=False, progress_bar=False, log_tensorboard=False)
-    state = json.loads(first.state_file.read_text())
-    assert state["steps"] == 4096
-    second = TrainRun(tmp_path / "run", "ppo-mlp", task, seed=1, total_steps=8192, settings=SMALL)
+    out = tmp_path / "run"
+    out.mkdir()
+    # What killed writes leave behind, of this version and of older ones.
+    for name in (".tmp-checkpoint.zip.1a2b3c4d.zip", ".train_state.json.k2j3h4", ".checkpoint.tmp.zip"):
+        (out / name).write_bytes(b"partial")
+    first = TrainRun(out, "ppo-mlp", task, seed=1, total_steps=4096, settings=SMALL)
+    train(first, resume=True, progress_bar=False, log_tensorboard=False)
+    assert read_checkpoint_state(first.checkpoint)["steps"] == 4096
+    assert_only_run_files(out)
+    second = TrainRun(out, "ppo-mlp", task, seed=1, total_steps=8192, settings=SMALL)
     manifest = train(second, resume=True, progress_bar=False, log_tensorboard=False)
     assert manifest["steps"] == 8192
-    evals = json.loads(second.state_file.read_text())["evaluations"]
+    evals = read_checkpoint_state(second.checkpoint)["evaluations"]
     assert [e["steps"] for e in evals] == [4096, 8192]
-    assert not list((tmp_path / "run").glob(".*tmp*"))  # no temporary files left behind
+    assert_only_run_files(out)
 
 
-def test_ctrl_c_checkpoints_and_rerun_resumes(tmp_path):
+def test_checkpoint_holds_its_training_state(tmp_path):
+    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=1024, settings=SMALL)
+    manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    state = read_checkpoint_state(run.checkpoint)
+    assert state["steps"] == saved_steps(run.checkpoint) == manifest["steps"] == 1024
+    assert state["run"]["settings"] == manifest["settings"] and state["run"]["model"] == "ppo-att"
+    assert saved_steps(run.best_model) == state["best_steps"] == manifest["best_validation"]["steps"]
+    assert not (run.out / "train_state.json").exists()  # no second file to fall behind
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_signal_checkpoints_and_rerun_resumes(tmp_path, sig):
     out = tmp_path / "run"
     cmd = [
         sys.executable,
@@ -100,29 +219,137 @@ def test_ctrl_c_checkpoints_and_rerun_resumes(tmp_path):
         "--n-epochs",
         "1",
         "--checkpoint-every",
-        "2048",
+        "100000",
         "--eval-every",
         "100000",
+        "--torch-threads",
+        "1",
         "--no-progress",
     ]
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 120
-    while not (out / "checkpoint.zip").exists() and time.time() < deadline:
+    while not (out / "tb").exists() and time.time() < deadline:
         time.sleep(0.2)
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)
+    time.sleep(1.5)  # training; no checkpoint is due before step 100000
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
-    assert proc.returncode == 130, err
+    assert proc.returncode == 128 + sig, err
     assert "resume" in err
-    steps = json.loads((out / "train_state.json").read_text())["steps"]
-    assert steps >= 2048
+    steps = read_checkpoint_state(out / "checkpoint.zip")["steps"]
+    assert steps >= 512 and steps % 512 == 0 and saved_steps(out / "checkpoint.zip") == steps
     cmd[cmd.index("2000000")] = str(steps + 1024)
     done = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert f"resuming {out} from step {steps}" in done.stderr
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["steps"] >= steps + 1024
+    assert manifest["steps"] == steps + 1024
     assert "scripts/train.py" in manifest["command"]
+    assert_only_run_files(out)
+
+
+def test_rerun_of_a_finished_run_completes_what_a_kill_left(tmp_path):
+    train_script = script("train")
+    out = tmp_path / "run"
+    argv = [*TINY_FLAGS, "--steps", "512", "--out", out]
+    code, stdout, err = call(train_script, *argv)
+    assert code == 0, err
+    manifest = json.loads((out / "manifest.json").read_text())
+    # Killed before the manifest: the rerun writes it.
+    (out / "manifest.json").unlink()
+    code, stdout, err = call(train_script, *argv)
+    assert code == 0, err
+    assert "complete" in stdout and "completing" in err
+    again = json.loads((out / "manifest.json").read_text())
+    assert {k: v for k, v in again.items() if k != "wall_time_s"} == {
+        k: v for k, v in manifest.items() if k != "wall_time_s"
+    }
+    # Killed between the final checkpoint and its best model: the rerun restores the best model.
+    state = read_checkpoint_state(out / "checkpoint.zip")
+    assert state["best_steps"] is not None
+    if state["best_steps"] == state["steps"]:
+        (out / "model.zip").unlink()
+        code, stdout, err = call(train_script, *argv)
+        assert code == 0, err
+        assert saved_steps(out / "model.zip") == state["best_steps"]
+    # A complete run's rerun changes nothing but the manifest, and exits 0.
+    code, stdout, err = call(train_script, *argv)
+    assert code == 0 and "complete" in stdout, err
+    assert_only_run_files(out)
+
+
+def test_resume_with_other_settings_is_refused_and_changes_nothing(tmp_path):
+    train_script = script("train")
+    out = tmp_path / "run"
+    argv = [*TINY_FLAGS, "--steps", "256", "--out", out]
+    assert call(train_script, *argv)[0] == 0
+    before = snapshot(out)
+    code, _, err = call(train_script, *argv, "--steps", "512", "--n-epochs", "2", "--model", "ppo-mlp")
+    assert code == 2, err
+    line = err.strip()
+    assert "\n" not in line and "--n-epochs" in line and "--model" in line and "--fresh" in line, err
+    assert "--steps" not in line.split("settings:")[1]  # the budget may change
+    assert snapshot(out) == before
+    code, _, err = call(train_script, *argv, "--motion-noise", "0.1")
+    assert code == 2 and "--motion-noise" in err
+    assert snapshot(out) == before
+    # Same settings, a larger budget: resumes; --fresh: starts over with the new settings.
+    code, _, err = call(train_script, *argv, "--steps", "512")
+    assert code == 0 and "resuming" in err, err
+    code, _, err = call(train_script, *argv, "--n-epochs", "2", "--fresh")
+    assert code == 0, err
+    assert json.loads((out / "manifest.json").read_text())["settings"]["n_epochs"] == 2
+
+
+def test_library_raises_a_mismatch_naming_the_settings(tmp_path):
+    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=SMALL)
+    train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    other = replace(run, settings=replace(SMALL, learning_rate=1e-3), seed=3)
+    with pytest.raises(RunMismatch) as info:
+        train(other, progress_bar=False, log_tensorboard=False)
+    assert {k for k, _, _ in info.value.differences} == {"settings.learning_rate", "seed"}
+
+
+def test_fresh_run_killed_before_its_first_evaluation_keeps_no_old_run_files(tmp_path, monkeypatch):
+    out = tmp_path / "run"
+    old = TrainRun(out, "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=SMALL)
+    train(old, resume=False, progress_bar=False, log_tensorboard=False)
+    assert (out / "manifest.json").is_file() and (out / "model.zip").is_file()
+
+    class Killed(BaseException):
+        pass
+
+    real_replace = os.replace
+
+    def replace_then_die(src, dst):
+        real_replace(src, dst)
+        if Path(dst).name == "checkpoint.zip":
+            raise Killed
+
+    monkeypatch.setattr(sim.io.os, "replace", replace_then_die)
+    settings = replace(SMALL, eval_every=100_000, checkpoint_every=512)
+    new = TrainRun(out, "ppo-mlp", TaskConfig.preset(3), seed=5, total_steps=100_000, settings=settings)
+    with pytest.raises(Killed):
+        train(new, resume=False, progress_bar=False, log_tensorboard=False)
+    assert not (out / "manifest.json").exists() and not (out / "model.zip").exists()
+    assert read_checkpoint_state(out / "checkpoint.zip")["run"]["model"] == "ppo-mlp"
+
+
+def test_corrupt_checkpoint_is_named_in_one_line(tmp_path):
+    train_script = script("train")
+    out = tmp_path / "run"
+    argv = [*TINY_FLAGS, "--steps", "256", "--out", out]
+    assert call(train_script, *argv)[0] == 0
+    ckpt = out / "checkpoint.zip"
+    good = ckpt.read_bytes()
+    # A state member that is not JSON.
+    with zipfile.ZipFile(ckpt) as src, zipfile.ZipFile(tmp_path / "bad.zip", "w") as dst:
+        for item in src.namelist():
+            dst.writestr(item, b"{not json" if item == "train_state.json" else src.read(item))
+    for damaged in ((tmp_path / "bad.zip").read_bytes(), good[: len(good) // 2], b"garbage"):
+        ckpt.write_bytes(damaged)
+        code, _, err = call(train_script, *argv, "--steps", "512")
+        assert code == 2, err
+        assert err.count("\n") == 1 and str(ckpt) in err and "--fresh" in err, err
 
 
 def test_fresh_process_loads_and_gives_same_actions(tmp_path):
@@ -149,3 +376,29 @@ def test_wall_time_is_recorded_and_carried_over_resumes(tmp_path):
     assert first > 0
     more = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=4096, settings=SMALL)
     assert train(more, resume=True, progress_bar=False, log_tensorboard=False)["wall_time_s"] > first
+
+
+def test_train_pretrained_trains_with_its_torch_threads_and_exports(tmp_path):
+    pretrained = script("train_pretrained")
+    runs, dest = tmp_path / "runs", tmp_path / "pretrained"
+    argv = ["--groups", "ppo-mlp", "--landmarks", "3", "--seeds", "0", "--runs", runs, "--dest", dest]
+    threads = torch.get_num_threads()
+    try:
+        torch.set_num_threads(3)
+        code = pretrained.main([str(a) for a in [*argv, "--steps", "2048", "--torch-threads", "1"]])
+        assert torch.get_num_threads() == 1  # the training ran with the flag's threads
+    finally:
+        torch.set_num_threads(threads)
+    assert code == 0
+    exported = dest / "ppo-mlp" / "n3" / "seed0"
+    manifest = json.loads((exported / "manifest.json").read_text())
+    assert manifest["settings"]["torch_threads"] == 1 and manifest["steps"] == 2048
+    assert "--torch-threads 1" in manifest["command"] and manifest["exported_from"].endswith("model.zip")
+    assert json.loads((exported / "train_state.json").read_text())["steps"] == 2048
+    assert load_policy(exported / "model.zip").num_timesteps == manifest["best_validation"]["steps"]
+    # A run killed before its export is exported by the rerun; an exported one is skipped.
+    (exported / "manifest.json").unlink()
+    code, stdout, err = call(pretrained, *argv, "--steps", "2048", "--torch-threads", "1")
+    assert code == 0 and "exported" in stdout, err
+    code, stdout, err = call(pretrained, *argv, "--steps", "2048", "--torch-threads", "1")
+    assert code == 0 and "skipping" in stdout, err
