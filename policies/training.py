@@ -62,6 +62,7 @@ from sim.landmark_env import make_task
 from sim.vec_env import LandmarkVecEnv
 
 __all__ = [
+    "DEFAULT_STEPS",
     "PAPER_SETTINGS",
     "PPOSettings",
     "RunMismatch",
@@ -73,6 +74,9 @@ __all__ = [
     "training_task",
     "with_overrides",
 ]
+
+DEFAULT_STEPS = 1_000_000
+"""Environment steps per model (docs/METHOD.md §5)."""
 
 VALIDATION_SEED = 7
 """Seed of the validation layouts used to pick the best model (never the test episodes')."""
@@ -523,7 +527,9 @@ class EvalCheckpointCallback(BaseCallback):
 def stop_requests() -> Iterator[list[int]]:
     """While active, SIGINT and SIGTERM append their number to the yielded list instead of stopping.
 
-    Only the main thread can handle signals; elsewhere the list stays empty.
+    A second signal raises KeyboardInterrupt at once (a write it cuts short leaves
+    only a temporary file, removed at the next start). Only the main thread can
+    handle signals; elsewhere the list stays empty.
     """
     requests: list[int] = []
     if threading.current_thread() is not threading.main_thread():
@@ -531,8 +537,9 @@ def stop_requests() -> Iterator[list[int]]:
         return
 
     def handler(signum: int, frame: Any) -> None:
-        if not requests:
-            print(f"signal {signum}: checkpointing and stopping at the next step", file=sys.stderr)
+        if requests:
+            raise KeyboardInterrupt
+        print(f"signal {signum}: checkpointing and stopping at the next step (again: stop now)", file=sys.stderr)
         requests.append(signum)
 
     previous = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -26,12 +26,9 @@ from pathlib import Path
 
 from policies.networks import MODELS
 from policies.settings import add_settings_arguments, flag_name, settings_from_args
-from policies.training import RunMismatch, TrainingInterrupted, TrainRun, train, training_task
+from policies.training import DEFAULT_STEPS, RunMismatch, TrainingInterrupted, TrainRun, train, training_task
 from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
 from sim.io import ensure_writable_dir
-
-DEFAULT_STEPS = 1_000_000
-"""docs/METHOD.md §5: one million environment steps per model."""
 
 TASK_FLAGS = {
     "model": "--model",

@@ -22,10 +22,7 @@ from typing import Any
 
 from policies.evaluation import PRETRAINED_DIR, SEEDS, checkpoint_path
 from policies.settings import PPOSettings, with_overrides
-from policies.training import TrainingInterrupted, TrainRun, export_run, train, training_task
-
-DEFAULT_STEPS = 1_000_000
-"""docs/METHOD.md §5: one million environment steps per model."""
+from policies.training import DEFAULT_STEPS, TrainingInterrupted, TrainRun, export_run, train, training_task
 
 GROUPS: dict[str, dict[str, Any]] = {
     "ppo-att": {"model": "ppo-att"},
