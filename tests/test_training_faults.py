@@ -37,8 +37,8 @@ BUDGET = 640
 """Ten rollouts of 64 steps: nine periodic checkpoints, evaluations at 192, 384, 576 and the final 640."""
 EVALUATIONS = [192, 384, 576, 640]
 KILLS = 24
-KILLS_PER_CHAIN = 3
-MAX_CHAINS = 14
+KILLS_PER_CHAIN = 4
+MAX_CHAINS = 30
 RUN_FILES = {"checkpoint.zip", "model.zip", "manifest.json", "tb"}
 
 
@@ -152,9 +152,9 @@ def test_kills_at_random_moments_never_break_a_run(tmp_path):
             if attempt < KILLS_PER_CHAIN:
                 mode = str(rng.choice(["write", "write", "time", "end"]))
                 if mode == "write":  # the k-th temporary seen, then a delay inside or just after that write
-                    plan = (mode, int(rng.integers(1, 9)), float(rng.uniform(0.0, 0.02)))
+                    plan = (mode, int(rng.integers(1, 7)), float(rng.uniform(0.0, 0.02)))
                 elif mode == "time":
-                    plan = (mode, float(rng.uniform(0.1, 0.8) * duration), 0.0)
+                    plan = (mode, float(rng.uniform(0.05, 0.6) * duration), 0.0)
                 else:  # the last rollout, the final evaluation and writes
                     plan = (mode, float(rng.uniform(0.0, 0.6)), 0.0)
             stdout = run_and_kill(cmd, out, plan)
