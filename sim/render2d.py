@@ -7,11 +7,11 @@ from collections.abc import Sequence
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Circle, Ellipse, Rectangle  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle, Ellipse, Rectangle
 
-from sim.config import SensorConfig  # noqa: E402
+from sim.config import SensorConfig
 
 ELLIPSE_SIGMAS = 2.0
 """Uncertainty ellipses are drawn at this many standard deviations."""

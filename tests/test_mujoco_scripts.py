@@ -1,6 +1,5 @@
 """Headless scripts of the MuJoCo simulator: render_episode, doctor, calibration."""
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -9,23 +8,17 @@ import numpy as np
 import pytest
 
 from perception.measurement_model import fit_measurement_model
+from sim.mujoco import doctor, render_episode
 from sim.mujoco.variance_calibration import collect_samples
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def load(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_render_episode_scripted_trajectory(tmp_path):
     waypoints = tmp_path / "path.json"
     waypoints.write_text(json.dumps([[1.0, 0.0], [2.0, 1.0], [2.0, 2.0]]))
     out = tmp_path / "render"
-    assert load("render_episode").main(["--landmarks", "3", "--trajectory", str(waypoints), "--out", str(out)]) == 0
+    assert render_episode.main(["--landmarks", "3", "--trajectory", str(waypoints), "--out", str(out)]) == 0
     log = json.loads((out / "episode.json").read_text())
     assert [s["agent"] for s in log["steps"][:3]] == [[1.0, 0.0], [2.0, 1.0], [2.0, 2.0]]
     depth = cv2.imread(str(out / "frames" / "depth_000.png"), cv2.IMREAD_UNCHANGED)
@@ -38,7 +31,7 @@ def test_render_episode_scripted_trajectory(tmp_path):
 def test_render_episode_rejects_bad_trajectory(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("[[1, 2, 3]]")
-    assert load("render_episode").main(["--trajectory", str(bad), "--out", str(tmp_path / "o")]) == 2
+    assert render_episode.main(["--trajectory", str(bad), "--out", str(tmp_path / "o")]) == 2
 
 
 def test_calibration_samples_fit():
@@ -51,7 +44,7 @@ def test_calibration_samples_fit():
 @pytest.mark.slow
 def test_doctor_reports_a_working_backend(tmp_path):
     report = tmp_path / "doctor.json"
-    assert load("doctor").main(["--frames", "5", "--json", str(report)]) == 0
+    assert doctor.main(["--frames", "5", "--json", str(report)]) == 0
     doc = json.loads(report.read_text())
     assert any(b["works"] for b in doc["backends"].values())
     assert set(doc["fps"]) == {"64", "128", "256"}

@@ -1,6 +1,5 @@
 """Training: improvement over random, settings and their flags, resume, checkpoints, reruns, export."""
 
-import importlib.util
 import io
 import json
 import os
@@ -20,6 +19,8 @@ import torch
 
 import sim.io
 from policies.evaluation import load_policy, model_actor, run_batch
+from policies.experiments import train as train_cli
+from policies.experiments import train_pretrained as pretrained_cli
 from policies.settings import CHECKS, PPOSettings, field_docs
 from policies.training import (
     RunMismatch,
@@ -64,13 +65,6 @@ TINY_FLAGS = [
     "--no-progress",
 ]
 RUN_FILES = {"checkpoint.zip", "model.zip", "manifest.json", "tb"}
-
-
-def script(name):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def call(module, *argv):
@@ -138,7 +132,7 @@ def test_every_setting_is_documented_checked_and_a_flag():
     docs = field_docs(PPOSettings)
     assert sorted(docs) == sorted(names) and all(len(docs[n]) > 10 for n in names)
     assert sorted(CHECKS) == sorted(names)
-    train_script = script("train")
+    train_script = train_cli
     hints = typing.get_type_hints(PPOSettings)
     help_text = " ".join(
         subprocess.run(
@@ -248,7 +242,7 @@ def test_signal_checkpoints_and_rerun_resumes(tmp_path, sig):
 
 
 def test_rerun_of_a_finished_run_completes_what_a_kill_left(tmp_path):
-    train_script = script("train")
+    train_script = train_cli
     out = tmp_path / "run"
     argv = [*TINY_FLAGS, "--steps", "512", "--out", out]
     code, stdout, err = call(train_script, *argv)
@@ -278,7 +272,7 @@ def test_rerun_of_a_finished_run_completes_what_a_kill_left(tmp_path):
 
 
 def test_resume_with_other_settings_is_refused_and_changes_nothing(tmp_path):
-    train_script = script("train")
+    train_script = train_cli
     out = tmp_path / "run"
     argv = [*TINY_FLAGS, "--steps", "256", "--out", out]
     assert call(train_script, *argv)[0] == 0
@@ -335,7 +329,7 @@ def test_fresh_run_killed_before_its_first_evaluation_keeps_no_old_run_files(tmp
 
 
 def test_corrupt_checkpoint_is_named_in_one_line(tmp_path):
-    train_script = script("train")
+    train_script = train_cli
     out = tmp_path / "run"
     argv = [*TINY_FLAGS, "--steps", "256", "--out", out]
     assert call(train_script, *argv)[0] == 0
@@ -379,7 +373,7 @@ def test_wall_time_is_recorded_and_carried_over_resumes(tmp_path):
 
 
 def test_train_pretrained_trains_with_its_torch_threads_and_exports(tmp_path):
-    pretrained = script("train_pretrained")
+    pretrained = pretrained_cli
     runs, dest = tmp_path / "runs", tmp_path / "pretrained"
     argv = ["--groups", "ppo-mlp", "--landmarks", "3", "--seeds", "0", "--runs", runs, "--dest", dest]
     threads = torch.get_num_threads()

@@ -1,0 +1,123 @@
+"""Throughput figures, each measured against its baseline in the same run.
+
+1. Environment only: the batched ``LandmarkVecEnv`` vs the per-step gymnasium
+   environment (8 landmarks, random actions), in env-steps/s.
+2. Training: the project's default PPO-att training vs the paper's setup (SB3
+   defaults: n_steps 2048, batch 64, 10 epochs, one gymnasium environment in a
+   ``DummyVecEnv``), in env-steps/s, and their ratio.
+3. The MuJoCo environment with depth and segmentation (when it is available).
+
+Usage:
+    python scripts/benchmark.py [--json PATH] [--train-steps N] [--paper-steps N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+from policies.training import PAPER_SETTINGS, PPOSettings, make_env, new_model
+from sim.config import TaskConfig
+from sim.io import atomic_write_json, ensure_writable_dir
+from sim.landmark_env import LandmarkLocalization2DEnv
+from sim.vec_env import LandmarkVecEnv
+
+
+def env_throughput(n_landmarks: int, steps: int, n_envs: int) -> tuple[float, float]:
+    """Env-steps/s of the batched env (``n_envs``) and of the single gymnasium env."""
+    rng = np.random.default_rng(0)
+    venv = LandmarkVecEnv(n_envs, n_landmarks=n_landmarks)
+    venv.seed(0)
+    venv.reset()
+    actions = rng.uniform(-1, 1, (steps // n_envs, n_envs, 2))
+    start = time.perf_counter()
+    for a in actions:
+        venv.step(a)
+    batched = len(actions) * n_envs / (time.perf_counter() - start)
+
+    env = LandmarkLocalization2DEnv(n_landmarks=n_landmarks)
+    env.reset(seed=0)
+    single_actions = rng.uniform(-1, 1, (steps // 4, 2))
+    start = time.perf_counter()
+    for a in single_actions:
+        if env.step(a)[2]:
+            env.reset()
+    single = len(single_actions) / (time.perf_counter() - start)
+    return batched, single
+
+
+def train_throughput(settings: PPOSettings, steps: int, paper_env: bool, n_landmarks: int = 5) -> float:
+    """Env-steps/s of PPO-att training with ``settings`` (model construction excluded)."""
+    task = TaskConfig.preset(n_landmarks)
+    if paper_env:
+        env = DummyVecEnv([lambda: Monitor(LandmarkLocalization2DEnv(task=task))])
+        env.seed(0)
+    else:
+        env = make_env(task, settings, seed=0)
+    torch.set_num_threads(settings.torch_threads if settings.torch_threads > 0 else torch.get_num_threads())
+    model = new_model("ppo-att", env, settings, seed=0)
+    start = time.perf_counter()
+    model.learn(steps)
+    return model.num_timesteps / (time.perf_counter() - start)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks and print (and optionally write) the figures; returns the exit code."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
+    p.add_argument("--env-steps", type=int, default=200_000, help="steps for the environment-only figures")
+    p.add_argument("--train-steps", type=int, default=100_000, help="steps of the default training")
+    p.add_argument("--paper-steps", type=int, default=10_240, help="steps of the paper-setup training")
+    p.add_argument("--mujoco-steps", type=int, default=300, help="steps of the MuJoCo env (0 skips it)")
+    args = p.parse_args(argv)
+    if args.json is not None:
+        try:
+            ensure_writable_dir(args.json.parent if str(args.json.parent) else Path("."))
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    threads = torch.get_num_threads()
+    batched, single = env_throughput(8, args.env_steps, n_envs=64)
+    print(
+        f"env only, 8 landmarks: batched {batched:,.0f} steps/s, gymnasium env {single:,.0f} steps/s "
+        f"({batched / single:.1f}x)"
+    )
+    paper = train_throughput(PAPER_SETTINGS, args.paper_steps, paper_env=True)
+    torch.set_num_threads(threads)
+    default = train_throughput(PPOSettings(), args.train_steps, paper_env=False)
+    torch.set_num_threads(threads)
+    print(
+        f"PPO-att training, 5 landmarks: default {default:,.0f} env-steps/s, paper setup {paper:,.0f} "
+        f"env-steps/s, ratio {default / paper:.1f}x"
+    )
+    figures = {
+        "env_batched_steps_per_s": batched,
+        "env_single_steps_per_s": single,
+        "env_ratio": batched / single,
+        "train_steps_per_s": default,
+        "paper_setup_steps_per_s": paper,
+        "ratio": default / paper,
+        "default_settings": PPOSettings().__dict__,
+    }
+    if args.mujoco_steps > 0:
+        try:
+            from sim.mujoco.benchmark import benchmark_mujoco_env
+        except ImportError as exc:
+            print(f"MuJoCo environment not available: {exc}")
+        else:
+            figures["mujoco_env_steps_per_s"] = benchmark_mujoco_env(args.mujoco_steps)
+            print(f"MuJoCo env with depth + segmentation: {figures['mujoco_env_steps_per_s']:,.0f} steps/s")
+    if args.json is not None:
+        atomic_write_json(args.json, figures)
+        print(f"figures written to {args.json}")
+    else:
+        print(json.dumps({k: v for k, v in figures.items() if k != "default_settings"}, indent=2))
+    return 0
