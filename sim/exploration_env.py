@@ -59,7 +59,7 @@ RESET_OPTIONS = ("agent", "landmarks", "obstacles")
 
 @dataclass(frozen=True)
 class ExplorationConfig:
-    """The joint task (paper Sec. IV-D; SPEC §4).
+    """The joint task (paper Sec. IV-D; docs/METHOD.md §8).
 
     Attributes:
         rho: Weight ρ ∈ [0, 1] of the landmark term (0.2 exploration-exploitation,
@@ -297,7 +297,7 @@ def joint_step(
 ) -> tuple[JointState, JointStep]:
     """Move, measure landmarks and tiles, update both beliefs, and the two log-det gains.
 
-    Order (as SPEC §1 for the landmarks): move x' = x + 3a; landmarks inside the hard
+    Order (as docs/METHOD.md §3 for the landmarks): move x' = x + 3a; landmarks inside the hard
     FoV give z = y + v, Kalman mean update, soft information update at the updated
     estimates; tiles inside the hard FoV give z = m + v and their Kalman update; every
     tile's Ȳ grows by ξ/σ² with ξ from x'.

@@ -220,8 +220,16 @@ def test_benchmark_writes_json(tmp_path):
     assert res.returncode == 0, res.stderr
     figures = json.loads((tmp_path / "b.json").read_text())
     assert {"train_steps_per_s", "paper_setup_steps_per_s", "ratio"} <= figures.keys()
-    assert all(figures[k] > 0 for k in ("train_steps_per_s", "paper_setup_steps_per_s", "ratio"))
+    assert figures["ratio"] == pytest.approx(figures["train_steps_per_s"] / figures["paper_setup_steps_per_s"])
     shutil.rmtree(tmp_path)
+
+
+def test_benchmark_figures_from_known_rates():
+    from policies.experiments.benchmark import landmark_figures
+
+    figures = landmark_figures(batched=300_000.0, single=20_000.0, default=9_000.0, paper=800.0)
+    assert figures["env_ratio"] == 15.0 and figures["ratio"] == 11.25
+    assert figures["default_settings"]["n_envs"] == 64
 
 
 def _results(rewards, maes):

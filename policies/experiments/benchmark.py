@@ -17,7 +17,9 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -69,6 +71,27 @@ def train_throughput(settings: PPOSettings, steps: int, paper_env: bool, n_landm
     return model.num_timesteps / (time.perf_counter() - start)
 
 
+def landmark_figures(batched: float, single: float, default: float, paper: float) -> dict[str, Any]:
+    """The JSON figures of the landmark task from the measured rates (env-steps/s), ratios included.
+
+    Args:
+        batched: The batched environment's rate.
+        single: The gymnasium environment's rate (the baseline of ``batched``).
+        default: Training with the default settings.
+        paper: Training with the paper's setup (the baseline of ``default``).
+
+    """
+    return {
+        "env_batched_steps_per_s": batched,
+        "env_single_steps_per_s": single,
+        "env_ratio": batched / single,
+        "train_steps_per_s": default,
+        "paper_setup_steps_per_s": paper,
+        "ratio": default / paper,
+        "default_settings": asdict(PPOSettings()),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks and print (and optionally write) the figures; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -98,15 +121,7 @@ def main(argv: list[str] | None = None) -> int:
         f"PPO-att training, 5 landmarks: default {default:,.0f} env-steps/s, paper setup {paper:,.0f} "
         f"env-steps/s, ratio {default / paper:.1f}x"
     )
-    figures = {
-        "env_batched_steps_per_s": batched,
-        "env_single_steps_per_s": single,
-        "env_ratio": batched / single,
-        "train_steps_per_s": default,
-        "paper_setup_steps_per_s": paper,
-        "ratio": default / paper,
-        "default_settings": PPOSettings().__dict__,
-    }
+    figures = landmark_figures(batched, single, default, paper)
     if args.mujoco_steps > 0:
         try:
             from sim.mujoco.benchmark import benchmark_mujoco_env
