@@ -40,9 +40,22 @@ def result_row(method: str, n_landmarks: int, motion_noise: float, results: Sequ
         "motion_noise": motion_noise,
         "reward_mean": round(float(rewards.mean()), 4),
         "reward_std": round(float(rewards.std()), 4),
+        **sensed_column(results),
         "mae": round(float(np.mean([r.mae for r in results])), 4),
         "episodes": [r.summary() for r in results],
     }
+
+
+SENSED_COLUMN = ("sensed reward", "sensed_reward_mean", ".2f")
+"""The sensed-reward column of the tables (docs/METHOD.md §4), for ``extra_columns``."""
+
+
+def sensed_column(results: Sequence[EpisodeResult]) -> dict[str, float]:
+    """``{"sensed_reward_mean": ...}`` where every episode carries its sensed return, else ``{}``."""
+    values = [r.sensed_reward for r in results]
+    if not values or any(v is None for v in values):
+        return {}
+    return {"sensed_reward_mean": round(float(np.mean(values)), 4)}
 
 
 def decision_ms(results: Sequence[EpisodeResult]) -> float:

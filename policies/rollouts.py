@@ -38,6 +38,8 @@ class EpisodeResult:
         info: Final information diagonals (n, 2).
         decision_s: Mean wall time of one decision, seconds.
         measurements: (landmark, step) measurements the sensor made, where the env reports them.
+        sensed_reward: Sensed return, the log-det gain of what the sensor really measured
+            (docs/METHOD.md §4; ``info["sensed_return"]`` at the episode end).
 
     """
 
@@ -49,10 +51,14 @@ class EpisodeResult:
     info: np.ndarray
     decision_s: float = 0.0
     measurements: int | None = None
+    sensed_reward: float | None = None
 
     def summary(self) -> dict[str, float]:
         """The per-episode record written to results files."""
-        return {"reward": round(self.reward, 6), "mae": round(self.mae, 6)}
+        record = {"reward": round(self.reward, 6), "mae": round(self.mae, 6)}
+        if self.sensed_reward is not None:
+            record["sensed_reward"] = round(self.sensed_reward, 6)
+        return record
 
 
 Actor = Callable[[np.ndarray], np.ndarray]
@@ -132,6 +138,7 @@ def run_batch(
             venv.mean[i].copy(),
             venv.info[i].copy(),
             per_decision,
+            sensed_reward=float(venv.sensed_return[i]),
         )
         for i in range(len(episodes))
     ]
@@ -166,6 +173,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         info=base.info.copy(),
         decision_s=spent / max(1, base.t),
         measurements=measurements,
+        sensed_reward=float(info["sensed_return"]) if "sensed_return" in info else None,
     )
 
 

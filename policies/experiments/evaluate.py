@@ -22,7 +22,14 @@ from typing import Any
 from policies.checkpoints import SEEDS, checkpoint_path, load_family, trained_sensor
 from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, EpisodeSet, load_episode_file, select_configurations
 from policies.experiments import cli
-from policies.reporting import decision_ms, markdown_table, result_row, save_trajectory_figure, timing_row
+from policies.reporting import (
+    SENSED_COLUMN,
+    decision_ms,
+    markdown_table,
+    result_row,
+    save_trajectory_figure,
+    timing_row,
+)
 from policies.rollouts import evaluate_actors, model_actor
 from sim.config import FOV_SHAPES, TaskConfig
 from sim.io import atomic_write_json, atomic_write_text
@@ -118,10 +125,13 @@ def run(jobs: list[EvaluationJob], args: argparse.Namespace, out: Path) -> None:
             job.task,
             f"{job.model}, {n} landmarks (trained on {args.train_landmarks or n})",
         )
-        print(f"{job.model:>10} n={n}: reward {row['reward_mean']:.2f} ± {row['reward_std']:.2f}, MAE {row['mae']:.3f}")
+        print(
+            f"{job.model:>10} n={n}: reward {row['reward_mean']:.2f} ± {row['reward_std']:.2f}, "
+            f"sensed {row.get('sensed_reward_mean', float('nan')):.2f}, MAE {row['mae']:.3f}"
+        )
     atomic_write_json(out / "results.json", {"results": rows})
     atomic_write_json(out / "timings.json", {"timings": timings})
-    atomic_write_text(out / "table.md", markdown_table(rows))
+    atomic_write_text(out / "table.md", markdown_table(rows, extra_columns=(SENSED_COLUMN,)))
 
 
 def main(argv: list[str] | None = None) -> int:

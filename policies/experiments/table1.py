@@ -87,7 +87,7 @@ NOISE_ROWS = {
 }
 """``--noise`` choice -> the motion noise std of each row, given the ``--motion-noise`` value."""
 
-RESULT_ORDER = ("method", "landmarks", "motion_noise", "reward_mean", "reward_std", "mae")
+RESULT_ORDER = ("method", "landmarks", "motion_noise", "reward_mean", "reward_std", "sensed_reward_mean", "mae")
 """Leading keys of a results row, in file order."""
 
 
@@ -247,7 +247,7 @@ def table_row(job: Job, results: list[EpisodeResult]) -> dict[str, Any]:
     row = result_row(job.method, job.episode_set.n_landmarks, job.motion_noise, results)
     row["method"] = row.pop("model")
     row["n_episodes"] = len(results)
-    return {k: row[k] for k in RESULT_ORDER} | {k: v for k, v in row.items() if k not in RESULT_ORDER}
+    return {k: row[k] for k in RESULT_ORDER if k in row} | {k: v for k, v in row.items() if k not in RESULT_ORDER}
 
 
 def job_timing(job: Job, results: list[EpisodeResult], single_s: float) -> dict[str, Any]:
@@ -306,7 +306,8 @@ def run(plan: Plan, args: argparse.Namespace, out: Path, command: str) -> float:
             figures.append((job, results))
         print(
             f"[{k:>3}/{len(plan.jobs)}] {job.method:>13} n={job.episode_set.n_landmarks} noise={job.motion_noise:g}: "
-            f"reward {rows[-1]['reward_mean']:6.2f} ± {rows[-1]['reward_std']:5.2f}  MAE {rows[-1]['mae']:.3f}  "
+            f"reward {rows[-1]['reward_mean']:6.2f} ± {rows[-1]['reward_std']:5.2f}  "
+            f"sensed {rows[-1].get('sensed_reward_mean', float('nan')):6.2f}  MAE {rows[-1]['mae']:.3f}  "
             f"{timings[-1]['decision_ms']:8.3f} ms/decision  ({time.perf_counter() - t0:.1f} s)",
             flush=True,
         )
