@@ -10,6 +10,7 @@ camera sees from above spans the whole footprint.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -181,3 +182,87 @@ def detect_landmarks(
                 continue
             centres[j] = planar_centre(points[mine, :2])
     return Detection(detected, centres, pixels, truncated, occluded)
+
+
+def inward_normals(seg_ids_on_sides: dict[str, bool], pose: CameraPose) -> list[np.ndarray]:
+    """Ground-plane unit vectors pointing from each touched image border into the image.
+
+    Args:
+        seg_ids_on_sides: Which borders the mask touches, keys ``left``, ``right``,
+            ``top``, ``bottom`` (image columns 0 / W−1, rows 0 / H−1).
+        pose: The camera pose (OpenCV axes: image right = camera x, image down = camera y).
+
+    """
+    x, y = pose.rotation[:2, 0], pose.rotation[:2, 1]
+    signs = {"left": x, "right": -x, "top": y, "bottom": -y}
+    out = []
+    for side, touched in seg_ids_on_sides.items():
+        v = signs[side]
+        norm = float(np.linalg.norm(v))
+        if touched and norm > 1e-9:
+            out.append(v / norm)
+    return out
+
+
+def footprint_centre(xy: np.ndarray, normals: Sequence[np.ndarray], reach: float) -> np.ndarray:
+    """Centre of a landmark cut by the image border, from its visible outline and known reach.
+
+    The visible part keeps the object's far side (the one facing the image
+    centre), so along each inward normal n the centre lies ``reach`` behind the
+    farthest visible point: c·n = max(p·n) − reach. Along the border the hull
+    centroid of the visible part stays (a footprint cut by a line is symmetric
+    about the cut's perpendicular through its centre). docs/METHOD.md §7.
+
+    Args:
+        xy: Visible ground points (k, 2).
+        normals: Inward unit normals (one per touched border, orthogonal for a corner).
+        reach: The object's mean extent from its centre, metres.
+
+    """
+    centre = planar_centre(xy)
+    for n in normals:
+        centre = centre + ((xy @ n).max() - reach - centre @ n) * n
+    return centre
+
+
+def touched_sides(seg: np.ndarray, landmark: int) -> dict[str, bool]:
+    """Which image borders landmark ``landmark``'s mask touches."""
+    return {
+        "left": bool((seg[:, 0] == landmark).any()),
+        "right": bool((seg[:, -1] == landmark).any()),
+        "top": bool((seg[0] == landmark).any()),
+        "bottom": bool((seg[-1] == landmark).any()),
+    }
+
+
+def recentre_truncated(
+    det: Detection,
+    depth: np.ndarray,
+    seg: np.ndarray,
+    intr: Intrinsics,
+    pose: CameraPose,
+    reach: np.ndarray,
+) -> Detection:
+    """Replace the hull centres of detected, truncated landmarks by :func:`footprint_centre`.
+
+    Args:
+        det: Detection made with ``reject_truncated=False``.
+        depth: Depth image the detection used (H, W).
+        seg: Labels it used (H, W).
+        intr: Intrinsics.
+        pose: The (estimated) camera pose it used.
+        reach: Mean footprint extent of each landmark's object (n,), metres.
+
+    """
+    todo = np.flatnonzero(det.detected & det.truncated)
+    if len(todo) == 0:
+        return det
+    centres = det.centres.copy()
+    valid = np.isfinite(depth) & (depth > 0)
+    for j in todo:
+        rows, cols = np.nonzero((seg == j) & valid)
+        xy = backproject_pixels(rows, cols, depth[rows, cols], intr, pose)[:, :2]
+        normals = inward_normals(touched_sides(seg, j), pose)
+        if len(xy):
+            centres[j] = footprint_centre(xy, normals, float(reach[j]))
+    return Detection(det.detected, centres, det.pixels, det.truncated, det.occluded)

@@ -45,7 +45,9 @@ from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
+from sim.mujoco.consistency import nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.fidelity import PRESETS
 
 DEFAULT_MODEL = "ppo-att-square"
 """PPO-att trained in 2-D with the square FoV of the camera footprint."""
@@ -71,47 +73,102 @@ def transfer_task(episode_set: EpisodeSet) -> TaskConfig:
     )
 
 
-def summary_row(env_name: str, n: int, results: Sequence[EpisodeResult]) -> dict:
-    """One entry of ``results.json``: reward, MAE and measurement counts of one env and configuration."""
+def summary_row(
+    env_name: str, n: int, results: Sequence[EpisodeResult], fidelity: str | None = None, nees: Sequence | None = None
+) -> dict:
+    """One entry of ``results.json``: rewards, MAE, detections and NEES of one env, preset and configuration.
+
+    ``nees`` holds one array per episode (the NEES of its measured landmarks at
+    the end); ``nees_mean`` is their mean over all samples, with the sample count
+    and the 95 % χ² interval of docs/METHOD.md §7.
+    """
     rewards = np.array([r.reward for r in results])
-    return {
+    sensed = np.array([r.sensed_reward for r in results])
+    row = {
         "env": env_name,
+        "fidelity": fidelity,
         "landmarks": n,
         "reward_mean": round(float(rewards.mean()), 4),
         "reward_std": round(float(rewards.std()), 4),
+        "sensed_reward_mean": round(float(sensed.mean()), 4),
+        "sensed_reward_std": round(float(sensed.std()), 4),
         "mae": round(float(np.mean([r.mae for r in results])), 4),
-        "measurements_mean": round(float(np.mean([r.measurements for r in results])), 3),
+        "detections_mean": round(float(np.mean([r.measurements for r in results])), 3),
+        "nees_mean": None,
         "episodes": [{**r.summary(), "measurements": int(r.measurements)} for r in results],
     }
+    if nees is not None:
+        values = np.concatenate([np.asarray(v, dtype=float) for v in nees]) if len(nees) else np.zeros(0)
+        if len(values):
+            low, high = nees_interval(len(values))
+            row["nees_mean"] = round(float(values.mean()), 4)
+            row["nees_samples"] = len(values)
+            row["nees_interval"] = [round(low, 4), round(high, 4)]
+    return row
 
 
 def gap_row(flat: dict, mj: dict) -> dict:
-    """Reward ratio and MAE gap of one configuration, and whether the transfer criteria are met."""
-    ratio = mj["reward_mean"] / flat["reward_mean"] if flat["reward_mean"] > 0 else float("nan")
+    """Sensed-reward ratio and MAE gap of one preset and configuration, and whether the criteria are met.
+
+    The criterion is on the *sensed* reward (docs/METHOD.md §4): the paper's
+    reward is a function of the trajectory and the estimates and barely moves
+    when perception fails; its ratio is kept for reference.
+    """
+    ratio = mj["sensed_reward_mean"] / flat["sensed_reward_mean"] if flat["sensed_reward_mean"] > 0 else float("nan")
+    paper = mj["reward_mean"] / flat["reward_mean"] if flat["reward_mean"] > 0 else float("nan")
     gap = mj["mae"] - flat["mae"]
+    nees_ok = None
+    if mj.get("nees_mean") is not None:
+        low, high = mj["nees_interval"]
+        nees_ok = bool(low <= mj["nees_mean"] <= high)
     return {
+        "fidelity": mj["fidelity"],
         "landmarks": flat["landmarks"],
-        "reward_ratio": round(ratio, 4),
+        "sensed_ratio": round(ratio, 4),
+        "reward_ratio": round(paper, 4),
         "mae_gap": round(gap, 4),
         "meets_target": bool(ratio >= REWARD_RATIO_TARGET and gap <= MAE_GAP_TARGET),
+        "nees_consistent": nees_ok,
     }
 
 
-def markdown(rows: list[dict], gaps: list[dict], model: str, noise_std: float) -> str:
-    """The transfer table: a line per configuration with both rewards, the ratio and the MAE gap."""
+def markdown(rows: list[dict], gaps: list[dict], model: str) -> str:
+    """The transfer table per preset, and the NEES table (docs/METHOD.md §7)."""
     lines = [
-        f"# Sim-to-sim transfer of {model} (2-D square FoV → MuJoCo, depth noise σ = {noise_std:g} m)",
+        f"# Sim-to-sim transfer of {model} (2-D square FoV → MuJoCo, per sensor fidelity preset)",
         "",
-        "| landmarks | 2-D reward | MuJoCo reward | ratio (≥ 0.90) | 2-D MAE | MuJoCo MAE | MAE gap (≤ 0.05) | met |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "Criterion: MuJoCo sensed reward ≥ 0.90 × the 2-D sensed reward, MuJoCo MAE ≤ 2-D MAE + 0.05 m.",
+        "",
+        "| fidelity | landmarks | 2-D sensed | MuJoCo sensed | sensed ratio | reward 2-D / MuJoCo (ratio) | "
+        "detections 2-D / MuJoCo | 2-D MAE | MuJoCo MAE | MAE gap | met |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    by = {(r["env"], r["landmarks"]): r for r in rows}
+    by = {(r["env"], r["fidelity"], r["landmarks"]): r for r in rows}
     for g in gaps:
-        f, m = by["2d", g["landmarks"]], by["mujoco", g["landmarks"]]
+        f, m = by["2d", None, g["landmarks"]], by["mujoco", g["fidelity"], g["landmarks"]]
         lines.append(
-            f"| {g['landmarks']} | {f['reward_mean']:.2f} ± {f['reward_std']:.2f} | "
-            f"{m['reward_mean']:.2f} ± {m['reward_std']:.2f} | {g['reward_ratio']:.3f} | {f['mae']:.3f} | "
-            f"{m['mae']:.3f} | {g['mae_gap']:+.3f} | {'yes' if g['meets_target'] else 'NO'} |"
+            f"| {g['fidelity']} | {g['landmarks']} | {f['sensed_reward_mean']:.2f} | {m['sensed_reward_mean']:.2f} | "
+            f"{g['sensed_ratio']:.3f} | {f['reward_mean']:.2f} / {m['reward_mean']:.2f} ({g['reward_ratio']:.3f}) | "
+            f"{f['detections_mean']:.1f} / {m['detections_mean']:.1f} | {f['mae']:.3f} | {m['mae']:.3f} | "
+            f"{g['mae_gap']:+.3f} | {'yes' if g['meets_target'] else 'NO'} |"
+        )
+    lines += [
+        "",
+        "## Filter consistency (NEES of the evaluation posterior, measured landmarks at the episode end)",
+        "",
+        "| fidelity | landmarks | samples N | mean NEES | 95 % interval | inside |",
+        "| --- | --- | --- | --- | --- | --- |",
+    ]
+    for g in gaps:
+        m = by["mujoco", g["fidelity"], g["landmarks"]]
+        if m.get("nees_mean") is None:
+            lines.append(f"| {g['fidelity']} | {g['landmarks']} | 0 | — | — | — |")
+            continue
+        low, high = m["nees_interval"]
+        inside = "yes" if g["nees_consistent"] else "NO"
+        lines.append(
+            f"| {g['fidelity']} | {g['landmarks']} | {m['nees_samples']} | {m['nees_mean']:.2f} | "
+            f"[{low:.2f}, {high:.2f}] | {inside} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -174,7 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--limit", type=cli.positive_int, default=None, help="only the first LIMIT episodes per configuration"
     )
-    p.add_argument("--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std, m (>= 0)")
+    p.add_argument(
+        "--fidelity", choices=PRESETS, nargs="+", default=list(PRESETS), help="sensor presets (default: all three)"
+    )
+    p.add_argument(
+        "--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std of the ideal sensor, m (>= 0)"
+    )
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
     p.add_argument("--out", type=Path, default=Path("outputs/transfer"), help="output folder (replaced as a whole)")
     return p
@@ -219,21 +281,37 @@ def sensor_config(depth_noise: float | None) -> MuJoCoSensorConfig:
     return MuJoCoSensorConfig(depth_noise=noise, detection=default.detection)
 
 
-def run_job(job: TransferJob, sensor: MuJoCoSensorConfig) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
-    """Every episode of a configuration in 2-D and in MuJoCo, each by its protocol seed model."""
+def env_kwargs(task: TaskConfig, fidelity: str, sensor: MuJoCoSensorConfig) -> dict:
+    """MuJoCo env keywords of a preset (the ideal sensor keeps its ``sensor`` settings)."""
+    return {"task": task, "fidelity": fidelity, **({"sensor": sensor} if fidelity == "ideal" else {})}
+
+
+def run_flat(job: TransferJob) -> list[EpisodeResult]:
+    """Every episode of a configuration in 2-D, each by its protocol seed model."""
     episodes = job.episode_set.episodes
     actors = [model_actor(m) for m in job.models]
     flat_env = LandmarkLocalization2DEnv(task=job.task)
-    mj_env = LandmarkLocalizationMuJoCoEnv(task=job.task, sensor=sensor)
-    flat, mj = [], []
+    owner = protocol_owner(len(episodes), len(actors))
+    return [
+        run_episode(actors[owner[i]], flat_env, episodes[i], seed)
+        for i, seed in enumerate(episode_seeds(range(len(episodes))))
+    ]
+
+
+def run_mujoco(job: TransferJob, kwargs: dict) -> tuple[list[EpisodeResult], list[np.ndarray]]:
+    """Every episode in MuJoCo with one preset; also the NEES of each episode's measured landmarks."""
+    episodes = job.episode_set.episodes
+    actors = [model_actor(m) for m in job.models]
+    mj_env = LandmarkLocalizationMuJoCoEnv(**kwargs)
+    results, nees = [], []
     try:
         owner = protocol_owner(len(episodes), len(actors))
         for i, seed in enumerate(episode_seeds(range(len(episodes)))):
-            flat.append(run_episode(actors[owner[i]], flat_env, episodes[i], seed))
-            mj.append(run_episode(actors[owner[i]], mj_env, episodes[i], seed))
+            results.append(run_episode(actors[owner[i]], mj_env, episodes[i], seed))
+            nees.append(mj_env.consistency.nees(mj_env.landmarks))
     finally:
         mj_env.close()
-    return flat, mj
+    return results, nees
 
 
 def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
@@ -242,29 +320,37 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
     rows, gaps = [], []
     for job in jobs:
         n = job.episode_set.n_landmarks
-        flat, mj = run_job(job, sensor)
-        flat_row, mj_row = summary_row("2d", n, flat), summary_row("mujoco", n, mj)
-        rows += [flat_row, mj_row]
-        gaps.append(gap_row(flat_row, mj_row))
-        save_transfer_figure(out / f"trajectories_n{n}.png", flat, mj, job.task)
-        if not args.no_video:
-            kwargs = {"task": job.task, "sensor": sensor}
-            save_video(out / f"episode_n{n}.mp4", model_actor(job.models[0]), kwargs, job.episode_set.episodes[0],
-                       episode_seeds([0])[0])  # fmt: skip
-        g = gaps[-1]
-        print(
-            f"n={n}: 2-D {flat_row['reward_mean']:.2f} / MAE {flat_row['mae']:.3f}, MuJoCo {mj_row['reward_mean']:.2f}"
-            f" / MAE {mj_row['mae']:.3f} (ratio {g['reward_ratio']:.3f}, MAE gap {g['mae_gap']:+.3f})"
-        )
+        flat = run_flat(job)
+        flat_row = summary_row("2d", n, flat)
+        rows.append(flat_row)
+        for fidelity in args.fidelity:
+            kwargs = env_kwargs(job.task, fidelity, sensor)
+            mj, nees = run_mujoco(job, kwargs)
+            mj_row = summary_row("mujoco", n, mj, fidelity, nees)
+            rows.append(mj_row)
+            gaps.append(gap_row(flat_row, mj_row))
+            suffix = "" if fidelity == args.fidelity[0] else f"_{fidelity}"
+            save_transfer_figure(out / f"trajectories_n{n}{suffix}.png", flat, mj, job.task)
+            if not args.no_video and fidelity == args.fidelity[0]:
+                save_video(out / f"episode_n{n}.mp4", model_actor(job.models[0]), kwargs, job.episode_set.episodes[0],
+                           episode_seeds([0])[0])  # fmt: skip
+            g = gaps[-1]
+            print(
+                f"n={n} {fidelity}: sensed 2-D {flat_row['sensed_reward_mean']:.2f} MuJoCo "
+                f"{mj_row['sensed_reward_mean']:.2f} (ratio {g['sensed_ratio']:.3f}), MAE {flat_row['mae']:.3f} / "
+                f"{mj_row['mae']:.3f} (gap {g['mae_gap']:+.3f}), NEES {mj_row['nees_mean']}",
+                flush=True,
+            )
     document = {
         "model": str(args.models),
         "episodes_file": str(args.episodes),
+        "fidelity": list(args.fidelity),
         "depth_noise_std": sensor.depth_noise.std,
-        "targets": {"reward_ratio": REWARD_RATIO_TARGET, "mae_gap": MAE_GAP_TARGET},
+        "targets": {"sensed_ratio": REWARD_RATIO_TARGET, "mae_gap": MAE_GAP_TARGET},
         "results": rows,
         "gap": gaps,
     }
-    table = markdown(rows, gaps, args.models.name, sensor.depth_noise.std)
+    table = markdown(rows, gaps, args.models.name)
     atomic_write_json(out / "results.json", document)
     atomic_write_text(out / "transfer.md", table)
     print(table)

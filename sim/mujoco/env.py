@@ -24,14 +24,25 @@ import numpy as np
 
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
+from perception.pose import PoseError, gauss_markov_step, pose_error_init, pose_error_step
 from sim.config import TaskConfig
 from sim.dynamics import move
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
+from sim.mujoco.consistency import ConsistencyFilter, bias_components
+from sim.mujoco.fidelity import FidelityConfig, resolve_fidelity
+from sim.mujoco.flight import (
+    body_rotation,
+    camera_quat_in_body,
+    camera_rotation,
+    rotation_to_quat,
+    sample_segment,
+    segment_duration,
+)
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
-from sim.mujoco.sensor import RenderedSensor, SensorReading
+from sim.mujoco.sensor import RenderedSensor, SensorChain, SensorReading
 
 PANEL_PX = 160
 """Side of each sensor panel (RGB, depth, segmentation) in the composite frame, pixels."""
@@ -87,6 +98,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         sensor: MuJoCoSensorConfig | None = None,
         objects: Sequence[str] = A.LANDMARK_LIBRARY,
         capture_substeps: bool = False,
+        fidelity: str | FidelityConfig | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -106,6 +118,12 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             objects: Library object names, assigned to landmarks in turn.
             capture_substeps: Keep a composite frame per physics substep for
                 smooth videos (see :meth:`pop_substep_frames`).
+            fidelity: The sensor chain: a preset name of
+                :data:`~sim.mujoco.fidelity.PRESETS` or a
+                :class:`~sim.mujoco.fidelity.FidelityConfig`. ``"ideal"`` is the
+                original sensor, draw for draw (the committed figures); None
+                means ``"realistic"``, or ``"ideal"`` where ``sensor`` is given
+                (``sensor`` configures the ideal sensor only).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -113,6 +131,14 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
         """
         self.scene_config = scene or SceneConfig()
+        self.fidelity = resolve_fidelity(fidelity, sensor is not None)
+        # The ideal preset runs the original sensor and flight code, so its results stay bit-identical.
+        self._ideal = self.fidelity == FidelityConfig.preset("ideal")
+        if sensor is not None and not self._ideal:
+            raise ValueError(
+                f"sensor= configures the ideal sensor; the {self.fidelity.name!r} chain takes its settings from "
+                "fidelity= (a FidelityConfig)"
+            )
         self.sensor_config = sensor or MuJoCoSensorConfig()
         cam = self.scene_config.camera
         half = cam.footprint_half_side
@@ -154,7 +180,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             max(cam.resolution, self.scene_config.chase_width),
             max(cam.resolution, self.scene_config.chase_height),
         )
-        self.sensor = RenderedSensor(self.renderer, cam, self.sensor_config, n)
+        if self._ideal:
+            self.sensor = RenderedSensor(self.renderer, cam, self.sensor_config, n)
+        else:
+            self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
         """The downward camera's sensor (shares :attr:`renderer` with the chase view)."""
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
@@ -162,6 +191,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._substep_frames: list[np.ndarray] = []
         self._depth_eps: np.ndarray | None = None
         self._last_reading: SensorReading | None = None
+        self._flight = FlightState.zero()
+        self.flight_log: dict[str, np.ndarray] = {}
+        """Substep times (s), positions, accelerations and body quaternions of the last flight."""
+        self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude) if not self._ideal else [])
+        """Evaluation posterior with the calibrated V of each detection (docs/METHOD.md §7)."""
 
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
@@ -177,17 +211,27 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             raise ValueError(f"{exc}: MuJoCo landmarks must lie in [-{ground}, {ground}]² (the ground plane)") from None
         # Drawn after the parent's episode, so the 2-D part of the episode is the same as in 2-D.
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
-        noise = self.sensor_config.depth_noise
-        shape = (self.task.horizon, cam.resolution, cam.resolution)
-        self._depth_eps = self.np_random.standard_normal(shape, dtype=np.float32) if noise.enabled else None
+        if self._ideal:
+            noise = self.sensor_config.depth_noise
+            shape = (self.task.horizon, cam.resolution, cam.resolution)
+            self._depth_eps = self.np_random.standard_normal(shape, dtype=np.float32) if noise.enabled else None
+        else:
+            # One child generator for the chain, seeded from the episode's: same seed, same episode.
+            self._depth_eps = None
+            rng = np.random.default_rng(self.np_random.integers(2**63))
+            self._flight = FlightState.initial(self.fidelity, rng)
         mujoco.mj_resetData(self.model, self.data)
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
             self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], 0.0]
             self.data.mocap_quat[self._landmark_mocap[j]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         self.data.mocap_pos[self._quad_mocap] = [self.agent[0], self.agent[1], cam.altitude]
+        if not self._ideal:
+            self.model.cam_quat[self._down_cam] = [1.0, 0.0, 0.0, 0.0]
         mujoco.mj_forward(self.model, self.data)
         self._substep_frames = []
         self._last_reading = None
+        self.flight_log = {}
+        self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2)
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -206,6 +250,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             occluded=det.occluded.copy(),
             meas_var=None if reading.variance is None else reading.variance.copy(),
         )
+        if terminated or truncated:
+            info["nees"] = self.consistency.nees(self._episode.landmarks)
         return obs, reward, terminated, truncated, info
 
     def _next_position(self, action: Any) -> np.ndarray:
@@ -215,14 +261,70 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
     def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
-        eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
-        reading = self.sensor.measure(self.data, eps)
+        if self._ideal:
+            eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
+            reading = self.sensor.measure(self.data, eps)
+            white = reading.variance
+        else:
+            f = self._flight
+            mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
+            reading = self.sensor.measure_chain(self.data, f.pose_error, f.commanded, self.mean, mean_std, f.rng)
+            white = reading.white_variance
         self._last_reading = reading
         det = reading.detection
+        # The evaluation posterior (not the policy's state): its own V, its own bias model.
+        if white is not None:
+            self.consistency.predict(self._flight.duration)
+            camera_xy = self.data.mocap_pos[self._quad_mocap][:2] + self._flight.pose_error.position[:2]
+            white = np.maximum(white - self.fidelity.shared_variance, 1e-8)  # the shared part is a state
+            self.consistency.update(det.detected, det.centres, white, camera_xy)
         return det.detected, det.centres, None if reading.variance is None else reading.variance[:, None]
 
     def fly(self, target: np.ndarray) -> None:
-        """Move the quadrotor to ``target`` (x, y) over the physics substeps."""
+        """Move the quadrotor to ``target`` (x, y) over the physics substeps.
+
+        ``ideal``: straight interpolation with a level body (the original
+        sensor). Otherwise the multicopter model of :mod:`sim.mujoco.flight`:
+        the preset's velocity profile over the step's duration, the body's
+        attitude from the thrust direction (tilt atan(a/g)) plus the hover
+        disturbance, the camera on its gimbal (with its residual) or rigid;
+        the navigation error advances by the step's duration.
+        """
+        if self._ideal:
+            self._fly_kinematic(target)
+        else:
+            self._fly_multicopter(target)
+
+    def _fly_multicopter(self, target: np.ndarray) -> None:
+        cfg, f = self.fidelity, self._flight
+        start = self.data.mocap_pos[self._quad_mocap].copy()
+        goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
+        steps = self.scene_config.substeps
+        duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
+        times = duration * np.arange(1, steps + 1) / steps
+        pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
+        pos[-1] = goal  # exactly where the task moved
+        yaw = np.radians(cfg.flight.yaw_deg)
+        quats = np.zeros((steps, 4))
+        for k in range(steps):
+            f.advance_attitude(duration / steps, cfg)
+            body = body_rotation(acc[k], yaw, f.jitter)
+            true_cam, commanded = camera_rotation(body, cfg.mount.mount, yaw, f.residual)
+            quats[k] = rotation_to_quat(body)
+            self.data.mocap_pos[self._quad_mocap] = pos[k]
+            self.data.mocap_quat[self._quad_mocap] = quats[k]
+            self.model.cam_quat[self._down_cam] = camera_quat_in_body(body, true_cam)
+            f.commanded = commanded if cfg.mount.mount == "gimbal" else None
+            mujoco.mj_step(self.model, self.data)
+            if self.capture_substeps and self.render_mode == "rgb_array" and k < steps - 1:
+                mujoco.mj_forward(self.model, self.data)
+                self._substep_frames.append(self._composite(sensor_images=False))
+        f.advance_pose(duration, cfg)
+        f.duration = duration
+        self.flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
+        mujoco.mj_forward(self.model, self.data)
+
+    def _fly_kinematic(self, target: np.ndarray) -> None:
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
         steps = self.scene_config.substeps
@@ -334,3 +436,47 @@ def _panel(image: np.ndarray, title: str) -> np.ndarray:
 
 def _label(image: np.ndarray, text: str) -> None:
     cv2.putText(image, text, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
+
+
+class FlightState:
+    """The slowly varying states of one episode: hover disturbance, gimbal residual, navigation error.
+
+    Drawn at reset from the env's seeded generator (stationary starts) and
+    advanced by the flight's own time: the attitude states per substep, the
+    navigation error per step (perception.pose, sim.mujoco.flight).
+    """
+
+    def __init__(self, rng: np.random.Generator, pose_error: PoseError, jitter: np.ndarray, residual: np.ndarray):
+        self.rng = rng
+        self.pose_error = pose_error
+        self.jitter = jitter
+        self.residual = residual
+        self.commanded: np.ndarray | None = None
+        self.duration = 0.0
+
+    @classmethod
+    def zero(cls) -> FlightState:
+        """No error (before the first reset, and for the ideal sensor)."""
+        return cls(np.random.default_rng(0), PoseError(np.zeros(3), np.zeros(3)), np.zeros(2), np.zeros(3))
+
+    @classmethod
+    def initial(cls, fidelity: FidelityConfig, rng: np.random.Generator) -> FlightState:
+        """Stationary draws of every process."""
+        pose_error = pose_error_init(fidelity.pose, rng)
+        jitter = np.radians(fidelity.flight.attitude_jitter_std) * rng.standard_normal(2)
+        residual = np.radians(fidelity.mount.residual_std) * rng.standard_normal(3)
+        return cls(rng, pose_error, jitter, residual)
+
+    def advance_attitude(self, dt: float, fidelity: FidelityConfig) -> None:
+        """Advance the hover disturbance and the gimbal residual by ``dt`` seconds."""
+        fl, mount = fidelity.flight, fidelity.mount
+        self.jitter = gauss_markov_step(
+            self.jitter, dt, fl.attitude_jitter_tau, np.radians(fl.attitude_jitter_std), self.rng
+        )
+        self.residual = gauss_markov_step(
+            self.residual, dt, mount.residual_tau, np.radians(mount.residual_std), self.rng
+        )
+
+    def advance_pose(self, dt: float, fidelity: FidelityConfig) -> None:
+        """Advance the navigation error by ``dt`` seconds."""
+        self.pose_error = pose_error_step(self.pose_error, dt, fidelity.pose, self.rng)

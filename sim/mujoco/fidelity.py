@@ -21,11 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from perception.camera import CameraPose, Intrinsics
 from perception.depth import D435_STEREO, IDEAL_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
-from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks
+from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks, recentre_truncated
+from perception.measurement_model import MeasurementModel
 from perception.pose import (
     PERFECT_POSE,
     RTK_POSE,
@@ -53,6 +55,22 @@ _HOVER_JITTER_DEG = 1.0
 """Roll/pitch disturbance of a small multicopter hovering in light wind, degrees (a modelling choice)."""
 
 
+REALISTIC_MEASUREMENT = MeasurementModel(floor=1e-6, noise_coef=0.0, pixel_coef=0.0667)
+"""Image part of V of the ``realistic`` chain, m² per axis (pixel term at its fixed depth σ).
+
+From ``python -m sim.mujoco.variance_calibration --fidelity realistic``: 351
+detections (189 truncated) on 50 held-out random 5-landmark layouts flown by
+``ppo-att-square`` with a perfect own pose; RMSE per axis 2.1 cm (full), 4.1 cm
+(truncated); truncation term 2.6·10⁻⁴ m², shared part 2.6·10⁻⁴ m².
+"""
+HARSH_MEASUREMENT = MeasurementModel(floor=4.6e-5, noise_coef=0.0, pixel_coef=0.0395)
+"""Image part of V of the ``harsh`` chain (same calibration: 339 detections, 171 truncated;
+RMSE 1.8 cm full, 4.3 cm truncated; truncation term 7.9·10⁻⁴ m², shared 1.8·10⁻⁴ m²)."""
+
+_PERCEPTION = {"use_truncated": True, "depth_filter_px": 5}
+"""The perception software of the realistic and harsh presets (the lever that wins back the gap, §7)."""
+
+
 @dataclass(frozen=True)
 class FidelityConfig:
     """One setting of every sensor stage.
@@ -67,7 +85,23 @@ class FidelityConfig:
         boundary: Boundary errors of the ground-truth segmentation.
         detector: RGB detector settings (``segmentation="rgb_detector"``).
         detection: Pixel threshold and truncation/occlusion rules of back-projection.
-        measurement: Pixel-count and depth-noise part of V.
+        measurement: Pixel-count and depth-noise part of V (calibrated per preset,
+            ``python -m sim.mujoco.variance_calibration --fidelity NAME``).
+        use_truncated: Measure landmarks cut by the image border too, centred from
+            the visible outline and the object's known footprint
+            (:func:`perception.detection.footprint_centre`) with a larger V; off,
+            every landmark that touches the border is dropped (today's sensor).
+        truncated_variance: What such a centre adds to V beyond the footprint's
+            own spread over headings, m² per axis.
+        depth_filter_px: Side of the box filter that averages each landmark's
+            depth over its own pixels before back-projection (the spatial filter
+            of the RealSense SDK's post-processing, here restricted to one
+            object's mask so edges are kept); 0: off.
+        shared_variance: The part of the image V, m² per axis, that one
+            landmark's detections share from step to step (its shape seen from
+            nearby viewpoints: the hull misses the same overhang each time);
+            calibrated with the rest of V, modelled as a constant bias by the
+            evaluation posterior (sim.mujoco.consistency).
 
     """
 
@@ -81,8 +115,21 @@ class FidelityConfig:
     detector: RGBDetectorConfig = field(default_factory=RGBDetectorConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     measurement: object = CALIBRATED_MEASUREMENT
+    use_truncated: bool = False
+    truncated_variance: float = 0.0
+    depth_filter_px: int = 0
+    shared_variance: float = 0.0
 
     def __post_init__(self) -> None:
+        if not isinstance(self.use_truncated, bool):
+            raise ValueError(f"FidelityConfig.use_truncated must be a bool, got {self.use_truncated!r}")
+        for name in ("truncated_variance", "shared_variance"):
+            tv = getattr(self, name)
+            if isinstance(tv, bool) or not isinstance(tv, int | float) or not np.isfinite(tv) or tv < 0:
+                raise ValueError(f"FidelityConfig.{name} must be a finite number >= 0 (m²), got {tv!r}")
+        k = self.depth_filter_px
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or (k > 0 and k % 2 == 0):
+            raise ValueError(f"FidelityConfig.depth_filter_px must be 0 or an odd number of pixels, got {k!r}")
         if self.segmentation not in SEGMENTATION_SOURCES:
             raise ValueError(
                 f"unknown segmentation source {self.segmentation!r}; choose from {list(SEGMENTATION_SOURCES)}"
@@ -129,6 +176,7 @@ class FidelityConfig:
                 depth=IDEAL_DEPTH,
                 segmentation="ground_truth",
                 boundary=NO_BOUNDARY_ERRORS,
+                shared_variance=9.7e-6,
             )
         if name == "realistic":
             return cls(
@@ -139,6 +187,10 @@ class FidelityConfig:
                 depth=D435_STEREO,
                 segmentation="ground_truth",
                 boundary=BoundaryErrorConfig(),
+                measurement=REALISTIC_MEASUREMENT,
+                truncated_variance=2.6e-4,
+                shared_variance=2.6e-4,
+                **_PERCEPTION,
             )
         if name == "harsh":
             return cls(
@@ -149,6 +201,10 @@ class FidelityConfig:
                 depth=replace(D435_STEREO, dropout=0.05),
                 segmentation="rgb_detector",
                 boundary=NO_BOUNDARY_ERRORS,
+                measurement=HARSH_MEASUREMENT,
+                truncated_variance=7.9e-4,
+                shared_variance=1.8e-4,
+                **_PERCEPTION,
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
 
@@ -173,11 +229,15 @@ class FidelityConfig:
 
         """
         var = np.asarray(self.measurement.variance(pixels, self.depth_std(altitude, focal_px)), dtype=float)
+        return var + self.pose_variance(altitude, radius)
+
+    def pose_variance(self, altitude: float, radius: float = 0.0) -> float:
+        """The pose part of V, m² per axis (analytic, :meth:`PoseErrorConfig.planar_variance`)."""
         extra = self.pose.planar_variance(altitude, radius)
         if self.mount.mount == "gimbal":
             extra += (altitude * np.radians(self.mount.residual_std)) ** 2
             extra -= (altitude * np.radians(self.pose.tilt_std)) ** 2  # a gimbal levels itself
-        return var + max(extra, 0.0)
+        return max(extra, 0.0)
 
 
 @dataclass(frozen=True)
@@ -209,6 +269,7 @@ def perceive(
     mean_std: np.ndarray | float,
     config: FidelityConfig,
     rng: np.random.Generator,
+    reach: np.ndarray | None = None,
 ) -> tuple[Detection, np.ndarray, np.ndarray]:
     """Run the sensor chain on one rendered frame.
 
@@ -219,6 +280,8 @@ def perceive(
         mean_std: Their σ, metres (the association gate).
         config: The stage settings.
         rng: The random generator (segmentation or detector noise, then depth noise).
+        reach: Mean footprint extent of each landmark's object (n,), metres;
+            needed with ``config.use_truncated``.
 
     Returns:
         ``(detection, depth, labels)``: the detection at the estimated pose and
@@ -237,6 +300,45 @@ def perceive(
     # Depth noise only where back-projection reads it (landmark pixels); the rest keeps the true depth.
     depth = stereo_depth(frame.depth, config.depth, intr.fx, rng, where=labels != BACKGROUND)
     labels = mask_invalid_depth(labels, valid_depth(depth))
+    if config.depth_filter_px:
+        depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
     n = len(np.asarray(means).reshape(-1, 2))
-    det = detect_landmarks(depth, labels, intr, estimate, n, config.detection)
+    detection = config.detection
+    if config.use_truncated:
+        if reach is None:
+            raise ValueError("use_truncated needs each landmark's footprint reach")
+        detection = replace(detection, reject_truncated=False)
+    det = detect_landmarks(depth, labels, intr, estimate, n, detection)
+    if config.use_truncated:
+        det = recentre_truncated(det, depth, labels, intr, estimate, np.asarray(reach, dtype=float))
     return det, depth, labels
+
+
+def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> np.ndarray:
+    """Box-average each landmark's valid depths over its own pixels (size × size), others unchanged."""
+    out = np.array(depth, dtype=np.float32, copy=True)
+    valid = valid_depth(depth)
+    present = np.flatnonzero(np.bincount(labels[labels != BACKGROUND].ravel())) if (labels != BACKGROUND).any() else []
+    for j in present:
+        mask = ((labels == j) & valid).astype(np.float32)
+        total = cv2.boxFilter(out * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        count = cv2.boxFilter(mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        sel = mask > 0
+        out[sel] = total[sel] / count[sel]
+    return out
+
+
+def resolve_fidelity(fidelity: str | FidelityConfig | None, ideal_default: bool = False) -> FidelityConfig:
+    """A preset name or a config, as a :class:`FidelityConfig` (None: ``realistic``, or ``ideal``).
+
+    Raises:
+        ValueError: For an unknown preset name or anything else.
+
+    """
+    if fidelity is None:
+        return FidelityConfig.preset("ideal" if ideal_default else "realistic")
+    if isinstance(fidelity, FidelityConfig):
+        return fidelity
+    if isinstance(fidelity, str):
+        return FidelityConfig.preset(fidelity)
+    raise ValueError(f"fidelity must be a preset name {list(PRESETS)} or a FidelityConfig, got {fidelity!r}")

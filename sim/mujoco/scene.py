@@ -203,11 +203,14 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
     # the footprint exactly the FoV square. Identity orientation: looks down world −z, image
     # right = world +x, image up = world +y.
     body.add_camera(name=A.DOWN_CAMERA, pos=[0.0, 0.0, 0.0], fovy=cam.fovy_deg)
+    # Track mode: the chase view follows the quadrotor's position but keeps its world
+    # orientation, so the body's tilt shows in the video instead of tilting the whole view.
     body.add_camera(
         name=A.CHASE_CAMERA,
         pos=list(config.chase_offset),
         quat=_xyaxes_quat(_look_at_axes(config.chase_offset)).tolist(),
         fovy=config.chase_fovy,
+        mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACK,
     )
     return body
 

@@ -34,6 +34,8 @@ class SensorReading:
         labels: Landmark id per pixel, −1 for the background, (H, W).
         variance: Per-axis variance of each centre, m², (n,); None when the
             sensor uses the 2-D sensor's σ² instead.
+        white_variance: Its image part alone (without the pose biases), m², (n,);
+            None for the ``ideal`` sensor, whose V has no pose part.
 
     """
 
@@ -41,6 +43,7 @@ class SensorReading:
     depth: np.ndarray
     labels: np.ndarray
     variance: np.ndarray | None
+    white_variance: np.ndarray | None = None
 
 
 class RenderedSensor:
@@ -129,3 +132,82 @@ class RenderedSensor:
             noise_std = float(self.settings.depth_noise.std_at(self.camera.altitude))
             variance = model.variance(det.pixels, noise_std)
         return SensorReading(det, depth, labels, variance)
+
+
+def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tuple[float, float]:
+    """Mean and variance over headings of a mesh geom's planar extent from its body origin, metres, m².
+
+    The extent in direction u is max over the mesh's vertices of (v · u), the
+    vertices taken in the body frame (MuJoCo stores a mesh recentred at its own
+    frame, placed by ``geom_pos`` / ``geom_quat``). A landmark's heading is
+    unknown to the drone, so a truncated landmark's centre uses the mean and its
+    V the spread (docs/METHOD.md §7).
+    """
+    mesh = int(model.geom_dataid[geom])
+    start, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+    verts = np.asarray(model.mesh_vert[start : start + count], dtype=float)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
+    body = verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
+    angles = np.linspace(0.0, 2.0 * np.pi, headings, endpoint=False)
+    dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    extent = (body[:, :2] @ dirs.T).max(axis=0)
+    return float(extent.mean()), float(extent.var())
+
+
+class SensorChain(RenderedSensor):
+    """The full sensor chain of a :class:`~sim.mujoco.fidelity.FidelityConfig` (docs/METHOD.md §7).
+
+    Renders the true depth and labels (and RGB for the RGB detector) from
+    wherever the flight model put the camera, then runs
+    :func:`~sim.mujoco.fidelity.perceive` at the drone's *estimated* pose:
+    depth noise and dropout, boundary errors or the RGB detector with
+    association (no ground-truth ids), back-projection, and the centre of
+    landmarks cut by the border from their known footprint. V is the preset's
+    calibrated image part plus the analytic pose part; the reading carries the
+    image part alone (``white_variance``) for the evaluation posterior, which
+    models the pose part as a bias (:mod:`sim.mujoco.consistency`).
+    """
+
+    def __init__(self, renderer: OffscreenRenderer, camera: CameraConfig, fidelity, n_landmarks: int) -> None:
+        """Look up the camera and landmark geoms; measure each landmark object's footprint reach."""
+        super().__init__(renderer, camera, MuJoCoSensorConfig(detection=fidelity.detection), n_landmarks)
+        self.fidelity = fidelity
+        model = renderer.model
+        reach = [footprint_reach(model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j)))
+                 for j in range(n_landmarks)]  # fmt: skip
+        self.reach = np.array([r[0] for r in reach])
+        self.reach_var = np.array([r[1] for r in reach])
+
+    def measure_chain(
+        self,
+        data: mujoco.MjData,
+        pose_error,
+        commanded_rotation: np.ndarray | None,
+        means: np.ndarray,
+        mean_std: np.ndarray,
+        rng: np.random.Generator,
+    ) -> SensorReading:
+        """Render and perceive one frame (see the class docstring)."""
+        from sim.mujoco.fidelity import SensorFrame, perceive
+
+        cfg = self.fidelity
+        res = self.camera.resolution
+        depth, labels = self.renderer.depth_and_segmentation(
+            data, self.camera_id, res, res, self.option, self.geom_labels
+        )
+        rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
+        frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
+        det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
+        white = self.white_variance(det)
+        return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white)
+
+    def white_variance(self, det) -> np.ndarray:
+        """Per-axis V of the image part of each detection, m²: calibrated fit, plus the truncation terms."""
+        cfg = self.fidelity
+        var = np.asarray(
+            cfg.measurement.variance(det.pixels, cfg.depth_std(self.camera.altitude, self.intrinsics.fx)), dtype=float
+        )
+        if cfg.use_truncated:
+            var = var + det.truncated * (self.reach_var + cfg.truncated_variance)
+        return var

@@ -7,6 +7,11 @@ The fitted coefficients are committed as ``CALIBRATED_MEASUREMENT`` in
 ``sim/mujoco/config.py``; re-run after changing the camera or the library:
 
     python -m sim.mujoco.variance_calibration --poses 150 --out outputs/calibration.json
+
+A fidelity preset's chain (docs/METHOD.md §7) is calibrated on the views the
+transfer test flies (:func:`calibrate_preset`):
+
+    python -m sim.mujoco.variance_calibration --fidelity realistic
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ NOISE_LEVELS: tuple[float, ...] = (0.0, 0.02, 0.05, 0.1)
 NOISE_DRAWS = 3
 """Noise draws per pose and noise level."""
 CALIBRATION_SEED = 11
+CALIBRATION_EPISODE_SEED = 500_000
+"""Offset of the held-out episode seeds of the preset calibration (the test uses policies.episodes.EVAL_SEED + i)."""
 
 
 def collect_samples(
@@ -100,9 +107,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--poses", type=int, default=150, help="poses per library object")
     parser.add_argument("--out", type=Path, default=None, help="write the fit and summary as JSON")
+    parser.add_argument(
+        "--fidelity", default=None, help="calibrate a fidelity preset's chain instead (ideal, realistic, harsh)"
+    )
     args = parser.parse_args(argv)
-    fit, summary = calibrate(args.poses)
-    doc = {"model": asdict(fit), **summary}
+    if args.fidelity:
+        doc = calibrate_preset(args.fidelity)
+    else:
+        fit, summary = calibrate(args.poses)
+        doc = {"model": asdict(fit), **summary}
     print(json.dumps(doc, indent=2))
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -112,3 +125,87 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+def collect_preset_samples(fidelity, n_landmarks: int = 5, episodes: int | None = None) -> dict[str, np.ndarray]:
+    """Detections of a preset's chain with a perfect own pose, on the committed 5-landmark test episodes.
+
+    The committed ``ppo-att-square`` policy flies (so the views are the kind
+    the test sees) on held-out random layouts (seeds CALIBRATION_EPISODE_SEED + i,
+    never the test episodes); the pose is perfect and the gimbal exact, so the errors are
+    the image part of V alone (the pose part is analytic). Returns per detection
+    ``pixels``, ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark)
+    and ``reach_var``.
+    """
+    from dataclasses import replace
+
+    from perception.pose import PERFECT_POSE
+    from policies.checkpoints import SEEDS, load_family
+    from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, episode_seeds, load_episode_file
+    from policies.rollouts import model_actor
+    from sim.landmark_env import make_task, observation_space
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    cfg = replace(fidelity, pose=PERFECT_POSE, mount=replace(fidelity.mount, residual_std=0.0))
+    es = load_episode_file(EPISODES_FILE)[n_landmarks].limited(episodes)
+    task = make_task(n_landmarks, horizon=es.horizon, bound=es.bound, fov_shape="square", fov_size=2.0)
+    models = load_family(PRETRAINED_DIR / "ppo-att-square", "", n_landmarks, list(SEEDS), observation_space(task))
+    actor = model_actor(models[0])
+    env = LandmarkLocalizationMuJoCoEnv(task=task, fidelity=cfg)
+    out: dict[str, list] = {"pixels": [], "truncated": [], "error": [], "group": [], "reach_var": []}
+    try:
+        for i, seed in enumerate(episode_seeds(range(len(es.episodes)))):
+            obs, _ = env.reset(seed=CALIBRATION_EPISODE_SEED + seed)
+            done = False
+            while not done:
+                obs, _, terminated, truncated, info = env.step(actor(np.asarray(obs)[None])[0])
+                done = terminated or truncated
+                det = env._last_reading.detection
+                for j in np.flatnonzero(det.detected):
+                    out["pixels"].append(det.pixels[j])
+                    out["truncated"].append(det.truncated[j])
+                    out["error"].append(det.centres[j] - env.landmarks[j])
+                    out["group"].append(i * n_landmarks + j)
+                    out["reach_var"].append(getattr(env.sensor, "reach_var", np.zeros(n_landmarks))[j])
+    finally:
+        env.close()
+    return {key: np.asarray(v) for key, v in out.items()}
+
+
+def calibrate_preset(name: str, episodes: int | None = None) -> dict:
+    """Fit a preset's image V: floor + c/k on full detections, the truncation term, the shared part.
+
+    The shared part is, per landmark seen at least twice in an episode, its
+    squared mean error less the mean's own noise (per axis), averaged with one
+    weight per landmark as the NEES test weighs them; gross errors (> 1 m: a wrong association) are left
+    out of every fit.
+    """
+    from sim.mujoco.fidelity import FidelityConfig
+
+    fidelity = FidelityConfig.preset(name)
+    s = collect_preset_samples(fidelity, episodes=episodes)
+    sq = np.mean(s["error"] ** 2, axis=1)
+    ok = np.sqrt(2 * sq) < 1.0
+    full = ok & ~s["truncated"]
+    fit = fit_measurement_model(s["pixels"][full], np.zeros(full.sum()), sq[full])
+    trunc = ok & s["truncated"]
+    model_var = fit.variance(s["pixels"], 0.0)
+    extra = float(np.mean(sq[trunc] - model_var[trunc] - s["reach_var"][trunc])) if trunc.any() else 0.0
+    products = []
+    for g in np.unique(s["group"][ok]):
+        e = s["error"][ok & (s["group"] == g)]
+        if len(e) >= 2:  # squared group mean less its own noise: the shared variance, one value per landmark
+            products.append(float(np.mean(e.mean(axis=0) ** 2 - e.var(axis=0, ddof=1) / len(e))))
+    shared = float(np.mean(products)) if products else 0.0
+    return {
+        "preset": name,
+        "floor": fit.floor,
+        "pixel_coef": fit.pixel_coef,
+        "truncated_variance": max(extra, 0.0),
+        "shared_variance": max(shared, 0.0),
+        "samples": int(ok.sum()),
+        "truncated_samples": int(trunc.sum()),
+        "gross_errors": int((~ok).sum()),
+        "rmse_full": float(np.sqrt(sq[full].mean())) if full.any() else None,
+        "rmse_truncated": float(np.sqrt(sq[trunc].mean())) if trunc.any() else None,
+    }

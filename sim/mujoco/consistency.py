@@ -1,0 +1,189 @@
+"""Filter consistency of the MuJoCo sensor: an evaluation posterior per landmark and its NEES.
+
+The policy's state (Y, μ) is the paper's and is not touched. Beside it, for
+evaluation only, :class:`ConsistencyFilter` keeps a Kalman posterior of each
+landmark's planar centre that uses the calibrated V of every detection
+(docs/METHOD.md §7, "Filter consistency (NEES)"). The drone's navigation error
+is not white: it is a sum of slowly varying Gauss–Markov biases that every
+detection of consecutive steps shares (perception/pose.py). Averaging them like
+white noise would make the posterior overconfident, so each landmark's state is
+augmented with those biases (a Schmidt-style augmented state; their statistics
+are known, not estimated from the data):
+
+    z = x + b_pos + b_tilt + ψ · (−r_y, r_x) + w,    w ~ N(0, V_white I₂),
+
+with b_pos the horizontal position error, b_tilt the roll/pitch error levered
+over the altitude (for a gimbal, its pointing residual), ψ the heading error(s)
+turning the point about the camera at planar offset r, and every bias a
+first-order Gauss–Markov process advanced by the step's flight time. The
+per-landmark marginal of the shared biases is exact, so the posterior is
+consistent without modelling cross-landmark correlations. Measurements whose
+innovation fails a χ²₂ gate at 99.9 % (a wrong association of the RGB detector)
+are not used, as a field filter would.
+
+:func:`nees` and :func:`nees_interval` give the test of §7.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+GATE_PROBABILITY = 0.999
+"""Innovation gate of the evaluation filter (χ² with 2 degrees of freedom)."""
+
+
+@dataclass(frozen=True)
+class BiasComponent:
+    """One slowly varying error shared by consecutive detections.
+
+    Attributes:
+        kind: ``"planar"`` (a 2-D shift of the ground point, two states) or
+            ``"yaw"`` (a heading error, one state, shift ψ·(−r_y, r_x)).
+        std: Stationary σ: metres for ``planar``, radians for ``yaw``.
+        tau: Correlation time, seconds (``math.inf``: constant over an episode).
+
+    """
+
+    kind: str
+    std: float
+    tau: float
+
+    @property
+    def size(self) -> int:
+        """States of the component."""
+        return 2 if self.kind == "planar" else 1
+
+
+def bias_components(fidelity, altitude: float) -> list[BiasComponent]:
+    """The navigation-error biases of a :class:`~sim.mujoco.fidelity.FidelityConfig`.
+
+    The shape bias one landmark's detections share (constant); position
+    error (σ_h, τ_pos); for a rigid camera the estimator's roll/pitch
+    error over the altitude and its heading error; for a gimbal its pointing
+    residual (roll/pitch over the altitude, and yaw) and the estimator's heading
+    error (the gimbal levels itself, so the estimator's roll/pitch do not enter;
+    perception.pose.estimated_camera_pose).
+    """
+    pose, mount = fidelity.pose, fidelity.mount
+    out = []
+    if fidelity.shared_variance > 0:
+        out.append(BiasComponent("planar", math.sqrt(fidelity.shared_variance), math.inf))
+    if pose.horizontal_std > 0:
+        out.append(BiasComponent("planar", pose.horizontal_std, pose.position_tau))
+    if mount.mount == "rigid":
+        if pose.tilt_std > 0:
+            out.append(BiasComponent("planar", altitude * math.radians(pose.tilt_std), pose.attitude_tau))
+    elif mount.residual_std > 0:
+        res = math.radians(mount.residual_std)
+        out.append(BiasComponent("planar", altitude * res, mount.residual_tau))
+        out.append(BiasComponent("yaw", res, mount.residual_tau))
+    if pose.yaw_std > 0:
+        out.append(BiasComponent("yaw", math.radians(pose.yaw_std), pose.attitude_tau))
+    return out
+
+
+class ConsistencyFilter:
+    """Augmented-state Kalman posterior of every landmark's planar centre (evaluation only)."""
+
+    def __init__(self, components: list[BiasComponent]) -> None:
+        """Set the bias model (see :func:`bias_components`)."""
+        for c in components:
+            if c.kind not in ("planar", "yaw") or not (c.std >= 0 and c.tau > 0):
+                raise ValueError(f"bad bias component {c!r}")
+        self.components = list(components)
+        self.dim = 2 + sum(c.size for c in components)
+        self.mean: np.ndarray | None = None
+        self.cov: np.ndarray | None = None
+        self.measured: np.ndarray | None = None
+        self.rejected = 0
+
+    def reset(self, mean: np.ndarray, variance: float) -> None:
+        """Start from the episode's initial estimates μ₀ (n, 2) with per-axis prior ``variance``."""
+        mean = np.asarray(mean, dtype=float)
+        n = len(mean)
+        self.mean = np.zeros((n, self.dim))
+        self.mean[:, :2] = mean
+        cov = np.zeros((self.dim, self.dim))
+        cov[0, 0] = cov[1, 1] = variance
+        k = 2
+        for c in self.components:
+            cov[k : k + c.size, k : k + c.size] = np.eye(c.size) * c.std**2
+            k += c.size
+        self.cov = np.broadcast_to(cov, (n, self.dim, self.dim)).copy()
+        self.measured = np.zeros(n, dtype=bool)
+        self.rejected = 0
+
+    def predict(self, dt: float) -> None:
+        """Advance the biases by ``dt`` seconds (exact Gauss–Markov discretization)."""
+        phi = np.ones(self.dim)
+        q = np.zeros(self.dim)
+        k = 2
+        for c in self.components:
+            f = math.exp(-dt / c.tau) if dt > 0 and math.isfinite(c.tau) else 1.0
+            phi[k : k + c.size] = f
+            q[k : k + c.size] = c.std**2 * (1.0 - f * f)
+            k += c.size
+        self.mean *= phi
+        self.cov = self.cov * phi[None, :, None] * phi[None, None, :] + np.diag(q)
+
+    def update(self, measured: np.ndarray, z: np.ndarray, white_var: np.ndarray, camera_xy: np.ndarray) -> None:
+        """Fuse the detections of one step.
+
+        Args:
+            measured: Which landmarks were detected, bool (n,).
+            z: Their planar centres (n, 2).
+            white_var: Per-axis V of the image part of each detection (n,), m²
+                (the pose biases are in the state, not in V).
+            camera_xy: The camera's estimated planar position (2,) (for the yaw lever).
+
+        """
+        for j in np.flatnonzero(measured):
+            h = np.zeros((2, self.dim))
+            h[:, :2] = np.eye(2)
+            r = np.asarray(z[j], dtype=float) - np.asarray(camera_xy, dtype=float)
+            k = 2
+            for c in self.components:
+                if c.kind == "planar":
+                    h[:, k : k + 2] = np.eye(2)
+                else:
+                    h[:, k] = (-r[1], r[0])
+                k += c.size
+            p = self.cov[j]
+            s = h @ p @ h.T + np.eye(2) * float(white_var[j])
+            innov = np.asarray(z[j], dtype=float) - h @ self.mean[j]
+            if float(innov @ np.linalg.solve(s, innov)) > chi2.ppf(GATE_PROBABILITY, 2):
+                self.rejected += 1
+                continue
+            gain = p @ h.T @ np.linalg.inv(s)
+            self.mean[j] = self.mean[j] + gain @ innov
+            ikh = np.eye(self.dim) - gain @ h
+            # Joseph form: stays symmetric positive definite however small V is.
+            self.cov[j] = ikh @ p @ ikh.T + gain @ (np.eye(2) * float(white_var[j])) @ gain.T
+            self.measured[j] = True
+
+    def nees(self, truth: np.ndarray) -> np.ndarray:
+        """NEES of the planar centre of every landmark measured at least once, (m,)."""
+        e = np.asarray(truth, dtype=float) - self.mean[:, :2]
+        p = self.cov[:, :2, :2]
+        values = np.einsum("ni,ni->n", e, np.linalg.solve(p, e[..., None])[..., 0])
+        return values[self.measured]
+
+
+def nees(errors: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """NEES εᵀ P⁻¹ ε of 2-D errors (m, 2) with covariances (m, 2, 2)."""
+    e = np.asarray(errors, dtype=float).reshape(-1, 2)
+    p = np.asarray(covariances, dtype=float).reshape(-1, 2, 2)
+    return np.einsum("ni,ni->n", e, np.linalg.solve(p, e[..., None])[..., 0])
+
+
+def nees_interval(samples: int, probability: float = 0.95, dof: int = 2) -> tuple[float, float]:
+    """Two-sided interval of the mean NEES of ``samples`` independent ``dof``-D errors (docs/METHOD.md §7)."""
+    if samples < 1:
+        raise ValueError(f"need at least one sample, got {samples}")
+    tail = (1.0 - probability) / 2.0
+    k = dof * samples
+    return float(chi2.ppf(tail, k) / samples), float(chi2.ppf(1.0 - tail, k) / samples)
