@@ -33,7 +33,7 @@
       <geom name="quadrotor_visual" class="quadrotor_visual" pos="0 0 -4.02456e-16" quat="1 0 0 0" type="mesh" mesh="quadrotor"/>
       <geom name="quadrotor_collision" class="quadrotor_collision" pos="0 0 -4.02456e-16" quat="1 0 0 0" type="mesh" mesh="quadrotor"/>
       <camera name="downward" fovy="36.8699"/>
-      <camera name="chase" quat="0.943628 0.331007 0 0" pos="0 -8 10" fovy="60"/>
+      <camera name="chase" quat="0.943628 0.331007 0 0" pos="0 -8 10" mode="track" fovy="60"/>
     </body>
   </worldbody>
 </mujoco>

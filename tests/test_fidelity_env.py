@@ -160,14 +160,14 @@ def synthetic_nees(claimed_scale: float, episodes: int = 400, seed: int = 0) -> 
             filt.predict(2.0)
             z = truth + b + rng.normal(0.0, math.sqrt(v), (1, 2))
             filt.update(np.array([True]), z, np.array([v * claimed_scale**2]), np.zeros(2))
-        values.append(filt.nees(truth)[0])
+        values.extend(filt.nees(truth))
     return float(np.mean(values))
 
 
 def test_nees_of_a_consistent_filter_lies_in_the_interval_and_an_overconfident_one_does_not():
     low, high = nees_interval(400)
     assert low <= synthetic_nees(1.0) <= high
-    assert synthetic_nees(0.4) > high
+    assert synthetic_nees(0.5) > high
     assert nees(np.array([[1.0, 0.0]]), np.eye(2)[None])[0] == pytest.approx(1.0)
     assert nees_interval(30) == pytest.approx((1.35, 2.78), abs=0.01)
 

@@ -15,8 +15,14 @@ from sim.landmark_env import LandmarkLocalization2DEnv, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.benchmark import benchmark_mujoco_env
 from sim.mujoco.config import CALIBRATED_MEASUREMENT, MuJoCoSensorConfig
-from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
 from sim.mujoco.sensor import RenderedSensor, SensorReading
+
+
+
+def LandmarkLocalizationMuJoCoEnv(**kwargs):  # noqa: N802  (these tests check the ideal sensor)
+    return _Env(**{"fidelity": "ideal", **kwargs})
+
 
 NO_NOISE = MuJoCoSensorConfig(depth_noise=DepthNoise())
 CENTRE_BOUND = 0.03

@@ -57,18 +57,25 @@ def run_script(capsys, *args):
 def test_transfer_eval_writes_results_table_figures_and_video(tiny_models, episodes_file, tmp_path, capsys):
     out = tmp_path / "out"
     rc, _, err = run_script(
-        capsys, "--episodes", episodes_file, "--models", tiny_models, "--landmarks", 3, "--out", out
-    )
+        capsys, "--episodes", episodes_file, "--models", tiny_models, "--landmarks", 3, "--limit", 2,
+        "--fidelity", "ideal", "realistic", "--out", out,
+    )  # fmt: skip
     assert rc == 0, err
     doc = json.loads((out / "results.json").read_text())
-    rows = {r["env"]: r for r in doc["results"]}
-    assert set(rows) == {"2d", "mujoco"}
+    rows = {(r["env"], r["fidelity"]): r for r in doc["results"]}
+    assert set(rows) == {("2d", None), ("mujoco", "ideal"), ("mujoco", "realistic")}
+    schema = {"env", "fidelity", "landmarks", "reward_mean", "sensed_reward_mean", "mae", "detections_mean",
+              "nees_mean", "episodes"}  # fmt: skip
     for row in rows.values():
-        assert row["landmarks"] == 3 and len(row["episodes"]) == 3
-        assert {"reward_mean", "reward_std", "mae"} <= set(row)
-    assert doc["gap"][0]["landmarks"] == 3 and "meets_target" in doc["gap"][0]
-    assert "MuJoCo reward" in (out / "transfer.md").read_text()
+        assert schema <= set(row)
+        assert row["landmarks"] == 3 and len(row["episodes"]) == 2
+    assert rows["2d", None]["nees_mean"] is None
+    assert [g["fidelity"] for g in doc["gap"]] == ["ideal", "realistic"]
+    assert {"sensed_ratio", "mae_gap", "meets_target", "nees_consistent"} <= set(doc["gap"][0])
+    table = (out / "transfer.md").read_text()
+    assert "sensed ratio" in table and "NEES" in table
     assert (out / "trajectories_n3.png").stat().st_size > 0
+    assert (out / "trajectories_n3_realistic.png").stat().st_size > 0
     assert (out / "episode_n3.mp4").stat().st_size > 0
 
 
@@ -80,14 +87,18 @@ def test_transfer_eval_reports_missing_models(episodes_file, tmp_path, capsys):
 
 
 def test_gap_row_of_hand_built_rows():
-    """2-D 20.0 / MAE 0.30 against MuJoCo 18.0 / 0.34: ratio 0.9 and gap +0.04 meet both criteria."""
-    flat = {"env": "2d", "landmarks": 5, "reward_mean": 20.0, "mae": 0.30}
-    assert transfer.gap_row(flat, {**flat, "env": "mujoco", "reward_mean": 18.0, "mae": 0.34}) == {
-        "landmarks": 5, "reward_ratio": 0.9, "mae_gap": 0.04, "meets_target": True}  # fmt: skip
-    low = transfer.gap_row(flat, {**flat, "reward_mean": 17.9, "mae": 0.30})
-    assert low["reward_ratio"] == 0.895 and not low["meets_target"]
-    far = transfer.gap_row(flat, {**flat, "reward_mean": 25.0, "mae": 0.36})
+    """Sensed 20.0 / MAE 0.30 against MuJoCo 18.0 / 0.34: ratio 0.9 and gap +0.04 meet both criteria."""
+    flat = {"env": "2d", "fidelity": None, "landmarks": 5, "reward_mean": 30.0, "sensed_reward_mean": 20.0, "mae": 0.30}
+    mj = {**flat, "env": "mujoco", "fidelity": "realistic", "sensed_reward_mean": 18.0, "mae": 0.34}
+    assert transfer.gap_row(flat, mj) == {
+        "fidelity": "realistic", "landmarks": 5, "sensed_ratio": 0.9, "reward_ratio": 1.0, "mae_gap": 0.04,
+        "meets_target": True, "nees_consistent": None}  # fmt: skip
+    low = transfer.gap_row(flat, {**mj, "sensed_reward_mean": 17.9, "mae": 0.30})
+    assert low["sensed_ratio"] == 0.895 and not low["meets_target"]
+    far = transfer.gap_row(flat, {**mj, "sensed_reward_mean": 25.0, "mae": 0.36})
     assert far["mae_gap"] == 0.06 and not far["meets_target"]
+    nees = transfer.gap_row(flat, {**mj, "nees_mean": 3.0, "nees_interval": [1.6, 2.4]})
+    assert nees["nees_consistent"] is False
 
 
 def test_single_env_rollout_matches_the_batched_one(tiny_models, episodes_file):
