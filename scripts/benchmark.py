@@ -108,12 +108,12 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.mujoco_steps > 0:
         try:
-            from sim.mujoco.benchmark import benchmark_mujoco_env
+            from sim.mujoco.benchmark import benchmark_mujoco_presets
         except ImportError as exc:
             print(f"MuJoCo environment not available: {exc}")
         else:
-            figures["mujoco_env_steps_per_s"] = benchmark_mujoco_env(args.mujoco_steps)
-            print(f"MuJoCo env with depth + segmentation: {figures['mujoco_env_steps_per_s']:,.0f} steps/s")
+            figures["mujoco_env_steps_per_s"] = benchmark_mujoco_presets(args.mujoco_steps)
+            print(f"MuJoCo env per fidelity preset: {figures['mujoco_env_steps_per_s']}")
     if args.json is not None:
         atomic_write_json(args.json, figures)
         print(f"figures written to {args.json}")

@@ -14,7 +14,7 @@ from sim.mujoco import assets as A
 from sim.mujoco.consistency import BiasComponent, ConsistencyFilter, nees, nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 from sim.mujoco.fidelity import PRESETS, FidelityConfig
-from sim.mujoco.flight import GRAVITY, FlightConfig, tilt_angle
+from sim.mujoco.flight import GRAVITY, NADIR_CAMERA, FlightConfig, tilt_angle
 
 
 def quat_to_rot(q):
@@ -39,7 +39,12 @@ def test_each_preset_compiles_and_steps_without_mujoco_warnings(name):
 
 
 def test_tilt_during_a_known_acceleration_is_atan_a_over_g():
-    cfg = replace(FidelityConfig.preset("realistic"), flight=FlightConfig(profile="trapezoidal", step_duration=0.1))
+    realistic = FidelityConfig.preset("realistic")
+    cfg = replace(
+        realistic,
+        flight=FlightConfig(profile="trapezoidal", step_duration=0.1),
+        mount=replace(realistic.mount, residual_std=0.0),
+    )
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=cfg)
     try:
         env.reset(seed=1, options={"landmarks": np.array([[5.0, 5.0], [6.0, 5.0], [5.0, 6.0]]), "agent": [0, 0]})
@@ -51,6 +56,8 @@ def test_tilt_during_a_known_acceleration_is_atan_a_over_g():
         np.testing.assert_allclose(tilt, np.arctan(a / GRAVITY), atol=1e-9)
         body = env.data.mocap_quat[env._quad_mocap]
         assert tilt_angle(quat_to_rot(body)) == pytest.approx(math.atan(a[-1] / GRAVITY), abs=1e-9)
+        # An exact gimbal holds the camera at the nadir whatever the body does.
+        np.testing.assert_allclose(env.camera_pose().rotation, NADIR_CAMERA, atol=1e-9)
     finally:
         env.close()
 

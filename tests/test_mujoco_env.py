@@ -19,7 +19,6 @@ from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
 from sim.mujoco.sensor import RenderedSensor, SensorReading
 
 
-
 def LandmarkLocalizationMuJoCoEnv(**kwargs):  # noqa: N802  (these tests check the ideal sensor)
     return _Env(**{"fidelity": "ideal", **kwargs})
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
-from perception.pose import PoseError, gauss_markov_step, pose_error_init, pose_error_step
+from perception.pose import PoseError, pose_error_init, pose_error_step
 from sim.config import TaskConfig
 from sim.dynamics import move
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
@@ -33,12 +33,14 @@ from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
 from sim.mujoco.fidelity import FidelityConfig, resolve_fidelity
 from sim.mujoco.flight import (
-    body_rotation,
-    camera_quat_in_body,
-    camera_rotation,
-    rotation_to_quat,
+    _GL_TO_CV,
+    NADIR_CAMERA,
+    gauss_markov_path,
     sample_segment,
     segment_duration,
+    small_rotations,
+    thrust_attitude,
+    yaw_rotation,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
@@ -304,19 +306,36 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         times = duration * np.arange(1, steps + 1) / steps
         pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
         pos[-1] = goal  # exactly where the task moved
-        yaw = np.radians(cfg.flight.yaw_deg)
+        yaw = float(np.radians(cfg.flight.yaw_deg))
+        dt = duration / steps
+        # The whole flight at once: attitude from thrust, disturbance, gimbal residual (sim.mujoco.flight).
+        jitter = gauss_markov_path(f.jitter, steps, dt, cfg.flight.attitude_jitter_tau,
+                                   float(np.radians(cfg.flight.attitude_jitter_std)), f.rng)  # fmt: skip
+        residual = gauss_markov_path(f.residual, steps, dt, cfg.mount.residual_tau,
+                                     float(np.radians(cfg.mount.residual_std)), f.rng)  # fmt: skip
+        f.jitter, f.residual = jitter[-1], residual[-1]
+        bodies = small_rotations(np.c_[jitter, np.zeros(steps)]) @ thrust_attitude(acc, yaw)
+        if cfg.mount.mount == "gimbal":
+            commanded = yaw_rotation(yaw) @ NADIR_CAMERA
+            cameras = small_rotations(residual) @ commanded
+            f.commanded = commanded
+        else:
+            cameras = bodies @ NADIR_CAMERA
+            f.commanded = None
+        # MuJoCo's cam_quat is relative to the body, in OpenGL camera axes (camera_quat_in_body).
+        relative = np.swapaxes(bodies, 1, 2) @ cameras @ _GL_TO_CV
         quats = np.zeros((steps, 4))
+        cam_quat = np.zeros(4)
         for k in range(steps):
-            f.advance_attitude(duration / steps, cfg)
-            body = body_rotation(acc[k], yaw, f.jitter)
-            true_cam, commanded = camera_rotation(body, cfg.mount.mount, yaw, f.residual)
-            quats[k] = rotation_to_quat(body)
+            mujoco.mju_mat2Quat(quats[k], bodies[k].ravel())
             self.data.mocap_pos[self._quad_mocap] = pos[k]
             self.data.mocap_quat[self._quad_mocap] = quats[k]
-            self.model.cam_quat[self._down_cam] = camera_quat_in_body(body, true_cam)
-            f.commanded = commanded if cfg.mount.mount == "gimbal" else None
+            capture = self.capture_substeps and self.render_mode == "rgb_array" and k < steps - 1
+            if capture or k == steps - 1:
+                mujoco.mju_mat2Quat(cam_quat, relative[k].ravel())
+                self.model.cam_quat[self._down_cam] = cam_quat
             mujoco.mj_step(self.model, self.data)
-            if self.capture_substeps and self.render_mode == "rgb_array" and k < steps - 1:
+            if capture:
                 mujoco.mj_forward(self.model, self.data)
                 self._substep_frames.append(self._composite(sensor_images=False))
         f.advance_pose(duration, cfg)
@@ -466,16 +485,6 @@ class FlightState:
         jitter = np.radians(fidelity.flight.attitude_jitter_std) * rng.standard_normal(2)
         residual = np.radians(fidelity.mount.residual_std) * rng.standard_normal(3)
         return cls(rng, pose_error, jitter, residual)
-
-    def advance_attitude(self, dt: float, fidelity: FidelityConfig) -> None:
-        """Advance the hover disturbance and the gimbal residual by ``dt`` seconds."""
-        fl, mount = fidelity.flight, fidelity.mount
-        self.jitter = gauss_markov_step(
-            self.jitter, dt, fl.attitude_jitter_tau, np.radians(fl.attitude_jitter_std), self.rng
-        )
-        self.residual = gauss_markov_step(
-            self.residual, dt, mount.residual_tau, np.radians(mount.residual_std), self.rng
-        )
 
     def advance_pose(self, dt: float, fidelity: FidelityConfig) -> None:
         """Advance the navigation error by ``dt`` seconds."""

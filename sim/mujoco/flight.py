@@ -317,3 +317,32 @@ def camera_quat_in_body(body: np.ndarray, camera: np.ndarray) -> np.ndarray:
     and the OpenCV rotation is ``cam_xmat @ diag(1, −1, −1)``.
     """
     return rotation_to_quat(np.asarray(body, dtype=float).T @ np.asarray(camera, dtype=float) @ _GL_TO_CV)
+
+
+def small_rotations(angles: np.ndarray) -> np.ndarray:
+    """:func:`perception.pose.small_rotation` of many (roll, pitch, yaw) triples at once: (k, 3) -> (k, 3, 3)."""
+    a = np.asarray(angles, dtype=float).reshape(-1, 3)
+    cr, sr = np.cos(a[:, 0]), np.sin(a[:, 0])
+    cp, sp = np.cos(a[:, 1]), np.sin(a[:, 1])
+    cy, sy = np.cos(a[:, 2]), np.sin(a[:, 2])
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
+            np.stack([-sp, cp * sr, cp * cr], axis=-1),
+        ],
+        axis=1,
+    )
+
+
+def gauss_markov_path(start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator):
+    """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact, vectorized)."""
+    start = np.asarray(start, dtype=float)
+    phi = math.exp(-dt / tau) if dt > 0 else 1.0
+    w = std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape))
+    out = np.empty_like(w)
+    prev = start
+    for i in range(k):  # k is the substep count (10): a short loop over whole vectors
+        prev = phi * prev + w[i]
+        out[i] = prev
+    return out
