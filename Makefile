@@ -16,8 +16,8 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 	touch $@
 
 demo: setup
-	$(PY) scripts/transfer_eval.py --landmarks 5 --out outputs/demo
-	@echo "demo outputs: outputs/demo/ (results.json, transfer.md, trajectories_n5.png, episode_n5.mp4)"
+	$(PY) scripts/transfer_eval.py --landmarks 5 --fidelity realistic ideal --out outputs/demo
+	@echo "demo outputs: outputs/demo/ (results.json, transfer.md, trajectories_n5.png, trajectories_n5_ideal.png, episode_n5.mp4)"
 
 test: setup
 	$(PY) -m pytest -q -m "not slow"

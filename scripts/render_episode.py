@@ -26,6 +26,7 @@ import numpy as np
 
 from sim.io import atomic_write, atomic_write_json, check_output_location, staged_dir
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # its package selects the OpenGL backend first
+from sim.mujoco.fidelity import PRESETS
 
 MM_PER_M = 1000.0
 """Depth PNGs store millimetres."""
@@ -57,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--landmarks", type=int, default=5)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--fidelity", choices=PRESETS, default="realistic", help="sensor preset (docs/METHOD.md §7)")
     source = p.add_mutually_exclusive_group()
     source.add_argument("--policy", type=Path, help="SB3 checkpoint (square-FoV PPO-att)")
     source.add_argument("--trajectory", type=Path, help="JSON list of waypoints (or actions with --actions)")
@@ -68,7 +70,9 @@ def main(argv: list[str] | None = None) -> int:
         check_output_location(args.out)
         if args.landmarks < 1:
             raise ValueError("--landmarks must be >= 1")
-        env = LandmarkLocalizationMuJoCoEnv(n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True)
+        env = LandmarkLocalizationMuJoCoEnv(
+            n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True, fidelity=args.fidelity
+        )
         model = None
         if args.policy is not None:
             from policies.evaluation import load_policy

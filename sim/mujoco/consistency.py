@@ -10,12 +10,15 @@ white noise would make the posterior overconfident, so each landmark's state is
 augmented with those biases (a Schmidt-style augmented state; their statistics
 are known, not estimated from the data):
 
-    z = x + b_pos + b_tilt + ψ · (−r_y, r_x) + w,    w ~ N(0, V_white I₂),
+    z = x + b_pos + b_tilt + ψ · (−r_y, r_x) + s + w,    w ~ N(0, V_white I₂),
 
 with b_pos the horizontal position error, b_tilt the roll/pitch error levered
 over the altitude (for a gimbal, its pointing residual), ψ the heading error(s)
 turning the point about the camera at planar offset r, and every bias a
-first-order Gauss–Markov process advanced by the step's flight time. The
+first-order Gauss–Markov process advanced by the step's flight time, and s the
+landmark's shape bias: the part of the image error that its own detections from
+nearby viewpoints share (the hull misses the same overhang each time), constant
+over the episode, with a variance calibrated per library object. The
 per-landmark marginal of the shared biases is exact, so the posterior is
 consistent without modelling cross-landmark correlations. Measurements whose
 innovation fails a χ²₂ gate at 99.9 % (a wrong association of the RGB detector)
@@ -61,8 +64,7 @@ class BiasComponent:
 def bias_components(fidelity, altitude: float) -> list[BiasComponent]:
     """The navigation-error biases of a :class:`~sim.mujoco.fidelity.FidelityConfig`.
 
-    The shape bias one landmark's detections share (constant); position
-    error (σ_h, τ_pos); for a rigid camera the estimator's roll/pitch
+    Position error (σ_h, τ_pos); for a rigid camera the estimator's roll/pitch
     error over the altitude and its heading error; for a gimbal its pointing
     residual (roll/pitch over the altitude, and yaw) and the estimator's heading
     error (the gimbal levels itself, so the estimator's roll/pitch do not enter;
@@ -70,8 +72,6 @@ def bias_components(fidelity, altitude: float) -> list[BiasComponent]:
     """
     pose, mount = fidelity.pose, fidelity.mount
     out = []
-    if fidelity.shared_variance > 0:
-        out.append(BiasComponent("planar", math.sqrt(fidelity.shared_variance), math.inf))
     if pose.horizontal_std > 0:
         out.append(BiasComponent("planar", pose.horizontal_std, pose.position_tau))
     if mount.mount == "rigid":
@@ -94,15 +94,20 @@ class ConsistencyFilter:
         for c in components:
             if c.kind not in ("planar", "yaw") or not (c.std >= 0 and c.tau > 0):
                 raise ValueError(f"bad bias component {c!r}")
-        self.components = list(components)
-        self.dim = 2 + sum(c.size for c in components)
+        # The last two states are the landmark's own shape bias (constant, variance per landmark at reset).
+        self.components = [*components, BiasComponent("planar", 0.0, math.inf)]
+        self.dim = 2 + sum(c.size for c in self.components)
         self.mean: np.ndarray | None = None
         self.cov: np.ndarray | None = None
         self.measured: np.ndarray | None = None
         self.rejected = 0
 
-    def reset(self, mean: np.ndarray, variance: float) -> None:
-        """Start from the episode's initial estimates μ₀ (n, 2) with per-axis prior ``variance``."""
+    def reset(self, mean: np.ndarray, variance: float, shape_variance: np.ndarray | float = 0.0) -> None:
+        """Start from the episode's initial estimates μ₀ (n, 2) with per-axis prior ``variance``.
+
+        ``shape_variance`` (n,) or scalar: per-axis variance of each landmark's
+        shape bias, the part of the image error its detections share.
+        """
         mean = np.asarray(mean, dtype=float)
         n = len(mean)
         self.mean = np.zeros((n, self.dim))
@@ -114,6 +119,9 @@ class ConsistencyFilter:
             cov[k : k + c.size, k : k + c.size] = np.eye(c.size) * c.std**2
             k += c.size
         self.cov = np.broadcast_to(cov, (n, self.dim, self.dim)).copy()
+        shape = np.broadcast_to(np.asarray(shape_variance, dtype=float), (n,))
+        self.cov[:, -2, -2] = shape
+        self.cov[:, -1, -1] = shape
         self.measured = np.zeros(n, dtype=bool)
         self.rejected = 0
 

@@ -233,7 +233,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._substep_frames = []
         self._last_reading = None
         self.flight_log = {}
-        self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2)
+        self._shared = np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
+                                 for j in range(n)])  # fmt: skip
+        self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -267,6 +269,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
             reading = self.sensor.measure(self.data, eps)
             white = reading.variance
+            evaluation = self.fidelity.evaluation_measurement
+            if evaluation is not None and white is not None:
+                white = evaluation.variance(reading.detection.pixels, self.sensor_config.depth_noise.std)
         else:
             f = self._flight
             mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
@@ -278,7 +283,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if white is not None:
             self.consistency.predict(self._flight.duration)
             camera_xy = self.data.mocap_pos[self._quad_mocap][:2] + self._flight.pose_error.position[:2]
-            white = np.maximum(white - self.fidelity.shared_variance, 1e-8)  # the shared part is a state
+            white = np.maximum(white - self._shared, 1e-8)  # the shared part is a state
             self.consistency.update(det.detected, det.centres, white, camera_xy)
         return det.detected, det.centres, None if reading.variance is None else reading.variance[:, None]
 

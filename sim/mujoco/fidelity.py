@@ -55,17 +55,28 @@ _HOVER_JITTER_DEG = 1.0
 """Roll/pitch disturbance of a small multicopter hovering in light wind, degrees (a modelling choice)."""
 
 
-REALISTIC_MEASUREMENT = MeasurementModel(floor=1e-6, noise_coef=0.0, pixel_coef=0.0667)
+REALISTIC_MEASUREMENT = MeasurementModel(floor=2.11e-4, noise_coef=0.0, pixel_coef=0.0301)
 """Image part of V of the ``realistic`` chain, m² per axis (pixel term at its fixed depth σ).
 
-From ``python -m sim.mujoco.variance_calibration --fidelity realistic``: 351
-detections (189 truncated) on 50 held-out random 5-landmark layouts flown by
-``ppo-att-square`` with a perfect own pose; RMSE per axis 2.1 cm (full), 4.1 cm
-(truncated); truncation term 2.6·10⁻⁴ m², shared part 2.6·10⁻⁴ m².
+From ``python -m sim.mujoco.variance_calibration --fidelity realistic``: 1641
+detections (804 truncated) on 150 held-out random 5-landmark layouts flown by
+``ppo-att-square`` with a perfect own pose; RMSE per axis 2.0 cm (full), 4.1 cm
+(truncated); truncation term 6.0·10⁻⁴ m², shared part 1.6·10⁻⁴ m² (per object below).
 """
-HARSH_MEASUREMENT = MeasurementModel(floor=4.6e-5, noise_coef=0.0, pixel_coef=0.0395)
-"""Image part of V of the ``harsh`` chain (same calibration: 339 detections, 171 truncated;
-RMSE 1.8 cm full, 4.3 cm truncated; truncation term 7.9·10⁻⁴ m², shared 1.8·10⁻⁴ m²)."""
+HARSH_MEASUREMENT = MeasurementModel(floor=3.99e-4, noise_coef=0.0, pixel_coef=0.0094)
+"""Image part of V of the ``harsh`` chain (same calibration: 1559 detections, 721 truncated,
+42 gross errors beyond 0.25 m left out; RMSE 2.1 cm full, 3.8 cm truncated; truncation
+term 5.0·10⁻⁴ m², shared 3.0·10⁻⁴ m²)."""
+IDEAL_EVALUATION_MEASUREMENT = MeasurementModel(floor=3.07e-5)
+"""Image V of the ``ideal`` chain on the views the test flies (``--fidelity ideal``: 844 detections,
+RMSE 5.5 mm; the committed fit, on uniform poses, has a floor of 2.65·10⁻⁵ m²)."""
+_SHARED = {
+    "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
+    "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
+    "harsh": (("barrel", 7.78e-4), ("cone", 4.81e-4), ("crate", 1.2e-4), ("rock", 7.2e-5), ("tyre", 1.0e-4)),
+}
+"""Shared part of the image V per library object, m² (the same calibrations; objects not seen there,
+the bucket, take the preset's mean)."""
 
 _PERCEPTION = {"use_truncated": True, "depth_filter_px": 5}
 """The perception software of the realistic and harsh presets (the lever that wins back the gap, §7)."""
@@ -101,7 +112,14 @@ class FidelityConfig:
             landmark's detections share from step to step (its shape seen from
             nearby viewpoints: the hull misses the same overhang each time);
             calibrated with the rest of V, modelled as a constant bias by the
-            evaluation posterior (sim.mujoco.consistency).
+            evaluation posterior (sim.mujoco.consistency); the value for
+            objects not in ``shared_by_object``.
+        shared_by_object: ``(object name, m²)`` pairs: the shared part per
+            library object (it depends on the shape: a barrel's differs from a crate's).
+        evaluation_measurement: Image V of the evaluation posterior where it must
+            differ from the policy's (``ideal``: the policy keeps the committed
+            fit so its figures stay bit-identical; the posterior uses the fit on
+            the views the test flies); None: ``measurement``.
 
     """
 
@@ -119,10 +137,17 @@ class FidelityConfig:
     truncated_variance: float = 0.0
     depth_filter_px: int = 0
     shared_variance: float = 0.0
+    shared_by_object: tuple[tuple[str, float], ...] = ()
+    evaluation_measurement: MeasurementModel | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.use_truncated, bool):
             raise ValueError(f"FidelityConfig.use_truncated must be a bool, got {self.use_truncated!r}")
+        shared = self.shared_by_object
+        if not isinstance(shared, tuple) or not all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and float(p[1]) >= 0 for p in shared
+        ):
+            raise ValueError(f"FidelityConfig.shared_by_object must be (name, m² >= 0) pairs, got {shared!r}")
         for name in ("truncated_variance", "shared_variance"):
             tv = getattr(self, name)
             if isinstance(tv, bool) or not isinstance(tv, int | float) or not np.isfinite(tv) or tv < 0:
@@ -176,7 +201,9 @@ class FidelityConfig:
                 depth=IDEAL_DEPTH,
                 segmentation="ground_truth",
                 boundary=NO_BOUNDARY_ERRORS,
-                shared_variance=9.7e-6,
+                shared_variance=9.3e-6,
+                shared_by_object=_SHARED["ideal"],
+                evaluation_measurement=IDEAL_EVALUATION_MEASUREMENT,
             )
         if name == "realistic":
             return cls(
@@ -188,8 +215,9 @@ class FidelityConfig:
                 segmentation="ground_truth",
                 boundary=BoundaryErrorConfig(),
                 measurement=REALISTIC_MEASUREMENT,
-                truncated_variance=2.6e-4,
-                shared_variance=2.6e-4,
+                truncated_variance=6.0e-4,
+                shared_variance=1.6e-4,
+                shared_by_object=_SHARED["realistic"],
                 **_PERCEPTION,
             )
         if name == "harsh":
@@ -202,11 +230,16 @@ class FidelityConfig:
                 segmentation="rgb_detector",
                 boundary=NO_BOUNDARY_ERRORS,
                 measurement=HARSH_MEASUREMENT,
-                truncated_variance=7.9e-4,
-                shared_variance=1.8e-4,
+                truncated_variance=5.0e-4,
+                shared_variance=3.0e-4,
+                shared_by_object=_SHARED["harsh"],
                 **_PERCEPTION,
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
+
+    def shared_variance_of(self, name: str) -> float:
+        """The shared part of V for library object ``name``, m²."""
+        return float(dict(self.shared_by_object).get(name, self.shared_variance))
 
     def depth_std(self, altitude: float, focal_px: float) -> float:
         """Depth σ at the ground below the camera, metres."""

@@ -127,12 +127,21 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-def collect_preset_samples(fidelity, n_landmarks: int = 5, episodes: int | None = None) -> dict[str, np.ndarray]:
+GROSS_ERROR = 0.25
+"""Centre error beyond which a calibration sample is a gross error, metres (6× the truncated RMSE)."""
+CALIBRATION_EPISODES = 150
+"""Held-out episodes of a preset calibration."""
+
+
+def collect_preset_samples(
+    fidelity, n_landmarks: int = 5, episodes: int = CALIBRATION_EPISODES
+) -> dict[str, np.ndarray]:
     """Detections of a preset's chain with a perfect own pose, on the committed 5-landmark test episodes.
 
     The committed ``ppo-att-square`` policy flies (so the views are the kind
     the test sees) on held-out random layouts (seeds CALIBRATION_EPISODE_SEED + i,
-    never the test episodes); the pose is perfect and the gimbal exact, so the errors are
+    never the test episodes, whose seeds are policies.episodes.EVAL_SEED + i);
+    the pose is perfect and the gimbal exact, so the errors are
     the image part of V alone (the pose part is analytic). Returns per detection
     ``pixels``, ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark)
     and ``reach_var``.
@@ -141,21 +150,21 @@ def collect_preset_samples(fidelity, n_landmarks: int = 5, episodes: int | None 
 
     from perception.pose import PERFECT_POSE
     from policies.checkpoints import SEEDS, load_family
-    from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, episode_seeds, load_episode_file
+    from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, load_episode_file
     from policies.rollouts import model_actor
     from sim.landmark_env import make_task, observation_space
     from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 
     cfg = replace(fidelity, pose=PERFECT_POSE, mount=replace(fidelity.mount, residual_std=0.0))
-    es = load_episode_file(EPISODES_FILE)[n_landmarks].limited(episodes)
+    es = load_episode_file(EPISODES_FILE)[n_landmarks]  # for the horizon and bound only
     task = make_task(n_landmarks, horizon=es.horizon, bound=es.bound, fov_shape="square", fov_size=2.0)
     models = load_family(PRETRAINED_DIR / "ppo-att-square", "", n_landmarks, list(SEEDS), observation_space(task))
     actor = model_actor(models[0])
     env = LandmarkLocalizationMuJoCoEnv(task=task, fidelity=cfg)
-    out: dict[str, list] = {"pixels": [], "truncated": [], "error": [], "group": [], "reach_var": []}
+    out: dict[str, list] = {"pixels": [], "truncated": [], "error": [], "group": [], "reach_var": [], "object": []}
     try:
-        for i, seed in enumerate(episode_seeds(range(len(es.episodes)))):
-            obs, _ = env.reset(seed=CALIBRATION_EPISODE_SEED + seed)
+        for i in range(episodes):
+            obs, _ = env.reset(seed=CALIBRATION_EPISODE_SEED + i)
             done = False
             while not done:
                 obs, _, terminated, truncated, info = env.step(actor(np.asarray(obs)[None])[0])
@@ -166,43 +175,48 @@ def collect_preset_samples(fidelity, n_landmarks: int = 5, episodes: int | None 
                     out["truncated"].append(det.truncated[j])
                     out["error"].append(det.centres[j] - env.landmarks[j])
                     out["group"].append(i * n_landmarks + j)
+                    out["object"].append(env._objects[j % len(env._objects)].name)
                     out["reach_var"].append(getattr(env.sensor, "reach_var", np.zeros(n_landmarks))[j])
     finally:
         env.close()
     return {key: np.asarray(v) for key, v in out.items()}
 
 
-def calibrate_preset(name: str, episodes: int | None = None) -> dict:
+def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES) -> dict:
     """Fit a preset's image V: floor + c/k on full detections, the truncation term, the shared part.
 
     The shared part is, per landmark seen at least twice in an episode, its
     squared mean error less the mean's own noise (per axis), averaged with one
-    weight per landmark as the NEES test weighs them; gross errors (> 1 m: a wrong association) are left
-    out of every fit.
+    weight per landmark as the NEES test weighs them; gross errors (> GROSS_ERROR:
+    a wrong association or merged blobs, which the evaluation posterior's gate
+    rejects) are left out of every fit and counted.
     """
     from sim.mujoco.fidelity import FidelityConfig
 
     fidelity = FidelityConfig.preset(name)
     s = collect_preset_samples(fidelity, episodes=episodes)
     sq = np.mean(s["error"] ** 2, axis=1)
-    ok = np.sqrt(2 * sq) < 1.0
+    ok = np.sqrt(2 * sq) < GROSS_ERROR
     full = ok & ~s["truncated"]
     fit = fit_measurement_model(s["pixels"][full], np.zeros(full.sum()), sq[full])
     trunc = ok & s["truncated"]
     model_var = fit.variance(s["pixels"], 0.0)
     extra = float(np.mean(sq[trunc] - model_var[trunc] - s["reach_var"][trunc])) if trunc.any() else 0.0
-    products = []
+    products: dict[str, list[float]] = {}
     for g in np.unique(s["group"][ok]):
         e = s["error"][ok & (s["group"] == g)]
         if len(e) >= 2:  # squared group mean less its own noise: the shared variance, one value per landmark
-            products.append(float(np.mean(e.mean(axis=0) ** 2 - e.var(axis=0, ddof=1) / len(e))))
-    shared = float(np.mean(products)) if products else 0.0
+            obj = s["object"][ok & (s["group"] == g)][0]
+            products.setdefault(obj, []).append(float(np.mean(e.mean(axis=0) ** 2 - e.var(axis=0, ddof=1) / len(e))))
+    by_object = {k: round(max(float(np.mean(v)), 0.0), 8) for k, v in sorted(products.items())}
+    shared = float(np.mean([x for v in products.values() for x in v])) if products else 0.0
     return {
         "preset": name,
         "floor": fit.floor,
         "pixel_coef": fit.pixel_coef,
         "truncated_variance": max(extra, 0.0),
         "shared_variance": max(shared, 0.0),
+        "shared_by_object": by_object,
         "samples": int(ok.sum()),
         "truncated_samples": int(trunc.sum()),
         "gross_errors": int((~ok).sum()),
