@@ -190,3 +190,20 @@ def test_the_chase_camera_keeps_its_world_orientation():
         np.testing.assert_allclose(env.data.cam_xmat[cam], before, atol=1e-12)
     finally:
         env.close()
+
+
+def test_realistic_measures_a_landmark_cut_by_the_border_and_ideal_does_not():
+    landmarks = np.array([[1.95, 0.2], [9.0, 9.0], [-9.0, -9.0]])
+    measured = {}
+    for name in ("ideal", "realistic"):
+        env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=name, objects=("barrel",))
+        try:
+            env.reset(seed=4, options={"landmarks": landmarks, "agent": [0, 0]})
+            _, _, _, _, info = env.step(np.zeros(2))
+            measured[name] = bool(info["measured"][0])
+            if measured[name]:
+                assert info["truncated"][0]
+                assert np.linalg.norm(info["estimates"][0] - landmarks[0]) < 0.2
+        finally:
+            env.close()
+    assert measured == {"ideal": False, "realistic": True}

@@ -75,7 +75,7 @@ def test_transfer_eval_writes_results_table_figures_and_video(tiny_models, episo
     table = (out / "transfer.md").read_text()
     assert "sensed ratio" in table and "NEES" in table
     assert (out / "trajectories_n3.png").stat().st_size > 0
-    assert (out / "trajectories_n3_realistic.png").stat().st_size > 0
+    assert (out / "trajectories_n3_ideal.png").stat().st_size > 0
     assert (out / "episode_n3.mp4").stat().st_size > 0
 
 

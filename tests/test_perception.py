@@ -173,3 +173,18 @@ def test_measurement_model_rejects_bad_values():
         MeasurementModel(noise_coef=-1.0)
     with pytest.raises(ValueError):
         fit_measurement_model([10, 20], [0, 0], [1e-4, 1e-4])
+
+
+def test_footprint_centre_recovers_a_disc_cut_by_the_border():
+    from perception.detection import footprint_centre
+
+    rng = np.random.default_rng(0)
+    centre, radius = np.array([1.9, 0.3]), 0.4
+    pts = centre + radius * np.sqrt(rng.uniform(0, 1, (4000, 1))) * np.c_[np.cos(a := rng.uniform(0, 2 * np.pi, 4000)),
+                                                                            np.sin(a)]  # fmt: skip
+    visible = pts[pts[:, 0] <= 2.0]  # the image border at x = 2 m cuts the disc
+    est = footprint_centre(visible, [np.array([-1.0, 0.0])], radius)
+    assert np.linalg.norm(est - centre) < 0.01
+    from perception.detection import planar_centre
+
+    assert np.linalg.norm(planar_centre(visible) - centre) > 0.1  # the plain hull centre is biased inwards

@@ -10,8 +10,9 @@ seeds runs its share of the episodes (docs/METHOD.md §6); both sides run throug
 
     results.json          {"results": [{"env": "2d" | "mujoco", "landmarks", "reward_mean", ...}], "gap": [...]}
     transfer.md           table with the gap and whether the transfer criteria are met
-    trajectories_n{N}.png 2-D (top) and MuJoCo (bottom) trajectories of the first episodes
-    episode_n{N}.mp4      composite video of the first MuJoCo episode
+    trajectories_n{N}[_<preset>].png  2-D (top) and MuJoCo (bottom) trajectories of the first episodes
+    episode_n{N}.mp4      composite video of the first MuJoCo episode (realistic where it runs: the chase
+                          view shows the body's tilt)
 
     python scripts/transfer_eval.py --landmarks 5 --out outputs/transfer
 """
@@ -281,6 +282,11 @@ def sensor_config(depth_noise: float | None) -> MuJoCoSensorConfig:
     return MuJoCoSensorConfig(depth_noise=noise, detection=default.detection)
 
 
+def main_preset(presets: Sequence[str]) -> str:
+    """The preset of the video and the unsuffixed figure: ``realistic`` where it runs (its flight tilts)."""
+    return "realistic" if "realistic" in presets else presets[0]
+
+
 def env_kwargs(task: TaskConfig, fidelity: str, sensor: MuJoCoSensorConfig) -> dict:
     """MuJoCo env keywords of a preset (the ideal sensor keeps its ``sensor`` settings)."""
     return {"task": task, "fidelity": fidelity, **({"sensor": sensor} if fidelity == "ideal" else {})}
@@ -329,9 +335,10 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
             mj_row = summary_row("mujoco", n, mj, fidelity, nees)
             rows.append(mj_row)
             gaps.append(gap_row(flat_row, mj_row))
-            suffix = "" if fidelity == args.fidelity[0] else f"_{fidelity}"
+            main = main_preset(args.fidelity)
+            suffix = "" if fidelity == main else f"_{fidelity}"
             save_transfer_figure(out / f"trajectories_n{n}{suffix}.png", flat, mj, job.task)
-            if not args.no_video and fidelity == args.fidelity[0]:
+            if not args.no_video and fidelity == main:
                 save_video(out / f"episode_n{n}.mp4", model_actor(job.models[0]), kwargs, job.episode_set.episodes[0],
                            episode_seeds([0])[0])  # fmt: skip
             g = gaps[-1]

@@ -174,6 +174,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
+        self._quad_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
         self._landmark_mocap = np.array([self._mocap_id(A.landmark_body(j)) for j in range(n)])
         self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
         self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
@@ -442,7 +443,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         panels = [_panel(rgb, "downward RGB"), _panel(depth_img, "depth"), _panel(overlay, "segmentation")]
         side = np.concatenate(panels, axis=0)
         chase = cv2.resize(chase, (chase.shape[1] * side.shape[0] // chase.shape[0], side.shape[0]))
-        _label(chase, f"step {self.t}/{self.task.horizon}")
+        # The body's tilt from the vertical (the flight model's attitude), printed so it shows in videos.
+        q = self.data.xquat[self._quad_body]
+        tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2), -1.0, 1.0)))
+        _label(chase, f"step {self.t}/{self.task.horizon}" + ("" if self._ideal else f"  tilt {tilt:4.1f} deg"))
         return np.ascontiguousarray(np.concatenate([chase, side], axis=1))
 
     def close(self) -> None:
