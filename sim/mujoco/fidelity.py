@@ -314,7 +314,8 @@ def perceive(
         config: The stage settings.
         rng: The random generator (segmentation or detector noise, then depth noise).
         reach: Mean footprint extent of each landmark's object (n,), metres;
-            needed with ``config.use_truncated``.
+            with ``config.use_truncated`` truncated landmarks are measured only
+            where it is given (else dropped).
 
     Returns:
         ``(detection, depth, labels)``: the detection at the estimated pose and
@@ -337,12 +338,12 @@ def perceive(
         depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
     n = len(np.asarray(means).reshape(-1, 2))
     detection = config.detection
-    if config.use_truncated:
-        if reach is None:
-            raise ValueError("use_truncated needs each landmark's footprint reach")
+    # Truncated landmarks need their objects' footprint reach; without it they are dropped as before.
+    use_truncated = config.use_truncated and reach is not None
+    if use_truncated:
         detection = replace(detection, reject_truncated=False)
     det = detect_landmarks(depth, labels, intr, estimate, n, detection)
-    if config.use_truncated:
+    if use_truncated:
         det = recentre_truncated(det, depth, labels, intr, estimate, np.asarray(reach, dtype=float))
     return det, depth, labels
 
