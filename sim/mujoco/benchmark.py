@@ -10,7 +10,9 @@ BENCH_SEED = 0
 """Seed of the benchmark's episodes and random actions."""
 
 
-def benchmark_mujoco_env(steps: int = 500, n_landmarks: int = 5, fidelity: str = "ideal") -> float:
+def benchmark_mujoco_env(
+    steps: int = 500, n_landmarks: int = 5, fidelity: str = "ideal", start_at: float | None = None
+) -> float:
     """Environment steps per second with depth + segmentation at the default resolution.
 
     Random actions, resets included in the timing (as in training); the first
@@ -20,6 +22,8 @@ def benchmark_mujoco_env(steps: int = 500, n_landmarks: int = 5, fidelity: str =
         steps: Timed environment steps (positive).
         n_landmarks: Landmarks per episode.
         fidelity: Sensor preset (sim.mujoco.fidelity.PRESETS).
+        start_at: Wall-clock time (``time.time()``) to start the timed steps at,
+            after the warm-up, so parallel processes time the same window.
 
     Returns:
         Steps per second.
@@ -37,6 +41,8 @@ def benchmark_mujoco_env(steps: int = 500, n_landmarks: int = 5, fidelity: str =
         while not done:
             done = env.step(rng.uniform(-1, 1, 2))[2]
         env.reset()
+        if start_at is not None:
+            time.sleep(max(0.0, start_at - time.time()))
         start = time.perf_counter()
         for _ in range(steps):
             if env.step(rng.uniform(-1, 1, 2))[2]:
@@ -46,11 +52,13 @@ def benchmark_mujoco_env(steps: int = 500, n_landmarks: int = 5, fidelity: str =
         env.close()
 
 
+WORKER_START_S = 15.0
+"""Seconds after the pool starts at which every worker begins its timed steps (start-up and warm-up fit in it)."""
 _ONE_THREAD = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 """Thread limits of a benchmark worker: one rasterizer thread (Mesa llvmpipe), one BLAS thread."""
 
 
-def _worker(args: tuple[int, str]) -> float:
+def _worker(args: tuple[int, str, float]) -> float:
     """One benchmark process: one rendering thread (Mesa llvmpipe) and one OpenCV thread.
 
     llvmpipe otherwise starts a rasterizer thread per core, so one process
@@ -64,7 +72,7 @@ def _worker(args: tuple[int, str]) -> float:
     import cv2
 
     cv2.setNumThreads(1)
-    return benchmark_mujoco_env(args[0], fidelity=args[1])
+    return benchmark_mujoco_env(args[0], fidelity=args[1], start_at=args[2])
 
 
 def benchmark_mujoco_presets(steps: int = 300, processes: int = 2) -> dict:
@@ -87,17 +95,27 @@ def benchmark_mujoco_presets(steps: int = 300, processes: int = 2) -> dict:
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)  # inherited by the spawned workers before they import numpy
     try:
-        with ctx.Pool(1) as pool:
-            single = pool.map(_worker, [(steps, "realistic")])[0]
-        with ctx.Pool(processes) as pool:
-            rates = pool.map(_worker, [(steps, "realistic")] * processes)
+        # The baseline runs before and after the parallel run, so a change of load in between shows.
+        # Every worker starts its timed steps at the same wall-clock time, after start-up and
+        # warm-up, so the parallel ones really overlap (one that started late would otherwise
+        # run alone and count a free core as a speed-up).
+        singles = []
+
+        def timed(n: int) -> list[float]:
+            with ctx.Pool(n) as pool:
+                return pool.map(_worker, [(steps, "realistic", time.time() + WORKER_START_S)] * n)
+
+        singles.append(timed(1)[0])
+        rates = timed(processes)
+        singles.append(timed(1)[0])
     finally:
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-    out["realistic_one_process_one_thread"] = round(single, 1)
+    single = float(np.mean(singles))
+    out["realistic_one_process_one_thread"] = [round(x, 1) for x in singles]
     out["processes"] = processes
     out["realistic_aggregate"] = round(float(sum(rates)), 1)
     out["speedup"] = round(float(sum(rates)) / single, 3)
