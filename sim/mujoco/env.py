@@ -3,10 +3,15 @@
 A subclass of ``LandmarkLocalization2D-v0`` that replaces only the sensor. Each
 step has two explicit stages: *fly* (:meth:`LandmarkLocalizationMuJoCoEnv.fly`
 moves the quadrotor, a mocap body, to the position the 2-D kinematics give,
-interpolated over physics substeps), then *sense* (the parent's ``_sense`` hook
-asks a :class:`~sim.mujoco.sensor.RenderedSensor` to render depth and
-segmentation from the downward camera, detect the landmarks and back-project
-their pixels to planar centres; it never moves the quadrotor). Filter,
+over physics substeps: straight for ``fidelity="ideal"``, else with the
+multicopter flight model of :mod:`sim.mujoco.flight`), then *sense* (the
+parent's ``_sense`` hook asks the sensor, a
+:class:`~sim.mujoco.sensor.RenderedSensor` for ``ideal`` and a
+:class:`~sim.mujoco.sensor.SensorChain` for the other presets, to render the
+downward camera, detect the landmarks and back-project their pixels to planar
+centres at the drone's estimated pose; it never moves the quadrotor). Beside
+the policy's state, :attr:`consistency` keeps an evaluation posterior whose
+NEES tests the calibrated V (docs/METHOD.md §7). Filter,
 information update, reward and observation are the parent's code, so a policy
 trained in 2-D runs unchanged and any gap in the transfer table is the
 perception's doing. The soft FoV is the camera footprint: a square of half-side
