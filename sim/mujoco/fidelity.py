@@ -21,11 +21,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+import cv2
 import numpy as np
 
 from perception.camera import CameraPose, Intrinsics
 from perception.depth import D435_STEREO, IDEAL_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
-from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks
+from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks, recentre_truncated
+from perception.measurement_model import MeasurementModel
 from perception.pose import (
     PERFECT_POSE,
     RTK_POSE,
@@ -53,6 +55,33 @@ _HOVER_JITTER_DEG = 1.0
 """Roll/pitch disturbance of a small multicopter hovering in light wind, degrees (a modelling choice)."""
 
 
+REALISTIC_MEASUREMENT = MeasurementModel(floor=2.11e-4, noise_coef=0.0, pixel_coef=0.0301)
+"""Image part of V of the ``realistic`` chain, m² per axis (pixel term at its fixed depth σ).
+
+From ``python -m sim.mujoco.variance_calibration --fidelity realistic``: 1641
+detections (804 truncated) on 150 held-out random 5-landmark layouts flown by
+``ppo-att-square`` with a perfect own pose; RMSE per axis 2.0 cm (full), 4.1 cm
+(truncated); truncation term 6.0·10⁻⁴ m², shared part 1.6·10⁻⁴ m² (per object below).
+"""
+HARSH_MEASUREMENT = MeasurementModel(floor=3.99e-4, noise_coef=0.0, pixel_coef=0.0094)
+"""Image part of V of the ``harsh`` chain (same calibration: 1559 detections, 721 truncated,
+42 gross errors beyond 0.25 m left out; RMSE 2.1 cm full, 3.8 cm truncated; truncation
+term 5.0·10⁻⁴ m², shared 3.0·10⁻⁴ m²)."""
+IDEAL_EVALUATION_MEASUREMENT = MeasurementModel(floor=3.07e-5)
+"""Image V of the ``ideal`` chain on the views the test flies (``--fidelity ideal``: 844 detections,
+RMSE 5.5 mm; the committed fit, on uniform poses, has a floor of 2.65·10⁻⁵ m²)."""
+_SHARED = {
+    "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
+    "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
+    "harsh": (("barrel", 7.78e-4), ("cone", 4.81e-4), ("crate", 1.2e-4), ("rock", 7.2e-5), ("tyre", 1.0e-4)),
+}
+"""Shared part of the image V per library object, m² (the same calibrations; objects not seen there,
+the bucket, take the preset's mean)."""
+
+_PERCEPTION = {"use_truncated": True, "depth_filter_px": 5}
+"""The perception software of the realistic and harsh presets (the lever that wins back the gap, §7)."""
+
+
 @dataclass(frozen=True)
 class FidelityConfig:
     """One setting of every sensor stage.
@@ -67,7 +96,30 @@ class FidelityConfig:
         boundary: Boundary errors of the ground-truth segmentation.
         detector: RGB detector settings (``segmentation="rgb_detector"``).
         detection: Pixel threshold and truncation/occlusion rules of back-projection.
-        measurement: Pixel-count and depth-noise part of V.
+        measurement: Pixel-count and depth-noise part of V (calibrated per preset,
+            ``python -m sim.mujoco.variance_calibration --fidelity NAME``).
+        use_truncated: Measure landmarks cut by the image border too, centred from
+            the visible outline and the object's known footprint
+            (:func:`perception.detection.footprint_centre`) with a larger V; off,
+            every landmark that touches the border is dropped (today's sensor).
+        truncated_variance: What such a centre adds to V beyond the footprint's
+            own spread over headings, m² per axis.
+        depth_filter_px: Side of the box filter that averages each landmark's
+            depth over its own pixels before back-projection (the spatial filter
+            of the RealSense SDK's post-processing, here restricted to one
+            object's mask so edges are kept); 0: off.
+        shared_variance: The part of the image V, m² per axis, that one
+            landmark's detections share from step to step (its shape seen from
+            nearby viewpoints: the hull misses the same overhang each time);
+            calibrated with the rest of V, modelled as a constant bias by the
+            evaluation posterior (sim.mujoco.consistency); the value for
+            objects not in ``shared_by_object``.
+        shared_by_object: ``(object name, m²)`` pairs: the shared part per
+            library object (it depends on the shape: a barrel's differs from a crate's).
+        evaluation_measurement: Image V of the evaluation posterior where it must
+            differ from the policy's (``ideal``: the policy keeps the committed
+            fit so its figures stay bit-identical; the posterior uses the fit on
+            the views the test flies); None: ``measurement``.
 
     """
 
@@ -81,8 +133,28 @@ class FidelityConfig:
     detector: RGBDetectorConfig = field(default_factory=RGBDetectorConfig)
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     measurement: object = CALIBRATED_MEASUREMENT
+    use_truncated: bool = False
+    truncated_variance: float = 0.0
+    depth_filter_px: int = 0
+    shared_variance: float = 0.0
+    shared_by_object: tuple[tuple[str, float], ...] = ()
+    evaluation_measurement: MeasurementModel | None = None
 
     def __post_init__(self) -> None:
+        if not isinstance(self.use_truncated, bool):
+            raise ValueError(f"FidelityConfig.use_truncated must be a bool, got {self.use_truncated!r}")
+        shared = self.shared_by_object
+        if not isinstance(shared, tuple) or not all(
+            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and float(p[1]) >= 0 for p in shared
+        ):
+            raise ValueError(f"FidelityConfig.shared_by_object must be (name, m² >= 0) pairs, got {shared!r}")
+        for name in ("truncated_variance", "shared_variance"):
+            tv = getattr(self, name)
+            if isinstance(tv, bool) or not isinstance(tv, int | float) or not np.isfinite(tv) or tv < 0:
+                raise ValueError(f"FidelityConfig.{name} must be a finite number >= 0 (m²), got {tv!r}")
+        k = self.depth_filter_px
+        if isinstance(k, bool) or not isinstance(k, int) or k < 0 or (k > 0 and k % 2 == 0):
+            raise ValueError(f"FidelityConfig.depth_filter_px must be 0 or an odd number of pixels, got {k!r}")
         if self.segmentation not in SEGMENTATION_SOURCES:
             raise ValueError(
                 f"unknown segmentation source {self.segmentation!r}; choose from {list(SEGMENTATION_SOURCES)}"
@@ -129,6 +201,9 @@ class FidelityConfig:
                 depth=IDEAL_DEPTH,
                 segmentation="ground_truth",
                 boundary=NO_BOUNDARY_ERRORS,
+                shared_variance=9.3e-6,
+                shared_by_object=_SHARED["ideal"],
+                evaluation_measurement=IDEAL_EVALUATION_MEASUREMENT,
             )
         if name == "realistic":
             return cls(
@@ -139,6 +214,11 @@ class FidelityConfig:
                 depth=D435_STEREO,
                 segmentation="ground_truth",
                 boundary=BoundaryErrorConfig(),
+                measurement=REALISTIC_MEASUREMENT,
+                truncated_variance=6.0e-4,
+                shared_variance=1.6e-4,
+                shared_by_object=_SHARED["realistic"],
+                **_PERCEPTION,
             )
         if name == "harsh":
             return cls(
@@ -149,8 +229,17 @@ class FidelityConfig:
                 depth=replace(D435_STEREO, dropout=0.05),
                 segmentation="rgb_detector",
                 boundary=NO_BOUNDARY_ERRORS,
+                measurement=HARSH_MEASUREMENT,
+                truncated_variance=5.0e-4,
+                shared_variance=3.0e-4,
+                shared_by_object=_SHARED["harsh"],
+                **_PERCEPTION,
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
+
+    def shared_variance_of(self, name: str) -> float:
+        """The shared part of V for library object ``name``, m²."""
+        return float(dict(self.shared_by_object).get(name, self.shared_variance))
 
     def depth_std(self, altitude: float, focal_px: float) -> float:
         """Depth σ at the ground below the camera, metres."""
@@ -173,11 +262,15 @@ class FidelityConfig:
 
         """
         var = np.asarray(self.measurement.variance(pixels, self.depth_std(altitude, focal_px)), dtype=float)
+        return var + self.pose_variance(altitude, radius)
+
+    def pose_variance(self, altitude: float, radius: float = 0.0) -> float:
+        """The pose part of V, m² per axis (analytic, :meth:`PoseErrorConfig.planar_variance`)."""
         extra = self.pose.planar_variance(altitude, radius)
         if self.mount.mount == "gimbal":
             extra += (altitude * np.radians(self.mount.residual_std)) ** 2
             extra -= (altitude * np.radians(self.pose.tilt_std)) ** 2  # a gimbal levels itself
-        return var + max(extra, 0.0)
+        return max(extra, 0.0)
 
 
 @dataclass(frozen=True)
@@ -209,6 +302,7 @@ def perceive(
     mean_std: np.ndarray | float,
     config: FidelityConfig,
     rng: np.random.Generator,
+    reach: np.ndarray | None = None,
 ) -> tuple[Detection, np.ndarray, np.ndarray]:
     """Run the sensor chain on one rendered frame.
 
@@ -219,6 +313,9 @@ def perceive(
         mean_std: Their σ, metres (the association gate).
         config: The stage settings.
         rng: The random generator (segmentation or detector noise, then depth noise).
+        reach: Mean footprint extent of each landmark's object (n,), metres;
+            with ``config.use_truncated`` truncated landmarks are measured only
+            where it is given (else dropped).
 
     Returns:
         ``(detection, depth, labels)``: the detection at the estimated pose and
@@ -237,6 +334,45 @@ def perceive(
     # Depth noise only where back-projection reads it (landmark pixels); the rest keeps the true depth.
     depth = stereo_depth(frame.depth, config.depth, intr.fx, rng, where=labels != BACKGROUND)
     labels = mask_invalid_depth(labels, valid_depth(depth))
+    if config.depth_filter_px:
+        depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
     n = len(np.asarray(means).reshape(-1, 2))
-    det = detect_landmarks(depth, labels, intr, estimate, n, config.detection)
+    detection = config.detection
+    # Truncated landmarks need their objects' footprint reach; without it they are dropped as before.
+    use_truncated = config.use_truncated and reach is not None
+    if use_truncated:
+        detection = replace(detection, reject_truncated=False)
+    det = detect_landmarks(depth, labels, intr, estimate, n, detection)
+    if use_truncated:
+        det = recentre_truncated(det, depth, labels, intr, estimate, np.asarray(reach, dtype=float))
     return det, depth, labels
+
+
+def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> np.ndarray:
+    """Box-average each landmark's valid depths over its own pixels (size × size), others unchanged."""
+    out = np.array(depth, dtype=np.float32, copy=True)
+    valid = valid_depth(depth)
+    present = np.flatnonzero(np.bincount(labels[labels != BACKGROUND].ravel())) if (labels != BACKGROUND).any() else []
+    for j in present:
+        mask = ((labels == j) & valid).astype(np.float32)
+        total = cv2.boxFilter(out * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        count = cv2.boxFilter(mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        sel = mask > 0
+        out[sel] = total[sel] / count[sel]
+    return out
+
+
+def resolve_fidelity(fidelity: str | FidelityConfig | None, ideal_default: bool = False) -> FidelityConfig:
+    """A preset name or a config, as a :class:`FidelityConfig` (None: ``realistic``, or ``ideal``).
+
+    Raises:
+        ValueError: For an unknown preset name or anything else.
+
+    """
+    if fidelity is None:
+        return FidelityConfig.preset("ideal" if ideal_default else "realistic")
+    if isinstance(fidelity, FidelityConfig):
+        return fidelity
+    if isinstance(fidelity, str):
+        return FidelityConfig.preset(fidelity)
+    raise ValueError(f"fidelity must be a preset name {list(PRESETS)} or a FidelityConfig, got {fidelity!r}")
