@@ -17,6 +17,7 @@ policy is SB3's ``MultiInputPolicy`` over the ``Dict`` observation of
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -25,6 +26,7 @@ from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
 from policies.networks import AttentionNetwork, InputScaling
+from sim.config import check_positive_int
 from sim.exploration import unflatten_map
 
 JOINT_SCALING = {"position_scale": 15.0, "log_info": True, "relative": True}
@@ -64,18 +66,27 @@ class LandmarkBranch(nn.Module):
 class MapBranch(nn.Module):
     """Two convolutions (ReLU) and a flatten over the (B, 2, H, W) map image."""
 
-    def __init__(self, side: int, channels: tuple[int, int] = (8, 16), kernels: tuple[int, int] = (4, 3)) -> None:
+    def __init__(
+        self, side: int, channels: tuple[int, int] = (8, 16), kernels: tuple[int, int] = (4, 3), pool: int = 1
+    ) -> None:
         super().__init__()
         self.side = side
+        # Averaging pool x pool tiles first cuts the convolutions' cost by pool² (docs/EXPLORATION.md).
         self.cnn = nn.Sequential(
+            *([nn.AvgPool2d(pool)] if pool > 1 else []),
             nn.Conv2d(2, channels[0], kernels[0], stride=2),
             nn.ReLU(),
             nn.Conv2d(channels[0], channels[1], kernels[1], stride=2),
             nn.ReLU(),
             nn.Flatten(),
         )
-        with torch.no_grad():
-            self.out_dim = int(self.cnn(torch.zeros(1, 2, side, side)).shape[1])
+        try:
+            with torch.no_grad():
+                self.out_dim = int(self.cnn(torch.zeros(1, 2, side, side)).shape[1])
+        except RuntimeError:
+            raise ValueError(
+                f"a {side} × {side} map pooled by {pool} is too small for convolutions of kernels {kernels}"
+            ) from None
 
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
         return self.cnn(unflatten_map(flat, (self.side, self.side)))
@@ -100,12 +111,13 @@ class JointFeaturesExtractor(BaseFeaturesExtractor):
         channels: tuple[int, int] = (8, 16),
         kernels: tuple[int, int] = (4, 3),
         attention: dict[str, Any] | None = None,
+        pool: int = 1,
     ) -> None:
         if not isinstance(observation_space, spaces.Dict) or set(observation_space.spaces) != {"landmarks", "map"}:
             raise ValueError(f"need a Dict observation space with keys landmarks and map, got {observation_space}")
         side = map_side(observation_space["map"])
         landmark = LandmarkBranch(InputScaling(**{**JOINT_SCALING, **(scaling or {})}), **(attention or {}))
-        map_branch = MapBranch(side, tuple(channels), tuple(kernels))
+        map_branch = MapBranch(side, tuple(channels), tuple(kernels), pool)
         super().__init__(observation_space, features_dim=landmark.out_dim + map_branch.out_dim)
         self.landmark = landmark
         self.map = map_branch
@@ -118,22 +130,49 @@ POLICY = "MultiInputPolicy"
 """The SB3 policy the joint network plugs into."""
 
 
-def joint_policy_kwargs(
-    channels: tuple[int, int] = (8, 16), hidden: int = 64, share_features_extractor: bool = False
-) -> dict[str, Any]:
-    """SB3 ``policy_kwargs`` of the joint network for :data:`POLICY`.
+@dataclass(frozen=True)
+class JointNetworkSettings:
+    """The joint network's shape (docs/METHOD.md §8; the choice is measured in docs/EXPLORATION.md).
 
-    Args:
+    The defaults train within 3× the landmark task's time per step: one extractor
+    shared by actor and critic and the map averaged over 2 × 2 tiles before the
+    convolutions.
+
+    Attributes:
         channels: Output channels of the two convolutions.
+        kernels: Their kernel sizes (stride 2 each).
+        pool: Side of the average pooling applied to the map first (1: none).
         hidden: Width of the two fully connected layers after the join.
-        share_features_extractor: One pair of branches for actor and critic (faster)
-            instead of one each (the landmark task's separate networks).
+        share_features_extractor: One pair of branches for actor and critic
+            (False: one each, as the landmark task's separate networks).
 
     """
+
+    channels: tuple[int, int] = (8, 16)
+    kernels: tuple[int, int] = (3, 3)
+    pool: int = 2
+    hidden: int = 64
+    share_features_extractor: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("channels", "kernels"):
+            values = tuple(getattr(self, name))
+            if len(values) != 2:
+                raise ValueError(f"{name} must be two positive integers, got {values!r}")
+            for v in values:
+                check_positive_int(name, v)
+            object.__setattr__(self, name, values)
+        check_positive_int("pool", self.pool)
+        check_positive_int("hidden", self.hidden)
+
+
+def joint_policy_kwargs(network: JointNetworkSettings | None = None) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` of the joint network for :data:`POLICY` (default :class:`JointNetworkSettings`)."""
+    net = network or JointNetworkSettings()
     return {
         "features_extractor_class": JointFeaturesExtractor,
-        "features_extractor_kwargs": {"channels": tuple(channels)},
-        "share_features_extractor": share_features_extractor,
-        "net_arch": {"pi": [hidden, hidden], "vf": [hidden, hidden]},
+        "features_extractor_kwargs": {"channels": net.channels, "kernels": net.kernels, "pool": net.pool},
+        "share_features_extractor": net.share_features_extractor,
+        "net_arch": {"pi": [net.hidden, net.hidden], "vf": [net.hidden, net.hidden]},
         "activation_fn": nn.ReLU,
     }

@@ -24,6 +24,13 @@ A run folder holds:
 ``tb/``
     TensorBoard logs.
 
+Two task kinds train through this loop (:data:`TASK_KINDS`): ``landmark``
+(the landmark task, ``ppo-att`` / ``ppo-mlp``) and ``exploration`` (the joint
+exploration task of docs/METHOD.md §8, ``ppo-joint``, whose environment, network
+and validation live in :mod:`policies.exploration_training`). A kind chooses the
+environment factory, the policy and the validation; everything else (checkpoints,
+resume, manifests, signals) is shared.
+
 Checkpoints and evaluations happen at rollout boundaries (after a PPO update),
 so a resumed run continues exactly where the checkpoint was taken and always ends
 on the same step count. SIGINT and SIGTERM request a checkpoint and a stop at the
@@ -45,7 +52,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
@@ -65,7 +72,9 @@ __all__ = [
     "DEFAULT_STEPS",
     "PAPER_SETTINGS",
     "PPOSettings",
+    "TASK_KINDS",
     "RunMismatch",
+    "TaskKind",
     "TrainRun",
     "TrainingInterrupted",
     "export_run",
@@ -112,6 +121,21 @@ class RunMismatch(ValueError):
         )
 
 
+class TaskKind(Protocol):
+    """What a task kind supplies to the loop: its environment, its policy and its validation."""
+
+    models: tuple[str, ...]
+
+    def make_env(self, run: TrainRun) -> VecEnv:
+        """The monitored batched training environment of ``run``, seeded with its seed."""
+
+    def new_model(self, run: TrainRun, env: VecEnv, tensorboard_log: Path | None) -> PPO:
+        """An untrained PPO of ``run`` on ``env``."""
+
+    def validators(self, run: TrainRun) -> list[tuple[str, Any]]:
+        """``(label, score(model) -> {"reward_mean", "mae", ...})`` for each validation set."""
+
+
 class TrainingInterrupted(KeyboardInterrupt):
     """Training stopped on SIGINT or SIGTERM after writing a checkpoint.
 
@@ -142,6 +166,12 @@ class TrainRun:
         command: The command line that started it (for the manifest).
         landmark_counts: Landmark counts of mixed-count training (ppo-att only),
             or None for ``task.n_landmarks`` alone.
+        kind: Task kind, a key of :data:`TASK_KINDS` (``"landmark"`` or
+            ``"exploration"``, whose ``task`` is a
+            :class:`sim.exploration_env.ExplorationConfig` and ``model`` ``"ppo-joint"``).
+        network: The exploration kind's
+            :class:`policies.joint_network.JointNetworkSettings` (None: its
+            defaults); unused by the landmark kind.
 
     """
 
@@ -153,11 +183,21 @@ class TrainRun:
     settings: PPOSettings = field(default_factory=PPOSettings)
     command: str = ""
     landmark_counts: tuple[int, ...] | None = None
+    kind: str = "landmark"
+    network: Any = None
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
-        if self.model not in MODELS:
-            raise ValueError(f"model must be one of {MODELS}, got {self.model!r}")
+        models = task_kind(self.kind).models
+        if self.model not in models:
+            raise ValueError(f"model of the {self.kind} task must be one of {models}, got {self.model!r}")
+        if self.kind != "landmark":
+            if self.landmark_counts:
+                raise ValueError("several landmark counts are for the landmark task only")
+            if self.network is None:
+                from policies.joint_network import JointNetworkSettings
+
+                self.network = JointNetworkSettings()
         if self.landmark_counts and self.model != "ppo-att":
             raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
         check_non_negative_int("seed", self.seed)
@@ -187,6 +227,17 @@ class TrainRun:
 
     def identity(self) -> dict[str, Any]:
         """What the run trains (everything but the step budget and the command), as JSON values."""
+        if self.kind != "landmark":
+            return _jsonable(
+                {
+                    "kind": self.kind,
+                    "model": self.model,
+                    "seed": self.seed,
+                    "task": asdict(self.task),
+                    "network": asdict(self.network),
+                    "settings": asdict(self.settings),
+                }
+            )
         return _jsonable(
             {
                 "model": self.model,
@@ -196,6 +247,48 @@ class TrainRun:
                 "settings": asdict(self.settings),
             }
         )
+
+
+class LandmarkKind:
+    """The landmark localization task (docs/METHOD.md §5): ``LandmarkVecEnv``, PPO-att / PPO-mlp."""
+
+    models = MODELS
+
+    def make_env(self, run: TrainRun) -> VecEnv:
+        return make_env(run.task, run.settings, run.seed, run.landmark_counts)
+
+    def new_model(self, run: TrainRun, env: VecEnv, tensorboard_log: Path | None) -> PPO:
+        return new_model(run.model, env, run.settings, run.seed, tensorboard_log=tensorboard_log)
+
+    def validators(self, run: TrainRun) -> list[tuple[str, Any]]:
+        counts = run.landmark_counts or (run.task.n_landmarks,)
+        tasks = [run.task.for_landmark_count(n) for n in counts] if run.landmark_counts else [run.task]
+        out = []
+        for t in tasks:
+            episodes = validation_set(t, run.settings.eval_episodes)
+            out.append((str(t.n_landmarks), lambda model, t=t, e=episodes: validate(model, t, e)))
+        return out
+
+
+def task_kind(name: str) -> TaskKind:
+    """The task kind ``name`` (a key of :data:`TASK_KINDS`).
+
+    Raises:
+        ValueError: For an unknown kind.
+
+    """
+    if name not in TASK_KINDS:
+        raise ValueError(f"task must be one of {tuple(TASK_KINDS)}, got {name!r}")
+    if TASK_KINDS[name] is None:
+        # Imported on first use: the exploration kind's module imports this one.
+        from policies.exploration_training import EXPLORATION_KIND
+
+        TASK_KINDS["exploration"] = EXPLORATION_KIND
+    return TASK_KINDS[name]
+
+
+TASK_KINDS: dict[str, TaskKind | None] = {"landmark": LandmarkKind(), "exploration": None}
+"""The task kinds the loop trains (``exploration``: filled in by :func:`task_kind` on first use)."""
 
 
 def _jsonable(data: Any) -> Any:
@@ -402,9 +495,7 @@ class Progress:
     def __init__(self, run: TrainRun, state: dict[str, Any]) -> None:
         self.run = run
         self.state = state
-        counts = run.landmark_counts or (run.task.n_landmarks,)
-        self.tasks = [run.task.for_landmark_count(n) for n in counts] if run.landmark_counts else [run.task]
-        self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
+        self.validators = task_kind(run.kind).validators(run)
         self._wall_base = float(state.get("wall_s", 0.0))
         self._started = time.perf_counter()
 
@@ -421,10 +512,10 @@ class Progress:
 
     def evaluate(self, model: PPO, log: bool = False) -> bool:
         """Validate ``model``, record the score; True if it is the best so far (not saved yet)."""
-        scores = [validate(model, t, e) for t, e in zip(self.tasks, self.episodes, strict=True)]
+        scores = [check(model) for _, check in self.validators]
         score: dict[str, Any] = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
         if len(scores) > 1:
-            score["per_count"] = {str(t.n_landmarks): s for t, s in zip(self.tasks, scores, strict=True)}
+            score["per_count"] = {label: s for (label, _), s in zip(self.validators, scores, strict=True)}
         steps = int(model.num_timesteps)
         if log:
             model.logger.record("eval/reward_mean", score["reward_mean"])
@@ -483,6 +574,25 @@ class Progress:
 
     def manifest(self, model: PPO) -> dict[str, Any]:
         run, state = self.run, self.state
+        if run.kind != "landmark":
+            return {
+                "command": run.command,
+                "kind": run.kind,
+                "model": run.model,
+                "seed": run.seed,
+                "rho": getattr(run.task, "rho", None),
+                "commit": state["commit"],
+                "resumed_at_commits": state.get("resumed_at_commits", []),
+                "steps": int(model.num_timesteps),
+                "step_budget": run.total_steps,
+                "wall_time_s": round(state["wall_s"], 1),
+                "task": asdict(run.task),
+                "network": asdict(run.network),
+                "settings": asdict(run.settings),
+                "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
+                "final_validation": state["evaluations"][-1],
+                "torch": torch.__version__,
+            }
         return {
             "command": run.command,
             "model": run.model,
@@ -613,13 +723,14 @@ def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -
     remove_run_temporaries(run.out)
     if run.settings.torch_threads > 0:
         torch.set_num_threads(run.settings.torch_threads)
-    env = make_env(run.task, run.settings, run.seed, run.landmark_counts)
+    kind = task_kind(run.kind)
+    env = kind.make_env(run)
     # The code a run trains with is what this process loaded now, so record the commit now.
     commit = git_commit()
     if state is None:
         clear_run(run.out)
         tb = run.out / "tb" if log_tensorboard else None
-        model = new_model(run.model, env, run.settings, run.seed, tensorboard_log=tb)
+        model = kind.new_model(run, env, tb)
         return model, Progress(run, new_state(run, commit))
     model = load_checkpoint(run.checkpoint, env)
     if model.num_timesteps != state["steps"]:

@@ -1,8 +1,13 @@
-"""Train a PPO-att or PPO-mlp policy on the 2-D landmark localization task.
+"""Train a PPO-att or PPO-mlp policy on the 2-D landmark task, or the joint network on the exploration task.
 
 Examples:
     python scripts/train.py --model ppo-att --landmarks 5 --seed 0
     python scripts/train.py --model ppo-mlp --landmarks 8 --steps 200000 --out runs/mlp8
+    python scripts/train.py --task exploration --rho 0.2 --seed 0
+
+``--task exploration`` trains the joint network (``ppo-joint``, docs/METHOD.md §8,
+docs/EXPLORATION.md) on ``JointExploration2D-v0`` through the same loop; its run
+folder defaults to runs/ppo-joint/rho<RHO>/seed<S>.
 
 The run folder holds ``checkpoint.zip`` (latest model with its training state),
 ``model.zip`` (best on the validation episodes), ``manifest.json`` (written when
@@ -24,10 +29,13 @@ import shlex
 import sys
 from pathlib import Path
 
+from policies.exploration_training import EXPLORATION_SETTINGS, MODEL
+from policies.joint_network import JointNetworkSettings
 from policies.networks import MODELS
 from policies.settings import add_settings_arguments, flag_name, settings_from_args
 from policies.training import DEFAULT_STEPS, RunMismatch, TrainingInterrupted, TrainRun, train, training_task
 from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
+from sim.exploration_env import ExplorationConfig, make_config
 from sim.io import ensure_writable_dir
 
 TASK_FLAGS = {
@@ -41,6 +49,12 @@ TASK_FLAGS = {
     "task.high_info_prob": "--high-info-prob",
     "task.sensor.fov_shape": "--fov-shape",
     "task.sensor.fov_size": "--fov-size",
+    "kind": "--task",
+    "task.rho": "--rho",
+    "task.map.tile": "--tile",
+    "network.channels": "--conv-channels",
+    "network.pool": "--map-pool",
+    "network.share_features_extractor": "--separate-extractors",
 }
 """The flag of each run setting that is not a PPO setting (see :class:`policies.training.RunMismatch`)."""
 
@@ -49,7 +63,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """The command line: task flags, the run folder, and one flag per PPO setting."""
     task, sensor = TaskConfig(), SensorConfig()
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", choices=MODELS, default="ppo-att")
+    p.add_argument(
+        "--task",
+        choices=("landmark", "exploration"),
+        default="landmark",
+        help="landmark localization (default) or joint exploration (docs/METHOD.md §8)",
+    )
+    p.add_argument("--model", choices=(*MODELS, MODEL), default=None, help=f"default ppo-att ({MODEL} for exploration)")
     p.add_argument(
         "--landmarks",
         type=int,
@@ -83,11 +103,33 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="beyond the paper: probability that an episode starts with one landmark at information "
         f"{task.high_info} (default {task.high_info_prob})",
     )
+    joint, net = ExplorationConfig(), JointNetworkSettings()
+    g = p.add_argument_group("exploration task (--task exploration)")
+    g.add_argument(
+        "--rho", type=float, default=None, help=f"weight ρ in [0, 1] of the landmark term (default {joint.rho})"
+    )
+    g.add_argument("--tile", type=float, default=None, help=f"tile side, m (default {joint.map.tile})")
+    g.add_argument(
+        "--conv-channels",
+        type=int,
+        nargs=2,
+        default=None,
+        help=f"channels of the map convolutions (default {net.channels})",
+    )
+    g.add_argument("--map-pool", type=int, default=None, help=f"average pooling of the map first (default {net.pool})")
+    g.add_argument(
+        "--separate-extractors", action="store_true", help="one features extractor each for actor and critic"
+    )
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     p.add_argument(
         "--steps", type=int, default=DEFAULT_STEPS, help=f"environment steps to train for (default {DEFAULT_STEPS})"
     )
-    p.add_argument("--out", type=Path, default=None, help="run folder (default runs/<model>/n<N>/seed<S>)")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="run folder (default runs/<model>/n<N>/seed<S>; exploration: runs/ppo-joint/rho<RHO>/seed<S>)",
+    )
     p.add_argument(
         "--fresh", action="store_true", help="start over: remove the folder's previous run, checkpoint included"
     )
@@ -109,10 +151,59 @@ def mismatch_message(exc: RunMismatch) -> str:
     )
 
 
+LANDMARK_ONLY = ("horizon", "bound", "fov_shape", "fov_size", "motion_noise", "high_info_prob")
+"""Flags of the landmark task's presets that the exploration task does not take."""
+
+EXPLORATION_ONLY = ("rho", "tile", "conv_channels", "map_pool")
+"""Flags of the exploration task only."""
+
+
+def exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
+    """The exploration run of the command line ``args``.
+
+    Raises:
+        ValueError: For a landmark-task flag, or a setting out of range (ρ outside
+            [0, 1], a tile of size 0, ...).
+
+    """
+    given = [flag_name(k) for k in LANDMARK_ONLY if getattr(args, k) is not None]
+    if len(args.landmarks) > 1:
+        given.append("--landmarks (several)")
+    if given:
+        raise ValueError(f"{', '.join(given)} are for the landmark task only (not --task exploration)")
+    config = make_config(
+        rho=0.2 if args.rho is None else args.rho,
+        tile=1.0 if args.tile is None else args.tile,
+        n_landmarks=args.landmarks[0],
+    )
+    base = JointNetworkSettings()
+    network = JointNetworkSettings(
+        channels=tuple(args.conv_channels) if args.conv_channels else base.channels,
+        kernels=base.kernels,
+        pool=base.pool if args.map_pool is None else args.map_pool,
+        hidden=base.hidden,
+        share_features_extractor=not args.separate_extractors,
+    )
+    settings = settings_from_args(args, EXPLORATION_SETTINGS)
+    out = args.out or Path("runs") / MODEL / f"rho{config.rho:g}" / f"seed{args.seed}"
+    return TrainRun(out, MODEL, config, args.seed, args.steps, settings, command, kind="exploration", network=network)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Train (or resume, or complete) one run; returns the exit code (2 for bad input)."""
     args = parse_args(argv)
+    command = shlex.join(["python", "scripts/train.py", *map(str, sys.argv[1:] if argv is None else argv)])
+    if args.task == "exploration":
+        return _train_exploration(args, command)
     try:
+        if args.model == MODEL:
+            raise ValueError(f"--model {MODEL} is the exploration task's; pass --task exploration")
+        given = [flag_name(k) for k in EXPLORATION_ONLY if getattr(args, k) is not None]
+        if args.separate_extractors:
+            given.append("--separate-extractors")
+        if given:
+            raise ValueError(f"{', '.join(given)} are for --task exploration only")
+        args.model = args.model or "ppo-att"
         counts = tuple(sorted(set(args.landmarks)))
         task = training_task(
             counts,
@@ -126,7 +217,6 @@ def main(argv: list[str] | None = None) -> int:
         settings = settings_from_args(args)
         label = "-".join(map(str, counts))
         out = args.out or Path("runs") / args.model / f"n{label}" / f"seed{args.seed}"
-        command = shlex.join(["python", "scripts/train.py", *map(str, sys.argv[1:] if argv is None else argv)])
         run = TrainRun(
             out,
             args.model,
@@ -155,5 +245,34 @@ def main(argv: list[str] | None = None) -> int:
         f"complete: {args.model} n={label} seed={args.seed}: {manifest['steps']} steps in "
         f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
         f"final {final['reward_mean']:.2f} (MAE {final['mae']:.3f}); model at {run.best_model}"
+    )
+    return 0
+
+
+def _train_exploration(args: argparse.Namespace, command: str) -> int:
+    """``main`` for ``--task exploration``: the same loop, errors and exit codes."""
+    try:
+        if args.model not in (None, MODEL):
+            raise ValueError(f"the exploration task trains {MODEL}, not --model {args.model}")
+        run = exploration_run(args, command)
+        ensure_writable_dir(run.out)
+        manifest = train(run, resume=not args.fresh, progress_bar=not args.no_progress)
+    except RunMismatch as exc:
+        print(f"error: {mismatch_message(exc)}", file=sys.stderr)
+        return 2
+    except TrainingInterrupted as exc:
+        print(f"stopped at step {exc.steps} (checkpointed); rerun the same command to resume", file=sys.stderr)
+        return 128 + exc.signum
+    except KeyboardInterrupt:
+        return 130
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    final = manifest["final_validation"]
+    print(
+        f"complete: {MODEL} rho={run.task.rho:g} seed={run.seed}: {manifest['steps']} steps in "
+        f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
+        f"final {final['reward_mean']:.2f} (coverage {final['coverage']:.3f}, MAE {final['mae']:.3f}); "
+        f"model at {run.best_model}"
     )
     return 0
