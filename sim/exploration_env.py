@@ -409,7 +409,7 @@ class JointExploration2DEnv(gym.Env):
             self.state,
             action,
             ep.landmarks,
-            ep.occupancy,
+            self._tile_readings(action),
             ep.meas_noise[self.t],
             ep.map_noise[self.t],
             self.config,
@@ -427,6 +427,14 @@ class JointExploration2DEnv(gym.Env):
         )
         obs = joint_observation(self.state, self.config)
         return obs, land + mapped, self.t >= self.config.horizon, False, info
+
+    def _tile_readings(self, action: np.ndarray) -> np.ndarray:
+        """The occupancy (n_m,) that the tile sensor reads from the next position, before its noise.
+
+        The 2-D sensor reads the true occupancy; a rendered environment overrides this
+        with what its camera measures (``sim.mujoco.exploration_env``).
+        """
+        return self._episode.occupancy
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._episode is None:

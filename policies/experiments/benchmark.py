@@ -6,17 +6,24 @@
    defaults: n_steps 2048, batch 64, 10 epochs, one gymnasium environment in a
    ``DummyVecEnv``), in env-steps/s, and their ratio.
 3. The MuJoCo environment with depth and segmentation (when it is available).
+4. Joint exploration training (docs/EXPLORATION.md, docs/METHOD.md §8): the joint
+   network with its default settings vs the landmark task's default PPO-att
+   training, alternated in this run with the same torch threads, in env-steps/s
+   (wall and per CPU-second) and their ratio, with the load average.
 
 Usage:
-    python scripts/benchmark.py [--json PATH] [--train-steps N] [--paper-steps N]
+    python scripts/benchmark.py [--json PATH] [--train-steps N] [--paper-steps N] [--exploration-steps N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -69,6 +76,75 @@ def train_throughput(settings: PPOSettings, steps: int, paper_env: bool, n_landm
     return model.num_timesteps / (time.perf_counter() - start)
 
 
+def _timed_learn(model, steps: int) -> tuple[float, float]:
+    """Wall and process CPU seconds of ``model.learn(steps)``."""
+    wall, cpu = time.perf_counter(), time.process_time()
+    model.learn(steps)
+    return time.perf_counter() - wall, time.process_time() - cpu
+
+
+def exploration_train_figures(steps: int, threads: int, repeats: int = 2) -> dict[str, float | str]:
+    """Joint exploration training vs landmark training, alternated in this process (docs/EXPLORATION.md).
+
+    Both use their task's default settings (:data:`policies.exploration_training.EXPLORATION_SETTINGS`
+    and :class:`policies.settings.PPOSettings`, default joint network) with
+    ``threads`` torch threads, validation and checkpoints left out. They alternate
+    ``repeats`` times so that a change of the machine's load hits both alike; the
+    figures are total steps over total time.
+    """
+    from policies.exploration_training import EXPLORATION_KIND, EXPLORATION_SETTINGS, MODEL
+    from policies.training import TrainRun
+    from sim.exploration_env import ExplorationConfig
+
+    torch.set_num_threads(threads)
+    land_settings = replace(PPOSettings(), torch_threads=threads)
+    joint_settings = replace(EXPLORATION_SETTINGS, torch_threads=threads)
+    run = TrainRun(Path("."), MODEL, ExplorationConfig(rho=0.2), 0, steps, joint_settings, kind="exploration")
+    times = {"landmark": [0.0, 0.0], "exploration": [0.0, 0.0]}
+    load_before = os.getloadavg()
+    for _ in range(repeats):
+        land = new_model("ppo-att", make_env(TaskConfig.preset(5), land_settings, seed=0), land_settings, seed=0)
+        joint = EXPLORATION_KIND.new_model(run, EXPLORATION_KIND.make_env(run), None)
+        for name, model in (("landmark", land), ("exploration", joint)):
+            wall, cpu = _timed_learn(model, steps)
+            times[name][0] += wall
+            times[name][1] += cpu
+    total = steps * repeats
+    land_wall, land_cpu = (total / t for t in times["landmark"])
+    joint_wall, joint_cpu = (total / t for t in times["exploration"])
+    try:
+        uptime = subprocess.run(["uptime"], capture_output=True, text=True, check=True).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        uptime = ""
+    return {
+        "exploration_train_steps_per_s": joint_wall,
+        "landmark_train_steps_per_s_same_run": land_wall,
+        "exploration_train_ratio": land_wall / joint_wall,
+        "exploration_train_steps_per_cpu_s": joint_cpu,
+        "landmark_train_steps_per_cpu_s_same_run": land_cpu,
+        "exploration_train_ratio_cpu": land_cpu / joint_cpu,
+        "exploration_train_threads": threads,
+        "exploration_1e6_steps_min": 1e6 / joint_wall / 60,
+        "landmark_1e6_steps_min_same_run": 1e6 / land_wall / 60,
+        "load_average_before": list(load_before),
+        "load_average_after": list(os.getloadavg()),
+        "uptime": uptime,
+    }
+
+
+def print_exploration_figures(figures: dict) -> None:
+    """One paragraph of the exploration training figures."""
+    print(
+        f"joint exploration training ({figures['exploration_train_threads']} torch thread(s)): "
+        f"{figures['exploration_train_steps_per_s']:,.0f} env-steps/s vs landmark task "
+        f"{figures['landmark_train_steps_per_s_same_run']:,.0f} in the same run: "
+        f"{figures['exploration_train_ratio']:.2f}x the time per step "
+        f"({figures['exploration_train_ratio_cpu']:.2f}x per CPU-second); 1e6 steps "
+        f"{figures['exploration_1e6_steps_min']:.1f} min vs {figures['landmark_1e6_steps_min_same_run']:.1f} min; "
+        f"load {figures['load_average_before'][0]:.2f} -> {figures['load_average_after'][0]:.2f}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks and print (and optionally write) the figures; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -77,6 +153,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--train-steps", type=int, default=100_000, help="steps of the default training")
     p.add_argument("--paper-steps", type=int, default=10_240, help="steps of the paper-setup training")
     p.add_argument("--mujoco-steps", type=int, default=300, help="steps of the MuJoCo env (0 skips it)")
+    p.add_argument(
+        "--exploration-steps",
+        type=int,
+        default=None,
+        help="steps of each joint exploration and landmark training, run twice each "
+        "(default: --train-steps; 0 skips them)",
+    )
+    p.add_argument("--exploration-threads", type=int, default=1, help="torch threads of those trainings (default 1)")
     args = p.parse_args(argv)
     if args.json is not None:
         try:
@@ -115,6 +199,11 @@ def main(argv: list[str] | None = None) -> int:
         else:
             figures["mujoco_env_steps_per_s"] = benchmark_mujoco_env(args.mujoco_steps)
             print(f"MuJoCo env with depth + segmentation: {figures['mujoco_env_steps_per_s']:,.0f} steps/s")
+    exploration_steps = args.train_steps if args.exploration_steps is None else args.exploration_steps
+    if exploration_steps > 0:
+        figures.update(exploration_train_figures(exploration_steps, args.exploration_threads))
+        torch.set_num_threads(threads)
+        print_exploration_figures(figures)
     if args.json is not None:
         atomic_write_json(args.json, figures)
         print(f"figures written to {args.json}")

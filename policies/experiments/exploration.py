@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from policies.episodes import protocol_chunks
 from policies.evaluation import EVAL_SEED
 from policies.exploration_baselines import BASELINES, EnvActor, make_baseline, model_env_actor
 from sim.exploration import MapConfig, sample_obstacles, validate_obstacles
@@ -35,6 +36,12 @@ EPISODES_FILE = Path(__file__).resolve().parent.parent / "pretrained" / "explora
 
 SNAPSHOT_STEPS = (0, 5, 10, 15)
 """Time steps of the Fig. 5-style snapshots."""
+
+PRETRAINED_DIR = Path(__file__).resolve().parent.parent / "pretrained"
+"""Where the committed joint policies live: ``ppo-joint-rho<RHO>/seed<S>/model.zip``."""
+
+SEEDS = (0, 10, 100)
+"""Training seeds of the committed joint policies (as the landmark task's, docs/METHOD.md §5)."""
 
 RHOS = (0.2, 1.0)
 """The paper's two weights: exploration-exploitation and exploitation."""
@@ -91,6 +98,25 @@ def load_layouts(path: str | Path) -> list[dict[str, Any]]:
     return doc["episodes"]
 
 
+def pretrained_path(rho: float, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
+    """``root/ppo-joint-rho<RHO>/seed<S>/model.zip`` (ρ written with one decimal at least: 0.2, 1.0)."""
+    return Path(root) / f"ppo-joint-rho{float(rho)!r}" / f"seed{seed}" / "model.zip"
+
+
+def load_pretrained(
+    rhos: Sequence[float] = RHOS, seeds: Sequence[int] = SEEDS, root: str | Path = PRETRAINED_DIR
+) -> dict[float, list[Any]]:
+    """The committed seed models per ρ (``{rho: [models in seed order]}``); a ρ missing any seed is left out."""
+    from stable_baselines3 import PPO
+
+    models: dict[float, list[Any]] = {}
+    for rho in rhos:
+        paths = [pretrained_path(rho, s, root) for s in seeds]
+        if all(p.is_file() for p in paths):
+            models[float(rho)] = [PPO.load(p, device="cpu") for p in paths]
+    return models
+
+
 # -- running ----------------------------------------------------------------------------------------
 @dataclass
 class ExplorationResult:
@@ -137,11 +163,16 @@ def run_layouts(
     layouts: Sequence[dict[str, Any]],
     method: str = "",
     figure_episode: int = 0,
+    first: int = 0,
 ) -> ExplorationResult:
-    """Run ``actor`` on every layout side by side (noise seed ``EVAL_SEED + i`` for episode i)."""
+    """Run ``actor`` on every layout side by side (noise seed ``EVAL_SEED + first + i`` for episode i).
+
+    ``first`` is the index of ``layouts[0]`` in the whole test set, so a seed model
+    running its share of the layouts sees the noise every other method sees there.
+    """
     n = len(layouts)
     venv = ExplorationVecEnv(n, config=config, auto_reset=False)
-    venv._seeds = [EVAL_SEED + i for i in range(n)]
+    venv._seeds = [EVAL_SEED + first + i for i in range(n)]
     venv.set_options([{k: ep[k] for k in ("landmarks", "agent", "obstacles") if k in ep} for ep in layouts])
     venv.reset()
     occupancy = venv.occupancy.copy()
@@ -185,6 +216,37 @@ def run_layouts(
     )
 
 
+def run_shares(
+    actors: Sequence[EnvActor],
+    config: ExplorationConfig,
+    layouts: Sequence[dict[str, Any]],
+    method: str = "",
+    figure_episode: int = 0,
+) -> ExplorationResult:
+    """The landmark protocol's shares: actor i (seed model i) runs the i-th contiguous share of the layouts.
+
+    With three seed models and 30 layouts seed i runs layouts 10i … 10i + 9
+    (:func:`policies.episodes.protocol_chunks`); the results are joined in layout
+    order, the snapshots from the share holding ``figure_episode``.
+    """
+    parts = []
+    snapshots: dict[int, dict[str, np.ndarray]] = {}
+    for actor, chunk in zip(actors, protocol_chunks(len(layouts), len(actors)), strict=True):
+        if not len(chunk):
+            continue
+        local = figure_episode - chunk.start if figure_episode in chunk else 0
+        part = run_layouts(actor, config, [layouts[i] for i in chunk], method, local, first=chunk.start)
+        if figure_episode in chunk:
+            snapshots = part.snapshots
+        parts.append(part)
+    arrays = {
+        f: np.concatenate([getattr(p, f) for p in parts])
+        for f in ("coverage", "map_error", "map_error_observed", "mae", "reward", "reward_land", "reward_map")
+    }
+    trajectory = np.concatenate([p.trajectory for p in parts])
+    return ExplorationResult(method=method, rho=config.rho, trajectory=trajectory, snapshots=snapshots, **arrays)
+
+
 def evaluate(
     layouts: Sequence[dict[str, Any]],
     methods: Sequence[str] = BASELINES,
@@ -201,7 +263,9 @@ def evaluate(
         layouts: Test layouts.
         methods: Baseline names (:data:`policies.exploration_baselines.BASELINES`).
         rhos: Weights ρ.
-        models: ``{name: {rho: SB3 model}}``: each model runs at the ρ it was trained for.
+        models: ``{name: {rho: SB3 model or [seed models]}}``: each runs at the ρ it
+            was trained for; a list of seed models splits the layouts into shares
+            (:func:`run_shares`).
         config: Base task (its ρ is replaced).
         seed: Seed of the random baseline.
         figure_episode: Which layout the snapshots record.
@@ -212,12 +276,14 @@ def evaluate(
     results = []
     for rho in rhos:
         cfg = replace(base, rho=float(rho))
-        actors: list[tuple[str, EnvActor]] = [(m, make_baseline(m, seed)) for m in methods]
+        actors: list[tuple[str, list[EnvActor]]] = [(m, [make_baseline(m, seed)]) for m in methods]
         for name, per_rho in (models or {}).items():
             if float(rho) in per_rho:
-                actors.append((name, model_env_actor(per_rho[float(rho)])))
-        for name, actor in actors:
-            result = run_layouts(actor, cfg, layouts, name, figure_episode)
+                chosen = per_rho[float(rho)]
+                family = chosen if isinstance(chosen, (list, tuple)) else [chosen]
+                actors.append((name, [model_env_actor(m) for m in family]))
+        for name, family in actors:
+            result = run_shares(family, cfg, layouts, name, figure_episode)
             results.append(result)
             if progress is not None:
                 row = result.row()
