@@ -121,7 +121,7 @@ def test_evaluate_rows():
 def test_cli_writes_outputs(tmp_path):
     out = tmp_path / "eval"
     cmd = [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--limit", "3"]
-    cmd += ["--methods", "random", "greedy", "--rho", "0.2", "1.0"]
+    cmd += ["--methods", "random", "greedy", "--rho", "0.2", "1.0", "--no-pretrained"]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     for name in ("results.json", "results.md", "coverage.png", "snapshots_random.png", "snapshots_greedy.png"):
@@ -136,3 +136,25 @@ def test_cli_writes_outputs(tmp_path):
         timeout=120,
     )
     assert bad.returncode == 2 and "NAME:RHO=PATH" in bad.stderr
+
+
+def test_seed_models_run_their_shares_of_the_layouts():
+    from policies.experiments.exploration import run_shares
+
+    layouts = load_layouts(EPISODES_FILE)[:6]
+    config = ExplorationConfig(rho=0.2)
+    calls = []
+
+    def actor(k):
+        def act(venv):
+            calls.append((k, venv.num_envs))
+            return np.zeros((venv.num_envs, 2))
+
+        return act
+
+    joined = run_shares([actor(0), actor(1), actor(2)], config, layouts, "x")
+    whole = run_shares([actor(9)], config, layouts, "x")
+    assert {c for c in calls if c[0] != 9} == {(0, 2), (1, 2), (2, 2)}
+    # Same actions, same noise seeds per layout: the shares join into the whole run.
+    np.testing.assert_allclose(joined.reward, whole.reward)
+    np.testing.assert_allclose(joined.map_error, whole.map_error)
