@@ -748,13 +748,17 @@ def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -
 
 # -- distribution --------------------------------------------------------------------------
 def export_policy(checkpoint: Path, dest: Path) -> None:
-    """Copy a trained model for distribution, without its optimizer moments.
+    """Copy a trained model for distribution, without its optimizer moments and last observations.
 
     The Adam moments are only needed to continue training and triple the size of
-    a checkpoint; the exported file loads with plain ``PPO.load`` and acts
-    identically. Written atomically.
+    a checkpoint; so are the last rollout's observations. The exported file loads
+    with plain ``PPO.load`` and acts identically. Written atomically.
     """
     model = PPO.load(checkpoint, device="cpu")
+    # The last rollout's observations are saved with a model and only seed further training;
+    # for the exploration task (64 maps of 1800 values) they are most of the file.
+    model._last_obs = None
+    model._last_original_obs = None
     policy = model.policy
     policy.optimizer = policy.optimizer_class(policy.parameters(), lr=model.lr_schedule(1), **policy.optimizer_kwargs)
     dest.parent.mkdir(parents=True, exist_ok=True)
