@@ -107,7 +107,8 @@ class RunMismatch(ValueError):
         differences: ``(key, checkpoint's value, requested value)`` for each
             setting that differs; keys are ``model``, ``seed``,
             ``landmark_counts``, ``task.<field>`` (``task.sensor.<field>``) and
-            ``settings.<field>``.
+            ``settings.<field>``; for the exploration task also ``kind`` and
+            ``network.<field>`` (``task`` is then its ``ExplorationConfig``).
 
     """
 
