@@ -133,3 +133,14 @@ def test_train_script_keeps_exploration_flags_off_the_landmark_task(tmp_path, ca
     assert train_script.main(["--rho", "0.5", "--out", str(tmp_path / "r"), *FLAGS]) == 2
     assert "--rho are for --task exploration only" in capsys.readouterr().err
     assert train_script.main(["--model", "ppo-joint", "--out", str(tmp_path / "r"), *FLAGS]) == 2
+
+
+def test_benchmark_reports_exploration_against_landmark_training_in_one_run():
+    from policies.experiments.benchmark import exploration_train_figures
+
+    figures = exploration_train_figures(2048, threads=1, repeats=1)
+    for key in ("exploration_train_steps_per_s", "landmark_train_steps_per_s_same_run", "exploration_train_ratio"):
+        assert figures[key] > 0
+    ratio = figures["landmark_train_steps_per_s_same_run"] / figures["exploration_train_steps_per_s"]
+    assert figures["exploration_train_ratio"] == pytest.approx(ratio)
+    assert "load average" in figures["uptime"] and len(figures["load_average_before"]) == 3
