@@ -216,6 +216,8 @@ def test_benchmark_writes_json(tmp_path):
         "2048",
         "--mujoco-steps",
         "0",
+        "--exploration-steps",
+        "0",  # measured by tests/test_joint_network.py
     )
     assert res.returncode == 0, res.stderr
     figures = json.loads((tmp_path / "b.json").read_text())
