@@ -6,6 +6,12 @@ only then builds its output folder with :func:`write_staged` (in a hidden siblin
 renamed into place), so a bad flag or a broken input file leaves nothing behind and a
 reader never sees a folder that mixes two runs. :func:`fail` reports such an error as
 one line on stderr with exit code 2.
+
+Experiments split their work into independent shards and hand them to an
+:data:`Executor` (a ``map``): :func:`serial_map` runs them in this process, in order; a
+:class:`Backend` (``scripts/ray_backend.py``) adds its flags to a command and maps the
+shards over other processes or machines. Both run the same shard function and the
+results are merged in shard order, so the output does not depend on the executor.
 """
 
 from __future__ import annotations
@@ -13,15 +19,68 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 from sim.io import check_output_location, staged_dir
 
 
+T = TypeVar("T")
+R = TypeVar("R")
+
+Executor = Callable[[Callable[[T], R], Sequence[T]], list[R]]
+"""``map(fn, items) -> [fn(item) for item in items]``, in item order, wherever the calls run."""
+
+
+def serial_map(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
+    """The default :data:`Executor`: every call in this process, one after the other."""
+    return [fn(item) for item in items]
+
+
+class Backend(Protocol):
+    """Where a command's shards run: its flags, and the executor those flags select."""
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        """Add the backend's flags (e.g. ``--workers``, ``--address``) to a command's parser."""
+
+    def executor(self, args: argparse.Namespace) -> Any:
+        """A context manager yielding the :data:`Executor` of the parsed flags.
+
+        Raises:
+            BackendError: If the executor cannot start (one line, reported as exit 2).
+
+        """
+
+
+@contextmanager
+def executor_of(backend: Backend | None, args: argparse.Namespace) -> Iterator[Executor]:
+    """The executor of ``backend`` for ``args``, or :func:`serial_map` without a backend."""
+    if backend is None:
+        yield serial_map
+    else:
+        with backend.executor(args) as run:
+            yield run
+
+
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None, backend: Backend | None) -> Any:
+    """Parse ``argv`` with the command's flags and, given a backend, its flags too."""
+    if backend is not None:
+        backend.add_flags(parser)
+    return parser.parse_args(argv)
+
+
 class OutputError(ValueError):
     """The output folder cannot be built."""
+
+
+class BackendError(ValueError):
+    """The executor a backend's flags select cannot start (e.g. no cluster at ``--address``)."""
+
+
+RUN_ERRORS = (OutputError, BackendError)
+"""Errors of a run that has passed its checks: reported as one line (exit 2), the old output left as it was."""
 
 
 class Parser(argparse.ArgumentParser):

@@ -6,6 +6,12 @@ deterministic actions and seeded noise. Writes ``DIR/results.json`` (seeded numb
 only, so a rerun is byte-identical), ``DIR/timings.json`` (wall time per decision),
 ``DIR/table.md`` (beside the paper's Table I) and ``DIR/trajectories_<model>_n<N>.png``.
 
+The work splits into one :class:`Shard` per (model, configuration, seed model): the
+protocol's unit, a batch of that seed model's episodes. :func:`plan_shards`,
+:func:`run_shard` and :func:`merge` are the whole run; the serial run maps
+:func:`run_shard` in this process, ``scripts/evaluate.py --workers N`` over Ray workers,
+and both write the same bytes to ``results.json``.
+
 Examples:
     python scripts/evaluate.py --episodes policies/pretrained/episodes.json --models ppo-att ppo-mlp --out outputs/eval
     python scripts/evaluate.py --train-landmarks 5 --models ppo-att --out outputs/att5-everywhere
@@ -15,36 +21,65 @@ Examples:
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from policies.checkpoints import SEEDS, checkpoint_path, load_family, trained_sensor
-from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, EpisodeSet, load_episode_file, select_configurations
+from policies.checkpoints import SEEDS, checkpoint_path, family_paths, load_family, load_policy, trained_sensor
+from policies.episodes import (
+    EPISODES_FILE,
+    PRETRAINED_DIR,
+    EpisodeSet,
+    episode_seeds,
+    load_episode_file,
+    protocol_chunks,
+    select_configurations,
+)
 from policies.experiments import cli
 from policies.reporting import decision_ms, markdown_table, result_row, save_trajectory_figure, timing_row
-from policies.rollouts import evaluate_actors, model_actor
+from policies.rollouts import EpisodeResult, model_actor, run_batch
 from sim.config import FOV_SHAPES, TaskConfig
 from sim.io import atomic_write_json, atomic_write_text
 from sim.landmark_env import observation_space
 
 
-@dataclass
+@dataclass(frozen=True)
 class EvaluationJob:
-    """One model on one configuration, with its seed models loaded.
+    """One model on one configuration, its seed models checked loadable.
 
     Attributes:
         model: Model folder name.
         episode_set: The configuration's episodes.
         task: The task it runs (the trained FoV unless overridden, the motion noise asked for).
-        policies: The loaded seed models.
+        checkpoints: The seed models' ``model.zip`` paths, in seed order.
 
     """
 
     model: str
     episode_set: EpisodeSet
     task: TaskConfig
-    policies: list[Any]
+    checkpoints: tuple[Path, ...]
+
+
+@dataclass(frozen=True)
+class Shard:
+    """One seed model's share of one job: the unit of work a worker runs (picklable, self-contained).
+
+    Attributes:
+        job: Index of its :class:`EvaluationJob` in the plan.
+        checkpoint: The seed model's ``model.zip``.
+        task: The job's task.
+        indices: The episodes it runs (indices into the configuration's episodes).
+        episodes: Those episodes' layouts, in order.
+
+    """
+
+    job: int
+    checkpoint: Path
+    task: TaskConfig
+    indices: range
+    episodes: tuple[dict[str, Any], ...]
 
 
 def train_label(text: str) -> str:
@@ -95,17 +130,46 @@ def plan(args: argparse.Namespace) -> list[EvaluationJob]:
             if args.fov_size is not None:
                 sensor["fov_size"] = args.fov_size
             task = episode_set.task(motion_noise=args.motion_noise, **sensor)
-            policies = load_family(args.checkpoints, model, folder, args.seeds, observation_space(task))
-            jobs.append(EvaluationJob(model, episode_set, task, policies))
+            load_family(args.checkpoints, model, folder, args.seeds, observation_space(task))
+            paths = tuple(family_paths(args.checkpoints, model, folder, args.seeds))
+            jobs.append(EvaluationJob(model, episode_set, task, paths))
     return jobs
 
 
-def run(jobs: list[EvaluationJob], args: argparse.Namespace, out: Path) -> None:
-    """Run every job and write results, timings, table and figures into ``out``."""
+def plan_shards(jobs: Sequence[EvaluationJob]) -> list[Shard]:
+    """Split the jobs by seed model (docs/METHOD.md §6: seed model k runs the k-th share), in run order."""
+    shards = []
+    for j, job in enumerate(jobs):
+        episodes = job.episode_set.episodes
+        for path, chunk in zip(job.checkpoints, protocol_chunks(len(episodes), len(job.checkpoints)), strict=True):
+            if len(chunk):
+                shards.append(Shard(j, path, job.task, chunk, tuple(episodes[i] for i in chunk)))
+    return shards
+
+
+def run_shard(shard: Shard) -> list[EpisodeResult]:
+    """Run one shard: its seed model on its episodes, batched (what :func:`~policies.rollouts.evaluate_actors` does)."""
+    policy = load_policy(shard.checkpoint, observation_space(shard.task))
+    return run_batch(model_actor(policy), shard.task, list(shard.episodes), episode_seeds(shard.indices))
+
+
+def merge(jobs: Sequence[EvaluationJob], shards: Sequence[Shard], partials: Sequence[list[EpisodeResult]]) -> list:
+    """Each job's results in episode order, from the shards' results (in any shard order)."""
+    results: list[list[tuple[int, EpisodeResult]]] = [[] for _ in jobs]
+    for shard, partial in zip(shards, partials, strict=True):
+        results[shard.job].extend(zip(shard.indices, partial, strict=True))
+    return [[r for _, r in sorted(pairs, key=lambda pair: pair[0])] for pairs in results]
+
+
+def run(
+    jobs: list[EvaluationJob], args: argparse.Namespace, out: Path, executor: cli.Executor = cli.serial_map
+) -> None:
+    """Run every job's shards with ``executor`` and write results, timings, table and figures into ``out``."""
+    shards = plan_shards(jobs)
+    merged = merge(jobs, shards, executor(run_shard, shards))
     rows, timings = [], []
-    for job in jobs:
+    for job, results in zip(jobs, merged, strict=True):
         n = job.episode_set.n_landmarks
-        results = evaluate_actors([model_actor(m) for m in job.policies], job.episode_set, job.task)
         row = result_row(job.model, n, args.motion_noise, results)
         if args.train_landmarks:
             label = args.train_landmarks
@@ -124,17 +188,24 @@ def run(jobs: list[EvaluationJob], args: argparse.Namespace, out: Path) -> None:
     atomic_write_text(out / "table.md", markdown_table(rows))
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
+def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written).
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        backend: Where the shards run (default: serially, in this process).
+
+    """
     try:
-        args = build_parser().parse_args(argv)
+        args = cli.parse_args(build_parser(), argv, backend)
         cli.check_output(args.out)
         jobs = plan(args)
     except ValueError as exc:
         return cli.fail(exc)
     try:
-        cli.write_staged(args.out, lambda stage: run(jobs, args, stage))
-    except cli.OutputError as exc:
+        with cli.executor_of(backend, args) as executor:
+            cli.write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
+    except cli.RUN_ERRORS as exc:
         return cli.fail(exc)
     print(f"wrote {args.out / 'results.json'}, timings.json, table.md and trajectory figures")
     return 0

@@ -1,0 +1,121 @@
+"""Ray glue of the scripts: a local or remote cluster, shards as Ray tasks, and Tune for sweeps.
+
+The experiments in ``policies.experiments`` split their work into self-contained shards
+and take an executor (``map(fn, shards)``); :class:`RayBackend` gives the evaluation
+commands ``--workers`` and ``--address`` and maps the shards over Ray tasks. Nothing
+under ``sim/``, ``perception/`` or ``policies/`` imports Ray: it is the optional extra
+``distributed`` (``pip install -e '.[distributed]'``).
+
+Worker processes are started by the raylet (spawned, never forked from the driver),
+so a driver that has imported MuJoCo or torch hands nothing inherited to them, and each
+MuJoCo worker creates its own EGL context.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from typing import Any, TypeVar
+
+from policies.experiments import cli
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+OBJECT_STORE_BYTES = 200 * 1024**2
+"""Object store of a local cluster: shards and their results are small (episode layouts, trajectories)."""
+
+INSTALL_HINT = "Ray is not installed: pip install -e '.[distributed]' (or make setup)"
+
+
+def import_ray() -> Any:
+    """Import Ray, or raise a one-line :class:`~policies.experiments.cli.BackendError` naming the extra."""
+    try:
+        import ray
+    except ImportError:
+        raise cli.BackendError(INSTALL_HINT) from None
+    return ray
+
+
+def worker_env() -> dict[str, str]:
+    """Environment the workers need whatever node they run on: the headless GL backend."""
+    return {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "RAY_DEDUP_LOGS": "0"}
+
+
+def init(address: str | None = None, num_cpus: int | None = None) -> Any:
+    """Connect to the cluster at ``address``, or start a local one of ``num_cpus`` (default: the machine's cores).
+
+    Returns:
+        The ``ray`` module, initialized.
+
+    Raises:
+        BackendError: If Ray is missing or the cluster cannot be reached.
+
+    """
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray
+    options: dict[str, Any] = {"runtime_env": {"env_vars": worker_env()}, "log_to_driver": True}
+    if address is None:
+        options |= {
+            "num_cpus": num_cpus or os.cpu_count() or 1,
+            "include_dashboard": False,
+            "object_store_memory": OBJECT_STORE_BYTES,
+        }
+    try:
+        ray.init(address=address, **options)
+    except Exception as exc:  # ConnectionError, RuntimeError, ValueError: all one line for the user
+        text = str(exc).strip().splitlines()
+        raise cli.BackendError(f"cannot start Ray at {address or 'a local cluster'}: {text[0] if text else exc}")
+    return ray
+
+
+def ray_map(fn: Callable[[T], R], items: Sequence[T], workers: int | None) -> list[R]:
+    """``[fn(item) for item in items]`` as Ray tasks of one CPU, at most ``workers`` at once, in item order."""
+    ray = import_ray()
+    task = ray.remote(num_cpus=1, max_retries=2)(fn)
+    limit = workers or len(items) or 1
+    refs: list[Any] = []
+    pending: list[Any] = []
+    for item in items:
+        if len(pending) >= limit:
+            _, pending = ray.wait(pending, num_returns=1)
+        ref = task.remote(item)
+        refs.append(ref)
+        pending.append(ref)
+    return ray.get(refs)
+
+
+class RayBackend:
+    """``--workers N`` / ``--address ADDR``: the shards of an evaluation command as Ray tasks.
+
+    Without either flag the command runs serially in its own process, as without Ray.
+    """
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        group = parser.add_argument_group("distributed (Ray)")
+        group.add_argument(
+            "--workers",
+            type=cli.positive_int,
+            default=None,
+            help="run the shards as Ray tasks, at most N at once (default: serially in this process)",
+        )
+        group.add_argument(
+            "--address",
+            default=None,
+            help="Ray cluster to run on (e.g. auto or ray://head:10001; every node needs the project installed); "
+            "default with --workers: a local cluster of this machine's cores",
+        )
+
+    @contextmanager
+    def executor(self, args: argparse.Namespace) -> Iterator[cli.Executor]:
+        if args.workers is None and args.address is None:
+            yield cli.serial_map
+            return
+        ray = init(args.address)
+        try:
+            yield lambda fn, items: ray_map(fn, items, args.workers)
+        finally:
+            ray.shutdown()
