@@ -13,6 +13,7 @@ Examples:
 import sys
 
 from policies.experiments.evaluate import main
+
 from ray_backend import RayBackend
 
 if __name__ == "__main__":

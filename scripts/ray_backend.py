@@ -68,7 +68,9 @@ def init(address: str | None = None, num_cpus: int | None = None) -> Any:
         ray.init(address=address, **options)
     except Exception as exc:  # ConnectionError, RuntimeError, ValueError: all one line for the user
         text = str(exc).strip().splitlines()
-        raise cli.BackendError(f"cannot start Ray at {address or 'a local cluster'}: {text[0] if text else exc}")
+        raise cli.BackendError(
+            f"cannot start Ray at {address or 'a local cluster'}: {text[0] if text else exc}"
+        ) from None
     return ray
 
 

@@ -26,7 +26,6 @@ from typing import Any, Protocol, TypeVar
 
 from sim.io import check_output_location, staged_dir
 
-
 T = TypeVar("T")
 R = TypeVar("R")
 
