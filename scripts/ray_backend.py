@@ -96,6 +96,8 @@ class RayBackend:
     Without either flag the command runs serially in its own process, as without Ray.
     """
 
+    flags = ("--workers", "--address")
+
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
         group = parser.add_argument_group("distributed (Ray)")
         group.add_argument(

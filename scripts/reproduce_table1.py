@@ -1,10 +1,12 @@
 """Reproduce the paper's Table I, with the planning baselines, on fixed test episodes.
 
 The command line of :mod:`policies.experiments.table1`; ``--help`` lists the methods and flags.
+``--workers N`` (and ``--address``) run the shards on Ray (see ``scripts/ray_backend.py``).
 
 Examples:
     python scripts/reproduce_table1.py --episodes policies/pretrained/episodes.json --out outputs/table1
     python scripts/reproduce_table1.py --out /tmp/t1 --landmarks 3 --methods random greedy icr --episodes-limit 3
+    python scripts/reproduce_table1.py --out outputs/table1 --workers 2
 
 """
 
@@ -12,5 +14,7 @@ import sys
 
 from policies.experiments.table1 import main
 
+from ray_backend import RayBackend
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(main(backend=RayBackend()))

@@ -39,7 +39,16 @@ def serial_map(fn: Callable[[T], R], items: Sequence[T]) -> list[R]:
 
 
 class Backend(Protocol):
-    """Where a command's shards run: its flags, and the executor those flags select."""
+    """Where a command's shards run: its flags, and the executor those flags select.
+
+    Attributes:
+        flags: The backend's flags, each taking one value. They choose where the work
+            runs, not what it computes, so recorded commands leave them out
+            (:func:`recorded_argv`) and a results file does not depend on them.
+
+    """
+
+    flags: tuple[str, ...]
 
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
         """Add the backend's flags (e.g. ``--workers``, ``--address``) to a command's parser."""
@@ -68,6 +77,21 @@ def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None, backend:
     if backend is not None:
         backend.add_flags(parser)
     return parser.parse_args(argv)
+
+
+def recorded_argv(argv: Sequence[str], backend: Backend | None) -> list[str]:
+    """``argv`` without the backend's flags and their values (``--workers 2``, ``--workers=2``)."""
+    flags = set(backend.flags) if backend is not None else set()
+    kept: list[str] = []
+    skip = False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg in flags:
+            skip = True
+        elif arg.split("=", 1)[0] not in flags:
+            kept.append(arg)
+    return kept
 
 
 class OutputError(ValueError):

@@ -28,6 +28,13 @@ with a batch of one episode over the first ``--timing-episodes`` episodes; for t
 open-loop planners it is the plan's time spread over the horizon's decisions.
 ``decision_ms_batched`` is the same time amortized over the batched protocol run.
 
+The work splits into :class:`Shard` s: a learned row into one per seed model (its
+share of the episodes, batched, and the timing runs of its episodes), a planner's row
+into one (a planner is one seeded actor over the whole batch, so its share cannot be
+split without changing its numbers). :func:`plan_shards`, :func:`run_shard` and
+:func:`merge` are the whole run, serial or (``--workers N``) on Ray, with the same
+``results.json``.
+
 Examples:
     python scripts/reproduce_table1.py --episodes policies/pretrained/episodes.json --out outputs/table1
     python scripts/reproduce_table1.py --out /tmp/t1 --landmarks 3 --methods random greedy icr --episodes-limit 3
@@ -40,6 +47,7 @@ import argparse
 import shlex
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -47,14 +55,21 @@ from typing import Any
 import numpy as np
 import torch
 
-from policies.checkpoints import LEARNED_METHODS, SEEDS, MissingCheckpointError, load_family
+from policies.checkpoints import (
+    LEARNED_METHODS,
+    SEEDS,
+    MissingCheckpointError,
+    family_paths,
+    load_family,
+    load_policy,
+)
 from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
     episode_seeds,
     load_episode_file,
-    protocol_owner,
+    protocol_chunks,
     select_configurations,
 )
 from policies.experiments import cli
@@ -68,7 +83,8 @@ from policies.reporting import (
     save_trajectory_figure,
     timing_row,
 )
-from policies.rollouts import EpisodeResult, evaluate_actors, model_actor, run_batch
+from policies.rollouts import EpisodeResult, model_actor, run_batch
+from sim.config import TaskConfig
 from sim.io import atomic_write_json, atomic_write_text
 from sim.landmark_env import observation_space
 
@@ -113,14 +129,62 @@ class Plan:
 
     Attributes:
         jobs: The rows to compute, in table order.
-        models: The loaded seed models per (method, landmarks).
+        models: The seed models' checkpoints per (method, landmarks), each checked loadable.
         skipped: Notes on what ``--skip-missing`` left out.
 
     """
 
     jobs: list[Job]
-    models: dict[tuple[str, int], list[Any]]
+    models: dict[tuple[str, int], list[Path]]
     skipped: list[str]
+
+
+@dataclass(frozen=True)
+class Shard:
+    """A part of one row that a worker runs on its own (picklable, self-contained).
+
+    Attributes:
+        job: Index of its :class:`Job` in the plan.
+        method: Method name.
+        task: The row's task (its motion noise included).
+        indices: The episodes of the row it runs, in order.
+        episodes: Their layouts.
+        timed: Those of ``indices`` also run with a batch of one for the decision time.
+        checkpoint: The seed model of a learned method's share (None for a planner).
+        icr: iCR settings.
+        cem: The oracle's CEM settings.
+        planner_seed: Seed of the planners' initial controls.
+        threads: Torch threads of the process that runs it.
+
+    """
+
+    job: int
+    method: str
+    task: TaskConfig
+    indices: range
+    episodes: tuple[dict[str, Any], ...]
+    timed: tuple[int, ...]
+    checkpoint: Path | None
+    icr: ICRConfig
+    cem: CEMConfig
+    planner_seed: int
+    threads: int
+
+
+@dataclass
+class ShardResult:
+    """What a shard returns: its episodes' results, its timing runs' decision times, its wall time.
+
+    Attributes:
+        results: One per episode of the shard, in order.
+        single_s: Wall time per single-robot decision of each timing run, seconds.
+        wall_s: The shard's wall time, seconds.
+
+    """
+
+    results: list[EpisodeResult]
+    single_s: list[float]
+    wall_s: float
 
 
 def icr_config(args: argparse.Namespace) -> ICRConfig:
@@ -196,7 +260,8 @@ def plan_jobs(args: argparse.Namespace) -> Plan:
         for n, episode_set in sets.items():
             space = observation_space(episode_set.task())
             try:
-                models[(method, n)] = load_family(args.checkpoints, method, n, args.seeds, space)
+                load_family(args.checkpoints, method, n, args.seeds, space)
+                models[(method, n)] = family_paths(args.checkpoints, method, n, args.seeds)
             except MissingCheckpointError as exc:
                 if not args.skip_missing:
                     hint = f"train it with scripts/train.py, or pass --skip-missing / leave {method} out of --methods"
@@ -214,32 +279,76 @@ def plan_jobs(args: argparse.Namespace) -> Plan:
     return Plan(jobs, models, skipped)
 
 
+def plan_shards(plan: Plan, args: argparse.Namespace) -> list[Shard]:
+    """Split the rows of ``plan`` into shards, in run order (a learned row by seed model, a planner's whole)."""
+    icr, cem = icr_config(args), cem_config(args)
+    shards = []
+    for j, job in enumerate(plan.jobs):
+        es = job.episode_set
+        task = es.task(motion_noise=job.motion_noise)
+        timed = range(min(args.timing_episodes, len(es.episodes)))
+        if job.method in LEARNED:
+            paths = plan.models[(job.method, es.n_landmarks)]
+            parts = list(zip(paths, protocol_chunks(len(es.episodes), len(paths)), strict=True))
+        else:
+            parts = [(None, range(len(es.episodes)))]
+        for path, chunk in parts:
+            if len(chunk):
+                episodes = tuple(es.episodes[i] for i in chunk)
+                own_timed = tuple(i for i in timed if i in chunk)
+                shards.append(
+                    Shard(
+                        j, job.method, task, chunk, episodes, own_timed, path, icr, cem, args.planner_seed, args.threads
+                    )
+                )
+    return shards
+
+
+def run_shard(shard: Shard) -> ShardResult:
+    """Run one shard: the protocol run of its episodes (batched), then its single-robot timing runs."""
+    started = time.perf_counter()
+    torch.set_num_threads(shard.threads)
+    task, first = shard.task, shard.indices.start
+    if shard.checkpoint is not None:
+        actor = model_actor(load_policy(shard.checkpoint, observation_space(task)))
+        results = run_batch(actor, task, list(shard.episodes), episode_seeds(shard.indices))
+        timing = [run_batch(actor, task, [shard.episodes[i - first]], episode_seeds([i]))[0] for i in shard.timed]
+    else:
+
+        def planner(episodes: list[dict]) -> Any:
+            return make_planner(shard.method, task, episodes, seed=shard.planner_seed, icr=shard.icr, cem=shard.cem)
+
+        episodes = list(shard.episodes)
+        results = run_batch(planner(episodes), task, episodes, episode_seeds(shard.indices))
+        timing = [
+            run_batch(planner([shard.episodes[i - first]]), task, [shard.episodes[i - first]], episode_seeds([i]))[0]
+            for i in shard.timed
+        ]
+    return ShardResult(results, [r.decision_s for r in timing], time.perf_counter() - started)
+
+
+def merge(jobs: Sequence[Job], shards: Sequence[Shard], partials: Sequence[ShardResult]) -> list[ShardResult]:
+    """Each row's results in episode order and its timing runs in shard order, from its shards' results."""
+    merged = [ShardResult([], [], 0.0) for _ in jobs]
+    for shard, part in sorted(zip(shards, partials, strict=True), key=lambda sp: (sp[0].job, sp[0].indices.start)):
+        row = merged[shard.job]
+        row.results.extend(part.results)
+        row.single_s.extend(part.single_s)
+        row.wall_s += part.wall_s
+    return merged
+
+
 def run_job(job: Job, models: dict, args: argparse.Namespace) -> tuple[list[EpisodeResult], float]:
-    """Run one row: the protocol run, then the single-robot timing runs.
+    """Run one row in this process (its shards one after the other).
 
     Returns:
         ``(results in episode order, mean wall time per single-robot decision in seconds)``.
 
     """
-    es = job.episode_set
-    task = es.task(motion_noise=job.motion_noise)
-    icr = icr_config(args)
-    cem = cem_config(args)
-    timed = range(min(args.timing_episodes, len(es.episodes)))
-    if job.method in LEARNED:
-        actors = [model_actor(m) for m in models[(job.method, es.n_landmarks)]]
-        results = evaluate_actors(actors, es, task)
-        # Episode i's single-robot run uses the seed model the protocol gives it.
-        owner = protocol_owner(len(es.episodes), len(actors))
-        timing = [run_batch(actors[owner[i]], task, [es.episodes[i]], episode_seeds([i]))[0] for i in timed]
-    else:
-
-        def planner(episodes: list[dict]) -> Any:
-            return make_planner(job.method, task, episodes, seed=args.planner_seed, icr=icr, cem=cem)
-
-        results = run_batch(planner(es.episodes), task, es.episodes, episode_seeds(range(len(es.episodes))))
-        timing = [run_batch(planner([es.episodes[i]]), task, [es.episodes[i]], episode_seeds([i]))[0] for i in timed]
-    return results, float(np.mean([r.decision_s for r in timing]))
+    plan = Plan([job], models, [])
+    shards = plan_shards(plan, args)
+    row = merge(plan.jobs, shards, [run_shard(s) for s in shards])[0]
+    return row.results, float(np.mean(row.single_s))
 
 
 def table_row(job: Job, results: list[EpisodeResult]) -> dict[str, Any]:
@@ -287,19 +396,21 @@ def wide_table(rows: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(plan: Plan, args: argparse.Namespace, out: Path, command: str) -> float:
-    """Run every job of ``plan`` and write results, timings, table (and figures) into ``out``.
+def run(
+    plan: Plan, args: argparse.Namespace, out: Path, command: str, executor: cli.Executor = cli.serial_map
+) -> float:
+    """Run the shards of ``plan`` with ``executor`` and write results, timings, table (and figures) into ``out``.
 
     Returns:
         The runtime, seconds.
 
     """
     started = time.perf_counter()
-    torch.set_num_threads(args.threads)
+    shards = plan_shards(plan, args)
+    merged = merge(plan.jobs, shards, executor(run_shard, shards))
     rows, timings, figures = [], [], []
-    for k, job in enumerate(plan.jobs, 1):
-        t0 = time.perf_counter()
-        results, single_s = run_job(job, plan.models, args)
+    for k, (job, row) in enumerate(zip(plan.jobs, merged, strict=True), 1):
+        results, single_s = row.results, float(np.mean(row.single_s))
         rows.append(table_row(job, results))
         timings.append(job_timing(job, results, single_s))
         if args.figures and job.motion_noise == 0:
@@ -307,7 +418,7 @@ def run(plan: Plan, args: argparse.Namespace, out: Path, command: str) -> float:
         print(
             f"[{k:>3}/{len(plan.jobs)}] {job.method:>13} n={job.episode_set.n_landmarks} noise={job.motion_noise:g}: "
             f"reward {rows[-1]['reward_mean']:6.2f} ± {rows[-1]['reward_std']:5.2f}  MAE {rows[-1]['mae']:.3f}  "
-            f"{timings[-1]['decision_ms']:8.3f} ms/decision  ({time.perf_counter() - t0:.1f} s)",
+            f"{timings[-1]['decision_ms']:8.3f} ms/decision  ({row.wall_s:.1f} s)",
             flush=True,
         )
     for job, results in figures:
@@ -343,11 +454,18 @@ def run(plan: Plan, args: argparse.Namespace, out: Path, command: str) -> float:
     return runtime
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
-    command = shlex.join(["scripts/reproduce_table1.py", *(sys.argv[1:] if argv is None else argv)])
+def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written).
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        backend: Where the shards run (default: serially, in this process).
+
+    """
+    given = sys.argv[1:] if argv is None else argv
+    command = shlex.join(["scripts/reproduce_table1.py", *cli.recorded_argv(given, backend)])
     try:
-        args = build_parser().parse_args(argv)
+        args = cli.parse_args(build_parser(), argv, backend)
         cli.check_output(args.out)
         plan = plan_jobs(args)
     except ValueError as exc:
@@ -355,8 +473,9 @@ def main(argv: list[str] | None = None) -> int:
     for note in plan.skipped:
         print(f"skipped: {note}", file=sys.stderr)
     try:
-        runtime = cli.write_staged(args.out, lambda stage: run(plan, args, stage, command))
-    except cli.OutputError as exc:
+        with cli.executor_of(backend, args) as executor:
+            runtime = cli.write_staged(args.out, lambda stage: run(plan, args, stage, command, executor))
+    except cli.RUN_ERRORS as exc:
         return cli.fail(exc)
     print(f"wrote {args.out / 'results.json'}, timings.json and table.md in {runtime:.0f} s")
     return 0
