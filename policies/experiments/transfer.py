@@ -14,11 +14,20 @@ seeds runs its share of the episodes (docs/METHOD.md §6); both sides run throug
     episode_n{N}.mp4      composite video of the first MuJoCo episode
 
     python scripts/transfer_eval.py --landmarks 5 --out outputs/transfer
+
+Each episode is independent (the envs are reset with its seed and layout), so the work
+splits into :class:`EpisodeShard` s of at most ``--chunk-episodes`` episodes of one seed
+model, each with its own 2-D and MuJoCo env (and so its own GL context), and one
+:class:`VideoShard` per configuration that renders the video and returns its bytes.
+:func:`plan_shards`, :func:`run_shard` and :func:`merge` are the whole run, serial or
+(``--workers N``) on Ray, with the same ``results.json``; the process that plans and
+merges renders nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,20 +38,20 @@ import numpy as np
 
 import sim.mujoco  # noqa: F401  (selects the OpenGL backend before anything imports mujoco)
 from perception.noise import DepthNoise
-from policies.checkpoints import SEEDS, MissingCheckpointError, load_family
+from policies.checkpoints import SEEDS, MissingCheckpointError, family_paths, load_family, load_policy
 from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
     episode_seeds,
     load_episode_file,
-    protocol_owner,
+    protocol_chunks,
     select_configurations,
 )
 from policies.experiments import cli
 from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
 from sim.config import TaskConfig
-from sim.io import atomic_write, atomic_write_json, atomic_write_text, save_figure
+from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
@@ -57,6 +66,9 @@ VIDEO_FPS = 20
 """Frames per second of the videos (substep frames make the motion smooth)."""
 FIGURE_COLUMNS = 3
 """Episodes shown per trajectory figure."""
+CHUNK_EPISODES = 5
+"""Default episodes per shard: a few MuJoCo episodes pay for building a shard's envs, and
+30 episodes make 6 shards per configuration to spread over workers."""
 TRAIN_HINT = (
     "train square-FoV PPO-att models with `python scripts/train.py --model ppo-att --fov-shape square --fov-size 2` "
     "or pass --models"
@@ -134,6 +146,13 @@ def save_transfer_figure(path: Path, flat: Sequence[EpisodeResult], mj: Sequence
 
 def save_video(path: Path, actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> int:
     """Write one MuJoCo episode as MP4 (composite frames, substeps included); returns the frame count."""
+    data, frames = render_video(actor, env_kwargs, episode, seed)
+    atomic_write_bytes(path, data)
+    return frames
+
+
+def render_video(actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> tuple[bytes, int]:
+    """One MuJoCo episode as MP4 bytes (composite frames, substeps included), and its frame count."""
     import cv2
 
     env = LandmarkLocalizationMuJoCoEnv(**env_kwargs, render_mode="rgb_array", capture_substeps=True)
@@ -158,8 +177,11 @@ def save_video(path: Path, actor: Actor, env_kwargs: dict, episode: dict, seed: 
             writer.write(np.ascontiguousarray(frame[..., ::-1]))
         writer.release()
 
-    atomic_write(path, write, suffix=".mp4")
-    return len(frames)
+    # The worker that renders may not see the driver's output folder: encode here, hand back the bytes.
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "episode.mp4"
+        atomic_write(path, write, suffix=".mp4")
+        return path.read_bytes(), len(frames)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -174,17 +196,65 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std, m (>= 0)")
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
+    p.add_argument(
+        "--chunk-episodes",
+        type=cli.positive_int,
+        default=CHUNK_EPISODES,
+        help=f"episodes per shard (default {CHUNK_EPISODES}; the results do not depend on it)",
+    )
     p.add_argument("--out", type=Path, default=Path("outputs/transfer"), help="output folder (replaced as a whole)")
     return p
 
 
-@dataclass
+@dataclass(frozen=True)
 class TransferJob:
-    """One configuration: its (limited) episodes, the 2-D task and the loaded seed models."""
+    """One configuration: its (limited) episodes, the 2-D task and the seed models' checkpoints (checked)."""
 
     episode_set: EpisodeSet
     task: TaskConfig
-    models: list[Any]
+    checkpoints: tuple[Path, ...]
+
+
+@dataclass(frozen=True)
+class EpisodeShard:
+    """Consecutive episodes of one configuration and one seed model, run in 2-D and in MuJoCo.
+
+    Attributes:
+        job: Index of its :class:`TransferJob`.
+        task: The configuration's 2-D task.
+        sensor: The MuJoCo sensor.
+        checkpoint: The seed model that runs these episodes (docs/METHOD.md §6).
+        indices: The episodes' indices in the configuration.
+        episodes: Their layouts.
+
+    """
+
+    job: int
+    task: TaskConfig
+    sensor: MuJoCoSensorConfig
+    checkpoint: Path
+    indices: range
+    episodes: tuple[dict[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class VideoShard:
+    """The video of a configuration's first episode, by its first seed model.
+
+    Attributes:
+        job: Index of its :class:`TransferJob`.
+        task: The configuration's 2-D task.
+        sensor: The MuJoCo sensor.
+        checkpoint: The first seed model.
+        episode: The first episode's layout.
+
+    """
+
+    job: int
+    task: TaskConfig
+    sensor: MuJoCoSensorConfig
+    checkpoint: Path
+    episode: dict[str, Any]
 
 
 def plan(args: argparse.Namespace) -> list[TransferJob]:
@@ -200,13 +270,13 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
         try:
-            models = load_family(args.models, "", n, args.seeds, observation_space(task))
+            load_family(args.models, "", n, args.seeds, observation_space(task))
         except MissingCheckpointError as exc:
             shown = [str(p) for p in exc.missing]
             raise ValueError(
                 f"missing checkpoints: {shown[:3]}{' …' if len(shown) > 3 else ''}; {TRAIN_HINT}"
             ) from None
-        jobs.append(TransferJob(es, task, models))
+        jobs.append(TransferJob(es, task, tuple(family_paths(args.models, "", n, args.seeds))))
     return jobs
 
 
@@ -217,38 +287,98 @@ def sensor_config(depth_noise: float | None) -> MuJoCoSensorConfig:
     return MuJoCoSensorConfig(depth_noise=noise, detection=default.detection)
 
 
-def run_job(job: TransferJob, sensor: MuJoCoSensorConfig) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
-    """Every episode of a configuration in 2-D and in MuJoCo, each by its protocol seed model."""
-    episodes = job.episode_set.episodes
-    actors = [model_actor(m) for m in job.models]
-    flat_env = LandmarkLocalization2DEnv(task=job.task)
-    mj_env = LandmarkLocalizationMuJoCoEnv(task=job.task, sensor=sensor)
+def plan_shards(
+    jobs: Sequence[TransferJob], sensor: MuJoCoSensorConfig, chunk_episodes: int, video: bool
+) -> list[EpisodeShard | VideoShard]:
+    """Split every configuration into episode shards (within a seed model's share) and, if asked, a video shard."""
+    shards: list[EpisodeShard | VideoShard] = []
+    for j, job in enumerate(jobs):
+        episodes = job.episode_set.episodes
+        if video:  # the longest shard first, so it does not trail the others
+            shards.append(VideoShard(j, job.task, sensor, job.checkpoints[0], episodes[0]))
+        for path, share in zip(job.checkpoints, protocol_chunks(len(episodes), len(job.checkpoints)), strict=True):
+            for start in range(share.start, share.stop, chunk_episodes):
+                chunk = range(start, min(start + chunk_episodes, share.stop))
+                shards.append(EpisodeShard(j, job.task, sensor, path, chunk, tuple(episodes[i] for i in chunk)))
+    return shards
+
+
+def run_shard(shard: EpisodeShard | VideoShard) -> Any:
+    """Run one shard in this process.
+
+    Returns:
+        For an :class:`EpisodeShard`, ``(2-D results, MuJoCo results)`` of its episodes in
+        order; for a :class:`VideoShard`, ``(MP4 bytes, frame count)``.
+
+    """
+    actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
+    if isinstance(shard, VideoShard):
+        return render_video(actor, {"task": shard.task, "sensor": shard.sensor}, shard.episode, episode_seeds([0])[0])
+    flat_env = LandmarkLocalization2DEnv(task=shard.task)
+    mj_env = LandmarkLocalizationMuJoCoEnv(task=shard.task, sensor=shard.sensor)
     flat, mj = [], []
     try:
-        owner = protocol_owner(len(episodes), len(actors))
-        for i, seed in enumerate(episode_seeds(range(len(episodes)))):
-            flat.append(run_episode(actors[owner[i]], flat_env, episodes[i], seed))
-            mj.append(run_episode(actors[owner[i]], mj_env, episodes[i], seed))
+        for episode, seed in zip(shard.episodes, episode_seeds(shard.indices), strict=True):
+            flat.append(run_episode(actor, flat_env, episode, seed))
+            mj.append(run_episode(actor, mj_env, episode, seed))
     finally:
         mj_env.close()
     return flat, mj
 
 
-def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
-    """Run every configuration and write results, table, figures and videos into ``out``."""
+@dataclass
+class Merged:
+    """A configuration's results, merged from its shards.
+
+    Attributes:
+        flat: 2-D results in episode order.
+        mujoco: MuJoCo results in episode order.
+        video: The first episode's MP4 bytes, if rendered.
+
+    """
+
+    flat: list[EpisodeResult]
+    mujoco: list[EpisodeResult]
+    video: bytes | None = None
+
+
+def merge(jobs: Sequence[TransferJob], shards: Sequence[EpisodeShard | VideoShard], partials: Sequence) -> list[Merged]:
+    """Each configuration's 2-D and MuJoCo results in episode order (and its video), from the shards' results."""
+    merged = [Merged([], []) for _ in jobs]
+    episode_parts = sorted(
+        ((s, p) for s, p in zip(shards, partials, strict=True) if isinstance(s, EpisodeShard)),
+        key=lambda sp: (sp[0].job, sp[0].indices.start),
+    )
+    for shard, (flat, mj) in episode_parts:
+        merged[shard.job].flat.extend(flat)
+        merged[shard.job].mujoco.extend(mj)
+    for shard, part in zip(shards, partials, strict=True):
+        if isinstance(shard, VideoShard):
+            merged[shard.job].video = part[0]
+    return merged
+
+
+def run_job(job: TransferJob, sensor: MuJoCoSensorConfig) -> tuple[list[EpisodeResult], list[EpisodeResult]]:
+    """Every episode of a configuration in 2-D and in MuJoCo, each by its protocol seed model, in this process."""
+    shards = plan_shards([job], sensor, CHUNK_EPISODES, video=False)
+    merged = merge([job], shards, [run_shard(s) for s in shards])[0]
+    return merged.flat, merged.mujoco
+
+
+def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: cli.Executor = cli.serial_map) -> None:
+    """Run every configuration's shards with ``executor``; write results, table, figures and videos into ``out``."""
     sensor = sensor_config(args.depth_noise)
+    shards = plan_shards(jobs, sensor, args.chunk_episodes, video=not args.no_video)
     rows, gaps = [], []
-    for job in jobs:
+    for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
         n = job.episode_set.n_landmarks
-        flat, mj = run_job(job, sensor)
+        flat, mj = merged.flat, merged.mujoco
         flat_row, mj_row = summary_row("2d", n, flat), summary_row("mujoco", n, mj)
         rows += [flat_row, mj_row]
         gaps.append(gap_row(flat_row, mj_row))
         save_transfer_figure(out / f"trajectories_n{n}.png", flat, mj, job.task)
-        if not args.no_video:
-            kwargs = {"task": job.task, "sensor": sensor}
-            save_video(out / f"episode_n{n}.mp4", model_actor(job.models[0]), kwargs, job.episode_set.episodes[0],
-                       episode_seeds([0])[0])  # fmt: skip
+        if merged.video is not None:
+            atomic_write_bytes(out / f"episode_n{n}.mp4", merged.video)
         g = gaps[-1]
         print(
             f"n={n}: 2-D {flat_row['reward_mean']:.2f} / MAE {flat_row['mae']:.3f}, MuJoCo {mj_row['reward_mean']:.2f}"
@@ -268,18 +398,25 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
     print(table)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
+def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written).
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        backend: Where the shards run (default: serially, in this process).
+
+    """
     start = time.perf_counter()
     try:
-        args = build_parser().parse_args(argv)
+        args = cli.parse_args(build_parser(), argv, backend)
         cli.check_output(args.out)
         jobs = plan(args)
     except ValueError as exc:
         return cli.fail(exc)
     try:
-        cli.write_staged(args.out, lambda stage: run(jobs, args, stage))
-    except cli.OutputError as exc:
+        with cli.executor_of(backend, args) as executor:
+            cli.write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
+    except cli.RUN_ERRORS as exc:
         return cli.fail(exc)
     print(f"wrote {args.out}/ (results.json, transfer.md, figures{'' if args.no_video else ', videos'})")
     print(f"done in {time.perf_counter() - start:.1f} s")
