@@ -71,7 +71,29 @@ def init(address: str | None = None, num_cpus: int | None = None) -> Any:
         raise cli.BackendError(
             f"cannot start Ray at {address or 'a local cluster'}: {text[0] if text else exc}"
         ) from None
+    try:
+        check_spawned(ray)
+    except BaseException:
+        ray.shutdown()
+        raise
     return ray
+
+
+def worker_ancestry() -> tuple[int, int]:
+    """``(pid, parent pid)`` of the process this runs in (a probe task)."""
+    return os.getpid(), os.getppid()
+
+
+def check_spawned(ray: Any) -> None:
+    """Check that Ray's workers are not forked from this process (a fork after a GL context deadlocks).
+
+    Raises:
+        BackendError: If a probe task runs in this process or in a child forked from it.
+
+    """
+    pid, parent = ray.get(ray.remote(num_cpus=0)(worker_ancestry).remote())
+    if os.getpid() in (pid, parent):
+        raise cli.BackendError("Ray runs tasks in this process or in processes forked from it; start a cluster")
 
 
 def ray_map(fn: Callable[[T], R], items: Sequence[T], workers: int | None) -> list[R]:
