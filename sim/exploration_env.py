@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
+from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
 from sim import observation as obs_layout
@@ -645,3 +646,9 @@ def calibrate_normalizers(config: ExplorationConfig | None = None, episodes: int
         venv.step(rng.uniform(-1.0, 1.0, size=(episodes, 2)))
     land, mapped = float(venv.sum_land.mean()), float(venv.sum_map.mean())
     return {"episodes": episodes, "seed": seed, "R_land": land, "R_map": mapped, "alpha_map": land / mapped}
+
+
+def make_time_limited(**kwargs: Any) -> gym.Env:
+    """Entry point of ``JointExploration2D-v0``: the environment under a TimeLimit at its own horizon."""
+    env = JointExploration2DEnv(**kwargs)
+    return TimeLimit(env, max_episode_steps=env.config.horizon)
