@@ -42,7 +42,7 @@ import sys
 import threading
 import time
 import zipfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +68,7 @@ __all__ = [
     "RunMismatch",
     "TrainRun",
     "TrainingInterrupted",
+    "ValidationHook",
     "export_run",
     "read_checkpoint_state",
     "train",
@@ -396,12 +397,18 @@ def new_state(run: TrainRun, commit: str) -> dict[str, Any]:
     }
 
 
+ValidationHook = Callable[[int, dict[str, Any]], None]
+"""``on_validation(steps, score)``: called after each validation with the step count and the
+score recorded in the training state (``reward_mean``, ``reward_std``, ``mae``, ...)."""
+
+
 class Progress:
     """A run's state and the actions that change it: evaluate, checkpoint, keep the best model."""
 
-    def __init__(self, run: TrainRun, state: dict[str, Any]) -> None:
+    def __init__(self, run: TrainRun, state: dict[str, Any], on_validation: ValidationHook | None = None) -> None:
         self.run = run
         self.state = state
+        self.on_validation = on_validation
         counts = run.landmark_counts or (run.task.n_landmarks,)
         self.tasks = [run.task.for_landmark_count(n) for n in counts] if run.landmark_counts else [run.task]
         self.episodes = [validation_set(t, run.settings.eval_episodes) for t in self.tasks]
@@ -433,11 +440,13 @@ class Progress:
         while self.state["next_eval"] <= steps:
             self.state["next_eval"] += self.run.settings.eval_every
         best = self.state.get("best_reward")
-        if best is None or score["reward_mean"] > best:
+        new_best = best is None or score["reward_mean"] > best
+        if new_best:
             self.state["best_reward"] = score["reward_mean"]
             self.state["best_steps"] = steps
-            return True
-        return False
+        if self.on_validation is not None:
+            self.on_validation(steps, dict(score))
+        return new_best
 
     def checkpoint(self, model: PPO) -> None:
         """Write ``model`` and the state as one atomic checkpoint."""
@@ -566,7 +575,13 @@ def new_model(
     )
 
 
-def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_tensorboard: bool = True) -> dict:
+def train(
+    run: TrainRun,
+    resume: bool = True,
+    progress_bar: bool = True,
+    log_tensorboard: bool = True,
+    on_validation: ValidationHook | None = None,
+) -> dict:
     """Train ``run``, resume it from its checkpoint, or complete a finished one; returns its manifest.
 
     Args:
@@ -575,6 +590,9 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
             there is none) the folder's previous run files are removed first.
         progress_bar: Show SB3's progress bar.
         log_tensorboard: Write TensorBoard logs under ``run.out / "tb"`` (new runs).
+        on_validation: Called after each validation of this process (not for the
+            evaluations a resumed checkpoint already holds), before the checkpoint
+            that records it; e.g. a sweep reports the score to its scheduler.
 
     Returns:
         The manifest dictionary (also written to ``run.manifest``).
@@ -594,6 +612,7 @@ def train(run: TrainRun, resume: bool = True, progress_bar: bool = True, log_ten
             raise RunMismatch(run.checkpoint, differences)
     with stop_requests() as requests:
         model, progress = _start(run, state, log_tensorboard)
+        progress.on_validation = on_validation
         remaining = run.total_steps - model.num_timesteps
         if remaining > 0 and not requests:
             callback = EvalCheckpointCallback(progress, requests)

@@ -17,6 +17,7 @@ import argparse
 import os
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 from typing import Any, TypeVar
 
 from policies.experiments import cli
@@ -143,5 +144,100 @@ class RayBackend:
         ray = init(args.address)
         try:
             yield lambda fn, items: ray_map(fn, items, args.workers)
+        finally:
+            ray.shutdown()
+
+
+# -- sweeps on Ray Tune ----------------------------------------------------------------------
+def experiment_name(trials: Sequence[Any]) -> str:
+    """Tune's experiment folder of a set of trials: a restart of the same command finds (and restores) it."""
+    import hashlib
+
+    key = "\n".join(f"{t.name} {t.steps}" for t in trials)
+    return "tune-" + hashlib.sha256(key.encode()).hexdigest()[:10]
+
+
+def tune_trial(config: dict[str, Any], trials: dict[str, Any], runs: str) -> None:
+    """Tune's function trainable: one trial of the sweep, its validations reported to Tune."""
+    from ray import tune
+
+    from policies.experiments.sweep import train_trial
+
+    reported: list[int] = []
+
+    def report(steps: int, score: dict[str, Any]) -> None:
+        reported.append(steps)
+        tune.report({"steps": steps, "reward_mean": score["reward_mean"], "mae": score["mae"]})
+
+    manifest = train_trial(trials[config["trial"]], Path(runs), report)
+    if not reported:  # a trial that was already complete still reports its result once
+        final = manifest["final_validation"]
+        tune.report({"steps": manifest["steps"], "reward_mean": final["reward_mean"], "mae": final["mae"]})
+
+
+class TuneBackend:
+    """``scripts/sweep.py``'s trials on Ray Tune: a grid of the expanded trials, restorable and retried.
+
+    Tune's experiment lives in ``OUT/tune-<hash of the trials>``: rerunning the same
+    command restores it (``Tuner.restore``, errored trials resumed) and a failed or
+    killed trial is retried up to the file's ``max_failures`` (``FailureConfig``); every
+    (re)start of a trial resumes the training from the checkpoint in its run folder.
+    """
+
+    flags = ("--workers", "--address")
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        group = parser.add_argument_group("distributed (Ray Tune)")
+        group.add_argument(
+            "--workers",
+            type=cli.positive_int,
+            default=None,
+            help="at most N trials at once (default: as many as the CPUs allow, cpus_per_trial each)",
+        )
+        group.add_argument(
+            "--address",
+            default=None,
+            help="Ray cluster to run on (every node needs the project installed and RUNS on shared storage); "
+            "default: a local cluster of this machine's cores",
+        )
+
+    def run(self, sweep: Any, trials: Sequence[Any], runs: Path, out: Path, args: argparse.Namespace) -> None:
+        from policies.experiments.sweep import TrialsFailed
+
+        ray = init(args.address)
+        try:
+            from ray import tune
+
+            cpus = {t.name: sweep.trial_cpus(t) for t in trials}
+            trainable = tune.with_resources(
+                tune.with_parameters(tune_trial, trials={t.name: t for t in trials}, runs=str(runs)),
+                resources=lambda config: {"cpu": cpus[config["trial"]]},
+            )
+            path = out / experiment_name(trials)
+            if tune.Tuner.can_restore(str(path)):
+                print(f"restoring the sweep's Tune experiment {path}", flush=True)
+                tuner = tune.Tuner.restore(str(path), trainable=trainable, resume_errored=True)
+            else:
+                tuner = tune.Tuner(
+                    trainable,
+                    param_space={"trial": tune.grid_search([t.name for t in trials])},
+                    tune_config=tune.TuneConfig(
+                        metric="reward_mean", mode="max", max_concurrent_trials=args.workers, reuse_actors=False
+                    ),
+                    run_config=tune.RunConfig(
+                        name=path.name,
+                        storage_path=str(out),
+                        failure_config=tune.FailureConfig(max_failures=sweep.max_failures),
+                        verbose=1,
+                    ),
+                )
+            grid = tuner.fit()
+            failed = [
+                f"{r.config.get('trial', '?') if r.config else '?'} ({str(r.error).strip().splitlines()[-1]})"
+                for r in grid
+                if r.error
+            ]
+            if failed:
+                raise TrialsFailed(f"{len(failed)} trial(s) failed: {'; '.join(failed)}")
         finally:
             ray.shutdown()

@@ -1,0 +1,208 @@
+"""The sweep command: train every trial of a sweep file, resumably, and tabulate the results.
+
+Each trial is one run of the training loop (:func:`policies.training.train`,
+docs/METHOD.md §5) in ``RUNS/<trial name>`` (default ``RUNS`` = ``OUT/runs``), with
+the checkpoints, best model and manifest of ``scripts/train.py``; a rerun of the same
+command resumes every unfinished trial from its checkpoint and skips the complete ones.
+Without a :class:`TrialRunner` the trials run one after the other in this process;
+``scripts/sweep.py`` runs them on Ray Tune (``scripts/ray_backend.py``). Writes to
+``OUT``:
+
+    results.json   the sweep, and a row per trial (status, steps, best and final validation, curve)
+    results.md     the same as a table
+    curves.png     validation reward over steps, a panel per family
+
+A bad sweep file (unknown key, wrong type, empty grid, value out of range) is one line
+on stderr and exit 2 before any trial starts. Exit 1 if a trial failed (the others
+run on; the results show which).
+
+Examples:
+    python scripts/sweep.py scripts/sweeps/example.toml
+    python scripts/sweep.py scripts/sweeps/pretrained.toml --runs runs --families ppo-att ppo-mlp --workers 2
+
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any, Protocol
+
+from policies.experiments import cli
+from policies.sweeps import (
+    Sweep,
+    SweepError,
+    Trial,
+    load_sweep,
+    results_markdown,
+    results_rows,
+    save_curves,
+    trial_state,
+)
+from policies.training import RunMismatch, TrainingInterrupted, train
+from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir
+
+
+class TrialsFailed(RuntimeError):
+    """Some trials ended with an error; the message lists them (one line)."""
+
+
+class TrialRunner(Protocol):
+    """Where a sweep's trials run: its flags, and a call that runs trials to their end.
+
+    Attributes:
+        flags: The runner's flags (each taking one value).
+
+    """
+
+    flags: tuple[str, ...]
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        """Add the runner's flags to the command's parser."""
+
+    def run(self, sweep: Sweep, trials: Sequence[Trial], runs: Path, out: Path, args: argparse.Namespace) -> None:
+        """Train ``trials`` in ``runs`` (resuming each from its checkpoint), keeping any state under ``out``.
+
+        Raises:
+            TrialsFailed: If some trials failed after their retries.
+            cli.BackendError: If the runner cannot start.
+
+        """
+
+
+ATTEMPTS_FILE = "attempts.jsonl"
+"""In a trial's run folder: a line per start of its training (process id, step it started from, time)."""
+
+
+def train_trial(trial: Trial, runs: Path, on_validation: Any = None) -> dict[str, Any]:
+    """Train one trial in ``runs / trial.name``: resume it, complete it, or start it; returns its manifest.
+
+    Each start appends a line to the run folder's ``attempts.jsonl`` (which process
+    trained it from which step), so a restart after a killed worker shows there.
+    """
+    run = trial.run(runs)
+    run.out.mkdir(parents=True, exist_ok=True)
+    state = trial_state(trial, runs)
+    attempt = {"pid": os.getpid(), "from_steps": state["steps"] if state else 0, "time": round(time.time(), 1)}
+    with open(run.out / ATTEMPTS_FILE, "a", encoding="utf-8") as log:
+        log.write(json.dumps(attempt) + "\n")
+    return train(run, resume=True, progress_bar=False, log_tensorboard=True, on_validation=on_validation)
+
+
+def run_serially(sweep: Sweep, trials: Sequence[Trial], runs: Path) -> None:
+    """Train the trials one after the other in this process, printing each validation.
+
+    Raises:
+        TrialsFailed: Naming the trials whose settings clash with their checkpoints or that failed.
+
+    """
+    failed = []
+    for k, trial in enumerate(trials, 1):
+        print(f"[{k}/{len(trials)}] {trial.name}", flush=True)
+
+        def show(steps: int, score: dict, name: str = trial.name) -> None:
+            print(f"  {name} step {steps}: validation reward {score['reward_mean']:.2f}", flush=True)
+
+        try:
+            train_trial(trial, runs, show)
+        except (RunMismatch, ValueError) as exc:
+            failed.append(f"{trial.name} ({str(exc).splitlines()[0]})")
+    if failed:
+        raise TrialsFailed(f"{len(failed)} trial(s) failed: {'; '.join(failed)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags."""
+    p = cli.Parser(prog="sweep.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("config", type=Path, help="sweep file (TOML; see policies/sweeps.py and scripts/sweeps/)")
+    p.add_argument("--out", type=Path, default=None, help="sweep folder (default runs/sweeps/<name>)")
+    p.add_argument("--runs", type=Path, default=None, help="root of the trials' run folders (default OUT/runs)")
+    p.add_argument("--families", nargs="+", default=None, help="only these families of the file")
+    p.add_argument("--steps", type=cli.positive_int, default=None, help="steps per trial instead of the file's")
+    p.add_argument("--report-only", action="store_true", help="train nothing: tabulate what the run folders hold")
+    return p
+
+
+def select(sweep: Sweep, args: argparse.Namespace) -> Sweep:
+    """The sweep with the command line's family filter and step budget applied.
+
+    Raises:
+        SweepError: For a family the file does not define.
+
+    """
+    trials = sweep.trials
+    if args.families:
+        known = list(dict.fromkeys(t.family for t in trials))
+        unknown = [f for f in args.families if f not in known]
+        if unknown:
+            raise SweepError(f"{sweep.path}: no family {unknown[0]!r} (families: {', '.join(known)})")
+        trials = tuple(t for t in trials if t.family in args.families)
+    if args.steps is not None:
+        trials = tuple(replace(t, steps=args.steps) for t in trials)
+    return replace(sweep, trials=trials, steps=args.steps or sweep.steps)
+
+
+def write_results(sweep: Sweep, runs: Path, out: Path) -> list[dict[str, Any]]:
+    """Write ``results.json``, ``results.md`` and ``curves.png`` of the trials' run folders into ``out``."""
+    rows = results_rows(sweep, runs)
+    document = {
+        "sweep": sweep.name,
+        "file": str(sweep.path),
+        "steps_per_trial": sweep.steps,
+        "runs": str(runs),
+        "complete": sum(r["status"] == "complete" for r in rows),
+        "trials": rows,
+    }
+    atomic_write_json(out / "results.json", document)
+    atomic_write_text(out / "results.md", results_markdown(sweep, rows))
+    save_curves(out / "curves.png", sweep, rows)
+    return rows
+
+
+def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> int:
+    """The command line: 0 when every trial is complete, 1 if some failed, 2 for a bad sweep file or flag.
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        runner: Where the trials run (default: one after the other in this process).
+
+    """
+    started = time.perf_counter()
+    try:
+        args = cli.parse_args(build_parser(), argv, runner)
+        sweep = select(load_sweep(args.config), args)
+        out = args.out or Path("runs") / "sweeps" / sweep.name
+        runs = args.runs or out / "runs"
+        ensure_writable_dir(out)
+        ensure_writable_dir(runs)
+    except ValueError as exc:
+        return cli.fail(exc)
+    out, runs = out.absolute(), runs.absolute()
+    print(f"sweep {sweep.name}: {len(sweep.trials)} trials of {sweep.steps} steps; run folders in {runs}", flush=True)
+    code = 0
+    try:
+        if not args.report_only:
+            if runner is None:
+                run_serially(sweep, sweep.trials, runs)
+            else:
+                runner.run(sweep, sweep.trials, runs, out, args)
+    except TrialsFailed as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        code = 1
+    except cli.BackendError as exc:
+        return cli.fail(exc)
+    except (KeyboardInterrupt, TrainingInterrupted):
+        print("interrupted; rerun the same command to resume", file=sys.stderr)
+        code = 130
+    rows = write_results(sweep, runs, out)
+    print(results_markdown(sweep, rows))
+    done = sum(r["status"] == "complete" for r in rows)
+    print(f"{done}/{len(rows)} trials complete; wrote {out}/results.json, results.md, curves.png "
+          f"in {time.perf_counter() - started:.0f} s")  # fmt: skip
+    return code
