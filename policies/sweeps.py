@@ -197,7 +197,7 @@ class Sweep:
 def _type_name(kind: type | tuple[type, ...]) -> str:
     kinds = kind if isinstance(kind, tuple) else (kind,)
     names = {int: "an integer", float: "a number", str: "a string"}
-    return "number" if float in kinds else names[kinds[0]].split(" ", 1)[1]
+    return "a number" if float in kinds else names[kinds[0]]
 
 
 def _is(value: Any, kind: type | tuple[type, ...]) -> bool:
@@ -224,7 +224,7 @@ class _Checker:
 
     def scalar(self, value: Any, where: str, kind: type | tuple[type, ...]) -> Any:
         if not _is(value, kind):
-            raise self.fail(where, f"must be a {_type_name(kind)}, got {value!r}")
+            raise self.fail(where, f"must be {_type_name(kind)}, got {value!r}")
         return value
 
     def axis(self, value: Any, where: str, kind: type | tuple[type, ...], search: str) -> list[Any] | dict:
