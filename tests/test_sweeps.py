@@ -231,11 +231,11 @@ def test_two_trial_sweep_on_tune_writes_its_table(tmp_path, cluster):
     assert all(len(r["curve"]) == 2 for r in rows) and (out / "curves.png").is_file()
     table = (out / "results.md").read_text()
     assert "att/n3/seed0 | complete" in table and "att/n3/seed1 | complete" in table
-    # The same command again restores the Tune experiment and trains nothing.
+    # The same command again restores the Tune experiment, whose trials are done: no trial starts.
     res = run_sweep(config, "--out", out, "--address", cluster)
     assert res.returncode == 0 and "restoring the sweep's Tune experiment" in res.stdout
     attempts = (out / "runs" / "att" / "n3" / "seed0" / "attempts.jsonl").read_text().splitlines()
-    assert [json.loads(a)["from_steps"] for a in attempts] == [0, 512]
+    assert [json.loads(a)["from_steps"] for a in attempts] == [0]
 
 
 def wait_for_checkpoint(run_dir, proc, timeout=300):
