@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 export MUJOCO_GL ?= egl
 
-.PHONY: setup demo test test-slow bench lint
+.PHONY: setup demo test test-slow bench bench-ray lint
 
 setup: $(VENV)/.installed
 
@@ -27,6 +27,10 @@ test-slow: setup
 
 bench: setup
 	$(PY) scripts/benchmark.py --json outputs/bench.json
+
+# Ray: 1 vs 2 workers on Table I and transfer, a sweep's overhead over train.py (docs/SCALE_OUT.md).
+bench-ray: setup
+	$(PY) scripts/benchmark_ray.py --json outputs/bench_ray.json
 
 # The same checks as .pre-commit-config.yaml; .ci/run runs them first, so style errors fail fast.
 lint: setup
