@@ -66,7 +66,8 @@ def init(address: str | None = None, num_cpus: int | None = None) -> Any:
             "object_store_memory": OBJECT_STORE_BYTES,
         }
     try:
-        ray.init(address=address, **options)
+        # "local": a new cluster even where `ray start` left one running (None would join it).
+        ray.init(address=address or "local", **options)
     except Exception as exc:  # ConnectionError, RuntimeError, ValueError: all one line for the user
         text = str(exc).strip().splitlines()
         raise cli.BackendError(
