@@ -15,7 +15,7 @@ the load average says how much of them the run had.
 
 Usage:
     python scripts/benchmark_ray.py --json outputs/bench_ray.json
-    python scripts/benchmark_ray.py --skip-sweep --table1-episodes 10
+    python scripts/benchmark_ray.py --skip-sweep --table1-episodes 10 --transfer-landmarks 5
 """
 
 from __future__ import annotations
@@ -135,13 +135,13 @@ def sweep_overhead(trials: int, steps: int, work: Path) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", type=Path, default=None, help="also write the figures here")
-    p.add_argument("--table1-methods", nargs="+", default=["ppo-att", "ppo-mlp", "icr", "greedy", "random"])
-    p.add_argument("--table1-landmarks", type=int, nargs="+", default=[3, 5])
+    p.add_argument("--table1-methods", nargs="+", default=list(table1.METHODS), help="default: all (Table I)")
+    p.add_argument("--table1-landmarks", type=int, nargs="+", default=[3, 5, 8])
     p.add_argument("--table1-episodes", type=int, default=30, help="episodes per configuration")
-    p.add_argument("--transfer-landmarks", type=int, nargs="+", default=[3])
-    p.add_argument("--transfer-episodes", type=int, default=12, help="MuJoCo episodes per configuration")
+    p.add_argument("--transfer-landmarks", type=int, nargs="+", default=[3, 5, 8])
+    p.add_argument("--transfer-episodes", type=int, default=30, help="MuJoCo episodes per configuration")
     p.add_argument("--trials", type=int, default=2, help="sweep trials")
-    p.add_argument("--trial-steps", type=int, default=100_000, help="environment steps per sweep trial")
+    p.add_argument("--trial-steps", type=int, default=400_000, help="environment steps per sweep trial")
     p.add_argument("--skip-sweep", action="store_true")
     p.add_argument("--skip-eval", action="store_true")
     args = p.parse_args(argv)
@@ -157,14 +157,13 @@ def main(argv: list[str] | None = None) -> int:
                     "reproduce_table1",
                     table1.main,
                     ["--methods", *args.table1_methods, "--landmarks", *map(str, args.table1_landmarks),
-                     "--noise", "without", "--episodes-limit", str(args.table1_episodes), "--skip-missing"],
+                     "--episodes-limit", str(args.table1_episodes), "--skip-missing"],
                     work / "table1",
                 )  # fmt: skip
                 results["transfer"] = timed_runs(
                     "transfer_eval",
                     transfer.main,
-                    ["--landmarks", *map(str, args.transfer_landmarks), "--limit", str(args.transfer_episodes),
-                     "--chunk-episodes", "2"],
+                    ["--landmarks", *map(str, args.transfer_landmarks), "--limit", str(args.transfer_episodes)],
                     work / "transfer",
                 )  # fmt: skip
                 mj = results["transfer"]
