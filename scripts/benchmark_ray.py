@@ -76,11 +76,48 @@ def warm_up() -> None:
     print(f"warmed up {len(set(pids))} workers", flush=True)
 
 
+class TimingBackend:
+    """Runs the shards serially in this process and records each one's wall time."""
+
+    flags: tuple[str, ...] = ()
+
+    def __init__(self) -> None:
+        self.seconds: list[float] = []
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        pass
+
+    @contextmanager
+    def executor(self, args: argparse.Namespace) -> Iterator[cli.Executor]:
+        def run(fn: Callable, items: list) -> list:
+            results = []
+            for item in items:
+                start = time.perf_counter()
+                results.append(fn(item))
+                self.seconds.append(time.perf_counter() - start)
+            return results
+
+        yield run
+
+
+def makespan(seconds: list[float], workers: int) -> float:
+    """Wall time of shards of these durations on ``workers`` idle workers, in submission order (greedy)."""
+    free = [0.0] * workers
+    for s in seconds:
+        free[free.index(min(free))] += s
+    return max(free)
+
+
 def timed_runs(name: str, main: Callable[..., int], argv: list[str], out: Path) -> dict[str, Any]:
-    """``main(argv)`` serially, then on 1 and 2 workers; wall times, speedup, and whether results match."""
+    """``main(argv)`` serially, then on 1 and 2 workers; wall times, speedup, and whether results match.
+
+    The serial run times every shard, which gives the speedup 2 and N idle workers
+    would reach with this shard split (``ideal_speedup_*``: total over the makespan).
+    """
     figures: dict[str, Any] = {}
     reference = None
-    for label, backend in (("serial_s", None), ("workers1_s", ClusterBackend(1)), ("workers2_s", ClusterBackend(2))):
+    timing = TimingBackend()
+    for label, backend in (("serial_s", timing), ("workers1_s", ClusterBackend(1)), ("workers2_s", ClusterBackend(2))):
         start = time.perf_counter()
         code = main([*argv, "--out", str(out)], backend=backend)
         figures[label] = round(time.perf_counter() - start, 2)
@@ -92,6 +129,14 @@ def timed_runs(name: str, main: Callable[..., int], argv: list[str], out: Path) 
         figures["identical_results"] &= data == reference
         print(f"{name}: {label} {figures[label]:.1f} s", flush=True)
     figures["speedup_2_vs_1"] = round(figures["workers1_s"] / figures["workers2_s"], 3)
+    total = sum(timing.seconds)
+    figures |= {
+        "shards": len(timing.seconds),
+        "shard_s_total": round(total, 2),
+        "shard_s_max": round(max(timing.seconds), 2),
+        "ideal_speedup_2": round(total / makespan(timing.seconds, 2), 3),
+        "ideal_speedup_8": round(total / makespan(timing.seconds, 8), 3),
+    }
     return figures
 
 
@@ -126,9 +171,17 @@ def sweep_overhead(trials: int, steps: int, work: Path) -> dict[str, Any]:
         print(f"sweep: --workers {workers} {figures[f'sweep_workers{workers}_s']:.1f} s", flush=True)
     figures["overhead_workers1"] = round(figures["sweep_workers1_s"] / figures["train_py_s"] - 1, 4)
     figures["speedup_workers2_vs_train_py"] = round(figures["train_py_s"] / figures["sweep_workers2_s"], 3)
-    walls = [json.loads((work / "train" / t.name / "manifest.json").read_text())["wall_time_s"]
-             for t in load_sweep(config).trials]  # fmt: skip
-    figures["train_wall_per_trial_s"] = round(sum(walls) / len(walls), 1)
+    # The training loop's own wall time per trial (its manifest) against each command's total: what
+    # is left is the command's cost outside training (interpreter, imports, Ray, Tune), robust to a
+    # load that changes between the runs.
+    trials = load_sweep(config).trials
+    for label, root in (("train_py", work / "train"), ("sweep_workers1", work / "sweep1" / "runs")):
+        walls = [json.loads((root / t.name / "manifest.json").read_text())["wall_time_s"] for t in trials]
+        figures[f"{label}_training_s"] = round(sum(walls), 1)
+        figures[f"{label}_outside_training_s"] = round(figures[f"{label}_s"] - sum(walls), 1)
+    figures["sweep_extra_cost_vs_train_py_s"] = round(
+        figures["sweep_workers1_outside_training_s"] - figures["train_py_outside_training_s"], 1
+    )
     return figures
 
 

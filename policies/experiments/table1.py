@@ -279,8 +279,17 @@ def plan_jobs(args: argparse.Namespace) -> Plan:
     return Plan(jobs, models, skipped)
 
 
+SHARD_COST_RANK = {"oracle": 0, "icr-online": 1, "icr": 2}
+"""Methods whose shards cost the most, most expensive first (the rest follow in table order)."""
+
+
 def plan_shards(plan: Plan, args: argparse.Namespace) -> list[Shard]:
-    """Split the rows of ``plan`` into shards, in run order (a learned row by seed model, a planner's whole)."""
+    """Split the rows of ``plan`` into shards (a learned row by seed model, a planner's whole), costliest first.
+
+    Workers take shards in this order, so the longest (the oracle's, the largest
+    configurations') start first and the last ones to finish are short; the results do
+    not depend on the order (:func:`merge` puts them back in table order).
+    """
     icr, cem = icr_config(args), cem_config(args)
     shards = []
     for j, job in enumerate(plan.jobs):

@@ -302,7 +302,8 @@ def plan_shards(
             for start in range(share.start, share.stop, chunk_episodes):
                 chunk = range(start, min(start + chunk_episodes, share.stop))
                 shards.append(EpisodeShard(j, job.task, sensor, path, chunk, tuple(episodes[i] for i in chunk)))
-    return shards
+    # Videos, then the largest configurations (longest episodes) first: the last shards to finish are short.
+    return sorted(shards, key=lambda s: (isinstance(s, EpisodeShard), -s.task.n_landmarks))
 
 
 def run_shard(shard: EpisodeShard | VideoShard) -> Any:
