@@ -289,3 +289,18 @@ def test_a_restarted_sweep_resumes_its_trials(tmp_path, cluster):
     attempts = [json.loads(line) for line in (run_dir / "attempts.jsonl").read_text().splitlines()]
     assert attempts[-1]["from_steps"] > 0
     assert json.loads((run_dir / "manifest.json").read_text())["steps"] == 8192
+
+
+@pytest.mark.slow
+def test_train_pretrained_runs_its_sweep_file_on_tune_and_exports(tmp_path, cluster):
+    runs, dest = tmp_path / "runs", tmp_path / "pretrained"
+    argv = ["--groups", "ppo-mlp", "--landmarks", "3", "--seeds", "0", "--steps", "2048", "--torch-threads", "1"]
+    command = [sys.executable, str(ROOT / "scripts" / "train_pretrained.py"), *argv, "--runs", str(runs)]
+    res = subprocess.run(
+        [*command, "--dest", str(dest), "--address", cluster], cwd=ROOT, capture_output=True, text=True, env=ENV,
+        timeout=600,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    manifest = json.loads((dest / "ppo-mlp" / "n3" / "seed0" / "manifest.json").read_text())
+    assert manifest["steps"] == 2048 and manifest["settings"]["torch_threads"] == 1
+    assert manifest["exported_from"] == str(runs / "ppo-mlp" / "n3" / "seed0" / "model.zip")
