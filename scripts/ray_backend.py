@@ -168,7 +168,7 @@ def tune_trial(config: dict[str, Any], trials: dict[str, Any], runs: str) -> Non
 
     def report(steps: int, score: dict[str, Any]) -> None:
         reported.append(steps)
-        tune.report({"steps": steps, "reward_mean": score["reward_mean"], "mae": score["mae"]})
+        tune.report({"steps": steps, "reward_mean": score["reward_mean"], "mae": score.get("mae", float("nan"))})
 
     manifest = train_trial(trials[config["trial"]], Path(runs), report)
     if not reported:  # a trial that was already complete still reports its result once
