@@ -15,14 +15,23 @@ seeds runs its share of the episodes (docs/METHOD.md §6); both sides run throug
                           view shows the body's tilt)
 
     python scripts/transfer_eval.py --landmarks 5 --out outputs/transfer
+
+Each episode is independent (the envs are reset with its seed and layout), so the work
+splits into :class:`EpisodeShard` s of at most ``--chunk-episodes`` episodes of one seed
+model, each with its own 2-D and MuJoCo env (and so its own GL context), and one
+:class:`VideoShard` per configuration that renders the video and returns its bytes.
+:func:`plan_shards`, :func:`run_shard` and :func:`merge` are the whole run, serial or
+(``--workers N``) on Ray, with the same ``results.json``; the process that plans and
+merges renders nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,20 +39,20 @@ import numpy as np
 
 import sim.mujoco  # noqa: F401  (selects the OpenGL backend before anything imports mujoco)
 from perception.noise import DepthNoise
-from policies.checkpoints import SEEDS, MissingCheckpointError, load_family
+from policies.checkpoints import SEEDS, MissingCheckpointError, family_paths, load_family, load_policy
 from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
     episode_seeds,
     load_episode_file,
-    protocol_owner,
+    protocol_chunks,
     select_configurations,
 )
 from policies.experiments import cli
 from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
 from sim.config import TaskConfig
-from sim.io import atomic_write, atomic_write_json, atomic_write_text, save_figure
+from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.consistency import nees_interval
@@ -60,6 +69,9 @@ VIDEO_FPS = 20
 """Frames per second of the videos (substep frames make the motion smooth)."""
 FIGURE_COLUMNS = 3
 """Episodes shown per trajectory figure."""
+CHUNK_EPISODES = 5
+"""Default episodes per shard: a few MuJoCo episodes pay for building a shard's envs, and
+30 episodes make 6 shards per configuration to spread over workers."""
 TRAIN_HINT = (
     "train square-FoV PPO-att models with `python scripts/train.py --model ppo-att --fov-shape square --fov-size 2` "
     "or pass --models"
@@ -194,6 +206,13 @@ def save_transfer_figure(path: Path, flat: Sequence[EpisodeResult], mj: Sequence
 
 def save_video(path: Path, actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> int:
     """Write one MuJoCo episode as MP4 (composite frames, substeps included); returns the frame count."""
+    data, frames = render_video(actor, env_kwargs, episode, seed)
+    atomic_write_bytes(path, data)
+    return frames
+
+
+def render_video(actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> tuple[bytes, int]:
+    """One MuJoCo episode as MP4 bytes (composite frames, substeps included), and its frame count."""
     import cv2
 
     env = LandmarkLocalizationMuJoCoEnv(**env_kwargs, render_mode="rgb_array", capture_substeps=True)
@@ -218,8 +237,11 @@ def save_video(path: Path, actor: Actor, env_kwargs: dict, episode: dict, seed: 
             writer.write(np.ascontiguousarray(frame[..., ::-1]))
         writer.release()
 
-    atomic_write(path, write, suffix=".mp4")
-    return len(frames)
+    # The worker that renders may not see the driver's output folder: encode here, hand back the bytes.
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "episode.mp4"
+        atomic_write(path, write, suffix=".mp4")
+        return path.read_bytes(), len(frames)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -239,17 +261,69 @@ def build_parser() -> argparse.ArgumentParser:
         "--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std of the ideal sensor, m (>= 0)"
     )
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
+    p.add_argument(
+        "--chunk-episodes",
+        type=cli.positive_int,
+        default=CHUNK_EPISODES,
+        help=f"episodes per shard (default {CHUNK_EPISODES}; the results do not depend on it)",
+    )
     p.add_argument("--out", type=Path, default=Path("outputs/transfer"), help="output folder (replaced as a whole)")
     return p
 
 
-@dataclass
+@dataclass(frozen=True)
 class TransferJob:
-    """One configuration: its (limited) episodes, the 2-D task and the loaded seed models."""
+    """One configuration: its (limited) episodes, the 2-D task and the seed models' checkpoints (checked)."""
 
     episode_set: EpisodeSet
     task: TaskConfig
-    models: list[Any]
+    checkpoints: tuple[Path, ...]
+
+
+@dataclass(frozen=True)
+class EpisodeShard:
+    """Consecutive episodes of one configuration and one seed model, in 2-D or in MuJoCo with one preset.
+
+    Attributes:
+        job: Index of its :class:`TransferJob`.
+        task: The configuration's 2-D task.
+        sensor: The MuJoCo sensor of the ``ideal`` preset.
+        fidelity: The MuJoCo sensor preset, or None for the 2-D env.
+        checkpoint: The seed model that runs these episodes (docs/METHOD.md §6).
+        indices: The episodes' indices in the configuration.
+        episodes: Their layouts.
+
+    """
+
+    job: int
+    task: TaskConfig
+    sensor: MuJoCoSensorConfig
+    fidelity: str | None
+    checkpoint: Path
+    indices: range
+    episodes: tuple[dict[str, Any], ...]
+
+
+@dataclass(frozen=True)
+class VideoShard:
+    """The video of a configuration's first episode, by its first seed model, with the main preset.
+
+    Attributes:
+        job: Index of its :class:`TransferJob`.
+        task: The configuration's 2-D task.
+        sensor: The MuJoCo sensor of the ``ideal`` preset.
+        fidelity: The preset it renders.
+        checkpoint: The first seed model.
+        episode: The first episode's layout.
+
+    """
+
+    job: int
+    task: TaskConfig
+    sensor: MuJoCoSensorConfig
+    fidelity: str
+    checkpoint: Path
+    episode: dict[str, Any]
 
 
 def plan(args: argparse.Namespace) -> list[TransferJob]:
@@ -265,13 +339,13 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
         try:
-            models = load_family(args.models, "", n, args.seeds, observation_space(task))
+            load_family(args.models, "", n, args.seeds, observation_space(task))
         except MissingCheckpointError as exc:
             shown = [str(p) for p in exc.missing]
             raise ValueError(
                 f"missing checkpoints: {shown[:3]}{' …' if len(shown) > 3 else ''}; {TRAIN_HINT}"
             ) from None
-        jobs.append(TransferJob(es, task, models))
+        jobs.append(TransferJob(es, task, tuple(family_paths(args.models, "", n, args.seeds))))
     return jobs
 
 
@@ -292,55 +366,130 @@ def env_kwargs(task: TaskConfig, fidelity: str, sensor: MuJoCoSensorConfig) -> d
     return {"task": task, "fidelity": fidelity, **({"sensor": sensor} if fidelity == "ideal" else {})}
 
 
-def run_flat(job: TransferJob) -> list[EpisodeResult]:
-    """Every episode of a configuration in 2-D, each by its protocol seed model."""
-    episodes = job.episode_set.episodes
-    actors = [model_actor(m) for m in job.models]
-    flat_env = LandmarkLocalization2DEnv(task=job.task)
-    owner = protocol_owner(len(episodes), len(actors))
-    return [
-        run_episode(actors[owner[i]], flat_env, episodes[i], seed)
-        for i, seed in enumerate(episode_seeds(range(len(episodes))))
-    ]
+def plan_shards(
+    jobs: Sequence[TransferJob],
+    sensor: MuJoCoSensorConfig,
+    presets: Sequence[str],
+    chunk_episodes: int,
+    video: bool,
+) -> list[EpisodeShard | VideoShard]:
+    """Split every configuration into episode shards (2-D, and each preset; within a seed model's share) and videos."""
+    shards: list[EpisodeShard | VideoShard] = []
+    for j, job in enumerate(jobs):
+        episodes = job.episode_set.episodes
+        if video:
+            shards.append(VideoShard(j, job.task, sensor, main_preset(presets), job.checkpoints[0], episodes[0]))
+        for fidelity in (None, *presets):
+            for path, share in zip(job.checkpoints, protocol_chunks(len(episodes), len(job.checkpoints)), strict=True):
+                for start in range(share.start, share.stop, chunk_episodes):
+                    chunk = range(start, min(start + chunk_episodes, share.stop))
+                    episode_chunk = tuple(episodes[i] for i in chunk)
+                    shards.append(EpisodeShard(j, job.task, sensor, fidelity, path, chunk, episode_chunk))
+    # Videos, then MuJoCo before 2-D, the largest configurations (longest episodes) first: the tail is short.
+    return sorted(
+        shards,
+        key=lambda s: (isinstance(s, EpisodeShard), isinstance(s, EpisodeShard) and s.fidelity is None,
+                       -s.task.n_landmarks),
+    )  # fmt: skip
 
 
-def run_mujoco(job: TransferJob, kwargs: dict) -> tuple[list[EpisodeResult], list[np.ndarray]]:
-    """Every episode in MuJoCo with one preset; also the NEES of each episode's measured landmarks."""
-    episodes = job.episode_set.episodes
-    actors = [model_actor(m) for m in job.models]
-    mj_env = LandmarkLocalizationMuJoCoEnv(**kwargs)
+def run_shard(shard: EpisodeShard | VideoShard) -> Any:
+    """Run one shard in this process.
+
+    Returns:
+        For a 2-D :class:`EpisodeShard`, its results in episode order; for a MuJoCo one,
+        ``(results, NEES of each episode's measured landmarks)``; for a :class:`VideoShard`,
+        ``(MP4 bytes, frame count)``.
+
+    """
+    actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
+    seeds = episode_seeds([0]) if isinstance(shard, VideoShard) else episode_seeds(shard.indices)
+    if isinstance(shard, VideoShard):
+        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.sensor), shard.episode, seeds[0])
+    if shard.fidelity is None:
+        flat_env = LandmarkLocalization2DEnv(task=shard.task)
+        return [run_episode(actor, flat_env, ep, seed) for ep, seed in zip(shard.episodes, seeds, strict=True)]
+    mj_env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.sensor))
     results, nees = [], []
     try:
-        owner = protocol_owner(len(episodes), len(actors))
-        for i, seed in enumerate(episode_seeds(range(len(episodes)))):
-            results.append(run_episode(actors[owner[i]], mj_env, episodes[i], seed))
+        for episode, seed in zip(shard.episodes, seeds, strict=True):
+            results.append(run_episode(actor, mj_env, episode, seed))
             nees.append(mj_env.consistency.nees(mj_env.landmarks))
     finally:
         mj_env.close()
     return results, nees
 
 
-def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
-    """Run every configuration and write results, table, figures and videos into ``out``."""
+@dataclass
+class Merged:
+    """A configuration's results, merged from its shards.
+
+    Attributes:
+        flat: 2-D results in episode order.
+        mujoco: Per preset, the MuJoCo results and NEES arrays in episode order.
+        video: The first episode's MP4 bytes, if rendered.
+
+    """
+
+    flat: list[EpisodeResult] = field(default_factory=list)
+    mujoco: dict[str, tuple[list[EpisodeResult], list[np.ndarray]]] = field(default_factory=dict)
+    video: bytes | None = None
+
+
+def merge(jobs: Sequence[TransferJob], shards: Sequence[EpisodeShard | VideoShard], partials: Sequence) -> list[Merged]:
+    """Each configuration's 2-D and MuJoCo results in episode order (and its video), from the shards' results."""
+    merged = [Merged() for _ in jobs]
+    pairs = list(zip(shards, partials, strict=True))
+    episode_parts = sorted(
+        ((s, p) for s, p in pairs if isinstance(s, EpisodeShard)), key=lambda sp: (sp[0].job, sp[0].indices.start)
+    )
+    for shard, part in episode_parts:
+        if shard.fidelity is None:
+            merged[shard.job].flat.extend(part)
+        else:
+            results, nees = merged[shard.job].mujoco.setdefault(shard.fidelity, ([], []))
+            results.extend(part[0])
+            nees.extend(part[1])
+    for shard, part in pairs:
+        if isinstance(shard, VideoShard):
+            merged[shard.job].video = part[0]
+    return merged
+
+
+def run_flat(job: TransferJob) -> list[EpisodeResult]:
+    """Every episode of a configuration in 2-D, each by its protocol seed model, in this process."""
+    shards = plan_shards([job], MuJoCoSensorConfig(), (), CHUNK_EPISODES, video=False)
+    return merge([job], shards, [run_shard(s) for s in shards])[0].flat
+
+
+def run_mujoco(
+    job: TransferJob, fidelity: str, sensor: MuJoCoSensorConfig
+) -> tuple[list[EpisodeResult], list[np.ndarray]]:
+    """Every episode in MuJoCo with one preset, in this process; also each episode's NEES."""
+    shards = [s for s in plan_shards([job], sensor, (fidelity,), CHUNK_EPISODES, video=False) if s.fidelity]
+    return merge([job], shards, [run_shard(s) for s in shards])[0].mujoco[fidelity]
+
+
+def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: cli.Executor = cli.serial_map) -> None:
+    """Run every configuration's shards with ``executor``; write results, table, figures and videos into ``out``."""
     sensor = sensor_config(args.depth_noise)
+    shards = plan_shards(jobs, sensor, args.fidelity, args.chunk_episodes, video=not args.no_video)
     rows, gaps = [], []
-    for job in jobs:
+    main = main_preset(args.fidelity)
+    for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
         n = job.episode_set.n_landmarks
-        flat = run_flat(job)
+        flat = merged.flat
         flat_row = summary_row("2d", n, flat)
         rows.append(flat_row)
         for fidelity in args.fidelity:
-            kwargs = env_kwargs(job.task, fidelity, sensor)
-            mj, nees = run_mujoco(job, kwargs)
+            mj, nees = merged.mujoco[fidelity]
             mj_row = summary_row("mujoco", n, mj, fidelity, nees)
             rows.append(mj_row)
             gaps.append(gap_row(flat_row, mj_row))
-            main = main_preset(args.fidelity)
             suffix = "" if fidelity == main else f"_{fidelity}"
             save_transfer_figure(out / f"trajectories_n{n}{suffix}.png", flat, mj, job.task)
-            if not args.no_video and fidelity == main:
-                save_video(out / f"episode_n{n}.mp4", model_actor(job.models[0]), kwargs, job.episode_set.episodes[0],
-                           episode_seeds([0])[0])  # fmt: skip
+            if merged.video is not None and fidelity == main:
+                atomic_write_bytes(out / f"episode_n{n}.mp4", merged.video)
             g = gaps[-1]
             print(
                 f"n={n} {fidelity}: sensed 2-D {flat_row['sensed_reward_mean']:.2f} MuJoCo "
@@ -363,18 +512,25 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path) -> None:
     print(table)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
+def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written).
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        backend: Where the shards run (default: serially, in this process).
+
+    """
     start = time.perf_counter()
     try:
-        args = build_parser().parse_args(argv)
+        args = cli.parse_args(build_parser(), argv, backend)
         cli.check_output(args.out)
         jobs = plan(args)
     except ValueError as exc:
         return cli.fail(exc)
     try:
-        cli.write_staged(args.out, lambda stage: run(jobs, args, stage))
-    except cli.OutputError as exc:
+        with cli.executor_of(backend, args) as executor:
+            cli.write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
+    except cli.RUN_ERRORS as exc:
         return cli.fail(exc)
     print(f"wrote {args.out}/ (results.json, transfer.md, figures{'' if args.no_video else ', videos'})")
     print(f"done in {time.perf_counter() - start:.1f} s")

@@ -1,0 +1,244 @@
+"""Ray glue of the scripts: a local or remote cluster, shards as Ray tasks, and Tune for sweeps.
+
+The experiments in ``policies.experiments`` split their work into self-contained shards
+and take an executor (``map(fn, shards)``); :class:`RayBackend` gives the evaluation
+commands ``--workers`` and ``--address`` and maps the shards over Ray tasks. Nothing
+under ``sim/``, ``perception/`` or ``policies/`` imports Ray: it is the optional extra
+``distributed`` (``pip install -e '.[distributed]'``).
+
+Worker processes are started by the raylet (spawned, never forked from the driver),
+so a driver that has imported MuJoCo or torch hands nothing inherited to them, and each
+MuJoCo worker creates its own EGL context.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, TypeVar
+
+from policies.experiments import cli
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+OBJECT_STORE_BYTES = 200 * 1024**2
+"""Object store of a local cluster: shards and their results are small (episode layouts, trajectories)."""
+
+INSTALL_HINT = "Ray is not installed: pip install -e '.[distributed]' (or make setup)"
+
+
+def import_ray() -> Any:
+    """Import Ray, or raise a one-line :class:`~policies.experiments.cli.BackendError` naming the extra."""
+    try:
+        import ray
+    except ImportError:
+        raise cli.BackendError(INSTALL_HINT) from None
+    return ray
+
+
+def worker_env() -> dict[str, str]:
+    """Environment the workers need whatever node they run on: the headless GL backend."""
+    return {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "RAY_DEDUP_LOGS": "0"}
+
+
+def init(address: str | None = None, num_cpus: int | None = None) -> Any:
+    """Connect to the cluster at ``address``, or start a local one of ``num_cpus`` (default: the machine's cores).
+
+    Returns:
+        The ``ray`` module, initialized.
+
+    Raises:
+        BackendError: If Ray is missing or the cluster cannot be reached.
+
+    """
+    ray = import_ray()
+    if ray.is_initialized():
+        return ray
+    options: dict[str, Any] = {"runtime_env": {"env_vars": worker_env()}, "log_to_driver": True}
+    if address is None:
+        options |= {
+            "num_cpus": num_cpus or os.cpu_count() or 1,
+            "include_dashboard": False,
+            "object_store_memory": OBJECT_STORE_BYTES,
+        }
+    try:
+        # "local": a new cluster even where `ray start` left one running (None would join it).
+        ray.init(address=address or "local", **options)
+    except Exception as exc:  # ConnectionError, RuntimeError, ValueError: all one line for the user
+        text = str(exc).strip().splitlines()
+        raise cli.BackendError(
+            f"cannot start Ray at {address or 'a local cluster'}: {text[0] if text else exc}"
+        ) from None
+    try:
+        check_spawned(ray)
+    except BaseException:
+        ray.shutdown()
+        raise
+    return ray
+
+
+def worker_ancestry() -> tuple[int, int]:
+    """``(pid, parent pid)`` of the process this runs in (a probe task)."""
+    return os.getpid(), os.getppid()
+
+
+def check_spawned(ray: Any) -> None:
+    """Check that Ray's workers are not forked from this process (a fork after a GL context deadlocks).
+
+    Raises:
+        BackendError: If a probe task runs in this process or in a child forked from it.
+
+    """
+    pid, parent = ray.get(ray.remote(num_cpus=0)(worker_ancestry).remote())
+    if os.getpid() in (pid, parent):
+        raise cli.BackendError("Ray runs tasks in this process or in processes forked from it; start a cluster")
+
+
+def ray_map(fn: Callable[[T], R], items: Sequence[T], workers: int | None) -> list[R]:
+    """``[fn(item) for item in items]`` as Ray tasks of one CPU, at most ``workers`` at once, in item order."""
+    ray = import_ray()
+    task = ray.remote(num_cpus=1, max_retries=2)(fn)
+    limit = workers or len(items) or 1
+    refs: list[Any] = []
+    pending: list[Any] = []
+    for item in items:
+        if len(pending) >= limit:
+            _, pending = ray.wait(pending, num_returns=1)
+        ref = task.remote(item)
+        refs.append(ref)
+        pending.append(ref)
+    return ray.get(refs)
+
+
+class RayBackend:
+    """``--workers N`` / ``--address ADDR``: the shards of an evaluation command as Ray tasks.
+
+    Without either flag the command runs serially in its own process, as without Ray.
+    """
+
+    flags = ("--workers", "--address")
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        group = parser.add_argument_group("distributed (Ray)")
+        group.add_argument(
+            "--workers",
+            type=cli.positive_int,
+            default=None,
+            help="run the shards as Ray tasks, at most N at once (default: serially in this process)",
+        )
+        group.add_argument(
+            "--address",
+            default=None,
+            help="Ray cluster to run on (e.g. auto or ray://head:10001; every node needs the project installed); "
+            "default with --workers: a local cluster of this machine's cores",
+        )
+
+    @contextmanager
+    def executor(self, args: argparse.Namespace) -> Iterator[cli.Executor]:
+        if args.workers is None and args.address is None:
+            yield cli.serial_map
+            return
+        ray = init(args.address)
+        try:
+            yield lambda fn, items: ray_map(fn, items, args.workers)
+        finally:
+            ray.shutdown()
+
+
+# -- sweeps on Ray Tune ----------------------------------------------------------------------
+def experiment_name(trials: Sequence[Any]) -> str:
+    """Tune's experiment folder of a set of trials: a restart of the same command finds (and restores) it."""
+    import hashlib
+
+    key = "\n".join(f"{t.name} {t.steps}" for t in trials)
+    return "tune-" + hashlib.sha256(key.encode()).hexdigest()[:10]
+
+
+def tune_trial(config: dict[str, Any], trials: dict[str, Any], runs: str) -> None:
+    """Tune's function trainable: one trial of the sweep, its validations reported to Tune."""
+    from ray import tune
+
+    from policies.experiments.sweep import train_trial
+
+    reported: list[int] = []
+
+    def report(steps: int, score: dict[str, Any]) -> None:
+        reported.append(steps)
+        tune.report({"steps": steps, "reward_mean": score["reward_mean"], "mae": score.get("mae", float("nan"))})
+
+    manifest = train_trial(trials[config["trial"]], Path(runs), report)
+    if not reported:  # a trial that was already complete still reports its result once
+        final = manifest["final_validation"]
+        tune.report({"steps": manifest["steps"], "reward_mean": final["reward_mean"], "mae": final["mae"]})
+
+
+class TuneBackend:
+    """``scripts/sweep.py``'s trials on Ray Tune: a grid of the expanded trials, restorable and retried.
+
+    Tune's experiment lives in ``OUT/tune-<hash of the trials>``: rerunning the same
+    command restores it (``Tuner.restore``, errored trials resumed) and a failed or
+    killed trial is retried up to the file's ``max_failures`` (``FailureConfig``); every
+    (re)start of a trial resumes the training from the checkpoint in its run folder.
+    """
+
+    flags = ("--workers", "--address")
+
+    def add_flags(self, parser: argparse.ArgumentParser) -> None:
+        group = parser.add_argument_group("distributed (Ray Tune)")
+        group.add_argument(
+            "--workers",
+            type=cli.positive_int,
+            default=None,
+            help="at most N trials at once (default: as many as the CPUs allow, cpus_per_trial each)",
+        )
+        group.add_argument(
+            "--address",
+            default=None,
+            help="Ray cluster to run on (every node needs the project installed and RUNS on shared storage); "
+            "default: a local cluster of this machine's cores",
+        )
+
+    def run(self, sweep: Any, trials: Sequence[Any], runs: Path, out: Path, args: argparse.Namespace) -> None:
+        from policies.experiments.sweep import TrialsFailed
+
+        ray = init(args.address)
+        try:
+            from ray import tune
+
+            cpus = {t.name: sweep.trial_cpus(t) for t in trials}
+            trainable = tune.with_resources(
+                tune.with_parameters(tune_trial, trials={t.name: t for t in trials}, runs=str(runs)),
+                resources=lambda config: {"cpu": cpus[config["trial"]]},
+            )
+            path = out / experiment_name(trials)
+            if tune.Tuner.can_restore(str(path)):
+                print(f"restoring the sweep's Tune experiment {path}", flush=True)
+                tuner = tune.Tuner.restore(str(path), trainable=trainable, resume_errored=True)
+            else:
+                tuner = tune.Tuner(
+                    trainable,
+                    param_space={"trial": tune.grid_search([t.name for t in trials])},
+                    tune_config=tune.TuneConfig(
+                        metric="reward_mean", mode="max", max_concurrent_trials=args.workers, reuse_actors=False
+                    ),
+                    run_config=tune.RunConfig(
+                        name=path.name,
+                        storage_path=str(out),
+                        failure_config=tune.FailureConfig(max_failures=sweep.max_failures),
+                        verbose=1,
+                    ),
+                )
+            grid = tuner.fit()
+            failed = [
+                f"{r.config.get('trial', '?') if r.config else '?'} ({str(r.error).strip().splitlines()[-1]})"
+                for r in grid
+                if r.error
+            ]
+            if failed:
+                raise TrialsFailed(f"{len(failed)} trial(s) failed: {'; '.join(failed)}")
+        finally:
+            ray.shutdown()
