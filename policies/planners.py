@@ -1,6 +1,6 @@
 """Planning baselines of Table I, acting through the same interface as the learned policies.
 
-Every planner here is a batched :data:`policies.evaluation.Actor`: called with the
+Every planner here is a batched :data:`policies.rollouts.Actor`: called with the
 observations (B, 2 + 4n; layout: :mod:`sim.observation`) of B episodes, it returns their actions (B, 2) in
 [−1, 1]. All of them score control sequences with the *planning objective*
 

@@ -60,8 +60,9 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
-from policies.evaluation import EpisodeSet, generate_episode_sets, model_actor, run_batch
+from policies.episodes import EpisodeSet, generate_episode_sets
 from policies.networks import MODELS, policy_class, policy_kwargs
+from policies.rollouts import model_actor, run_batch
 from policies.settings import PAPER_SETTINGS, PPOSettings, with_overrides
 from sim.config import TaskConfig, check_non_negative_int, check_positive_int
 from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model

@@ -45,7 +45,7 @@ def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
     if isinstance(data, dict) and "landmarks" in data and "configs" not in data:
         positions = np.asarray(data["landmarks"], dtype=float)
     else:
-        from policies.evaluation import parse_episode_sets
+        from policies.episodes import parse_episode_sets
 
         sets = parse_episode_sets(data, str(path))
         key = n if n is not None else next(iter(sets))

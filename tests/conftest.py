@@ -15,7 +15,7 @@ def save_untrained_checkpoints(root, folders, n_landmarks=3, fov_shape="disc"):
     """
     from stable_baselines3 import PPO
 
-    from policies.evaluation import SEEDS, checkpoint_path
+    from policies.checkpoints import SEEDS, checkpoint_path
     from policies.networks import policy_class, policy_kwargs
     from sim.vec_env import LandmarkVecEnv
 

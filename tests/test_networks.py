@@ -62,7 +62,7 @@ def test_permuting_landmarks_keeps_the_action(att_model):
 
 
 def test_five_landmark_model_runs_on_eight(att_model, tmp_path):
-    from policies.evaluation import load_policy
+    from policies.checkpoints import load_policy
 
     att_model.save(tmp_path / "m.zip")
     model = load_policy(tmp_path / "m.zip", observation_space(TaskConfig.preset(8)))
@@ -83,7 +83,7 @@ def test_five_landmark_model_runs_on_eight(att_model, tmp_path):
 
 
 def test_mlp_cannot_serve_other_counts(tmp_path):
-    from policies.evaluation import load_policy
+    from policies.checkpoints import load_policy
 
     env = LandmarkVecEnv(2, n_landmarks=3)
     model = PPO("MlpPolicy", env, device="cpu", policy_kwargs=policy_kwargs("ppo-mlp"), n_steps=16, batch_size=32)

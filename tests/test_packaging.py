@@ -21,7 +21,7 @@ STEP = textwrap.dedent("""
     import sim, policies
     from sim.mujoco import assets as A
     from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
-    from policies.evaluation import checkpoint_path
+    from policies.checkpoints import checkpoint_path
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
     env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
     _, _, _, _, info = env.step(np.zeros(2))

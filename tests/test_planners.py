@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from policies.evaluation import episode_seeds, run_batch
+from policies.episodes import episode_seeds
 from policies.planners import (
     PLANNERS,
     CEMConfig,
@@ -23,6 +23,7 @@ from policies.planners import (
     probit_torch,
     soft_visibility_torch,
 )
+from policies.rollouts import run_batch
 from sim import observation as layout
 from sim.config import SensorConfig, TaskConfig
 from sim.fov import probit, soft_visibility

@@ -18,9 +18,10 @@ import pytest
 import torch
 
 import sim.io
-from policies.evaluation import load_policy, model_actor, run_batch
+from policies.checkpoints import load_policy
 from policies.experiments import train as train_cli
 from policies.experiments import train_pretrained as pretrained_cli
+from policies.rollouts import model_actor, run_batch
 from policies.settings import CHECKS, PPOSettings, field_docs
 from policies.training import (
     RunMismatch,

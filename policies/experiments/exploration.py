@@ -15,8 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.episodes import protocol_chunks
-from policies.evaluation import EVAL_SEED
+from policies.episodes import EVAL_SEED, protocol_chunks
 from policies.exploration_baselines import BASELINES, EnvActor, make_baseline, model_env_actor
 from sim.exploration import MapConfig, sample_obstacles, validate_obstacles
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, map_metrics

@@ -18,8 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from policies.episodes import protocol_owner
-from policies.evaluation import EVAL_SEED
+from policies.episodes import EVAL_SEED, protocol_owner
 from sim.exploration_env import ExplorationConfig, JointExploration2DEnv
 from sim.io import atomic_write_json, atomic_write_text, staged_dir
 

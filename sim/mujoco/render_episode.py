@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         model = None
         if args.policy is not None:
-            from policies.evaluation import load_policy
+            from policies.checkpoints import load_policy
 
             model = load_policy(args.policy, env.observation_space)
         path = load_waypoints(args.trajectory, args.actions) if args.trajectory else None
