@@ -238,4 +238,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except cli.BackendError as exc:  # Ray missing or unreachable: one line, no traceback
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
