@@ -214,7 +214,7 @@ def test_importing_a_module_selects_the_backend_before_mujoco_loads(module):
 def test_this_test_module_selects_the_backend_before_mujoco_loads():
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     code = textwrap.dedent(f"""
-        import builtins, importlib.util, os, sys
+        import builtins, os, sys
         seen = []
         real_import = builtins.__import__
         def spy(name, *args, **kwargs):
@@ -222,8 +222,8 @@ def test_this_test_module_selects_the_backend_before_mujoco_loads():
                 seen.append(os.environ.get("MUJOCO_GL"))
             return real_import(name, *args, **kwargs)
         builtins.__import__ = spy
-        spec = importlib.util.spec_from_file_location("scene_tests", {str(Path(__file__))!r})
-        spec.loader.exec_module(importlib.util.module_from_spec(spec))
+        sys.path.insert(0, {str(Path(__file__).parent)!r})  # the tests folder, to import this module by name
+        import {Path(__file__).stem}
         print(seen[0])
     """)
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)

@@ -28,6 +28,7 @@ import argparse
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 from policies.exploration_training import EXPLORATION_SETTINGS, MODEL
 from policies.joint_network import JointNetworkSettings
@@ -189,72 +190,78 @@ def exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
     return TrainRun(out, MODEL, config, args.seed, args.steps, settings, command, kind="exploration", network=network)
 
 
+def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
+    """The landmark-task run of the command line (``--task landmark``).
+
+    Raises:
+        ValueError: For exploration-only flags or a bad task option.
+
+    """
+    if args.model == MODEL:
+        raise ValueError(f"--model {MODEL} is the exploration task's; pass --task exploration")
+    given = [flag_name(k) for k in EXPLORATION_ONLY if getattr(args, k) is not None]
+    if args.separate_extractors:
+        given.append("--separate-extractors")
+    if given:
+        raise ValueError(f"{', '.join(given)} are for --task exploration only")
+    args.model = args.model or "ppo-att"
+    counts = tuple(sorted(set(args.landmarks)))
+    task = training_task(
+        counts,
+        horizon=args.horizon,
+        bound=args.bound,
+        fov_shape=args.fov_shape,
+        fov_size=args.fov_size,
+        motion_noise=args.motion_noise,
+        high_info_prob=args.high_info_prob,
+    )
+    label = "-".join(map(str, counts))
+    out = args.out or Path("runs") / args.model / f"n{label}" / f"seed{args.seed}"
+    return TrainRun(
+        out,
+        args.model,
+        task,
+        args.seed,
+        args.steps,
+        settings_from_args(args),
+        command,
+        landmark_counts=counts if len(counts) > 1 else None,
+    )
+
+
+def checked_exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
+    """The exploration run of the command line (``--task exploration``).
+
+    Raises:
+        ValueError: For a landmark model or a bad exploration option.
+
+    """
+    if args.model not in (None, MODEL):
+        raise ValueError(f"the exploration task trains {MODEL}, not --model {args.model}")
+    return exploration_run(args, command)
+
+
+def summary(run: TrainRun, manifest: dict[str, Any]) -> str:
+    """The closing line of a complete run."""
+    final = manifest["final_validation"]
+    what = f"n={'-'.join(map(str, run.landmark_counts or (run.task.n_landmarks,)))}"
+    extra = f"MAE {final['mae']:.3f}"
+    if run.kind == "exploration":
+        what, extra = f"rho={run.task.rho:g}", f"coverage {final['coverage']:.3f}, {extra}"
+    return (
+        f"complete: {run.model} {what} seed={run.seed}: {manifest['steps']} steps in "
+        f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
+        f"final {final['reward_mean']:.2f} ({extra}); model at {run.best_model}"
+    )
+
+
 def main(argv: list[str] | None = None) -> int:
     """Train (or resume, or complete) one run; returns the exit code (2 for bad input)."""
     args = parse_args(argv)
     command = shlex.join(["python", "scripts/train.py", *map(str, sys.argv[1:] if argv is None else argv)])
-    if args.task == "exploration":
-        return _train_exploration(args, command)
+    build = checked_exploration_run if args.task == "exploration" else landmark_run
     try:
-        if args.model == MODEL:
-            raise ValueError(f"--model {MODEL} is the exploration task's; pass --task exploration")
-        given = [flag_name(k) for k in EXPLORATION_ONLY if getattr(args, k) is not None]
-        if args.separate_extractors:
-            given.append("--separate-extractors")
-        if given:
-            raise ValueError(f"{', '.join(given)} are for --task exploration only")
-        args.model = args.model or "ppo-att"
-        counts = tuple(sorted(set(args.landmarks)))
-        task = training_task(
-            counts,
-            horizon=args.horizon,
-            bound=args.bound,
-            fov_shape=args.fov_shape,
-            fov_size=args.fov_size,
-            motion_noise=args.motion_noise,
-            high_info_prob=args.high_info_prob,
-        )
-        settings = settings_from_args(args)
-        label = "-".join(map(str, counts))
-        out = args.out or Path("runs") / args.model / f"n{label}" / f"seed{args.seed}"
-        run = TrainRun(
-            out,
-            args.model,
-            task,
-            args.seed,
-            args.steps,
-            settings,
-            command,
-            landmark_counts=counts if len(counts) > 1 else None,
-        )
-        ensure_writable_dir(out)
-        manifest = train(run, resume=not args.fresh, progress_bar=not args.no_progress)
-    except RunMismatch as exc:
-        print(f"error: {mismatch_message(exc)}", file=sys.stderr)
-        return 2
-    except TrainingInterrupted as exc:
-        print(f"stopped at step {exc.steps} (checkpointed); rerun the same command to resume", file=sys.stderr)
-        return 128 + exc.signum
-    except KeyboardInterrupt:
-        return 130
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    final = manifest["final_validation"]
-    print(
-        f"complete: {args.model} n={label} seed={args.seed}: {manifest['steps']} steps in "
-        f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
-        f"final {final['reward_mean']:.2f} (MAE {final['mae']:.3f}); model at {run.best_model}"
-    )
-    return 0
-
-
-def _train_exploration(args: argparse.Namespace, command: str) -> int:
-    """``main`` for ``--task exploration``: the same loop, errors and exit codes."""
-    try:
-        if args.model not in (None, MODEL):
-            raise ValueError(f"the exploration task trains {MODEL}, not --model {args.model}")
-        run = exploration_run(args, command)
+        run = build(args, command)
         ensure_writable_dir(run.out)
         manifest = train(run, resume=not args.fresh, progress_bar=not args.no_progress)
     except RunMismatch as exc:
@@ -268,11 +275,5 @@ def _train_exploration(args: argparse.Namespace, command: str) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    final = manifest["final_validation"]
-    print(
-        f"complete: {MODEL} rho={run.task.rho:g} seed={run.seed}: {manifest['steps']} steps in "
-        f"{manifest['wall_time_s']:.0f} s; best validation reward {manifest['best_validation']['reward_mean']:.2f}, "
-        f"final {final['reward_mean']:.2f} (coverage {final['coverage']:.3f}, MAE {final['mae']:.3f}); "
-        f"model at {run.best_model}"
-    )
+    print(summary(run, manifest))
     return 0
