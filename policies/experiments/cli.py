@@ -204,6 +204,37 @@ def write_staged(out: str | Path, fill: Callable[[Path], Any]) -> Any:
         raise OutputError(f"output folder {out} cannot be written: {exc.strerror or exc}") from None
 
 
+def run_command(
+    parser: argparse.ArgumentParser,
+    argv: list[str] | None,
+    backend: Backend | None,
+    plan: Callable[[argparse.Namespace], Any],
+    run: Callable[[Any, argparse.Namespace, Path, Executor], Any],
+) -> tuple[int, argparse.Namespace | None, Any]:
+    """The shape every experiment command shares: check everything, then fill a staged ``--out``.
+
+    Flags, the output location and every input (``plan``) are checked before anything is
+    written; then ``run(jobs, args, stage, executor)`` fills the staged folder.
+
+    Returns:
+        ``(exit code, args, what run returned)``: 0 on success, 2 with one line on stderr
+        for a bad flag, input or output (``args`` and the result are then None).
+
+    """
+    try:
+        args = parse_args(parser, argv, backend)
+        check_output(args.out)
+        jobs = plan(args)
+    except ValueError as exc:
+        return fail(exc), None, None
+    try:
+        with executor_of(backend, args) as executor:
+            result = write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
+    except RUN_ERRORS as exc:
+        return fail(exc), None, None
+    return 0, args, result
+
+
 def fail(exc: BaseException) -> int:
     """Report an input error as one line on stderr; returns the exit code 2."""
     print(f"error: {exc}", file=sys.stderr)

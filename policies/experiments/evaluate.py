@@ -206,16 +206,7 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
         backend: Where the shards run (default: serially, in this process).
 
     """
-    try:
-        args = cli.parse_args(build_parser(), argv, backend)
-        cli.check_output(args.out)
-        jobs = plan(args)
-    except ValueError as exc:
-        return cli.fail(exc)
-    try:
-        with cli.executor_of(backend, args) as executor:
-            cli.write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
-    except cli.RUN_ERRORS as exc:
-        return cli.fail(exc)
-    print(f"wrote {args.out / 'results.json'}, timings.json, table.md and trajectory figures")
-    return 0
+    code, args, _ = cli.run_command(build_parser(), argv, backend, plan, run)
+    if code == 0:
+        print(f"wrote {args.out / 'results.json'}, timings.json, table.md and trajectory figures")
+    return code

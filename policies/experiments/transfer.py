@@ -521,17 +521,9 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
 
     """
     start = time.perf_counter()
-    try:
-        args = cli.parse_args(build_parser(), argv, backend)
-        cli.check_output(args.out)
-        jobs = plan(args)
-    except ValueError as exc:
-        return cli.fail(exc)
-    try:
-        with cli.executor_of(backend, args) as executor:
-            cli.write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
-    except cli.RUN_ERRORS as exc:
-        return cli.fail(exc)
+    code, args, _ = cli.run_command(build_parser(), argv, backend, plan, run)
+    if code:
+        return code
     print(f"wrote {args.out}/ (results.json, transfer.md, figures{'' if args.no_video else ', videos'})")
     print(f"done in {time.perf_counter() - start:.1f} s")
     return 0
