@@ -11,7 +11,6 @@ give the same trajectories for the same seeds. Method: docs/METHOD.md §8; choic
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -20,7 +19,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.wrappers import TimeLimit
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sim import observation as obs_layout
 from sim.config import SensorConfig, check_fraction, check_positive, check_positive_int
@@ -44,6 +43,7 @@ from sim.exploration import (
 from sim.fov import in_fov
 from sim.information import filter_update
 from sim.landmark_env import check_action, mean_absolute_error
+from sim.vec_env import ArrayVecEnv
 
 ALPHA_LAND = 1.0
 """Normalizer of the landmark term: 1, so r_land keeps the landmark task's scale (reward ~ 30)."""
@@ -490,7 +490,7 @@ def render_map(state: JointState, episode: ExplorationEpisode, config: Explorati
 
 
 # -- the batched environment -----------------------------------------------------------------
-class ExplorationVecEnv(VecEnv):
+class ExplorationVecEnv(ArrayVecEnv):
     """N joint exploration environments stepped as one batch through :func:`joint_step`.
 
     Each environment draws its episodes from its own generator, seeded through
@@ -611,32 +611,6 @@ class ExplorationVecEnv(VecEnv):
                 obs = joint_observation(self.state, self.config)
         self._actions = None
         return obs, rewards, dones, infos
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return indices
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self, attr_name)
-        return [value for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        raise AttributeError(f"ExplorationVecEnv shares one configuration; cannot set {attr_name!r} per env")
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kw: Any) -> list[Any]:
-        raise AttributeError(f"ExplorationVecEnv has no per-env method {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
 
 
 def calibrate_normalizers(config: ExplorationConfig | None = None, episodes: int = 2000, seed: int = 0) -> dict:

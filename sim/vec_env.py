@@ -26,7 +26,41 @@ from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
 
-class LandmarkVecEnv(VecEnv):
+class ArrayVecEnv(VecEnv):
+    """The plumbing of a batched environment that steps all its environments as arrays.
+
+    Its environments share one configuration, so attributes are read once for all and
+    there are no per-environment objects to call or wrap.
+    """
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int):
+            return [indices]
+        return indices
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        value = getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        raise AttributeError(f"{type(self).__name__} shares one configuration; cannot set {attr_name!r} per env")
+
+    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kw: Any) -> list[Any]:
+        raise AttributeError(f"{type(self).__name__} has no per-env method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        return [False for _ in self._indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        return [None for _ in range(self.num_envs)]
+
+
+class LandmarkVecEnv(ArrayVecEnv):
     """N landmark localization environments stepped as one batch.
 
     Args:
@@ -188,30 +222,3 @@ class LandmarkVecEnv(VecEnv):
 
     def _obs(self) -> np.ndarray:
         return obs_layout.build(self.agent, self.info, self.mean)
-
-    # -- VecEnv plumbing ------------------------------------------------------------
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return indices
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self, attr_name)
-        return [value for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        raise AttributeError(f"LandmarkVecEnv shares one configuration; cannot set {attr_name!r} per env")
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kw: Any) -> list[Any]:
-        raise AttributeError(f"LandmarkVecEnv has no per-env method {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
