@@ -28,21 +28,17 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 from policies.experiments import cli, table1, transfer
+from policies.experiments.scaling import load, timed_runs
 
 import ray_backend
 
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def load() -> list[float]:
-    """The 1, 5 and 15 minute load averages."""
-    return [round(x, 2) for x in os.getloadavg()]
 
 
 class ClusterBackend:
@@ -74,70 +70,6 @@ def warm_up() -> None:
 
     pids = ray_backend.ray_map(warm, list(range(int(ray.cluster_resources().get("CPU", 1)))), None)
     print(f"warmed up {len(set(pids))} workers", flush=True)
-
-
-class TimingBackend:
-    """Runs the shards serially in this process and records each one's wall time."""
-
-    flags: tuple[str, ...] = ()
-
-    def __init__(self) -> None:
-        self.seconds: list[float] = []
-
-    def add_flags(self, parser: argparse.ArgumentParser) -> None:
-        pass
-
-    @contextmanager
-    def executor(self, args: argparse.Namespace) -> Iterator[cli.Executor]:
-        def run(fn: Callable, items: list) -> list:
-            results = []
-            for item in items:
-                start = time.perf_counter()
-                results.append(fn(item))
-                self.seconds.append(time.perf_counter() - start)
-            return results
-
-        yield run
-
-
-def makespan(seconds: list[float], workers: int) -> float:
-    """Wall time of shards of these durations on ``workers`` idle workers, in submission order (greedy)."""
-    free = [0.0] * workers
-    for s in seconds:
-        free[free.index(min(free))] += s
-    return max(free)
-
-
-def timed_runs(name: str, main: Callable[..., int], argv: list[str], out: Path) -> dict[str, Any]:
-    """``main(argv)`` serially, then on 1 and 2 workers; wall times, speedup, and whether results match.
-
-    The serial run times every shard, which gives the speedup 2 and N idle workers
-    would reach with this shard split (``ideal_speedup_*``: total over the makespan).
-    """
-    figures: dict[str, Any] = {}
-    reference = None
-    timing = TimingBackend()
-    for label, backend in (("serial_s", timing), ("workers1_s", ClusterBackend(1)), ("workers2_s", ClusterBackend(2))):
-        start = time.perf_counter()
-        code = main([*argv, "--out", str(out)], backend=backend)
-        figures[label] = round(time.perf_counter() - start, 2)
-        if code != 0:
-            raise SystemExit(f"{name} exited {code}")
-        data = (out / "results.json").read_bytes()
-        reference = reference or data
-        figures.setdefault("identical_results", True)
-        figures["identical_results"] &= data == reference
-        print(f"{name}: {label} {figures[label]:.1f} s", flush=True)
-    figures["speedup_2_vs_1"] = round(figures["workers1_s"] / figures["workers2_s"], 3)
-    total = sum(timing.seconds)
-    figures |= {
-        "shards": len(timing.seconds),
-        "shard_s_total": round(total, 2),
-        "shard_s_max": round(max(timing.seconds), 2),
-        "ideal_speedup_2": round(total / makespan(timing.seconds, 2), 3),
-        "ideal_speedup_8": round(total / makespan(timing.seconds, 8), 3),
-    }
-    return figures
 
 
 def sweep_overhead(trials: int, steps: int, work: Path) -> dict[str, Any]:
@@ -206,18 +138,21 @@ def main(argv: list[str] | None = None) -> int:
             ray = ray_backend.init()
             try:
                 warm_up()
+                workers = {1: ClusterBackend(1), 2: ClusterBackend(2)}
                 results["table1"] = timed_runs(
                     "reproduce_table1",
                     table1.main,
                     ["--methods", *args.table1_methods, "--landmarks", *map(str, args.table1_landmarks),
                      "--episodes-limit", str(args.table1_episodes), "--skip-missing"],
                     work / "table1",
+                    workers,
                 )  # fmt: skip
                 results["transfer"] = timed_runs(
                     "transfer_eval",
                     transfer.main,
                     ["--landmarks", *map(str, args.transfer_landmarks), "--limit", str(args.transfer_episodes)],
                     work / "transfer",
+                    workers,
                 )  # fmt: skip
                 mj = results["transfer"]
                 results["transfer"]["serial_s_per_episode"] = round(
