@@ -10,6 +10,7 @@ speeds: docs/EXPLORATION.md.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -19,7 +20,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor
 
 from policies.joint_network import POLICY, joint_policy_kwargs
 from policies.settings import PPOSettings
-from sim.exploration_env import ExplorationConfig, ExplorationVecEnv
+from sim.exploration_env import TEST_LANDMARK_AREA, ExplorationConfig, ExplorationVecEnv
 
 if TYPE_CHECKING:
     from policies.training import TrainRun
@@ -84,9 +85,23 @@ class ExplorationKind:
         )
 
     def validators(self, run: TrainRun) -> list[tuple[str, Any]]:
+        """Two validation sets, both seeded with :data:`VALIDATION_SEED` (never the test layouts).
+
+        ``train``: the run's training distribution with the paper's uniform landmarks
+        (``cluster_prob = 0``); ``far``: landmarks uniform in the test layouts' area
+        :data:`sim.exploration_env.TEST_LANDMARK_AREA`, far from the start. The best
+        model is the one with the best mean of the two, so that the model kept is good
+        where the landmarks lie far away as well as where they spread.
+        """
         if not isinstance(run.task, ExplorationConfig):
             raise ValueError(f"the exploration task needs an ExplorationConfig, got {type(run.task).__name__}")
-        return [("exploration", lambda model: validate(model, run.task, run.settings.eval_episodes))]
+        spread = replace(run.task, cluster_prob=0.0)
+        far = replace(spread, landmark_area=TEST_LANDMARK_AREA)
+        episodes = run.settings.eval_episodes
+        return [
+            ("train", lambda model: validate(model, spread, episodes)),
+            ("far", lambda model: validate(model, far, episodes)),
+        ]
 
 
 EXPLORATION_KIND = ExplorationKind()

@@ -53,6 +53,9 @@ ALPHA_MAP = 0.027
 distribution (episode sums, measured by :func:`calibrate_normalizers` with 2000 episodes,
 seed 0; see docs/EXPLORATION.md), so both terms have the same mean under a random policy."""
 
+TEST_LANDMARK_AREA: tuple[float, float] = (20.0, 25.0)
+"""Landmark area of the test layouts (paper IV-D), metres: far from the start area."""
+
 RESET_OPTIONS = ("agent", "landmarks", "obstacles")
 """Keys ``reset(options=...)`` accepts to fix parts of an episode."""
 
@@ -67,6 +70,12 @@ class ExplorationConfig:
         n_landmarks: Number of landmarks.
         horizon: Steps per episode.
         landmark_area: Landmarks are drawn uniform in [lo, hi]², metres.
+        cluster_prob: Probability that an episode's landmarks are drawn uniform in
+            one square of side ``cluster_size`` instead (its lower-left corner uniform
+            among the squares inside ``landmark_area``); 0 is the paper's distribution.
+            A training option: the test layouts cluster the landmarks far from the
+            start (docs/EXPLORATION.md, *Training*).
+        cluster_size: Side of that square, metres.
         agent_area: The agent starts uniform in [lo, hi]², metres.
         action_scale: Metres per step per unit action (u = 3 a).
         init_info: Initial landmark information per axis, 1/m².
@@ -81,6 +90,8 @@ class ExplorationConfig:
     n_landmarks: int = 5
     horizon: int = 15
     landmark_area: tuple[float, float] = (5.0, 25.0)
+    cluster_prob: float = 0.0
+    cluster_size: float = 5.0
     agent_area: tuple[float, float] = (13.0, 17.0)
     action_scale: float = 3.0
     init_info: float = 0.5
@@ -97,10 +108,17 @@ class ExplorationConfig:
         check_positive("init_info", self.init_info)
         check_positive("alpha_land", self.alpha_land)
         check_positive("alpha_map", self.alpha_map)
+        check_fraction("cluster_prob", self.cluster_prob)
+        check_positive("cluster_size", self.cluster_size)
         for name in ("landmark_area", "agent_area"):
             lo, hi = getattr(self, name)
             if not (0.0 <= lo < hi <= self.map.size):
                 raise ValueError(f"{name} must be (lo, hi) with 0 <= lo < hi <= {self.map.size}, got {(lo, hi)}")
+        width = self.landmark_area[1] - self.landmark_area[0]
+        if self.cluster_size > width:
+            raise ValueError(
+                f"cluster_size must be at most the landmark area's width {width:g} m, got {self.cluster_size:g}"
+            )
 
     @property
     def position_range(self) -> tuple[float, float]:
@@ -129,12 +147,16 @@ def make_config(
     fov_size: float = 2.0,
     alpha_land: float = ALPHA_LAND,
     alpha_map: float = ALPHA_MAP,
+    cluster_prob: float = 0.0,
+    cluster_size: float = 5.0,
 ) -> ExplorationConfig:
     """An :class:`ExplorationConfig` from the environment's keyword arguments."""
     return ExplorationConfig(
         rho=rho,
         n_landmarks=n_landmarks,
         horizon=horizon,
+        cluster_prob=cluster_prob,
+        cluster_size=cluster_size,
         alpha_land=alpha_land,
         alpha_map=alpha_map,
         sensor=SensorConfig(sigma=sigma, kappa=kappa, fov_shape=fov_shape, fov_size=fov_size),
@@ -211,7 +233,10 @@ def sample_episode(
 
     The generator is always used in the same order (landmarks, agent, obstacles,
     estimate noise, landmark noise, tile noise); fixed parts only replace draws, so
-    fixing a layout leaves the noise of the episode unchanged.
+    fixing a layout leaves the noise of the episode unchanged. With
+    ``config.cluster_prob > 0`` two more draws follow (cluster or not, the square's
+    corner) and a clustered episode maps the drawn landmarks into the square, so the
+    stream of the paper's distribution (``cluster_prob = 0``) is untouched.
     """
     n, h, sigma = config.n_landmarks, config.horizon, config.sensor.sigma
     drawn_landmarks = rng.uniform(*config.landmark_area, size=(n, 2))
@@ -220,6 +245,12 @@ def sample_episode(
     est = rng.standard_normal((n, 2))
     meas = rng.standard_normal((h, n, 2))
     tiles = rng.standard_normal((h, config.map.n_tiles))
+    if config.cluster_prob > 0.0:
+        lo, hi = config.landmark_area
+        clustered = rng.random() < config.cluster_prob
+        corner = rng.uniform(lo, hi - config.cluster_size, size=2)
+        if clustered:
+            drawn_landmarks = corner + (drawn_landmarks - lo) * (config.cluster_size / (hi - lo))
     landmarks = drawn_landmarks if landmarks is None else np.array(landmarks, dtype=float)
     agent = drawn_agent if agent is None else np.array(agent, dtype=float)
     obstacles = drawn_obstacles if obstacles is None else np.array(obstacles, dtype=float).reshape(-1, 4)
@@ -370,12 +401,26 @@ class JointExploration2DEnv(gym.Env):
         fov_size: float = 2.0,
         alpha_land: float = ALPHA_LAND,
         alpha_map: float = ALPHA_MAP,
+        cluster_prob: float = 0.0,
+        cluster_size: float = 5.0,
         render_mode: str | None = None,
         config: ExplorationConfig | None = None,
     ) -> None:
         """Create the environment (``config`` overrides the other task arguments)."""
         self.config = config or make_config(
-            rho, tile, n_landmarks, horizon, sigma, map_sigma, kappa, fov_shape, fov_size, alpha_land, alpha_map
+            rho,
+            tile,
+            n_landmarks,
+            horizon,
+            sigma,
+            map_sigma,
+            kappa,
+            fov_shape,
+            fov_size,
+            alpha_land,
+            alpha_map,
+            cluster_prob,
+            cluster_size,
         )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")

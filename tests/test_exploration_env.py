@@ -134,3 +134,58 @@ def test_vec_env_matches_gymnasium_envs():
 def test_normalizer_matches_its_calibration():
     cal = calibrate_normalizers(ExplorationConfig(), episodes=400, seed=1)
     assert cal["alpha_map"] == pytest.approx(ALPHA_MAP, rel=0.15)
+
+
+def test_clustered_landmarks_lie_in_one_square_and_keep_the_paper_stream():
+    from sim.exploration_env import sample_episode
+
+    paper = ExplorationConfig()
+    always = ExplorationConfig(cluster_prob=1.0, cluster_size=5.0)
+    half = ExplorationConfig(cluster_prob=0.5)
+    lo, hi = paper.landmark_area
+    spans, clustered = [], 0
+    for seed in range(200):
+        a = sample_episode(np.random.default_rng(seed), paper)
+        b = sample_episode(np.random.default_rng(seed), always)
+        # The clustered draw only appends draws: everything but the landmarks is the paper's episode.
+        np.testing.assert_array_equal(a.agent, b.agent)
+        np.testing.assert_array_equal(a.obstacles, b.obstacles)
+        np.testing.assert_array_equal(a.map_noise, b.map_noise)
+        np.testing.assert_allclose(b.mean - b.landmarks, a.mean - a.landmarks, atol=1e-12)
+        assert np.all(b.landmarks >= lo) and np.all(b.landmarks <= hi)
+        spans.append(np.ptp(b.landmarks, axis=0).max())
+        h = sample_episode(np.random.default_rng(seed), half)
+        clustered += bool(np.ptp(h.landmarks, axis=0).max() <= 5.0) and not np.array_equal(h.landmarks, a.landmarks)
+    assert max(spans) <= 5.0
+    assert 0.35 < clustered / 200 < 0.65
+    # The paper's stream is unchanged by the option's existence (cluster_prob = 0 draws nothing more).
+    rng = np.random.default_rng(3)
+    sample_episode(rng, paper)
+    assert rng.random() == _after_one_episode(3)
+
+
+def _after_one_episode(seed):
+    rng = np.random.default_rng(seed)
+    cfg = ExplorationConfig()
+    rng.uniform(*cfg.landmark_area, size=(cfg.n_landmarks, 2))
+    rng.uniform(*cfg.agent_area, size=2)
+    from sim.exploration import sample_obstacles
+
+    sample_obstacles(rng, cfg.map)
+    rng.standard_normal((cfg.n_landmarks, 2))
+    rng.standard_normal((cfg.horizon, cfg.n_landmarks, 2))
+    rng.standard_normal((cfg.horizon, cfg.map.n_tiles))
+    return rng.random()
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"cluster_prob": 1.5}, "cluster_prob"),
+        ({"cluster_size": 0.0}, "cluster_size"),
+        ({"cluster_size": 25.0}, "width"),
+    ],
+)
+def test_bad_cluster_settings_raise(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        JointExploration2DEnv(**kwargs)

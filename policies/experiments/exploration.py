@@ -18,11 +18,8 @@ import numpy as np
 from policies.episodes import EVAL_SEED, protocol_chunks
 from policies.exploration_baselines import BASELINES, EnvActor, make_baseline, model_env_actor
 from sim.exploration import MapConfig, sample_obstacles, validate_obstacles
-from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, map_metrics
+from sim.exploration_env import TEST_LANDMARK_AREA, ExplorationConfig, ExplorationVecEnv, map_metrics
 from sim.io import read_json_file, save_figure
-
-TEST_LANDMARK_AREA = (20.0, 25.0)
-"""Test landmarks are concentrated here (paper Sec. IV-D)."""
 
 LAYOUT_SEED = 2023
 """Seed of the committed test layouts (policies/pretrained/exploration_episodes.json)."""

@@ -53,6 +53,8 @@ TASK_FLAGS = {
     "kind": "--task",
     "task.rho": "--rho",
     "task.map.tile": "--tile",
+    "task.cluster_prob": "--cluster-prob",
+    "task.cluster_size": "--cluster-size",
     "network.channels": "--conv-channels",
     "network.pool": "--map-pool",
     "network.share_features_extractor": "--separate-extractors",
@@ -111,6 +113,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     g.add_argument("--tile", type=float, default=None, help=f"tile side, m (default {joint.map.tile})")
     g.add_argument(
+        "--cluster-prob",
+        type=float,
+        default=None,
+        help="probability that a training episode's landmarks are clustered in one square of side "
+        f"--cluster-size (default {joint.cluster_prob}: the paper's uniform draw; docs/EXPLORATION.md)",
+    )
+    g.add_argument(
+        "--cluster-size", type=float, default=None, help=f"side of that square, m (default {joint.cluster_size})"
+    )
+    g.add_argument(
         "--conv-channels",
         type=int,
         nargs=2,
@@ -155,7 +167,7 @@ def mismatch_message(exc: RunMismatch) -> str:
 LANDMARK_ONLY = ("horizon", "bound", "fov_shape", "fov_size", "motion_noise", "high_info_prob")
 """Flags of the landmark task's presets that the exploration task does not take."""
 
-EXPLORATION_ONLY = ("rho", "tile", "conv_channels", "map_pool")
+EXPLORATION_ONLY = ("rho", "tile", "cluster_prob", "cluster_size", "conv_channels", "map_pool")
 """Flags of the exploration task only."""
 
 
@@ -172,10 +184,13 @@ def exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
         given.append("--landmarks (several)")
     if given:
         raise ValueError(f"{', '.join(given)} are for the landmark task only (not --task exploration)")
+    joint_default = ExplorationConfig()
     config = make_config(
         rho=0.2 if args.rho is None else args.rho,
         tile=1.0 if args.tile is None else args.tile,
         n_landmarks=args.landmarks[0],
+        cluster_prob=joint_default.cluster_prob if args.cluster_prob is None else args.cluster_prob,
+        cluster_size=joint_default.cluster_size if args.cluster_size is None else args.cluster_size,
     )
     base = JointNetworkSettings()
     network = JointNetworkSettings(
