@@ -13,6 +13,8 @@ Usage:
         --out outputs/exploration
     python scripts/exploration_eval.py --out outputs/exploration --model mine:0.2=runs/ppo-joint/rho0.2/seed0/model.zip
     python scripts/exploration_eval.py --env mujoco --out outputs/exploration-mujoco
+    python scripts/exploration_eval.py --env mujoco --fidelity ideal realistic harsh --video \
+        --out outputs/exploration-mujoco
 """
 
 from __future__ import annotations
@@ -65,10 +67,18 @@ def main(argv: list[str] | None = None) -> int:
         "--env",
         choices=("2d", "mujoco"),
         default="2d",
-        help="2d: JointExploration2D-v0; mujoco: the MuJoCo scene (obstacles as boxes, map from depth), "
+        help="2d: JointExploration2D-v0; mujoco: the MuJoCo scene (obstacle meshes, map and landmarks from "
+        "the rendered camera), "
         "comparing its map error with the 2-D one on the same layouts",
     )
     p.add_argument("--video", action="store_true", help="with --env mujoco: also write a video of one episode")
+    p.add_argument(
+        "--fidelity",
+        nargs="+",
+        default=None,
+        metavar="PRESET",
+        help="with --env mujoco: sensor presets ideal / realistic / harsh (default realistic)",
+    )
     args = p.parse_args(argv)
     try:
         layouts = load_layouts(args.episodes)[: args.limit]
@@ -76,6 +86,8 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--figure-episode must be in [0, {len(layouts)})")
         if any(not 0.0 <= r <= 1.0 for r in args.rho):
             raise ValueError("--rho values must lie in [0, 1]")
+        if args.fidelity is not None and args.env != "mujoco":
+            raise ValueError("--fidelity needs --env mujoco")
         specs = [parse_model(s) for s in args.model]
         for _, _, path in specs:
             if not path.is_file():

@@ -105,6 +105,20 @@ def landmark_collision_geom(j: int) -> str:
     return f"landmark_{j}_collision"
 
 
+OBSTACLE_MATERIAL = "obstacle"
+"""Material of the exploration scene's obstacle meshes."""
+
+
+def obstacle_mesh(k: int) -> str:
+    """Mesh asset name of obstacle block ``k`` (exploration scene)."""
+    return f"obstacle_{k}"
+
+
+def obstacle_geom(k: int) -> str:
+    """Geom name of obstacle block ``k`` (exploration scene)."""
+    return f"obstacle_{k}_visual"
+
+
 def library_mesh_path(name: str) -> Path:
     """Path of a committed library mesh.
 

@@ -1,130 +1,219 @@
-"""``JointExplorationMuJoCo-v0``: the joint exploration task in the MuJoCo scene (docs/EXPLORATION.md).
+"""``JointExplorationMuJoCo-v0``: the joint exploration task in the MuJoCo scene (docs/EXPLORATION.md, MuJoCo).
 
-The scene is the landmark task's (ground, sun, quadrotor with its downward camera,
-built by :mod:`sim.mujoco.scene`, imported read-only) extended here through
-``mujoco.MjSpec`` with the obstacle blocks as box geoms of height
-:data:`OBSTACLE_HEIGHT`. The 2-D area [0, 30]² keeps its coordinates on the ground
-plane. At every step the quadrotor flies to x' = x + 3a, renders the downward depth
-image, back-projects every pixel (:func:`perception.camera.backproject_pixels`) and
-reads each tile inside the hard FoV as occupied where more than half of its
-points stand above the ground by more than :data:`HEIGHT_THRESHOLD`
-(:func:`tile_occupancy`). That reading replaces the true occupancy in the 2-D
-task's tile measurement z = m + v (same noise draws, same Kalman filter), so the
-two environments differ only in what the camera sees. Everything else (landmarks,
-Ȳ, reward, observation, info) is :class:`sim.exploration_env.JointExploration2DEnv`:
-the same interface, so a policy trained in 2-D runs unchanged. Method:
-docs/METHOD.md §8.
+The scene is the landmark task's (ground, sun, quadrotor with its downward
+camera, the library landmark objects as :mod:`sim.mujoco.scene` places them:
+mocap bodies on the ground with a random heading) plus the layout's obstacle
+blocks as meshes generated in code (:mod:`sim.mujoco.obstacle_meshes`: footprint
+the layout's rectangle, height and roof shape drawn per block), rebuilt through
+``mujoco.MjSpec`` at every reset. The 2-D area [0, 30]² keeps its coordinates on
+the ground plane.
+
+One step, for every fidelity preset of the landmark MuJoCo test
+(:mod:`sim.mujoco.fidelity`: ``ideal``, ``realistic`` (default), ``harsh``):
+
+1. *fly*: the quadrotor flies to x' = x + 3a with the preset's flight model
+   (:func:`flight_path`: velocity profile, attitude from thrust, hover
+   disturbance, gimbal residual or rigid camera); the navigation error advances;
+2. *render* the downward depth and segmentation (and RGB for the RGB detector);
+3. *landmarks*: :func:`sim.mujoco.fidelity.perceive` at the drone's estimated
+   pose (segmentation errors or the RGB detector, stereo depth noise and
+   dropout on landmark pixels, back-projected planar centres); a detection whose
+   centre lies in the task's FoV around the estimated position is a measurement
+   z with the preset's calibrated V (as ``LandmarkLocalizationMuJoCo-v0``);
+4. *tiles*: the rest of the image gets the same stereo noise and dropout; every
+   valid pixel that the segmentation does not claim for a landmark is
+   back-projected at the *estimated* pose (:func:`obstacle_points`), and each
+   tile whose centre lies in the FoV around the estimated position and holds
+   enough points reads occupied where more than half of them stand more than
+   the height threshold above the ground level estimated in the image
+   (:func:`ground_level`, :func:`tile_occupancy`); tiles hidden behind tall
+   blocks (too few points) are not read.
+
+The readings enter the 2-D task's filters (:func:`perceived_joint_step`: the
+same Kalman updates, the same tile noise draws, Ȳ and the reward from the true
+position as in 2-D), so the observation, action space, reward and ``info`` are
+:class:`sim.exploration_env.JointExploration2DEnv`'s and a 2-D-trained policy
+runs unchanged. Method: docs/METHOD.md §7 (sensor chain), §8 (joint task).
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import mujoco
 import numpy as np
 
-from perception.camera import CameraPose, backproject_pixels, intrinsics_from_fovy
-from perception.noise import DepthNoise
+from perception.camera import CameraPose, Intrinsics, backproject_pixels
+from perception.depth import stereo_depth, valid_depth
+from perception.detection import BACKGROUND
+from perception.pose import estimated_camera_pose
 from sim.dynamics import move
-from sim.exploration import MapConfig, tiles_in_fov
-from sim.exploration_env import JointExploration2DEnv, render_map
+from sim.exploration import (
+    MapConfig,
+    map_information_update,
+    map_kalman_update,
+    map_log_det_gain,
+    tile_visibility,
+    tiles_in_fov,
+)
+from sim.exploration_env import (
+    JointExploration2DEnv,
+    JointState,
+    JointStep,
+    joint_observation,
+    render_map,
+    weighted_terms,
+)
+from sim.fov import in_fov
+from sim.information import filter_update
+from sim.landmark_env import check_action
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
+from sim.mujoco.env import SEG_COLOURS, FlightState
+from sim.mujoco.fidelity import FidelityConfig, SensorFrame, perceive, resolve_fidelity
+from sim.mujoco.flight import (
+    NADIR_CAMERA,
+    camera_quat_in_body,
+    gauss_markov_path,
+    rotation_to_quat,
+    sample_segment,
+    segment_duration,
+    small_rotations,
+    thrust_attitude,
+    yaw_rotation,
+)
+from sim.mujoco.obstacle_meshes import (
+    OBSTACLE_SHAPES,
+    ObstacleBlock,
+    ObstacleMeshConfig,
+    add_obstacles,
+    sample_blocks,
+)
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import add_quadrotor, add_world, compile_spec, new_spec
+from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, compile_spec, library_objects, new_spec
+from sim.mujoco.sensor import SensorChain
 
-OBSTACLE_HEIGHT = 1.0
-"""Height of the obstacle boxes, metres (well below the 6 m flight altitude)."""
+GROUND_REFERENCES = ("image", "pose")
+"""Where the tile reading measures heights from (:class:`ObstacleReadingConfig`)."""
 
-HEIGHT_THRESHOLD = 0.25
-"""A back-projected point stands on an obstacle above this height, metres (≫ the 2 cm depth noise)."""
-
-OCCUPIED_FRACTION = 0.5
-"""A tile reads occupied when more than this share of its back-projected points stand above the threshold."""
-
-MAX_BLOCKS = 8
-"""Box geoms the scene holds; a layout uses the first K, the rest are parked below the ground."""
-
-PARKED_Z = -50.0
-"""Height of unused boxes: under the ground plane, so no camera sees them."""
-
-OBSTACLE_RGBA = (0.55, 0.45, 0.35, 1.0)
-"""Colour of the obstacle boxes."""
-
-DEPTH_NOISE = DepthNoise(std=0.02)
-"""Depth noise, as the landmark task's MuJoCo sensor default (sim.mujoco.config.MuJoCoSensorConfig)."""
+RESET_OPTIONS = ("obstacle_heights", "obstacle_shapes")
+"""Keys ``reset(options=...)`` accepts beside the 2-D environment's: fix the blocks' heights or shapes."""
 
 
-def obstacle_geom(k: int) -> str:
-    """Name of the k-th obstacle box geom."""
-    return f"obstacle_{k}"
+@dataclass(frozen=True)
+class ObstacleReadingConfig:
+    """How back-projected points become tile readings.
 
-
-def build_exploration_scene(config: SceneConfig | None = None, max_blocks: int = MAX_BLOCKS) -> mujoco.MjSpec:
-    """The landmark scene's world and quadrotor plus ``max_blocks`` parked obstacle boxes (no landmarks)."""
-    config = config or SceneConfig()
-    spec = new_spec(config, "exploration_scene")
-    add_world(spec, config)
-    add_quadrotor(spec, config, str(A.library_mesh_path(A.QUADROTOR_MESH)))
-    spec.add_material(name="obstacle", rgba=list(OBSTACLE_RGBA))
-    for k in range(max_blocks):
-        spec.worldbody.add_geom(
-            name=obstacle_geom(k),
-            type=mujoco.mjtGeom.mjGEOM_BOX,
-            size=[0.5, 0.5, 0.5],
-            pos=[0.0, 0.0, PARKED_Z],
-            material="obstacle",
-            group=A.GROUP_WORLD,
-            contype=0,
-            conaffinity=0,
-        )
-    return spec
-
-
-def place_obstacles(model: mujoco.MjModel, geom_ids: np.ndarray, obstacles: np.ndarray, height: float) -> None:
-    """Resize and move the boxes to the rectangles ``obstacles`` (K, 4); park the others.
-
-    Raises:
-        ValueError: If the layout has more blocks than the scene's boxes.
+    Attributes:
+        height_threshold: A point stands on an obstacle above this height, metres
+            (below every roof point of the obstacle meshes, above most of the
+            ground's depth noise after the per-tile vote).
+        occupied_fraction: A tile reads occupied when more than this share of its
+            points stand above ``height_threshold``.
+        min_points_fraction: A tile is read only when it holds at least this share
+            of the points a fully visible ground tile gets at nadir
+            ((tile / ground sample distance)², 625 for the default camera); fewer
+            means it is hidden (occlusion behind a tall block, dropout).
+        ground_reference: Where heights are measured from: ``"image"``, the ground
+            level estimated in each image (:func:`ground_level`), or ``"pose"``,
+            z = 0 of the estimated pose (then the navigation height error, 2.5 m
+            for standard GNSS, shifts every point).
+        ground_quantile: The quantile of the image's point heights that
+            :func:`ground_level` takes as the ground's (the lowest surfaces seen).
 
     """
-    obstacles = np.asarray(obstacles, dtype=float).reshape(-1, 4)
-    if len(obstacles) > len(geom_ids):
-        raise ValueError(f"the scene holds {len(geom_ids)} obstacle boxes, the layout has {len(obstacles)}")
-    for k, gid in enumerate(geom_ids):
-        if k < len(obstacles):
-            x0, y0, x1, y1 = obstacles[k]
-            model.geom_pos[gid] = [(x0 + x1) / 2, (y0 + y1) / 2, height / 2]
-            model.geom_size[gid] = [(x1 - x0) / 2, (y1 - y0) / 2, height / 2]
-        else:
-            model.geom_pos[gid] = [0.0, 0.0, PARKED_Z]
-            model.geom_size[gid] = [0.5, 0.5, 0.5]
-        # The renderer culls geoms by their bounding radius: keep it the box's.
-        model.geom_rbound[gid] = float(np.linalg.norm(model.geom_size[gid]))
+
+    height_threshold: float = 0.25
+    occupied_fraction: float = 0.5
+    min_points_fraction: float = 0.1
+    ground_reference: str = "image"
+    ground_quantile: float = 0.15
+
+    def __post_init__(self) -> None:
+        if self.ground_reference not in GROUND_REFERENCES:
+            raise ValueError(
+                f"ground_reference must be one of {list(GROUND_REFERENCES)}, got {self.ground_reference!r}"
+            )
+        if not (math.isfinite(self.ground_quantile) and 0.0 < self.ground_quantile < 0.5):
+            raise ValueError(f"ground_quantile must be in (0, 0.5), got {self.ground_quantile!r}")
+        if not (math.isfinite(self.height_threshold) and self.height_threshold > 0):
+            raise ValueError(f"height_threshold must be > 0 metres, got {self.height_threshold!r}")
+        for name in ("occupied_fraction", "min_points_fraction"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and 0.0 <= value < 1.0):
+                raise ValueError(f"ObstacleReadingConfig.{name} must be in [0, 1), got {value!r}")
+
+
+@dataclass(frozen=True)
+class TileReading:
+    """What the depth image says about the tiles (arrays over all n_m tiles).
+
+    Attributes:
+        occupancy: ±1 reading (−1 where not read).
+        read: Tiles read (in the FoV around the estimated position, enough points).
+        points: Back-projected points that fell in each tile.
+        high: Of them, those above the height threshold.
+
+    """
+
+    occupancy: np.ndarray
+    read: np.ndarray
+    points: np.ndarray
+    high: np.ndarray
+
+
+def obstacle_points(depth: np.ndarray, labels: np.ndarray, intr: Intrinsics, pose: CameraPose) -> np.ndarray:
+    """World points (k, 3) of the valid pixels no landmark claims, back-projected at ``pose``.
+
+    Args:
+        depth: Depth (H, W), metres; invalid pixels (0, non-finite) are skipped.
+        labels: Perceived landmark id per pixel (H, W), :data:`~perception.detection.BACKGROUND` for none.
+        intr: Intrinsics.
+        pose: The camera pose back-projection uses (the drone's estimate).
+
+    """
+    rows, cols = np.nonzero(valid_depth(depth) & (np.asarray(labels) == BACKGROUND))
+    return backproject_pixels(rows, cols, np.asarray(depth, dtype=float)[rows, cols], intr, pose)
+
+
+def ground_level(heights: np.ndarray, depth_std: float, quantile: float) -> float:
+    """The ground's height in one image, metres: the ``quantile`` of the point heights, de-biased.
+
+    The ground is the lowest surface the camera sees; seen from above, a point's
+    height error is its depth error, N(0, σ²) with σ the depth noise at the
+    ground. So the q-quantile of the ground's points lies σ Φ⁻¹(q) below it, and
+    ĝ = quantile_q(heights) − σ Φ⁻¹(q). Right while the ground covers more than
+    q of the image; over a block that fills the view it returns the roof (and
+    the reading then goes wrong, as a real one would). 0 for no points.
+    """
+    from scipy.stats import norm
+
+    heights = np.asarray(heights, dtype=float)
+    if heights.size == 0:
+        return 0.0
+    return float(np.quantile(heights, quantile) - depth_std * norm.ppf(quantile))
 
 
 def tile_occupancy(
     points: np.ndarray,
     map_config: MapConfig,
     tiles: np.ndarray,
-    threshold: float = HEIGHT_THRESHOLD,
-    fraction: float = OCCUPIED_FRACTION,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Occupancy of the ``tiles`` from back-projected points.
+    config: ObstacleReadingConfig | None = None,
+    min_points: int = 1,
+    ground: float = 0.0,
+) -> TileReading:
+    """Occupancy of the candidate ``tiles`` (n_m,) bool from world points (k, 3), the ground at z = ``ground``.
 
-    Args:
-        points: World points (k, 3), metres (ground at z = 0).
-        map_config: The tiled map (area [0, size]², tile side).
-        tiles: Which tiles to read (n_m,) bool.
-        threshold: Height above the ground of an obstacle point, metres.
-        fraction: Share of a tile's points above ``threshold`` that reads occupied.
-
-    Returns:
-        ``(occupancy, points_per_tile)``: ±1 (n_m,) (−1 for tiles not read or
-        without points) and the number of points that fell in each tile.
-
+    A candidate tile with at least ``min_points`` points is read; it reads occupied
+    where more than ``occupied_fraction`` of its points stand more than
+    ``height_threshold`` above the ground.
     """
+    config = config or ObstacleReadingConfig()
+    points = np.asarray(points, dtype=float).reshape(-1, 3)
     side = map_config.side
     ij = np.floor(points[:, :2] / map_config.tile).astype(np.int64)
     inside = np.all((ij >= 0) & (ij < side), axis=1)
@@ -132,141 +221,356 @@ def tile_occupancy(
     flat = ij[inside, 1] * side + ij[inside, 0]
     n_m = side * side
     total = np.bincount(flat, minlength=n_m)
-    high = np.bincount(flat, weights=(points[inside, 2] > threshold).astype(float), minlength=n_m)
-    occupied = tiles & (total > 0) & (high > fraction * np.maximum(total, 1))
-    return np.where(occupied, 1.0, -1.0), total
+    above = points[inside, 2] - ground > config.height_threshold
+    high = np.bincount(flat, weights=above, minlength=n_m).astype(np.int64)
+    read = np.asarray(tiles, dtype=bool) & (total >= max(int(min_points), 1))
+    occupied = read & (high > config.occupied_fraction * total)
+    return TileReading(np.where(occupied, 1.0, -1.0), read, total, high)
+
+
+def flight_path(
+    start: np.ndarray, goal: np.ndarray, fidelity: FidelityConfig, flight: FlightState, substeps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """One rest-to-rest flight of the preset's multicopter model, sampled at ``substeps`` times.
+
+    The path and its acceleration from the velocity profile, the body's attitude
+    from the thrust direction turned by the hover disturbance, the camera on its
+    gimbal (commanded nadir turned by the residual) or rigid; ``flight``'s
+    disturbance and residual states advance (its ``commanded`` is set). The
+    landmark environment's flight (``LandmarkLocalizationMuJoCoEnv.fly``) is the
+    same composition of :mod:`sim.mujoco.flight`'s stages.
+
+    Returns:
+        ``(positions (k, 3), body rotations (k, 3, 3), camera rotations (k, 3, 3)
+        in OpenCV axes, duration s)``.
+
+    """
+    cfg = fidelity
+    duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
+    times = duration * np.arange(1, substeps + 1) / substeps
+    pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
+    pos[-1] = goal
+    yaw = float(np.radians(cfg.flight.yaw_deg))
+    dt = duration / substeps
+    jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
+                               float(np.radians(cfg.flight.attitude_jitter_std)), flight.rng)  # fmt: skip
+    residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
+                                 float(np.radians(cfg.mount.residual_std)), flight.rng)  # fmt: skip
+    flight.jitter, flight.residual = jitter[-1], residual[-1]
+    bodies = small_rotations(np.c_[jitter, np.zeros(substeps)]) @ thrust_attitude(acc, yaw)
+    if cfg.mount.mount == "gimbal":
+        commanded = yaw_rotation(yaw) @ NADIR_CAMERA
+        cameras = small_rotations(residual) @ commanded
+        flight.commanded = commanded
+    else:
+        cameras = bodies @ NADIR_CAMERA
+        flight.commanded = None
+    return pos, bodies, cameras, duration
+
+
+def perceived_joint_step(
+    state: JointState,
+    agent: np.ndarray,
+    landmark_z: np.ndarray,
+    landmark_measured: np.ndarray,
+    landmark_var: np.ndarray,
+    tiles: TileReading,
+    map_noise: np.ndarray,
+    config: Any,
+    centres: np.ndarray,
+) -> tuple[JointState, JointStep]:
+    """:func:`sim.exploration_env.joint_step` with the landmark and tile measurements given by a sensor.
+
+    The same stages in the same order (docs/METHOD.md §8): landmark Kalman mean
+    update with the sensor's z and V and the soft information update at the
+    updated estimates; tile Kalman update z = reading + v (the 2-D noise draw v)
+    for the tiles read; Ȳ ← Ȳ + ξ/σ² with ξ from the (true) position ``agent``.
+    """
+    sensor = config.sensor
+    belief = filter_update(agent, state.mean, state.info, landmark_z, landmark_measured, sensor, landmark_var)
+    read = tiles.read
+    map_mean, map_kf_info = map_kalman_update(
+        state.map_mean, state.map_kf_info, tiles.occupancy + map_noise, read, config.map.sigma
+    )
+    xi = tile_visibility(agent, centres, sensor)
+    map_info = map_information_update(state.map_info, xi, config.map.sigma)
+    new = JointState(agent, belief.mean, belief.info, map_mean, map_kf_info, map_info, xi, state.count + read)
+    gains = JointStep(belief.gains.sum(axis=-1), map_log_det_gain(state.map_info, map_info), landmark_measured)
+    return new, gains
+
+
+def build_exploration_scene(
+    blocks: Sequence[ObstacleBlock],
+    landmarks: np.ndarray,
+    yaws: np.ndarray,
+    objects: Sequence[str] = A.LANDMARK_LIBRARY,
+    config: SceneConfig | None = None,
+    obstacle_config: ObstacleMeshConfig | None = None,
+) -> mujoco.MjSpec:
+    """The landmark scene's world, quadrotor and landmarks, plus the obstacle meshes."""
+    config = config or SceneConfig()
+    spec = new_spec(config, "exploration_scene")
+    add_world(spec, config)
+    add_quadrotor(spec, config, str(A.library_mesh_path(A.QUADROTOR_MESH)))
+    add_landmarks(spec, library_objects(objects), np.asarray(landmarks, dtype=float), np.asarray(yaws, dtype=float))
+    add_obstacles(spec, list(blocks), obstacle_config)
+    return spec
 
 
 class JointExplorationMuJoCoEnv(JointExploration2DEnv):
-    """:class:`~sim.exploration_env.JointExploration2DEnv` whose tiles are read from rendered depth.
+    """:class:`~sim.exploration_env.JointExploration2DEnv` sensed through the rendered downward camera.
 
     Args:
+        fidelity: The sensor chain: a preset of :data:`sim.mujoco.fidelity.PRESETS`
+            or a :class:`~sim.mujoco.fidelity.FidelityConfig` (None: ``realistic``).
         scene_config: The scene (camera altitude and resolution, ground size).
-        obstacle_height: Height of the obstacle boxes, metres.
-        height_threshold: See :func:`tile_occupancy`.
-        depth_noise: Gaussian depth noise of the camera.
-        render_mode: None or ``"rgb_array"`` (chase view, depth and map side by side).
+        obstacles: Height range and roof shapes of the obstacle meshes.
+        reading: Height threshold and vote of the tile reading.
+        objects: Library objects the landmarks show (landmark j: ``objects[j % len]``).
+        render_mode: None or ``"rgb_array"`` (chase view, depth with the
+            segmentation, estimated map side by side).
         **kwargs: The 2-D environment's task arguments (``rho``, ``config``, ...).
 
-    ``info`` adds ``tiles_read`` (tiles read from depth this step) and
-    ``reading_errors`` (of them, those read other than their true occupancy).
+    ``reset(options=...)`` accepts the 2-D keys plus ``obstacle_heights`` (K,
+    metres, within ``obstacles.height_range``) and ``obstacle_shapes`` (K names of
+    :data:`~sim.mujoco.obstacle_meshes.OBSTACLE_SHAPES`). ``info`` of ``step`` adds
+    ``tiles_read`` (tiles read this step), ``reading_errors`` (of them, those read
+    other than their true occupancy), ``tiles_hidden`` (tiles in the FoV around the
+    estimated position with too few points), ``pixel_counts`` and ``detected``
+    (per landmark).
+
+    Raises:
+        ValueError: For obstacles taller than the camera's altitude allows, a height
+            threshold above the lowest roof, a ground plane that does not cover the
+            reachable positions, or bad task settings.
 
     """
 
     def __init__(
         self,
+        fidelity: str | FidelityConfig | None = None,
         scene_config: SceneConfig | None = None,
-        obstacle_height: float = OBSTACLE_HEIGHT,
-        height_threshold: float = HEIGHT_THRESHOLD,
-        depth_noise: DepthNoise = DEPTH_NOISE,
+        obstacles: ObstacleMeshConfig | None = None,
+        reading: ObstacleReadingConfig | None = None,
+        objects: Sequence[str] = A.LANDMARK_LIBRARY,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(render_mode=render_mode, **kwargs)
-        self.scene_config = scene_config or SceneConfig()
-        cam = self.scene_config.camera
-        if not 0.0 < obstacle_height < cam.altitude - self.scene_config.znear:
-            raise ValueError(f"obstacle_height must be in (0, {cam.altitude}) metres, got {obstacle_height!r}")
-        if not 0.0 < height_threshold < obstacle_height:
-            raise ValueError(f"height_threshold must be in (0, obstacle_height), got {height_threshold!r}")
-        half = self.scene_config.ground_half_size
-        lo, hi = self.config.position_range
-        if max(abs(lo), abs(hi)) + cam.footprint_half_side > half:
+        self.fidelity = resolve_fidelity(fidelity)
+        self.scene_config = sc = scene_config or SceneConfig()
+        self.obstacle_config = obstacles or ObstacleMeshConfig()
+        self.reading_config = reading or ObstacleReadingConfig()
+        cam = sc.camera
+        lo, hi = self.obstacle_config.height_range
+        if hi >= cam.altitude - sc.znear:
+            raise ValueError(f"obstacle heights must stay below the camera ({cam.altitude} m), got up to {hi} m")
+        lowest = self.obstacle_config.lowest_roof_share * lo
+        if self.reading_config.height_threshold >= lowest:
+            threshold = self.reading_config.height_threshold
+            raise ValueError(f"height_threshold {threshold} m must lie below the lowest roof ({lowest:.3g} m)")
+        half = sc.ground_half_size
+        p_lo, p_hi = self.config.position_range
+        if max(abs(p_lo), abs(p_hi)) + cam.footprint_half_side > half:
             raise ValueError(f"the ground plane [-{half}, {half}]² does not cover the reachable positions")
-        self.obstacle_height = obstacle_height
-        self.height_threshold = height_threshold
-        self.depth_noise = depth_noise
-        max_blocks = max(MAX_BLOCKS, self.config.map.blocks[1])
-        self.model = compile_spec(build_exploration_scene(self.scene_config, max_blocks))
-        self.data = mujoco.MjData(self.model)
-        self._box_ids = np.array(
-            [mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, obstacle_geom(k)) for k in range(max_blocks)]
-        )
-        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
-        self._quad_mocap = int(self.model.body_mocapid[body])
-        self._down_cam = camera_id(self.model, A.DOWN_CAMERA)
-        self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
-        self._down_option = groups_option(A.DOWN_CAMERA_GROUPS)
-        self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
-        res = cam.resolution
-        self.intrinsics = intrinsics_from_fovy(cam.fovy_deg, res, res)
-        self._rows, self._cols = np.indices((res, res)).reshape(2, -1)
-        sc = self.scene_config
-        self.renderer = OffscreenRenderer(self.model, max(res, sc.chase_width), max(res, sc.chase_height))
-        self._depth_rng = np.random.default_rng(0)
-        self.last_depth: np.ndarray | None = None
-        self._last_read = (0, 0)
+        self._objects = list(library_objects(objects))
+        self._object_names = [o.name for o in self._objects]
+        points_per_tile = (self.config.map.tile / cam.ground_sample_distance) ** 2
+        self.min_points = max(1, math.ceil(self.reading_config.min_points_fraction * points_per_tile))
+        """Fewest points a tile must hold to be read."""
+        focal = self.scene_config.camera.resolution / 2.0 / math.tan(math.radians(cam.fovy_deg) / 2.0)
+        self._ground_std = self.fidelity.depth_std(cam.altitude, focal)
+        """Depth noise σ at the ground below the camera, metres (:func:`ground_level`)."""
+        self.blocks: list[ObstacleBlock] = []
+        self._flight = FlightState.zero()
+        self.renderer: OffscreenRenderer | None = None
+        n = self.config.n_landmarks
+        centre = np.full((n, 2), self.config.map.size / 2.0)
+        self._build([], centre, np.zeros(n))
+        self._last: dict[str, Any] = {}
 
     # -- the scene -------------------------------------------------------------------------
+    def _build(self, blocks: list[ObstacleBlock], landmarks: np.ndarray, yaws: np.ndarray) -> None:
+        """Compile the scene of this episode and (re)create the renderer and the sensor."""
+        spec = build_exploration_scene(
+            blocks, landmarks, yaws, self._object_names, self.scene_config, self.obstacle_config
+        )
+        self.model = compile_spec(spec)
+        self.data = mujoco.MjData(self.model)
+        if self.renderer is not None:
+            self.renderer.close()
+        sc = self.scene_config
+        res = sc.camera.resolution
+        self.renderer = OffscreenRenderer(self.model, max(res, sc.chase_width), max(res, sc.chase_height))
+        self.sensor = SensorChain(self.renderer, sc.camera, self.fidelity, self.config.n_landmarks)
+        self.intrinsics = self.sensor.intrinsics
+        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
+        self._quad_mocap = int(self.model.body_mocapid[body])
+        self._down_cam = self.sensor.camera_id
+        self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
+        self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
+
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        options = dict(options or {})
+        fixed = {k: options.pop(k) for k in RESET_OPTIONS if k in options}
         obs, info = super().reset(seed=seed, options=options)
-        place_obstacles(self.model, self._box_ids, self._episode.obstacles, self.obstacle_height)
-        # Depth noise from its own generator, seeded by the episode's, so the episode's draws stay the 2-D ones.
-        self._depth_rng = np.random.default_rng(int(self.np_random.integers(2**63)))
-        self._fly_to(self.state.agent)
-        self.last_depth = None
-        self._last_read = (0, 0)
+        ep = self._episode
+        # Drawn after the 2-D episode, so that episode (layout, noise) is the 2-D one draw for draw.
+        blocks = sample_blocks(self.np_random, ep.obstacles, self.obstacle_config)
+        blocks = self._fix_blocks(blocks, fixed)
+        yaws = self.np_random.uniform(0.0, 2.0 * np.pi, self.config.n_landmarks)
+        rng = np.random.default_rng(self.np_random.integers(2**63))
+        self._flight = FlightState.initial(self.fidelity, rng)
+        self.blocks = blocks
+        self._build(blocks, ep.landmarks, yaws)
+        self.data.mocap_pos[self._quad_mocap] = [ep.agent[0], ep.agent[1], self.scene_config.camera.altitude]
+        mujoco.mj_forward(self.model, self.data)
+        self._last = {}
         return obs, info
 
-    def _fly_to(self, xy: np.ndarray) -> None:
-        self.data.mocap_pos[self._quad_mocap] = [xy[0], xy[1], self.scene_config.camera.altitude]
-        mujoco.mj_forward(self.model, self.data)
+    def _fix_blocks(self, blocks: list[ObstacleBlock], fixed: dict[str, Any]) -> list[ObstacleBlock]:
+        k = len(blocks)
+        if "obstacle_heights" in fixed:
+            heights = np.asarray(fixed["obstacle_heights"], dtype=float).reshape(-1)
+            lo, hi = self.obstacle_config.height_range
+            if len(heights) != k or not np.all((heights >= lo) & (heights <= hi)):
+                raise ValueError(f"options['obstacle_heights'] must be {k} heights in [{lo}, {hi}] m, got {heights}")
+            blocks = [ObstacleBlock(b.rect, float(h), b.shape, b.seed) for b, h in zip(blocks, heights, strict=True)]
+        if "obstacle_shapes" in fixed:
+            shapes = list(fixed["obstacle_shapes"])
+            if len(shapes) != k or any(s not in OBSTACLE_SHAPES for s in shapes):
+                raise ValueError(f"options['obstacle_shapes'] must be {k} names of {list(OBSTACLE_SHAPES)}")
+            blocks = [ObstacleBlock(b.rect, b.height, s, b.seed) for b, s in zip(blocks, shapes, strict=True)]
+        return blocks
 
     def camera_pose(self) -> CameraPose:
-        """The downward camera's pose now."""
-        return CameraPose.from_opengl(self.data.cam_xpos[self._down_cam], self.data.cam_xmat[self._down_cam])
+        """The downward camera's true pose now."""
+        return self.sensor.pose(self.data)
 
-    def depth_image(self) -> np.ndarray:
-        """The downward camera's metric depth now (H, W), metres, depth noise added."""
+    def estimated_camera_pose(self) -> CameraPose:
+        """The camera pose the drone believes it has now (true pose with the navigation error)."""
+        return estimated_camera_pose(self.camera_pose(), self._flight.pose_error, self._flight.commanded)
+
+    # -- one step: fly, render, perceive, filter -------------------------------------------------
+    def fly(self, target: np.ndarray) -> None:
+        """Fly the quadrotor to ``target`` (x, y) with the preset's flight model (:func:`flight_path`)."""
+        f, sc = self._flight, self.scene_config
+        start = self.data.mocap_pos[self._quad_mocap].copy()
+        goal = np.array([target[0], target[1], sc.camera.altitude])
+        pos, bodies, cameras, duration = flight_path(start, goal, self.fidelity, f, sc.substeps)
+        for k in range(sc.substeps):
+            self.data.mocap_pos[self._quad_mocap] = pos[k]
+            self.data.mocap_quat[self._quad_mocap] = rotation_to_quat(bodies[k])
+            mujoco.mj_step(self.model, self.data)
+        self.model.cam_quat[self._down_cam] = camera_quat_in_body(bodies[-1], cameras[-1])
+        mujoco.mj_forward(self.model, self.data)
+        f.advance_pose(duration, self.fidelity)
+        f.duration = duration
+
+    def sense(self) -> dict[str, Any]:
+        """Render the downward camera now and perceive landmarks and tiles (see the module docstring)."""
+        cfg, f, sensor, intr = self.fidelity, self._flight, self.sensor, self.intrinsics
         res = self.scene_config.camera.resolution
-        depth = self.renderer.depth(self.data, self._down_cam, res, res, self._down_option).astype(float)
-        if self.depth_noise.enabled:
-            depth = depth + self.depth_noise.std_at(depth) * self._depth_rng.standard_normal(depth.shape)
-        return depth
-
-    def read_tiles(self, tiles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Render from where the quadrotor is and read the ``tiles`` (see :func:`tile_occupancy`)."""
-        depth = self.depth_image()
-        self.last_depth = depth
-        points = backproject_pixels(self._rows, self._cols, depth.ravel(), self.intrinsics, self.camera_pose())
-        return tile_occupancy(points, self.config.map, tiles, self.height_threshold)
-
-    def _tile_readings(self, action: np.ndarray) -> np.ndarray:
-        # The same move as sim.exploration_env.joint_step (no motion noise), so the camera sees
-        # from where the step measures.
-        agent = move(self.state.agent, action, self.config.action_scale, 0.0)
-        self._fly_to(agent)
-        seen = tiles_in_fov(agent, self.centres, self.config.sensor)
-        reading, _ = self.read_tiles(seen)
-        truth = self._episode.occupancy
-        self._last_read = (int(seen.sum()), int(np.sum(seen & (reading != truth))))
-        return np.where(seen, reading, truth)
+        depth, labels = self.renderer.depth_and_segmentation(
+            self.data, self._down_cam, res, res, sensor.option, sensor.geom_labels
+        )
+        rgb = sensor.rgb(self.data) if cfg.segmentation == "rgb_detector" else None
+        frame = SensorFrame(depth, labels, rgb, sensor.pose(self.data), f.commanded, intr)
+        mean_std = 1.0 / np.sqrt(self.state.info.min(axis=1))
+        det, noisy, seen = perceive(frame, f.pose_error, self.state.mean, mean_std, cfg, f.rng, reach=sensor.reach)
+        # perceive corrupts only the pixels it gave to landmarks; the rest gets the same stereo noise and dropout.
+        rest = (seen == BACKGROUND) & valid_depth(noisy)
+        noisy = stereo_depth(noisy, cfg.depth, intr.fx, f.rng, where=rest)
+        estimate = estimated_camera_pose(frame.camera, f.pose_error, f.commanded)
+        here = estimate.position[:2]
+        candidates = tiles_in_fov(here, self.centres, self.config.sensor)
+        points = obstacle_points(noisy, seen, intr, estimate)
+        rc = self.reading_config
+        ground = 0.0
+        if rc.ground_reference == "image":
+            ground = ground_level(points[:, 2], self._ground_std, rc.ground_quantile)
+        tiles = tile_occupancy(points, self.config.map, candidates, rc, self.min_points, ground)
+        measured = det.detected & in_fov(here, det.centres, self.config.sensor)
+        variance = sensor.white_variance(det) + cfg.pose_variance(self.scene_config.camera.altitude)
+        return {
+            "detection": det,
+            "measured": measured,
+            "variance": variance,
+            "tiles": tiles,
+            "hidden": candidates & ~tiles.read,
+            "ground": ground,
+            "depth": noisy,
+            "labels": seen,
+        }
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = super().step(action)
-        info["tiles_read"], info["reading_errors"] = self._last_read
-        return obs, reward, terminated, truncated, info
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        if self.t >= self.config.horizon:
+            raise RuntimeError("episode is over (horizon reached); call reset()")
+        action = check_action(action)
+        ep = self._episode
+        # The 2-D move (no motion noise), so the camera measures from where the task is.
+        agent = move(self.state.agent, action, self.config.action_scale, 0.0)
+        self.fly(agent)
+        self._last = got = self.sense()
+        det, tiles = got["detection"], got["tiles"]
+        self.state, out = perceived_joint_step(
+            self.state,
+            agent,
+            det.centres,
+            got["measured"],
+            got["variance"][:, None],
+            tiles,
+            ep.map_noise[self.t],
+            self.config,
+            self.centres,
+        )
+        self.t += 1
+        self._trajectory.append(self.state.agent.copy())
+        land, mapped = weighted_terms(float(out.r_land), float(out.r_map), self.config)
+        info = self._info_dict()
+        info.update(
+            reward_terms={"land": land, "map": mapped},
+            r_land=float(out.r_land),
+            r_map=float(out.r_map),
+            measured=out.measured.copy(),
+            tiles_read=int(tiles.read.sum()),
+            reading_errors=int(np.sum(tiles.read & (tiles.occupancy != ep.occupancy))),
+            tiles_hidden=int(got["hidden"].sum()),
+            pixel_counts=det.pixels.copy(),
+            detected=det.detected.copy(),
+        )
+        obs = joint_observation(self.state, self.config)
+        return obs, land + mapped, self.t >= self.config.horizon, False, info
 
     # -- frames ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        """Chase view | downward depth | estimated map, one RGB frame (for the video)."""
+        """Chase view | downward depth with the landmark segmentation | estimated map, one RGB frame."""
         if self.render_mode != "rgb_array" or self._episode is None:
             return None
         sc = self.scene_config
         chase = self.renderer.rgb(self.data, self._chase_cam, sc.chase_width, sc.chase_height, self._chase_option)
-        depth = self.last_depth if self.last_depth is not None else self.depth_image()
+        if self._last:
+            depth, labels = self._last["depth"], self._last["labels"]
+        else:
+            res = sc.camera.resolution
+            depth, labels = self.renderer.depth_and_segmentation(
+                self.data, self._down_cam, res, res, self.sensor.option, self.sensor.geom_labels
+            )
         altitude = sc.camera.altitude
-        scaled = np.clip((altitude - depth) / (1.5 * self.obstacle_height), 0.0, 1.0)
-        depth_img = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)[..., ::-1]
+        scaled = np.clip((altitude - depth) / self.obstacle_config.height_range[1], 0.0, 1.0)
+        depth_img = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
+        fg = labels != BACKGROUND
+        depth_img[fg] = SEG_COLOURS[labels[fg] % len(SEG_COLOURS)]
         h = chase.shape[0]
         depth_img = cv2.resize(depth_img, (h, h), interpolation=cv2.INTER_NEAREST)
         map_img = cv2.resize(render_map(self.state, self._episode, self.config), (h, h))
         frame = np.concatenate([chase, depth_img, map_img], axis=1)
-        cv2.putText(
-            frame, f"step {self.t}/{self.config.horizon}", (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1
-        )
+        text = f"step {self.t}/{self.config.horizon}  {self.fidelity.name}"
+        cv2.putText(frame, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1)
         return np.ascontiguousarray(frame)
 
     def close(self) -> None:

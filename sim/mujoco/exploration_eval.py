@@ -1,12 +1,14 @@
 """The 2-D-trained joint policies in the MuJoCo scene: ``scripts/exploration_eval.py --env mujoco``.
 
-Each test layout runs twice with the same noise seed (``EVAL_SEED + i``) and the
-same seed model (the landmark protocol's shares): in ``JointExploration2D-v0`` and
-in :class:`sim.mujoco.exploration_env.JointExplorationMuJoCoEnv`, whose tiles are
-read from the rendered depth. The rows carry the same metrics as the 2-D table
-(coverage, map error, MAE, reward) plus the share of depth readings that differ
-from the true occupancy; ``map_error_gap_pp`` is the MuJoCo map error minus the
-2-D one in percentage points. See docs/EXPLORATION.md.
+Each test layout runs with the same noise seed (``EVAL_SEED + i``) and the same
+seed model (the landmark protocol's shares) in ``JointExploration2D-v0`` and in
+:class:`sim.mujoco.exploration_env.JointExplorationMuJoCoEnv` at every requested
+fidelity preset (obstacle meshes, flight model, own-pose error, stereo depth,
+rendered and detected landmarks). The rows carry the 2-D table's metrics
+(coverage, map error, map error on the measured tiles, MAE, reward) plus the
+depth reading's counts (tiles read, reading errors, hidden tiles) and the
+landmark detections; ``map_error_gap_pp[preset]`` is the MuJoCo map error minus
+the 2-D one in percentage points. See docs/EXPLORATION.md.
 """
 
 from __future__ import annotations
@@ -24,99 +26,155 @@ from sim.io import atomic_write_json, atomic_write_text, staged_dir
 
 METRICS = ("coverage", "map_error", "map_error_observed", "mae", "reward")
 """The per-episode metrics both environments report."""
+COUNTS = ("tiles_read", "reading_errors", "tiles_hidden", "landmark_measurements")
+"""Per-episode sums of the MuJoCo sensor's counts."""
+DEFAULT_FIDELITY = "realistic"
+"""The preset ``--fidelity`` defaults to (the landmark MuJoCo test's default)."""
 
 
 def run_episode(env: Any, model: Any, layout: dict[str, Any], seed: int, frames: list | None = None) -> dict:
-    """One deterministic episode of ``model`` in ``env`` on ``layout``; its metrics."""
+    """One deterministic episode of ``model`` in ``env`` on ``layout``; its metrics and sensor counts."""
     options = {k: layout[k] for k in ("landmarks", "agent", "obstacles") if k in layout}
     obs, info = env.reset(seed=seed, options=options)
-    total, read, wrong = 0.0, 0, 0
+    total = 0.0
+    counts = dict.fromkeys(COUNTS, 0)
     if frames is not None:
         frames.append(env.render())
     for _ in range(env.config.horizon):
         obs, reward, terminated, _, info = env.step(model.predict(obs, deterministic=True)[0])
         total += reward
-        read += info.get("tiles_read", 0)
-        wrong += info.get("reading_errors", 0)
+        for key in COUNTS[:3]:
+            counts[key] += int(info.get(key, 0))
+        counts["landmark_measurements"] += int(np.sum(info["measured"]))
         if frames is not None:
             frames.append(env.render())
         if terminated:
             break
-    return {
-        "coverage": info["coverage"],
-        "map_error": info["map_error"],
-        "map_error_observed": info["map_error_observed"],
-        "mae": info["mae"],
-        "reward": total,
-        "tiles_read": read,
-        "reading_errors": wrong,
-    }
+    return {**{k: float(info[k]) for k in METRICS if k != "reward"}, "reward": total, **counts}
+
+
+def summary_row(episodes: Sequence[dict], **keys: Any) -> dict[str, Any]:
+    """Mean metrics and summed counts of a list of episodes, with ``keys`` first."""
+    row: dict[str, Any] = dict(keys)
+    for key in METRICS:
+        row[key if key != "reward" else "reward_mean"] = round(float(np.mean([e[key] for e in episodes])), 4)
+    for key in COUNTS:
+        row[key] = int(sum(e[key] for e in episodes))
+    row["reading_error_share"] = round(row["reading_errors"] / max(row["tiles_read"], 1), 5)
+    row["episodes"] = len(episodes)
+    return row
 
 
 def compare(
     family: Sequence[Any],
     layouts: Sequence[dict[str, Any]],
     rho: float,
+    fidelities: Sequence[str] = (DEFAULT_FIDELITY,),
     video_episode: int | None = None,
     progress: Any = None,
-) -> tuple[dict[str, Any], list[np.ndarray]]:
-    """The seed models ``family`` on ``layouts`` in 2-D and in MuJoCo; ``(results, video frames)``."""
+) -> tuple[dict[str, Any], dict[str, list[np.ndarray]]]:
+    """The seed models ``family`` on ``layouts`` in 2-D and in MuJoCo at each preset; ``(results, frames)``.
+
+    ``frames[preset]`` is the video of layout ``video_episode`` (empty when None).
+    """
     from sim.mujoco.exploration_env import JointExplorationMuJoCoEnv
 
     config = ExplorationConfig(rho=rho)
     flat = JointExploration2DEnv(config=config)
-    scene = JointExplorationMuJoCoEnv(config=config, render_mode="rgb_array")
     owners = protocol_owner(len(layouts), len(family))
-    per: dict[str, list[dict]] = {"2d": [], "mujoco": []}
-    frames: list[np.ndarray] = []
-    try:
-        for i, layout in enumerate(layouts):
-            model = family[owners[i]]
-            per["2d"].append(run_episode(flat, model, layout, EVAL_SEED + i))
-            record = frames if i == video_episode else None
-            per["mujoco"].append(run_episode(scene, model, layout, EVAL_SEED + i, record))
-            if progress is not None:
-                a, b = per["2d"][-1], per["mujoco"][-1]
-                progress(f"layout {i}: map error 2-D {a['map_error']:.4f}, MuJoCo {b['map_error']:.4f}")
-    finally:
-        scene.close()
-    rows = []
-    for env_name, episodes in per.items():
-        row: dict[str, Any] = {"method": "ppo-joint", "rho": rho, "env": env_name}
-        for key in METRICS:
-            row[key if key != "reward" else "reward_mean"] = round(float(np.mean([e[key] for e in episodes])), 4)
-        row["episodes"] = len(episodes)
-        if env_name == "mujoco":
-            read = sum(e["tiles_read"] for e in episodes)
-            row["depth_reading_error"] = round(sum(e["reading_errors"] for e in episodes) / max(read, 1), 5)
-            row["tiles_read"] = read
-        rows.append(row)
-    gap = 100.0 * (rows[1]["map_error"] - rows[0]["map_error"])
+    per: dict[str, list[dict]] = {"2d": [run_episode(flat, family[owners[i]], lay, EVAL_SEED + i)
+                                         for i, lay in enumerate(layouts)]}  # fmt: skip
+    frames: dict[str, list[np.ndarray]] = {}
+    for preset in fidelities:
+        scene = JointExplorationMuJoCoEnv(fidelity=preset, config=config, render_mode="rgb_array")
+        per[preset], frames[preset] = [], []
+        try:
+            for i, layout in enumerate(layouts):
+                record = frames[preset] if i == video_episode else None
+                per[preset].append(run_episode(scene, family[owners[i]], layout, EVAL_SEED + i, record))
+                if progress is not None:
+                    a, b = per["2d"][i], per[preset][-1]
+                    progress(
+                        f"rho={rho} {preset} layout {i}: map error 2-D {a['map_error']:.4f}, MuJoCo "
+                        f"{b['map_error']:.4f}; {b['reading_errors']}/{b['tiles_read']} readings wrong"
+                    )
+        finally:
+            scene.close()
+    rows = [summary_row(per["2d"], method="ppo-joint", rho=rho, env="2d", fidelity="-")]
+    rows += [summary_row(per[p], method="ppo-joint", rho=rho, env="mujoco", fidelity=p) for p in fidelities]
+    base = rows[0]
     results = {
         "rows": rows,
-        "map_error_gap_pp": round(gap, 3),
+        "map_error_gap_pp": {r["fidelity"]: round(100.0 * (r["map_error"] - base["map_error"]), 3) for r in rows[1:]},
+        "map_error_observed_gap_pp": {
+            r["fidelity"]: round(100.0 * (r["map_error_observed"] - base["map_error_observed"]), 3) for r in rows[1:]
+        },
         "per_episode": {
-            env_name: {k: [round(float(e[k]), 4) for e in eps] for k in METRICS} for env_name, eps in per.items()
+            name: {k: [round(float(e[k]), 4) for e in eps] for k in (*METRICS, *COUNTS)} for name, eps in per.items()
         },
     }
     return results, frames
 
 
+MARKDOWN_KEYS = (
+    "env",
+    "fidelity",
+    "rho",
+    "coverage",
+    "map_error",
+    "map_error_observed",
+    "mae",
+    "reward_mean",
+    "tiles_read",
+    "reading_errors",
+    "tiles_hidden",
+    "episodes",
+)
+"""Columns of the Markdown table."""
+
+
 def markdown(results: dict[str, Any]) -> str:
-    """The comparison as a Markdown table."""
-    keys = ["env", "rho", "coverage", "map_error", "map_error_observed", "mae", "reward_mean", "episodes"]
-    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    """The comparison as a Markdown table plus the gap of every preset."""
+    lines = ["| " + " | ".join(MARKDOWN_KEYS) + " |", "|" + " --- |" * len(MARKDOWN_KEYS)]
     for row in results["rows"]:
-        lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
+        lines.append("| " + " | ".join(str(row[k]) for k in MARKDOWN_KEYS) + " |")
     lines.append("")
-    lines.append(f"MuJoCo map error − 2-D map error: {results['map_error_gap_pp']:+.2f} percentage points")
+    for preset, gap in results["map_error_gap_pp"].items():
+        observed = results["map_error_observed_gap_pp"][preset]
+        lines.append(
+            f"MuJoCo ({preset}) map error − 2-D map error: {gap:+.2f} percentage points "
+            f"(on the measured tiles: {observed:+.2f})"
+        )
     return "\n".join(lines) + "\n"
 
 
+def check_fidelities(names: Sequence[str] | None) -> list[str]:
+    """The ``--fidelity`` presets (default: :data:`DEFAULT_FIDELITY`).
+
+    Raises:
+        ValueError: For an unknown or repeated preset name.
+
+    """
+    from sim.mujoco.fidelity import PRESETS
+
+    names = list(names or [DEFAULT_FIDELITY])
+    bad = [n for n in names if n not in PRESETS]
+    if bad:
+        raise ValueError(f"unknown --fidelity preset(s) {bad}; choose from {list(PRESETS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--fidelity lists a preset twice: {names}")
+    return names
+
+
 def main_mujoco(args: argparse.Namespace, layouts: list[dict[str, Any]], models: dict[str, dict[float, Any]]) -> int:
-    """``exploration_eval --env mujoco``: the committed policies of every ``--rho`` in both environments."""
+    """``exploration_eval --env mujoco``: the committed policies of every ``--rho`` at every ``--fidelity``."""
     import sys
 
+    try:
+        fidelities = check_fidelities(getattr(args, "fidelity", None))
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     family_by_rho = models.get("ppo-joint", {})
     rhos = [float(r) for r in args.rho if float(r) in family_by_rho]
     if not rhos:
@@ -124,19 +182,20 @@ def main_mujoco(args: argparse.Namespace, layouts: list[dict[str, Any]], models:
         return 2
     from sim.mujoco.render_episode import write_video
 
-    doc: dict[str, Any] = {"episodes_file": str(args.episodes), "results": {}}
+    doc: dict[str, Any] = {"episodes_file": str(args.episodes), "fidelity": fidelities, "results": {}}
     with staged_dir(args.out) as stage:
         text = []
         for rho in rhos:
             video = args.figure_episode if args.video else None
-            results, frames = compare(family_by_rho[rho], layouts, rho, video, progress=print)
+            results, frames = compare(family_by_rho[rho], layouts, rho, fidelities, video, progress=print)
             doc["results"][str(rho)] = results
             text.append(markdown(results))
-            if frames:
-                write_video(Path(stage) / f"episode_rho{rho}.mp4", frames)
+            for preset, episode_frames in frames.items():
+                if episode_frames:
+                    write_video(Path(stage) / f"episode_{preset}_rho{rho}.mp4", episode_frames)
         atomic_write_json(Path(stage) / "results.json", doc)
         atomic_write_text(Path(stage) / "results.md", "\n".join(text))
     for rho in rhos:
         print(markdown(doc["results"][str(rho)]))
-    print(f"wrote {args.out}/results.json, results.md" + (", episode_rho*.mp4" if args.video else ""))
+    print(f"wrote {args.out}/results.json, results.md" + (", episode_*_rho*.mp4" if args.video else ""))
     return 0
