@@ -25,8 +25,9 @@ One step, for every fidelity preset of the landmark MuJoCo test
    back-projected at the *estimated* pose (:func:`obstacle_points`), and each
    tile whose centre lies in the FoV around the estimated position and holds
    enough points reads occupied where more than half of them stand more than
-   the height threshold above the ground level estimated in the image
-   (:func:`ground_level`, :func:`tile_occupancy`); tiles hidden behind tall
+   the height threshold above the ground (z = 0 of the estimated pose, or the
+   ground level found in the image where the navigation height is poor:
+   :func:`ground_level`, :func:`tile_occupancy`); tiles hidden behind tall
    blocks (too few points) are not read.
 
 The readings enter the 2-D task's filters (:func:`perceived_joint_step`: the
@@ -97,7 +98,7 @@ from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, compile_spec, library_objects, new_spec
 from sim.mujoco.sensor import SensorChain
 
-GROUND_REFERENCES = ("image", "pose")
+GROUND_REFERENCES = ("auto", "image", "pose")
 """Where the tile reading measures heights from (:class:`ObstacleReadingConfig`)."""
 
 RESET_OPTIONS = ("obstacle_heights", "obstacle_shapes")
@@ -118,20 +119,26 @@ class ObstacleReadingConfig:
             of the points a fully visible ground tile gets at nadir
             ((tile / ground sample distance)², 625 for the default camera); fewer
             means it is hidden (occlusion behind a tall block, dropout).
-        ground_reference: Where heights are measured from: ``"image"``, the ground
-            level estimated in each image (:func:`ground_level`), or ``"pose"``,
-            z = 0 of the estimated pose (then the navigation height error, 2.5 m
-            for standard GNSS, shifts every point).
+        ground_reference: Where heights are measured from: ``"pose"``, z = 0 of
+            the estimated pose (the navigation height error shifts every point);
+            ``"image"``, the ground level estimated in each image
+            (:func:`ground_level`: wrong where a block fills the view); ``"auto"``,
+            the pose where its height σ is at most ``max_pose_height_std`` (RTK),
+            else the image (standard GNSS: σ 2.5 m would lift the whole ground
+            above the threshold).
         ground_quantile: The quantile of the image's point heights that
             :func:`ground_level` takes as the ground's (the lowest surfaces seen).
+        max_pose_height_std: The largest height σ of the navigation for which
+            ``"auto"`` trusts the pose, metres.
 
     """
 
     height_threshold: float = 0.25
     occupied_fraction: float = 0.5
     min_points_fraction: float = 0.1
-    ground_reference: str = "image"
+    ground_reference: str = "auto"
     ground_quantile: float = 0.15
+    max_pose_height_std: float = 0.05
 
     def __post_init__(self) -> None:
         if self.ground_reference not in GROUND_REFERENCES:
@@ -140,6 +147,8 @@ class ObstacleReadingConfig:
             )
         if not (math.isfinite(self.ground_quantile) and 0.0 < self.ground_quantile < 0.5):
             raise ValueError(f"ground_quantile must be in (0, 0.5), got {self.ground_quantile!r}")
+        if not (math.isfinite(self.max_pose_height_std) and self.max_pose_height_std >= 0):
+            raise ValueError(f"max_pose_height_std must be >= 0 metres, got {self.max_pose_height_std!r}")
         if not (math.isfinite(self.height_threshold) and self.height_threshold > 0):
             raise ValueError(f"height_threshold must be > 0 metres, got {self.height_threshold!r}")
         for name in ("occupied_fraction", "min_points_fraction"):
@@ -381,6 +390,11 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         focal = self.scene_config.camera.resolution / 2.0 / math.tan(math.radians(cam.fovy_deg) / 2.0)
         self._ground_std = self.fidelity.depth_std(cam.altitude, focal)
         """Depth noise σ at the ground below the camera, metres (:func:`ground_level`)."""
+        rc = self.reading_config
+        self.ground_from_image = rc.ground_reference == "image" or (
+            rc.ground_reference == "auto" and self.fidelity.pose.vertical_std > rc.max_pose_height_std
+        )
+        """Whether the tile reading takes the ground level from each image (else from the pose)."""
         self.blocks: list[ObstacleBlock] = []
         self._flight = FlightState.zero()
         self.renderer: OffscreenRenderer | None = None
@@ -489,7 +503,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         points = obstacle_points(noisy, seen, intr, estimate)
         rc = self.reading_config
         ground = 0.0
-        if rc.ground_reference == "image":
+        if self.ground_from_image:
             ground = ground_level(points[:, 2], self._ground_std, rc.ground_quantile)
         tiles = tile_occupancy(points, self.config.map, candidates, rc, self.min_points, ground)
         measured = det.detected & in_fov(here, det.centres, self.config.sensor)
