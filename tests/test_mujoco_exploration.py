@@ -11,6 +11,7 @@ pytest.importorskip("mujoco")
 
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
+from perception.pose import PoseError
 from sim.exploration import MapConfig, rasterize
 from sim.exploration_env import JointExploration2DEnv
 from sim.mujoco.exploration_env import (
@@ -169,6 +170,12 @@ def test_a_known_pose_error_shifts_the_reading_by_the_expected_tiles(env):
         assert reading.read.sum() >= 12
         np.testing.assert_array_equal(reading.occupancy[reading.read], moved[reading.read])
         assert np.any(reading.occupancy[reading.read] != truth[reading.read])  # a reading error per shifted edge
+    # The environment reads its tiles at the estimated pose: the same shift as a navigation error.
+    env._flight.pose_error = PoseError(np.array([1.0, 0.0, 0.0]), np.zeros(3))
+    tiles = env.sense()["tiles"]
+    moved = rasterize(np.array(BLOCK) + 1.0 * np.array([1, 0, 1, 0]), env.config.map)
+    assert tiles.read.sum() >= 9
+    np.testing.assert_array_equal(tiles.occupancy[tiles.read], moved[tiles.read])
 
 
 def test_landmark_pixels_do_not_read_as_obstacles(env):
