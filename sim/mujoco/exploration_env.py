@@ -562,7 +562,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
 
     # -- frames ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
-        """Chase view | downward depth with the landmark segmentation | estimated map, one RGB frame."""
+        """Chase view | downward depth (landmark segmentation in colour, dropped pixels black) | map, one RGB frame."""
         if self.render_mode != "rgb_array" or self._episode is None:
             return None
         sc = self.scene_config
@@ -579,6 +579,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         depth_img = cv2.applyColorMap((scaled * 255).astype(np.uint8), cv2.COLORMAP_VIRIDIS)[..., ::-1].copy()
         fg = labels != BACKGROUND
         depth_img[fg] = SEG_COLOURS[labels[fg] % len(SEG_COLOURS)]
+        depth_img[~valid_depth(depth)] = 0  # dropped pixels black
         h = chase.shape[0]
         depth_img = cv2.resize(depth_img, (h, h), interpolation=cv2.INTER_NEAREST)
         map_img = cv2.resize(render_map(self.state, self._episode, self.config), (h, h))
