@@ -316,6 +316,35 @@ class JointStep:
     """Which landmarks were measured (..., n)."""
 
 
+def joint_update(
+    state: JointState,
+    agent: np.ndarray,
+    landmark_z: np.ndarray,
+    landmark_measured: np.ndarray,
+    tile_z: np.ndarray,
+    tiles_read: np.ndarray,
+    config: ExplorationConfig,
+    centres: np.ndarray,
+    landmark_var: float | np.ndarray | None = None,
+) -> tuple[JointState, JointStep]:
+    """Update both beliefs from one step's measurements at the new position ``agent``.
+
+    The filters of docs/METHOD.md §8, whoever measured: landmark Kalman mean update
+    with z (variance ``landmark_var``, default σ²) and the soft information update at
+    the updated estimates; tile Kalman update with ``tile_z`` (already noisy) for the
+    tiles read; every tile's Ȳ grows by ξ/σ² with ξ from ``agent``. The 2-D step
+    (:func:`joint_step`) and the rendered one (``sim.mujoco.exploration_env``) both
+    end here, so the two environments differ only in what their sensors return.
+    """
+    sensor = config.sensor
+    belief = filter_update(agent, state.mean, state.info, landmark_z, landmark_measured, sensor, landmark_var)
+    map_mean, map_kf_info = map_kalman_update(state.map_mean, state.map_kf_info, tile_z, tiles_read, config.map.sigma)
+    xi = tile_visibility(agent, centres, sensor)
+    map_info = map_information_update(state.map_info, xi, config.map.sigma)
+    new = JointState(agent, belief.mean, belief.info, map_mean, map_kf_info, map_info, xi, state.count + tiles_read)
+    return new, JointStep(belief.gains.sum(axis=-1), map_log_det_gain(state.map_info, map_info), landmark_measured)
+
+
 def joint_step(
     state: JointState,
     action: np.ndarray,
@@ -326,25 +355,16 @@ def joint_step(
     config: ExplorationConfig,
     centres: np.ndarray,
 ) -> tuple[JointState, JointStep]:
-    """Move, measure landmarks and tiles, update both beliefs, and the two log-det gains.
+    """Move, measure landmarks and tiles with the analytic sensor, and update (:func:`joint_update`).
 
     Order (as docs/METHOD.md §3 for the landmarks): move x' = x + 3a; landmarks inside the hard
-    FoV give z = y + v, Kalman mean update, soft information update at the updated
-    estimates; tiles inside the hard FoV give z = m + v and their Kalman update; every
-    tile's Ȳ grows by ξ/σ² with ξ from x'.
+    FoV give z = y + v; tiles inside the hard FoV give z = m + v; then both filters.
     """
     sensor = config.sensor
     agent = move(state.agent, action, config.action_scale, 0.0)
     measured = in_fov(agent, landmarks, sensor)
-    belief = filter_update(agent, state.mean, state.info, landmarks + meas_noise, measured, sensor)
     seen = tiles_in_fov(agent, centres, sensor)
-    map_mean, map_kf_info = map_kalman_update(
-        state.map_mean, state.map_kf_info, occupancy + map_noise, seen, config.map.sigma
-    )
-    xi = tile_visibility(agent, centres, sensor)
-    map_info = map_information_update(state.map_info, xi, config.map.sigma)
-    new = JointState(agent, belief.mean, belief.info, map_mean, map_kf_info, map_info, xi, state.count + seen)
-    return new, JointStep(belief.gains.sum(axis=-1), map_log_det_gain(state.map_info, map_info), measured)
+    return joint_update(state, agent, landmarks + meas_noise, measured, occupancy + map_noise, seen, config, centres)
 
 
 def weighted_terms(r_land: Any, r_map: Any, config: ExplorationConfig) -> tuple[Any, Any]:
@@ -454,7 +474,7 @@ class JointExploration2DEnv(gym.Env):
             self.state,
             action,
             ep.landmarks,
-            self._tile_readings(action),
+            ep.occupancy,
             ep.meas_noise[self.t],
             ep.map_noise[self.t],
             self.config,
@@ -472,14 +492,6 @@ class JointExploration2DEnv(gym.Env):
         )
         obs = joint_observation(self.state, self.config)
         return obs, land + mapped, self.t >= self.config.horizon, False, info
-
-    def _tile_readings(self, action: np.ndarray) -> np.ndarray:
-        """The occupancy (n_m,) that the tile sensor reads from the next position, before its noise.
-
-        The 2-D sensor reads the true occupancy; a rendered environment overrides this
-        with what its camera measures (``sim.mujoco.exploration_env``).
-        """
-        return self._episode.occupancy
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._episode is None:

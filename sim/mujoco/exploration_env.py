@@ -30,7 +30,7 @@ One step, for every fidelity preset of the landmark MuJoCo test
    :func:`ground_level`, :func:`tile_occupancy`); tiles hidden behind tall
    blocks (too few points) are not read.
 
-The readings enter the 2-D task's filters (:func:`perceived_joint_step`: the
+The readings enter the 2-D task's filters (:func:`sim.exploration_env.joint_update`: the
 same Kalman updates, the same tile noise draws, Ȳ and the reward from the true
 position as in 2-D), so the observation, action space, reward and ``info`` are
 :class:`sim.exploration_env.JointExploration2DEnv`'s and a 2-D-trained policy
@@ -55,22 +55,16 @@ from perception.pose import estimated_camera_pose
 from sim.dynamics import move
 from sim.exploration import (
     MapConfig,
-    map_information_update,
-    map_kalman_update,
-    map_log_det_gain,
-    tile_visibility,
     tiles_in_fov,
 )
 from sim.exploration_env import (
     JointExploration2DEnv,
-    JointState,
-    JointStep,
     joint_observation,
+    joint_update,
     render_map,
     weighted_terms,
 )
 from sim.fov import in_fov
-from sim.information import filter_update
 from sim.landmark_env import check_action
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
@@ -275,37 +269,6 @@ def flight_path(
         cameras = bodies @ NADIR_CAMERA
         flight.commanded = None
     return pos, bodies, cameras, duration
-
-
-def perceived_joint_step(
-    state: JointState,
-    agent: np.ndarray,
-    landmark_z: np.ndarray,
-    landmark_measured: np.ndarray,
-    landmark_var: np.ndarray,
-    tiles: TileReading,
-    map_noise: np.ndarray,
-    config: Any,
-    centres: np.ndarray,
-) -> tuple[JointState, JointStep]:
-    """:func:`sim.exploration_env.joint_step` with the landmark and tile measurements given by a sensor.
-
-    The same stages in the same order (docs/METHOD.md §8): landmark Kalman mean
-    update with the sensor's z and V and the soft information update at the
-    updated estimates; tile Kalman update z = reading + v (the 2-D noise draw v)
-    for the tiles read; Ȳ ← Ȳ + ξ/σ² with ξ from the (true) position ``agent``.
-    """
-    sensor = config.sensor
-    belief = filter_update(agent, state.mean, state.info, landmark_z, landmark_measured, sensor, landmark_var)
-    read = tiles.read
-    map_mean, map_kf_info = map_kalman_update(
-        state.map_mean, state.map_kf_info, tiles.occupancy + map_noise, read, config.map.sigma
-    )
-    xi = tile_visibility(agent, centres, sensor)
-    map_info = map_information_update(state.map_info, xi, config.map.sigma)
-    new = JointState(agent, belief.mean, belief.info, map_mean, map_kf_info, map_info, xi, state.count + read)
-    gains = JointStep(belief.gains.sum(axis=-1), map_log_det_gain(state.map_info, map_info), landmark_measured)
-    return new, gains
 
 
 def build_exploration_scene(
@@ -531,16 +494,16 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         self.fly(agent)
         self._last = got = self.sense()
         det, tiles = got["detection"], got["tiles"]
-        self.state, out = perceived_joint_step(
+        self.state, out = joint_update(
             self.state,
             agent,
             det.centres,
             got["measured"],
-            got["variance"][:, None],
-            tiles,
-            ep.map_noise[self.t],
+            tiles.occupancy + ep.map_noise[self.t],
+            tiles.read,
             self.config,
             self.centres,
+            landmark_var=got["variance"][:, None],
         )
         self.t += 1
         self._trajectory.append(self.state.agent.copy())
