@@ -21,7 +21,7 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import mujoco
@@ -74,6 +74,58 @@ SEG_COLOURS = np.array(
     dtype=np.uint8,
 )
 """Segmentation overlay colour per landmark id (cycled)."""
+
+
+class FlightPath(NamedTuple):
+    """One flight sampled at the physics substeps (:func:`flight_path`)."""
+
+    positions: np.ndarray
+    """(k, 3) positions, m."""
+    bodies: np.ndarray
+    """(k, 3, 3) body rotations."""
+    cameras: np.ndarray
+    """(k, 3, 3) camera rotations, OpenCV axes."""
+    duration: float
+    """Duration of the flight, s."""
+    times: np.ndarray
+    """(k,) sample times, s."""
+    acceleration: np.ndarray
+    """(k, 3) accelerations, m/s²."""
+
+
+def flight_path(
+    start: np.ndarray, goal: np.ndarray, fidelity: FidelityConfig, flight: FlightState, substeps: int
+) -> FlightPath:
+    """One rest-to-rest flight of the preset's multicopter model, sampled at ``substeps`` times.
+
+    The path and its acceleration from the velocity profile, the body's attitude
+    from the thrust direction turned by the hover disturbance, the camera on its
+    gimbal (commanded nadir turned by the residual) or rigid; ``flight``'s
+    disturbance and residual states advance (its ``commanded`` is set). Both
+    MuJoCo environments fly through it.
+
+    """
+    cfg = fidelity
+    duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
+    times = duration * np.arange(1, substeps + 1) / substeps
+    pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
+    pos[-1] = goal
+    yaw = float(np.radians(cfg.flight.yaw_deg))
+    dt = duration / substeps
+    jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
+                               float(np.radians(cfg.flight.attitude_jitter_std)), flight.rng)  # fmt: skip
+    residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
+                                 float(np.radians(cfg.mount.residual_std)), flight.rng)  # fmt: skip
+    flight.jitter, flight.residual = jitter[-1], residual[-1]
+    bodies = small_rotations(np.c_[jitter, np.zeros(substeps)]) @ thrust_attitude(acc, yaw)
+    if cfg.mount.mount == "gimbal":
+        commanded = yaw_rotation(yaw) @ NADIR_CAMERA
+        cameras = small_rotations(residual) @ commanded
+        flight.commanded = commanded
+    else:
+        cameras = bodies @ NADIR_CAMERA
+        flight.commanded = None
+    return FlightPath(pos, bodies, cameras, duration, times, acc)
 
 
 class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
@@ -313,26 +365,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
         steps = self.scene_config.substeps
-        duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
-        times = duration * np.arange(1, steps + 1) / steps
-        pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
-        pos[-1] = goal  # exactly where the task moved
-        yaw = float(np.radians(cfg.flight.yaw_deg))
-        dt = duration / steps
-        # The whole flight at once: attitude from thrust, disturbance, gimbal residual (sim.mujoco.flight).
-        jitter = gauss_markov_path(f.jitter, steps, dt, cfg.flight.attitude_jitter_tau,
-                                   float(np.radians(cfg.flight.attitude_jitter_std)), f.rng)  # fmt: skip
-        residual = gauss_markov_path(f.residual, steps, dt, cfg.mount.residual_tau,
-                                     float(np.radians(cfg.mount.residual_std)), f.rng)  # fmt: skip
-        f.jitter, f.residual = jitter[-1], residual[-1]
-        bodies = small_rotations(np.c_[jitter, np.zeros(steps)]) @ thrust_attitude(acc, yaw)
-        if cfg.mount.mount == "gimbal":
-            commanded = yaw_rotation(yaw) @ NADIR_CAMERA
-            cameras = small_rotations(residual) @ commanded
-            f.commanded = commanded
-        else:
-            cameras = bodies @ NADIR_CAMERA
-            f.commanded = None
+        pos, bodies, cameras, duration, times, acc = flight_path(start, goal, cfg, f, steps)
         # MuJoCo's cam_quat is relative to the body, in OpenGL camera axes (camera_quat_in_body).
         relative = np.swapaxes(bodies, 1, 2) @ cameras @ _GL_TO_CV
         quats = np.zeros((steps, 4))

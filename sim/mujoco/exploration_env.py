@@ -12,7 +12,7 @@ One step, for every fidelity preset of the landmark MuJoCo test
 (:mod:`sim.mujoco.fidelity`: ``ideal``, ``realistic`` (default), ``harsh``):
 
 1. *fly*: the quadrotor flies to x' = x + 3a with the preset's flight model
-   (:func:`flight_path`: velocity profile, attitude from thrust, hover
+   (:func:`sim.mujoco.env.flight_path`: velocity profile, attitude from thrust, hover
    disturbance, gimbal residual or rigid camera); the navigation error advances;
 2. *render* the downward depth and segmentation (and RGB for the RGB detector);
 3. *landmarks*: :func:`sim.mujoco.fidelity.perceive` at the drone's estimated
@@ -68,18 +68,11 @@ from sim.fov import in_fov
 from sim.landmark_env import check_action
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
-from sim.mujoco.env import SEG_COLOURS, FlightState
+from sim.mujoco.env import SEG_COLOURS, FlightState, flight_path
 from sim.mujoco.fidelity import FidelityConfig, SensorFrame, perceive, resolve_fidelity
 from sim.mujoco.flight import (
-    NADIR_CAMERA,
     camera_quat_in_body,
-    gauss_markov_path,
     rotation_to_quat,
-    sample_segment,
-    segment_duration,
-    small_rotations,
-    thrust_attitude,
-    yaw_rotation,
 )
 from sim.mujoco.obstacle_meshes import (
     OBSTACLE_SHAPES,
@@ -229,46 +222,6 @@ def tile_occupancy(
     read = np.asarray(tiles, dtype=bool) & (total >= max(int(min_points), 1))
     occupied = read & (high > config.occupied_fraction * total)
     return TileReading(np.where(occupied, 1.0, -1.0), read, total, high)
-
-
-def flight_path(
-    start: np.ndarray, goal: np.ndarray, fidelity: FidelityConfig, flight: FlightState, substeps: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-    """One rest-to-rest flight of the preset's multicopter model, sampled at ``substeps`` times.
-
-    The path and its acceleration from the velocity profile, the body's attitude
-    from the thrust direction turned by the hover disturbance, the camera on its
-    gimbal (commanded nadir turned by the residual) or rigid; ``flight``'s
-    disturbance and residual states advance (its ``commanded`` is set). The
-    landmark environment's flight (``LandmarkLocalizationMuJoCoEnv.fly``) is the
-    same composition of :mod:`sim.mujoco.flight`'s stages.
-
-    Returns:
-        ``(positions (k, 3), body rotations (k, 3, 3), camera rotations (k, 3, 3)
-        in OpenCV axes, duration s)``.
-
-    """
-    cfg = fidelity
-    duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
-    times = duration * np.arange(1, substeps + 1) / substeps
-    pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
-    pos[-1] = goal
-    yaw = float(np.radians(cfg.flight.yaw_deg))
-    dt = duration / substeps
-    jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
-                               float(np.radians(cfg.flight.attitude_jitter_std)), flight.rng)  # fmt: skip
-    residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
-                                 float(np.radians(cfg.mount.residual_std)), flight.rng)  # fmt: skip
-    flight.jitter, flight.residual = jitter[-1], residual[-1]
-    bodies = small_rotations(np.c_[jitter, np.zeros(substeps)]) @ thrust_attitude(acc, yaw)
-    if cfg.mount.mount == "gimbal":
-        commanded = yaw_rotation(yaw) @ NADIR_CAMERA
-        cameras = small_rotations(residual) @ commanded
-        flight.commanded = commanded
-    else:
-        cameras = bodies @ NADIR_CAMERA
-        flight.commanded = None
-    return pos, bodies, cameras, duration
 
 
 def build_exploration_scene(
@@ -436,7 +389,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         f, sc = self._flight, self.scene_config
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], sc.camera.altitude])
-        pos, bodies, cameras, duration = flight_path(start, goal, self.fidelity, f, sc.substeps)
+        pos, bodies, cameras, duration = flight_path(start, goal, self.fidelity, f, sc.substeps)[:4]
         for k in range(sc.substeps):
             self.data.mocap_pos[self._quad_mocap] = pos[k]
             self.data.mocap_quat[self._quad_mocap] = rotation_to_quat(bodies[k])
