@@ -18,7 +18,8 @@ agree.
 Planners:
 
 * :class:`ICRPlanner` — iCR-landmark (Koga et al. 2021; docs/METHOD.md §5): open-loop
-  projected gradient ascent on the control sequence from the initial estimates.
+  projected gradient ascent on the control sequence from the initial estimates,
+  optionally the best of K random restarts (:attr:`ICRConfig.restarts`, :func:`icr_best_of`).
 * :class:`OnlineICRPlanner` — the same, re-planned at every step from the current
   estimates over the remaining horizon (receding horizon), warm-started.
 * :class:`OraclePlanner` — cross-entropy method over the control sequence with the
@@ -143,24 +144,67 @@ def planning_objective_torch(
 # -- configurations ----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ICRConfig:
-    """iCR gradient ascent (docs/METHOD.md §5).
+    """iCR gradient ascent (docs/METHOD.md §5). The defaults are the paper's settings.
 
     Attributes:
         iterations: Gradient steps per plan.
         step_size: Ascent step, m² per nat (controls in metres per step move by
             ``step_size`` times the gradient in nats per metre).
         online_iterations: Gradient steps per re-plan of the online planner.
+        init_range: Range of the random initial controls, as a fraction in (0, 1] of
+            the control bound: each initial control is uniform in [−r·s, r·s]² with
+            r = ``init_range`` and s the task's action scale, metres per step (1 is the
+            paper's "uniform in the control bounds").
+        restarts: Independent initial control draws per plan (a count ≥ 1). All K are
+            ascended side by side and the plan with the largest planning objective J,
+            scored on the planner's own estimates, is kept (best of K); 1 is the
+            paper's single ascent. The online planner uses them for its first (cold)
+            plan of an episode only; its re-plans are warm-started.
 
     """
 
     iterations: int = 100
     step_size: float = 0.005
     online_iterations: int = 100
+    init_range: float = 1.0
+    restarts: int = 1
 
     def __post_init__(self) -> None:
         check_positive_int("iterations", self.iterations)
         check_positive_int("online_iterations", self.online_iterations)
         check_positive("step_size", self.step_size)
+        check_number("init_range", self.init_range, low=0.0, high=1.0, low_open=True, allowed="a number in (0, 1]")
+        check_positive_int("restarts", self.restarts)
+
+    @property
+    def gradient_steps(self) -> int:
+        """Gradient evaluations of one open-loop plan per episode: ``restarts × iterations`` (the compute budget)."""
+        return self.restarts * self.iterations
+
+    def initial_controls(self, rng: np.random.Generator, batch: int, horizon: int, scale: float) -> np.ndarray:
+        """Draw the random initial controls of ``batch`` plans: (batch, restarts, horizon, 2), metres per step.
+
+        With one restart the draws are the same numbers, in the same order, as the
+        paper's ``rng.uniform(-scale, scale, (batch, horizon, 2))``.
+
+        Args:
+            rng: The planner's generator (advanced by the draw).
+            batch: Episodes planned at once.
+            horizon: Steps to plan.
+            scale: The task's action scale, metres per step.
+
+        """
+        reach = self.init_range * scale
+        return rng.uniform(-reach, reach, size=(batch, self.restarts, horizon, 2))
+
+
+ICR_BEST = ICRConfig(iterations=100, step_size=0.005, init_range=1.0, restarts=16)
+"""The ``icr-best`` row of Table I: the best-of-K iCR setting the selection sweep chose.
+
+Chosen by ``scripts/icr_sweep.py`` on selection episodes drawn apart from the test
+episodes, within the compute budget stated with its table (docs/TABLE1.md, "iCR
+sensitivity"); never tuned on the test episodes.
+"""
 
 
 @dataclass(frozen=True)
@@ -278,6 +322,47 @@ def icr_optimize(
         with torch.no_grad():
             u.add_(step_size * grad).clamp_(-bound, bound)
     return u.detach().numpy()
+
+
+def icr_best_of(
+    initial: np.ndarray,
+    agent: np.ndarray,
+    points: np.ndarray,
+    info: np.ndarray,
+    sensor: SensorConfig,
+    iterations: int,
+    step_size: float,
+    bound: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Best-of-K iCR: ascend K initial control sequences per episode as one batch, keep the best.
+
+    The K restarts of the B episodes are ascended together by :func:`icr_optimize`
+    (B·K independent rows), then scored with :func:`planning_objective` on the same
+    ``points`` the ascent used (the planner's estimates, never the truth); each
+    episode keeps its restart of largest J (the first one on a tie).
+
+    Args:
+        initial: Initial controls (B, K, H, 2), metres per step.
+        agent: Start positions (B, 2).
+        points: Landmark points the plan assumes (B, n, 2).
+        info: Initial information diagonals (B, n, 2).
+        sensor: Sensor configuration.
+        iterations: Gradient steps.
+        step_size: Ascent step, m² per nat.
+        bound: Control bound per axis, metres per step.
+
+    Returns:
+        ``(controls (B, H, 2), objective (B,), objective of every restart (B, K))``, nats.
+
+    """
+    b, k = initial.shape[:2]
+    rows = [np.repeat(np.asarray(x, dtype=float), k, axis=0) for x in (agent, points, info)]
+    ascended = icr_optimize(initial.reshape(b * k, *initial.shape[2:]), *rows, sensor, iterations, step_size, bound)
+    ascended = ascended.reshape(initial.shape)
+    objectives = planning_objective(ascended, agent[:, None], points[:, None], info[:, None], sensor)
+    best = objectives.argmax(axis=1)
+    episodes = np.arange(b)
+    return ascended[episodes, best], objectives[episodes, best], objectives
 
 
 def cem_optimize(
@@ -402,14 +487,17 @@ class ICRPlanner(OpenLoopPlanner):
     def __init__(self, task: TaskConfig, config: ICRConfig | None = None, seed: int = 0) -> None:
         super().__init__(task, seed)
         self.config = config or ICRConfig()
+        self.last_objective: np.ndarray | None = None
+        self.last_restart_objectives: np.ndarray | None = None
 
     def plan(self, obs: np.ndarray) -> np.ndarray:
         agent, info, mean = obs_layout.split(obs)
-        scale, horizon = self.task.action_scale, self.task.horizon
-        initial = self.rng.uniform(-scale, scale, size=(obs.shape[0], horizon, 2))
-        return icr_optimize(
-            initial, agent, mean, info, self.task.sensor, self.config.iterations, self.config.step_size, scale
+        scale, cfg = self.task.action_scale, self.config
+        initial = cfg.initial_controls(self.rng, obs.shape[0], self.task.horizon, scale)
+        controls, self.last_objective, self.last_restart_objectives = icr_best_of(
+            initial, agent, mean, info, self.task.sensor, cfg.iterations, cfg.step_size, scale
         )
+        return controls
 
 
 class OraclePlanner(OpenLoopPlanner):
@@ -480,13 +568,14 @@ class OnlineICRPlanner(EpisodicPlanner):
         obs = np.asarray(obs, dtype=float)
         agent, info, mean = obs_layout.split(obs)
         scale, horizon = self.task.action_scale, self.task.horizon
+        iterations, step_size = self.config.online_iterations, self.config.step_size
         if self._step == 0 or self._plan is None:
-            initial = self.rng.uniform(-scale, scale, size=(obs.shape[0], horizon, 2))
+            initial = self.config.initial_controls(self.rng, obs.shape[0], horizon, scale)
+            self._plan = icr_best_of(initial, agent, mean, info, self.task.sensor, iterations, step_size, scale)[0]
         else:
-            initial = self._plan[:, 1:]
-        self._plan = icr_optimize(
-            initial, agent, mean, info, self.task.sensor, self.config.online_iterations, self.config.step_size, scale
-        )
+            self._plan = icr_optimize(
+                self._plan[:, 1:], agent, mean, info, self.task.sensor, iterations, step_size, scale
+            )
         self._step = (self._step + 1) % horizon
         return np.clip(self._plan[:, 0] / scale, -1.0, 1.0)
 
@@ -539,8 +628,12 @@ class RandomPolicy:
         return self.rng.uniform(-1.0, 1.0, size=(np.asarray(obs).shape[0], 2))
 
 
-PLANNERS: tuple[str, ...] = ("icr", "icr-online", "oracle", "greedy", "random")
-"""Names of the planning baselines, as used in results files and ``--methods``."""
+PLANNERS: tuple[str, ...] = ("icr", "icr-best", "icr-online", "oracle", "greedy", "random")
+"""Names of the planning baselines, as used in results files and ``--methods``.
+
+``icr`` is iCR with the given (default: the paper's) settings, ``icr-best`` iCR with
+:data:`ICR_BEST` (best of K restarts, chosen on selection episodes).
+"""
 
 
 def make_planner(
@@ -551,8 +644,12 @@ def make_planner(
     icr: ICRConfig | None = None,
     cem: CEMConfig | None = None,
     greedy: GreedyConfig | None = None,
+    icr_best: ICRConfig = ICR_BEST,
 ) -> Any:
     """Build the planner ``name`` for a batch of ``episodes`` (the oracle reads their true layouts).
+
+    ``icr`` and ``icr-online`` use the settings ``icr`` (default: the paper's),
+    ``icr-best`` uses ``icr_best`` (default: :data:`ICR_BEST`).
 
     Raises:
         ValueError: For an unknown name.
@@ -560,6 +657,8 @@ def make_planner(
     """
     if name == "icr":
         return ICRPlanner(task, icr, seed)
+    if name == "icr-best":
+        return ICRPlanner(task, icr_best, seed)
     if name == "icr-online":
         return OnlineICRPlanner(task, icr, seed)
     if name == "oracle":
