@@ -184,8 +184,11 @@ class ICRConfig:
     def initial_controls(self, rng: np.random.Generator, batch: int, horizon: int, scale: float) -> np.ndarray:
         """Draw the random initial controls of ``batch`` plans: (batch, restarts, horizon, 2), metres per step.
 
-        With one restart the draws are the same numbers, in the same order, as the
-        paper's ``rng.uniform(-scale, scale, (batch, horizon, 2))``.
+        The draws are nested: restart k of every episode gets the numbers the k-th
+        draw of a single-start batch would, so restart 0 is exactly the paper's
+        ``rng.uniform(-scale, scale, (batch, horizon, 2))`` and the restarts of K are
+        the first K of any larger K (best of K never plans worse J than fewer restarts
+        from the same seed).
 
         Args:
             rng: The planner's generator (advanced by the draw).
@@ -195,7 +198,7 @@ class ICRConfig:
 
         """
         reach = self.init_range * scale
-        return rng.uniform(-reach, reach, size=(batch, self.restarts, horizon, 2))
+        return rng.uniform(-reach, reach, size=(self.restarts, batch, horizon, 2)).transpose(1, 0, 2, 3)
 
 
 ICR_BEST = ICRConfig(iterations=100, step_size=0.005, init_range=1.0, restarts=16)
