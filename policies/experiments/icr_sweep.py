@@ -85,8 +85,12 @@ FACTOR_LABELS = {
 }
 """Axis and table labels of the factors."""
 
-DEFAULT_BUDGET = 3200
-"""Default compute budget of the best setting: gradient steps per plan (restarts × iterations)."""
+DEFAULT_BUDGET = 6400
+"""Default compute budget of the best setting: gradient steps per plan (restarts × iterations).
+
+6400 steps (e.g. 64 restarts × 100 iterations) take about as long a decision as the CEM
+oracle of Table I (13-19 ms for one robot on the 2-core machine); the seeded count
+stands in for the wall time so that the choice is reproducible."""
 
 
 @dataclass(frozen=True)
@@ -102,18 +106,19 @@ class SweepGrid:
         joint_step_size: Joint-grid values of the step size, m² per nat.
         joint_iterations: Joint-grid values of the iterations.
         joint_restarts: Joint-grid values of the restarts.
-        joint: Run the joint grid (the product of the ``joint_*`` values).
+        joint: Run the joint grid (the product of the ``joint_*`` values, less the
+            combinations over the compute budget).
 
     """
 
     init_range: tuple[float, ...] = (0.1, 0.25, 0.5, 1.0)
-    step_size: tuple[float, ...] = (0.001, 0.0025, 0.005, 0.01, 0.02, 0.05, 0.1)
+    step_size: tuple[float, ...] = (0.001, 0.0025, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
     iterations: tuple[int, ...] = (25, 50, 100, 200, 400)
     restarts: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64)
     joint_init_range: tuple[float, ...] = (0.5, 1.0)
-    joint_step_size: tuple[float, ...] = (0.005, 0.02, 0.05)
+    joint_step_size: tuple[float, ...] = (0.02, 0.05, 0.1, 0.2)
     joint_iterations: tuple[int, ...] = (100, 200)
-    joint_restarts: tuple[int, ...] = (1, 8, 32)
+    joint_restarts: tuple[int, ...] = (8, 32, 64)
     joint: bool = True
 
     def __post_init__(self) -> None:
@@ -130,19 +135,27 @@ class SweepGrid:
                 except ValueError as exc:
                     raise ValueError(f"sweep grid: {f.name}: {exc}") from None
 
-    def settings(self) -> list[ICRConfig]:
-        """Every setting to run, without repeats: the paper's, one factor at a time, then the joint grid."""
+    def settings(self, budget: int | None = None) -> list[ICRConfig]:
+        """Every setting to run, without repeats: the paper's, one factor at a time, then the joint grid.
+
+        Args:
+            budget: Leave out joint-grid settings of more gradient steps per plan
+                (restarts × iterations) than this (None: keep all); the
+                one-factor settings always run, whatever they cost.
+
+        """
         found = [PAPER]
         for factor in FACTORS:
             found += [replace(PAPER, **{factor: v}) for v in getattr(self, factor)]
         if self.joint:
-            found += self.joint_settings()
+            found += self.joint_settings(budget)
         return list(dict.fromkeys(found))
 
-    def joint_settings(self) -> list[ICRConfig]:
-        """The joint grid: every combination of the ``joint_*`` values."""
+    def joint_settings(self, budget: int | None = None) -> list[ICRConfig]:
+        """The joint grid: every combination of the ``joint_*`` values (within ``budget``, if given)."""
         values = [getattr(self, f"joint_{factor}") for factor in FACTORS]
-        return [ICRConfig(**dict(zip(FACTORS, combo, strict=True))) for combo in itertools.product(*values)]
+        combos = [ICRConfig(**dict(zip(FACTORS, combo, strict=True))) for combo in itertools.product(*values)]
+        return [c for c in combos if budget is None or c.gradient_steps <= budget]
 
 
 @dataclass(frozen=True)
@@ -154,6 +167,7 @@ class SweepPlan:
         sets: The selection episodes per landmark count.
         noises: Motion noise std of each row, metres per axis per step.
         grid: The grid the settings came from.
+        budget: Most gradient steps per plan of the best setting (and of a joint-grid setting).
 
     """
 
@@ -161,6 +175,7 @@ class SweepPlan:
     sets: dict[int, EpisodeSet]
     noises: tuple[float, ...]
     grid: SweepGrid
+    budget: int
 
 
 def selection_sets(counts: Sequence[int], n_episodes: int, seed: int = SELECTION_SEED) -> dict[int, EpisodeSet]:
@@ -304,12 +319,12 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
 
     """
     grid = grid_of(args)
-    settings = grid.settings()
+    settings = grid.settings(args.budget)
     if not any(s.gradient_steps <= args.budget for s in settings):
         raise ValueError(f"no setting of the grid fits --budget {args.budget} gradient steps per plan")
     sets = selection_sets(list(dict.fromkeys(args.landmarks)), args.episodes, args.selection_seed)
     noises = (0.0, args.motion_noise) if args.noise == "both" else (0.0,)
-    return SweepPlan(settings, sets, noises, grid)
+    return SweepPlan(settings, sets, noises, grid, args.budget)
 
 
 def _cell(row: dict[str, Any] | None) -> str:
@@ -363,7 +378,11 @@ def report(plan: SweepPlan, rows: list[dict[str, Any]], best: dict[str, Any], co
         parts.append(f"\n## {FACTOR_LABELS[factor]}, the others at the paper's setting\n\n")
         parts.append(settings_table(one_factor_settings(plan.grid, factor), rows, counts))
     if plan.grid.joint:
-        parts.append("\n## Joint grid\n\n" + settings_table(plan.grid.joint_settings(), rows, counts))
+        joint = plan.grid.joint_settings(plan.budget)
+        parts.append(
+            f"\n## Joint grid (settings within {plan.budget} gradient steps per plan)\n\n"
+            + settings_table(joint, rows, counts)
+        )
     cfg = best["config"]
     parts.append(
         f"\n## Best within {best['budget']} gradient steps per plan\n\n"

@@ -11,6 +11,7 @@ Methods:
     ppo-att-noise, ppo-mlp-noise  the same networks trained with motion noise 0.2
     ppo-att-prior                 PPO-att trained with one well-known landmark in half the episodes
     icr                           iCR-landmark: open-loop gradient ascent from the initial estimates
+    icr-best                      the same, best of K restarts with the sweep's settings (planners.ICR_BEST)
     icr-online                    iCR re-planned every step over the remaining horizon
     oracle                        open-loop CEM planner that knows the true landmarks (the ceiling)
     greedy, random                floor rows
@@ -73,7 +74,7 @@ from policies.episodes import (
     select_configurations,
 )
 from policies.experiments import cli
-from policies.planners import PLANNERS, CEMConfig, ICRConfig, make_planner
+from policies.planners import ICR_BEST, PLANNERS, CEMConfig, ICRConfig, make_planner
 from policies.reporting import (
     PAPER_NAMES,
     PAPER_TABLE,
@@ -442,6 +443,7 @@ def run(
         "episodes_file": str(args.episodes),
         "settings": {
             "icr": asdict(icr_config(args)),
+            "icr_best": asdict(ICR_BEST),
             "cem": asdict(cem_config(args)),
             "planner_seed": args.planner_seed,
             "model_seeds": args.seeds,
