@@ -201,12 +201,14 @@ class ICRConfig:
         return rng.uniform(-reach, reach, size=(self.restarts, batch, horizon, 2)).transpose(1, 0, 2, 3)
 
 
-ICR_BEST = ICRConfig(iterations=100, step_size=0.005, init_range=1.0, restarts=16)
+ICR_BEST = ICRConfig(iterations=100, step_size=0.1, init_range=1.0, restarts=64)
 """The ``icr-best`` row of Table I: the best-of-K iCR setting the selection sweep chose.
 
-Chosen by ``scripts/icr_sweep.py`` on selection episodes drawn apart from the test
-episodes, within the compute budget stated with its table (docs/TABLE1.md, "iCR
-sensitivity"); never tuned on the test episodes.
+``python scripts/icr_sweep.py --out outputs/icr_sweep`` (its ``best``): the largest
+mean reward relative to the paper's setting on 50 selection episodes per landmark
+count (layout seed 41, drawn apart from the test episodes), among the settings within
+6400 gradient steps per plan (restarts × iterations, about the oracle's decision
+time); never tuned on the test episodes. docs/TABLE1.md, "iCR sensitivity".
 """
 
 
