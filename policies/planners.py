@@ -207,8 +207,8 @@ ICR_BEST = ICRConfig(iterations=100, step_size=0.1, init_range=1.0, restarts=64)
 ``python scripts/icr_sweep.py --out outputs/icr_sweep`` (its ``best``): the largest
 mean reward relative to the paper's setting on 50 selection episodes per landmark
 count (layout seed 41, drawn apart from the test episodes), among the settings within
-6400 gradient steps per plan (restarts × iterations, about the oracle's decision
-time); never tuned on the test episodes. docs/TABLE1.md, "iCR sensitivity".
+6400 gradient steps per plan (restarts × iterations; a decision stays below the
+oracle's); never tuned on the test episodes. docs/TABLE1.md, "iCR sensitivity".
 """
 
 

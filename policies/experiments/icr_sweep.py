@@ -88,9 +88,10 @@ FACTOR_LABELS = {
 DEFAULT_BUDGET = 6400
 """Default compute budget of the best setting: gradient steps per plan (restarts × iterations).
 
-6400 steps (e.g. 64 restarts × 100 iterations) take about as long a decision as the CEM
-oracle of Table I (13-19 ms for one robot on the 2-core machine); the seeded count
-stands in for the wall time so that the choice is reproducible."""
+6400 steps (e.g. 64 restarts × 100 iterations) keep a decision below the CEM oracle's of
+Table I (measured in one ``reproduce_table1.py`` run on the loaded 2-core machine: 5-11 ms
+for one robot against the oracle's 26-50 ms); the seeded count stands in for the wall
+time so that the choice is reproducible."""
 
 
 @dataclass(frozen=True)
