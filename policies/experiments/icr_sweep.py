@@ -45,6 +45,7 @@ from __future__ import annotations
 import argparse
 import itertools
 import shlex
+import sys
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, fields, replace
@@ -516,8 +517,6 @@ def main(argv: list[str] | None = None) -> int:
         argv: The arguments (default: ``sys.argv[1:]``).
 
     """
-    import sys
-
     given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["scripts/icr_sweep.py", *map(str, given)])
     code, args, runtime = cli.run_command(
