@@ -53,7 +53,16 @@ class SensorConfig:
 
 
 # Episode presets of docs/METHOD.md §1: landmark count -> (horizon in steps, bound in metres).
-PRESETS: dict[int, tuple[int, float]] = {3: (8, 8.0), 5: (15, 10.0), 8: (18, 12.0)}
+# 3, 5 and 8 are the paper's; 12 and 16 keep its 8-landmark density (8 / 24² = 1/72
+# landmarks per m², so bound = 12 √(n / 8), rounded to 1 mm) and time per landmark
+# (18 / 8 = 2.25 steps, so horizon = 2.25 n).
+PRESETS: dict[int, tuple[int, float]] = {
+    3: (8, 8.0),
+    5: (15, 10.0),
+    8: (18, 12.0),
+    12: (27, 14.697),
+    16: (36, 16.971),
+}
 
 
 def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
@@ -63,9 +72,10 @@ def preset_horizon_bound(n_landmarks: int) -> tuple[int, float]:
         n_landmarks: Number of landmarks (positive).
 
     Returns:
-        ``(horizon, bound)``: the preset for 3, 5 and 8; linear interpolation
-        between presets (rounded horizon) for 4, 6 and 7; the nearest segment's
-        slope beyond them (horizon at least 2 steps, bound at least 4 m).
+        ``(horizon, bound)``: the preset for 3, 5, 8, 12 and 16; linear
+        interpolation between neighbouring presets (horizon rounded half to even,
+        bound to 1 mm) for the counts between; the nearest segment's slope
+        beyond them (horizon at least 2 steps, bound at least 4 m).
 
     """
     n_landmarks = check_positive_int("n_landmarks", n_landmarks)
