@@ -30,6 +30,18 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 EPISODES_FILE = PRETRAINED_DIR / "episodes.json"
 """The committed test episodes (30 per configuration)."""
 
+TEST_SEED = 2023
+"""Layout seed of :data:`EPISODES_FILE` (3, 5 and 8 landmarks)."""
+
+LARGE_EPISODES_FILE = PRETRAINED_DIR / "episodes_large.json"
+"""The committed test episodes of the larger presets (30 per configuration, docs/METHOD.md §6)."""
+
+LARGE_TEST_SEED = 1216
+"""Layout seed of :data:`LARGE_EPISODES_FILE`."""
+
+LARGE_COUNTS: tuple[int, ...] = (12, 16)
+"""Landmark counts of :data:`LARGE_EPISODES_FILE`."""
+
 SCHEMA = '{"configs": {"5": {"horizon": 15, "bound": 10, "episodes": [{"landmarks": [[x, y], ...], "agent": [x, y]}]}}}'
 """The episode-file schema, as quoted in error messages."""
 

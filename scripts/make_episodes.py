@@ -2,17 +2,15 @@
 
 Usage:
     python scripts/make_episodes.py --out policies/pretrained/episodes.json --seed 2023
+    python scripts/make_episodes.py --out policies/pretrained/episodes_large.json --seed 1216 --landmarks 12 16
 """
 
 import sys
 from pathlib import Path
 
-from policies.episodes import EPISODES_FILE, episode_document, generate_episode_sets
+from policies.episodes import EPISODES_FILE, TEST_SEED, episode_document, generate_episode_sets
 from policies.experiments import cli
 from sim.io import atomic_write_json
-
-TEST_SEED = 2023
-"""Seed of the committed test layouts."""
 
 
 def main(argv: list[str] | None = None) -> int:
