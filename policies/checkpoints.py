@@ -1,7 +1,8 @@
 """Pretrained policies: where checkpoints live, their manifests, and loading them validated.
 
 A family is the seed models of one method and landmark count,
-``<root>/<method>/n<N>/seed<S>/model.zip`` for every seed, each optionally with the
+``<root>/<method>/n<N>/seed<S>/model.zip`` for every seed (``<root>/<method>/seed<S>/``
+for a count-agnostic family of :data:`ANY_COUNT_METHODS`), each optionally with the
 ``manifest.json`` its training wrote beside it. :func:`load_family` loads and checks a
 whole family before any episode runs, so a missing, truncated or foreign checkpoint or
 a corrupt manifest becomes one error naming the file instead of a traceback halfway
@@ -21,10 +22,23 @@ from policies.episodes import PRETRAINED_DIR
 from sim.io import read_json_file
 from sim.observation import landmark_count
 
-LEARNED_METHODS: tuple[str, ...] = ("ppo-att", "ppo-mlp", "ppo-att-noise", "ppo-mlp-noise", "ppo-att-prior")
-"""Pretrained families evaluated per landmark count (``<root>/<method>/n<N>/seed<S>/model.zip``):
-the paper's two networks, both trained with motion noise 0.2, and PPO-att trained
-with one well-known landmark in half the episodes (``--high-info-prob 0.5``)."""
+ANY_COUNT_METHODS: tuple[str, ...] = ("ppo-att-any",)
+"""Pretrained families of one model per seed for every landmark count
+(``<root>/<method>/seed<S>/model.zip``, no count folder): PPO-att trained on 2 to 12
+landmarks (docs/METHOD.md §5, mixed counts); it serves any count, also above 12."""
+
+LEARNED_METHODS: tuple[str, ...] = (
+    "ppo-att",
+    "ppo-mlp",
+    "ppo-att-noise",
+    "ppo-mlp-noise",
+    "ppo-att-prior",
+    *ANY_COUNT_METHODS,
+)
+"""Pretrained families the experiments evaluate on each landmark count: the paper's two
+networks (``<root>/<method>/n<N>/seed<S>/model.zip``, one family per count), both trained
+with motion noise 0.2, PPO-att trained with one well-known landmark in half the episodes
+(``--high-info-prob 0.5``), and the count-agnostic :data:`ANY_COUNT_METHODS`."""
 
 SEEDS: tuple[int, ...] = (0, 10, 100)
 """Training seeds of the three models per configuration (docs/METHOD.md §5)."""
@@ -50,8 +64,12 @@ def checkpoint_path(model: str, n_landmarks: int | str, seed: int, root: str | P
     """Path of a pretrained checkpoint: ``root/<model>/n<N>/seed<S>/model.zip``.
 
     ``n_landmarks`` may be a label such as ``"3-5-8"`` for a model trained on a mix of counts;
-    ``model`` may be ``""`` when ``root`` is already the method's folder.
+    ``model`` may be ``""`` when ``root`` is already the method's folder. A family of
+    :data:`ANY_COUNT_METHODS` has no count folder: ``root/<model>/seed<S>/model.zip``
+    for every ``n_landmarks``.
     """
+    if model in ANY_COUNT_METHODS:
+        return Path(root) / model / f"seed{seed}" / "model.zip"
     return Path(root) / model / f"n{n_landmarks}" / f"seed{seed}" / "model.zip"
 
 
@@ -81,6 +99,12 @@ def trained_sensor(checkpoint: str | Path) -> dict[str, Any]:
     """FoV settings a checkpoint was trained with (from its manifest; the task defaults otherwise)."""
     sensor = read_manifest(checkpoint).get("task", {}).get("sensor", {})
     return {k: sensor[k] for k in SENSOR_KEYS if k in sensor}
+
+
+def trained_counts(checkpoint: str | Path) -> list[int] | None:
+    """The landmark counts a mixed-count checkpoint was trained on (its manifest's), or None."""
+    counts = read_manifest(checkpoint).get("landmark_counts")
+    return [int(n) for n in counts] if isinstance(counts, list) and counts else None
 
 
 def _one_line(exc: BaseException) -> str:

@@ -26,7 +26,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from policies.checkpoints import SEEDS, checkpoint_path, family_paths, load_family, load_policy, trained_sensor
+from policies.checkpoints import (
+    SEEDS,
+    checkpoint_path,
+    family_paths,
+    load_family,
+    load_policy,
+    trained_counts,
+    trained_sensor,
+)
 from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
@@ -178,8 +186,9 @@ def run(
     for job, results in zip(jobs, merged, strict=True):
         n = job.episode_set.n_landmarks
         row = result_row(job.model, n, args.motion_noise, results)
-        if args.train_landmarks:
-            label = args.train_landmarks
+        mixed = trained_counts(job.checkpoints[0])
+        label = args.train_landmarks or ("-".join(map(str, mixed)) if mixed else None)
+        if label:
             row["train_landmarks"] = int(label) if label.isdigit() else label
         rows.append(row)
         timings.append(timing_row(job.model, n, args.motion_noise, decision_ms=decision_ms(results)))
@@ -187,7 +196,7 @@ def run(
             out / f"trajectories_{job.model}_n{n}.png",
             results,
             job.task,
-            f"{job.model}, {n} landmarks (trained on {args.train_landmarks or n})",
+            f"{job.model}, {n} landmarks (trained on {label or n})",
         )
         print(
             f"{job.model:>10} n={n}: reward {row['reward_mean']:.2f} ± {row['reward_std']:.2f}, "

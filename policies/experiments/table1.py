@@ -10,6 +10,7 @@ Methods:
     ppo-att, ppo-mlp              the pretrained policies (trained without noise)
     ppo-att-noise, ppo-mlp-noise  the same networks trained with motion noise 0.2
     ppo-att-prior                 PPO-att trained with one well-known landmark in half the episodes
+    ppo-att-any                   one PPO-att per seed for every count (trained on 2 to 12 landmarks)
     icr                           iCR-landmark: open-loop gradient ascent from the initial estimates
     icr-online                    iCR re-planned every step over the remaining horizon
     oracle                        open-loop CEM planner that knows the true landmarks (the ceiling)
