@@ -145,3 +145,19 @@ def test_committed_any_count_family_loads_for_every_count():
         assert len(models) == len(SEEDS)
     for path in family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS):
         assert read_manifest(path)["landmark_counts"] == list(range(2, 13))
+
+
+def test_a_mixed_model_acts_the_same_on_padded_and_unpadded_observations(tiny_any_root):
+    from policies.checkpoints import load_policy
+    from policies.rollouts import pad_observations
+    from sim.vec_env import LandmarkVecEnv
+
+    path = checkpoint_path("ppo-att-any", 3, 0, tiny_any_root)
+    obs = LandmarkVecEnv(5, task=TaskConfig.preset(2)).reset()
+    padded = pad_observations(obs, 16)
+    small = load_policy(path, observation_space(TaskConfig.preset(2)))
+    large = load_policy(path, observation_space(TaskConfig.preset(16)))
+    a = small.predict(obs, deterministic=True)[0]
+    b = large.predict(padded, deterministic=True)[0]
+    np.testing.assert_allclose(a, b, atol=1e-6)
+    assert large.observation_space.shape == (2 + 4 * 16,)
