@@ -133,10 +133,6 @@ def test_missing_any_count_family_is_one_clear_error(tmp_path, capsys):
     assert not out.exists()
 
 
-@pytest.mark.skipif(
-    not all(p.is_file() for p in family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS)),
-    reason="the ppo-att-any family is not committed",
-)
 def test_committed_any_count_family_loads_for_every_count():
     from policies.checkpoints import load_family, read_manifest
 
