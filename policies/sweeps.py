@@ -30,11 +30,18 @@ The file::
 
     [[family]]
     name = "ppo-att"         # required: the family's folder
-    model = "ppo-att"        # required: ppo-att or ppo-mlp (a list: an axis)
+    model = "ppo-att"        # required: ppo-att, ppo-mlp or ppo-joint (a list: an axis)
     landmarks = [3, 5, 8]    # required: counts (an axis); a nested list [3, 4, 5] is one mixed-count run
     seeds = [0, 10, 100]     # default [0]
     ppo = { n_epochs = 5 }   # this family's PPO settings over [ppo]'s
     task = { fov_shape = "square", fov_size = 2.0 }
+
+A ``ppo-joint`` family trains the joint exploration network (``scripts/train.py --task
+exploration``, docs/METHOD.md §8) from the exploration settings
+(:data:`policies.exploration_training.EXPLORATION_SETTINGS`) under the file's PPO
+settings; its task options are ``rho``, ``cluster_prob``, ``cluster_size`` and
+``tile`` (the landmark task's options are refused there, and these elsewhere), and its
+``landmarks`` is one count.
 
 A trial's name is ``<family>/n<counts>/seed<S>``, with ``/<key>=<value>,...`` for the
 settings that vary within its family, so the committed families' runs lie where
@@ -55,10 +62,14 @@ from typing import Any
 
 import numpy as np
 
+from policies.exploration_training import EXPLORATION_SETTINGS
+from policies.exploration_training import MODEL as JOINT_MODEL
+from policies.joint_network import JointNetworkSettings
 from policies.networks import MODELS
 from policies.settings import PPOSettings, flag_name, with_overrides
 from policies.training import TrainRun, read_checkpoint_state, training_task
 from sim.config import FOV_SHAPES
+from sim.exploration_env import make_config
 from sim.io import read_json_file
 
 SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
@@ -78,7 +89,7 @@ FAMILY_KEYS = ("name", "model", "landmarks", "seeds", "ppo", "task")
 TOP_KEYS = ("sweep", "ppo", "task", "family")
 """Tables of a sweep file."""
 
-TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
+LANDMARK_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "horizon": int,
     "bound": (int, float),
     "fov_shape": str,
@@ -86,7 +97,21 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "motion_noise": (int, float),
     "high_info_prob": (int, float),
 }
-"""Task options a sweep may set (``scripts/train.py``'s task flags) and their TOML types."""
+"""Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types."""
+
+JOINT_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
+    "rho": (int, float),
+    "cluster_prob": (int, float),
+    "cluster_size": (int, float),
+    "tile": (int, float),
+}
+"""Task options of ``ppo-joint`` (``scripts/train.py --task exploration``'s flags)."""
+
+TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {**LANDMARK_TASK_OPTIONS, **JOINT_TASK_OPTIONS}
+"""Task options a sweep may set and their TOML types."""
+
+SWEEP_MODELS: tuple[str, ...] = (*MODELS, JOINT_MODEL)
+"""Models a family may train."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
     f.name: (int, float) if typing.get_type_hints(PPOSettings)[f.name] is float else int for f in fields(PPOSettings)
@@ -110,12 +135,13 @@ class Trial:
     Attributes:
         name: Unique, a relative folder: ``<family>/n<counts>/seed<S>[/<key>=<value>,...]``.
         family: The family's name.
-        model: ``"ppo-att"`` or ``"ppo-mlp"``.
+        model: ``"ppo-att"``, ``"ppo-mlp"`` or ``"ppo-joint"`` (the exploration task).
         landmarks: Landmark counts (several: one mixed-count model).
         seed: Training seed.
         steps: Environment steps to train for.
-        ppo: PPO settings over :class:`PPOSettings`'s defaults.
-        task: Task options (``training_task`` keywords).
+        ppo: PPO settings over :class:`PPOSettings`'s defaults (``ppo-joint``: over
+            :data:`~policies.exploration_training.EXPLORATION_SETTINGS`).
+        task: Task options (``training_task`` or ``sim.exploration_env.make_config`` keywords).
 
     """
 
@@ -128,12 +154,18 @@ class Trial:
     ppo: dict[str, Any] = field(default_factory=dict)
     task: dict[str, Any] = field(default_factory=dict)
 
+    @property
+    def joint(self) -> bool:
+        """True for the joint exploration network (``scripts/train.py --task exploration``)."""
+        return self.model == JOINT_MODEL
+
     def settings(self) -> PPOSettings:
-        return with_overrides(PPOSettings(), **self.ppo)
+        return with_overrides(EXPLORATION_SETTINGS if self.joint else PPOSettings(), **self.ppo)
 
     def train_args(self, out: str | Path) -> list[str]:
         """The ``scripts/train.py`` arguments of this trial with run folder ``out``."""
-        args = ["--model", self.model, "--landmarks", *map(str, self.landmarks), "--seed", str(self.seed)]
+        head = ["--task", "exploration"] if self.joint else ["--model", self.model]
+        args = [*head, "--landmarks", *map(str, self.landmarks), "--seed", str(self.seed)]
         args += ["--steps", str(self.steps)]
         for key, value in self.task.items():
             args += [flag_name(key), str(value)]
@@ -150,6 +182,19 @@ class Trial:
         """
         out = Path(root) / self.name
         counts = tuple(sorted(set(self.landmarks)))
+        wrong = sorted(set(self.task) - set(JOINT_TASK_OPTIONS if self.joint else LANDMARK_TASK_OPTIONS))
+        if wrong:
+            task = "the exploration task (ppo-joint)" if self.joint else f"the landmark task ({self.model})"
+            raise ValueError(f"task option(s) {', '.join(wrong)} are not options of {task}")
+        command = shlex.join(["python", "scripts/train.py", *self.train_args(out)])
+        if self.joint:
+            if len(counts) > 1:
+                raise ValueError("ppo-joint trains on one landmark count, not a mix")
+            config = make_config(n_landmarks=counts[0], **self.task)
+            return TrainRun(
+                out, self.model, config, self.seed, self.steps, self.settings(), command,
+                kind="exploration", network=JointNetworkSettings(),
+            )  # fmt: skip
         return TrainRun(
             out,
             self.model,
@@ -157,7 +202,7 @@ class Trial:
             self.seed,
             self.steps,
             self.settings(),
-            shlex.join(["python", "scripts/train.py", *self.train_args(out)]),
+            command,
             landmark_counts=counts if len(counts) > 1 else None,
         )
 
@@ -282,8 +327,8 @@ def _family_trials(check: _Checker, family: dict, index: int, shared: Mapping[st
     search = sweep["search"]
     models = check.axis(family["model"], f"{where}.model", str, "grid")
     for m in models:
-        if m not in MODELS:
-            raise check.fail(f"{where}.model", f"must be one of {', '.join(MODELS)}, got {m!r}")
+        if m not in SWEEP_MODELS:
+            raise check.fail(f"{where}.model", f"must be one of {', '.join(SWEEP_MODELS)}, got {m!r}")
     raw_counts = family["landmarks"]
     raw_counts = raw_counts if isinstance(raw_counts, list) else [raw_counts]
     if not raw_counts:

@@ -33,7 +33,13 @@ SWEEP_FILE = Path(__file__).resolve().parents[2] / "scripts" / "sweeps" / "pretr
 
 
 def destination(trial: Trial, dest: Path) -> Path:
-    """Where a trial's exported ``model.zip`` goes: ``dest/<family>/n<counts>/seed<S>/model.zip``."""
+    """Where a trial's exported ``model.zip`` goes: ``dest/<family>/n<counts>/seed<S>/model.zip``.
+
+    A joint exploration family has no count folder, ``dest/<family>/seed<S>/model.zip``,
+    where ``scripts/exploration_eval.py`` looks for ``ppo-joint-rho<RHO>``.
+    """
+    if trial.joint:
+        return dest / trial.family / f"seed{trial.seed}" / "model.zip"
     return checkpoint_path(trial.family, "-".join(map(str, trial.landmarks)), trial.seed, dest)
 
 
