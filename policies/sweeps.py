@@ -19,6 +19,7 @@ The file::
     seed = 0                 # random search: seed of the draws
     max_failures = 2         # restarts of a failed trial (each resumes from its checkpoint)
     cpus_per_trial = 1       # default: the trial's torch_threads (at least 1)
+    target_reward = 30.27    # optional: the results give each trial's first validation at or above it
 
     [ppo]                    # PPO settings of every family (fields of policies.settings.PPOSettings)
     torch_threads = 1
@@ -69,6 +70,7 @@ SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
     "seed": int,
     "max_failures": int,
     "cpus_per_trial": int,
+    "target_reward": (int, float),
 }
 """Keys of ``[sweep]`` and their TOML types."""
 
@@ -176,6 +178,8 @@ class Sweep:
         max_failures: Restarts of a failed trial.
         cpus_per_trial: CPUs a trial holds (None: its torch threads, at least 1).
         trials: The expanded trials, in file order.
+        target_reward: Validation reward (nats) whose first crossing the results
+            report per trial (None: not reported).
 
     """
 
@@ -188,6 +192,7 @@ class Sweep:
     max_failures: int
     cpus_per_trial: int | None
     trials: tuple[Trial, ...]
+    target_reward: float | None = None
 
     def trial_cpus(self, trial: Trial) -> int:
         """CPUs to reserve for ``trial``."""
@@ -358,6 +363,9 @@ def parse_sweep(data: dict[str, Any], path: str | Path = "<sweep>") -> Sweep:
     for key, value in head.items():
         check.scalar(value, f"sweep.{key}", SWEEP_KEYS[key])
     sweep = {"search": "grid", "samples": 1, "seed": 0, "max_failures": 2, "cpus_per_trial": None} | head
+    sweep.setdefault("target_reward", None)
+    if sweep["target_reward"] is not None and not math.isfinite(sweep["target_reward"]):
+        raise check.fail("sweep.target_reward", f"must be a finite number, got {sweep['target_reward']}")
     if sweep["search"] not in SEARCHES:
         raise check.fail("sweep.search", f"must be one of {', '.join(SEARCHES)}, got {sweep['search']!r}")
     for key, low in (("steps", 1), ("samples", 1), ("seed", 0), ("max_failures", 0), ("cpus_per_trial", 1)):
@@ -395,6 +403,7 @@ def parse_sweep(data: dict[str, Any], path: str | Path = "<sweep>") -> Sweep:
         sweep["max_failures"],
         sweep["cpus_per_trial"],
         tuple(trials),
+        None if sweep["target_reward"] is None else float(sweep["target_reward"]),
     )
 
 
@@ -430,6 +439,9 @@ def trial_state(trial: Trial, root: str | Path) -> dict[str, Any] | None:
 def results_rows(sweep: Sweep, root: str | Path) -> list[dict[str, Any]]:
     """One row per trial, from its run folder: status, steps, best and final validation, wall time.
 
+    With a ``target_reward``, ``target_steps`` is the step of the trial's first
+    validation at or above it (None: not reached yet).
+
     ``status`` is ``complete`` (manifest written), ``partial`` (checkpointed) or ``pending``.
     """
     rows = []
@@ -457,6 +469,10 @@ def results_rows(sweep: Sweep, root: str | Path) -> list[dict[str, Any]]:
             "wall_s": round(state["wall_s"], 1) if state else None,
             "curve": [[e["steps"], round(e["reward_mean"], 4)] for e in evaluations],
         }
+        if sweep.target_reward is not None:
+            row["target_steps"] = next(
+                (e["steps"] for e in evaluations if e["reward_mean"] >= sweep.target_reward), None
+            )
         if status == "complete":
             row["command"] = read_json_file(manifest, "manifest").get("command", "")
         rows.append(row)
@@ -469,11 +485,13 @@ def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
     def cell(value: Any, spec: str) -> str:
         return "—" if value is None else format(value, spec)
 
+    target = sweep.target_reward is not None
+    extra = f" steps to {sweep.target_reward:g} |" if target else ""
     lines = [
         f"# Sweep {sweep.name} ({len(rows)} trials, {sweep.steps} steps each)",
         "",
-        "| trial | status | steps | best validation reward (at step) | final reward | final MAE | wall s |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        f"| trial | status | steps | best validation reward (at step) | final reward | final MAE | wall s |{extra}",
+        "| --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if target else ""),
     ]
     order = {f: i for i, f in enumerate(dict.fromkeys(r["family"] for r in rows))}
     ranked = sorted(rows, key=lambda r: (order[r["family"]], -(r["best_reward"] if r["best_reward"] is not None
@@ -483,6 +501,7 @@ def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
         lines.append(
             f"| {r['trial']} | {r['status']} | {r['steps']} | {best} | {cell(r['final_reward'], '.2f')} | "
             f"{cell(r['final_mae'], '.3f')} | {cell(r['wall_s'], '.0f')} |"
+            + (f" {cell(r.get('target_steps'), 'd')} |" if target else "")
         )
     return "\n".join(lines) + "\n"
 

@@ -494,7 +494,8 @@ def new_state(run: TrainRun, commit: str) -> dict[str, Any]:
 
 ValidationHook = Callable[[int, dict[str, Any]], None]
 """``on_validation(steps, score)``: called after each validation with the step count and the
-score recorded in the training state (``reward_mean``, ``reward_std``, ``mae``, ...)."""
+score recorded in the training state (``reward_mean``, ``reward_std``, ``mae``, ...), plus
+``validation_s`` and ``validation_cpu_s``, the wall and process CPU seconds that validation took."""
 
 
 class Progress:
@@ -521,6 +522,7 @@ class Progress:
 
     def evaluate(self, model: PPO, log: bool = False) -> bool:
         """Validate ``model``, record the score; True if it is the best so far (not saved yet)."""
+        wall, cpu = time.perf_counter(), time.process_time()
         scores = [check(model) for _, check in self.validators]
         score: dict[str, Any] = {k: float(np.mean([s[k] for s in scores])) for k in scores[0]}
         if len(scores) > 1:
@@ -538,7 +540,8 @@ class Progress:
             self.state["best_reward"] = score["reward_mean"]
             self.state["best_steps"] = steps
         if self.on_validation is not None:
-            self.on_validation(steps, dict(score))
+            timing = {"validation_s": time.perf_counter() - wall, "validation_cpu_s": time.process_time() - cpu}
+            self.on_validation(steps, {**score, **timing})
         return new_best
 
     def checkpoint(self, model: PPO) -> None:

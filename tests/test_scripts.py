@@ -218,6 +218,7 @@ def test_benchmark_writes_json(tmp_path):
         "0",
         "--exploration-steps",
         "0",  # measured by tests/test_joint_network.py
+        "--skip-time-to-quality",  # measured by tests/test_time_to_quality.py
     )
     assert res.returncode == 0, res.stderr
     figures = json.loads((tmp_path / "b.json").read_text())

@@ -10,9 +10,18 @@
    network with its default settings vs the landmark task's default PPO-att
    training, alternated in this run with the same torch threads, in env-steps/s
    (wall and per CPU-second) and their ratio, with the load average.
+5. Time to quality (:mod:`policies.experiments.time_to_quality`): training wall time
+   of PPO-att with the default settings until its validation reward first reaches
+   the paper's (30.27 at 5 landmarks), validations excluded
+   (``time_to_paper_reward_s``; with its steps, CPU seconds, settings and curve; null
+   if it is not reached within ``--ttq-max-steps``). ``--ttq-baseline`` measures the
+   committed models' settings (``scripts/sweeps/pretrained.toml``) right after, in the
+   same run.
 
 Usage:
     python scripts/benchmark.py [--json PATH] [--train-steps N] [--paper-steps N] [--exploration-steps N]
+    python scripts/benchmark.py --skip-time-to-quality
+    python scripts/benchmark.py --only-time-to-quality --ttq-baseline
 """
 
 from __future__ import annotations
@@ -32,6 +41,7 @@ import torch
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from policies.experiments.time_to_quality import PAPER_REWARD, QualityTarget, measure, summary
 from policies.training import PAPER_SETTINGS, PPOSettings, make_env, new_model
 from sim.config import TaskConfig
 from sim.io import atomic_write_json, ensure_writable_dir
@@ -167,6 +177,44 @@ def print_exploration_figures(figures: dict) -> None:
     )
 
 
+def committed_settings() -> PPOSettings:
+    """The settings the committed models were trained with: ``scripts/sweeps/pretrained.toml``'s PPO-att family's.
+
+    Raises:
+        ValueError: If the sweep file cannot be read (not a source checkout).
+
+    """
+    from policies.experiments.train_pretrained import SWEEP_FILE
+    from policies.sweeps import load_sweep
+
+    return next(t for t in load_sweep(SWEEP_FILE).trials if t.family == "ppo-att").settings()
+
+
+def time_to_quality_figures(
+    settings: PPOSettings, target: QualityTarget, key: str = "time_to_paper_reward", seed: int = 0
+) -> dict[str, Any]:
+    """The JSON figures of one time-to-quality run of PPO-att at 5 landmarks with ``settings``.
+
+    Args:
+        settings: The settings measured (their ``eval_every`` resolves the crossing).
+        target: The reward to reach and the step cap.
+        key: Prefix of the keys: ``<key>_s`` (training wall seconds to the target,
+            validations excluded; None if not reached), ``<key>_steps``, ``<key>_cpu_s``,
+            ``<key>_wall_s`` (validations included) and ``<key>`` (the whole result:
+            settings, curve, load).
+        seed: Training seed.
+
+    """
+    result = measure(settings, target, seed=seed)
+    return {
+        f"{key}_s": result["time_to_target_s"],
+        f"{key}_steps": result["steps_to_target"],
+        f"{key}_cpu_s": result["time_to_target_cpu_s"],
+        f"{key}_wall_s": result["time_to_target_wall_s"],
+        key: result,
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmarks and print (and optionally write) the figures; returns the exit code."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -183,7 +231,27 @@ def main(argv: list[str] | None = None) -> int:
         "(default: --train-steps; 0 skips them)",
     )
     p.add_argument("--exploration-threads", type=int, default=1, help="torch threads of those trainings (default 1)")
+    ttq = p.add_argument_group("time to quality (the paper's reward, PPO-att at 5 landmarks)")
+    ttq.add_argument("--skip-time-to-quality", action="store_true", help="leave the time to quality out")
+    ttq.add_argument("--only-time-to-quality", action="store_true", help="measure the time to quality alone")
+    ttq.add_argument(
+        "--ttq-max-steps", type=int, default=1_000_000, help="step cap: past it the time is null (default 1e6)"
+    )
+    ttq.add_argument(
+        "--ttq-eval-every", type=int, default=10_240, help="steps between validations (default 10240: 5 rollouts)"
+    )
+    ttq.add_argument("--ttq-target", type=float, default=None, help="validation reward to reach (default 30.27)")
+    ttq.add_argument(
+        "--ttq-baseline",
+        action="store_true",
+        help="also measure the committed models' settings right after (key time_to_paper_reward_committed_*)",
+    )
     args = p.parse_args(argv)
+    try:
+        target = _ttq_target(args)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     if args.json is not None:
         try:
             ensure_writable_dir(args.json.parent if str(args.json.parent) else Path("."))
@@ -191,6 +259,45 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     threads = torch.get_num_threads()
+    if args.only_time_to_quality:
+        figures = _time_to_quality(args, target, threads)
+    else:
+        figures = _throughput(args, threads)
+        if not args.skip_time_to_quality:
+            figures.update(_time_to_quality(args, target, threads))
+    if args.json is not None:
+        atomic_write_json(args.json, figures)
+        print(f"figures written to {args.json}")
+    else:
+        shown = ("default_settings", "time_to_paper_reward", "time_to_paper_reward_committed")
+        print(json.dumps({k: v for k, v in figures.items() if k not in shown}, indent=2))
+    return 0
+
+
+def _ttq_target(args: argparse.Namespace) -> QualityTarget:
+    """The time-to-quality target of the flags (checked before anything runs)."""
+    if args.ttq_eval_every <= 0:
+        raise ValueError(f"--ttq-eval-every must be a positive integer, got {args.ttq_eval_every}")
+    reward = PAPER_REWARD if args.ttq_target is None else args.ttq_target
+    return QualityTarget(reward=reward, max_steps=args.ttq_max_steps)
+
+
+def _time_to_quality(args: argparse.Namespace, target: QualityTarget, threads: int) -> dict[str, Any]:
+    """The time-to-quality figures of the default settings (and, with ``--ttq-baseline``, the committed ones)."""
+    runs = [("time_to_paper_reward", "default settings", PPOSettings())]
+    if args.ttq_baseline:
+        runs.append(("time_to_paper_reward_committed", "committed models' settings", committed_settings()))
+    figures: dict[str, Any] = {}
+    for key, label, settings in runs:
+        settings = replace(settings, eval_every=args.ttq_eval_every)
+        figures.update(time_to_quality_figures(settings, target, key))
+        torch.set_num_threads(threads)
+        print(f"time to quality, PPO-att at 5 landmarks, {label}: {summary(figures[key])}")
+    return figures
+
+
+def _throughput(args: argparse.Namespace, threads: int) -> dict[str, Any]:
+    """The throughput figures 1-4 of the module docstring."""
     batched, single = env_throughput(8, args.env_steps, n_envs=64)
     print(
         f"env only, 8 landmarks: batched {batched:,.0f} steps/s, gymnasium env {single:,.0f} steps/s "
@@ -218,9 +325,4 @@ def main(argv: list[str] | None = None) -> int:
         figures.update(exploration_train_figures(exploration_steps, args.exploration_threads))
         torch.set_num_threads(threads)
         print_exploration_figures(figures)
-    if args.json is not None:
-        atomic_write_json(args.json, figures)
-        print(f"figures written to {args.json}")
-    else:
-        print(json.dumps({k: v for k, v in figures.items() if k != "default_settings"}, indent=2))
-    return 0
+    return figures
