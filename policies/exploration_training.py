@@ -32,9 +32,20 @@ MODEL = "ppo-joint"
 VALIDATION_SEED = 11
 """Seed of the validation episodes (layouts and noise), distinct from the test layouts'."""
 
-EXPLORATION_SETTINGS = PPOSettings(eval_every=100_000, eval_episodes=64, checkpoint_every=50_000)
-"""The landmark task's default PPO settings, validating every 100k steps on 64 episodes
-(a batch of 64 episodes is one vectorized rollout of the horizon)."""
+EXPLORATION_SETTINGS = PPOSettings(
+    n_envs=64,
+    n_steps=32,
+    batch_size=1024,
+    n_epochs=10,
+    learning_rate=2e-3,
+    eval_every=100_000,
+    eval_episodes=64,
+    checkpoint_every=50_000,
+)
+"""The PPO settings of the committed joint models, validating every 100k steps on 64 episodes
+(a batch of 64 episodes is one vectorized rollout of the horizon). The PPO fields are
+spelled out: they were the landmark task's defaults, which have since changed for that task
+only (docs/SCALE_OUT.md, Time to quality)."""
 
 
 def validate(model: PPO, config: ExplorationConfig, episodes: int, seed: int = VALIDATION_SEED) -> dict[str, float]:

@@ -78,17 +78,28 @@ def test_measure_stops_at_a_reachable_target_and_reports_none_for_an_unreachable
 def _benchmark(tmp_path, *flags):
     out = tmp_path / "b.json"
     code = benchmark.main(
-        ["--json", str(out), "--only-time-to-quality", "--ttq-max-steps", "2048", "--ttq-eval-every", "2048", *flags]
+        [
+            "--json",
+            str(out),
+            "--only-time-to-quality",
+            "--ttq-max-steps",
+            "2048",
+            "--ttq-eval-every",
+            "2048",
+            "--ttq-threads",
+            "1",
+            *flags,
+        ]
     )
     assert code == 0
     return json.loads(out.read_text())
 
 
 def test_benchmark_reports_time_to_paper_reward(tmp_path):
-    figures = _benchmark(tmp_path, "--ttq-target", "-1e9")
+    figures = _benchmark(tmp_path, "--ttq-target=-1e9")
     assert figures["time_to_paper_reward_steps"] == 2048 and figures["time_to_paper_reward_s"] > 0
     assert figures["time_to_paper_reward_cpu_s"] > 0
-    assert figures["time_to_paper_reward"]["settings"] == asdict(PPOSettings(eval_every=2048))
+    assert figures["time_to_paper_reward"]["settings"] == asdict(PPOSettings(eval_every=2048, torch_threads=1))
 
     figures = _benchmark(tmp_path, "--ttq-target", "1e9", "--ttq-baseline")
     assert figures["time_to_paper_reward_s"] is None and figures["time_to_paper_reward_steps"] is None
@@ -105,7 +116,10 @@ def test_benchmark_refuses_a_bad_time_to_quality_flag(tmp_path, capsys):
 # -- the sweep file --------------------------------------------------------------------------
 BASE = {
     "sweep": {"name": "t", "steps": 1024, "target_reward": -1e9},
-    "ppo": {k: getattr(TINY, k) for k in ("n_envs", "n_steps", "batch_size", "n_epochs", "eval_every")},
+    "ppo": {
+        k: getattr(TINY, k)
+        for k in ("n_envs", "n_steps", "batch_size", "n_epochs", "eval_every", "eval_episodes", "torch_threads")
+    },
     "family": [{"name": "f", "model": "ppo-att", "landmarks": 3, "ppo": {"n_epochs": [1, 2]}}],
 }
 

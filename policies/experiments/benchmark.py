@@ -7,16 +7,16 @@
    ``DummyVecEnv``), in env-steps/s, and their ratio.
 3. The MuJoCo environment with depth and segmentation (when it is available).
 4. Joint exploration training (docs/EXPLORATION.md, docs/METHOD.md §8): the joint
-   network with its default settings vs the landmark task's default PPO-att
-   training, alternated in this run with the same torch threads, in env-steps/s
+   network with its settings vs PPO-att training of the landmark task with the same
+   PPO settings, alternated in this run with the same torch threads, in env-steps/s
    (wall and per CPU-second) and their ratio, with the load average.
 5. Time to quality (:mod:`policies.experiments.time_to_quality`): training wall time
    of PPO-att with the default settings until its validation reward first reaches
    the paper's (30.27 at 5 landmarks), validations excluded
    (``time_to_paper_reward_s``; with its steps, CPU seconds, settings and curve; null
    if it is not reached within ``--ttq-max-steps``). ``--ttq-baseline`` measures the
-   committed models' settings (``scripts/sweeps/pretrained.toml``) right after, in the
-   same run.
+   committed models' settings (``scripts/sweeps/pretrained.toml``, with the same torch
+   threads) right after, in the same run.
 
 Usage:
     python scripts/benchmark.py [--json PATH] [--train-steps N] [--paper-steps N] [--exploration-steps N]
@@ -118,9 +118,10 @@ def _timed_learn(model, steps: int) -> tuple[float, float]:
 def exploration_train_figures(steps: int, threads: int, repeats: int = 2) -> dict[str, float | str]:
     """Joint exploration training vs landmark training, alternated in this process (docs/EXPLORATION.md).
 
-    Both use their task's default settings (:data:`policies.exploration_training.EXPLORATION_SETTINGS`
-    and :class:`policies.settings.PPOSettings`, default joint network) with
-    ``threads`` torch threads, validation and checkpoints left out. They alternate
+    Both use the same PPO settings, the joint task's
+    (:data:`policies.exploration_training.EXPLORATION_SETTINGS`, default joint network), with
+    ``threads`` torch threads, validation and checkpoints left out, so the ratio compares the
+    tasks' environments and networks. They alternate
     ``repeats`` times so that a change of the machine's load hits both alike; the
     figures are total steps over total time.
     """
@@ -129,7 +130,7 @@ def exploration_train_figures(steps: int, threads: int, repeats: int = 2) -> dic
     from sim.exploration_env import ExplorationConfig
 
     torch.set_num_threads(threads)
-    land_settings = replace(PPOSettings(), torch_threads=threads)
+    land_settings = replace(EXPLORATION_SETTINGS, torch_threads=threads)
     joint_settings = replace(EXPLORATION_SETTINGS, torch_threads=threads)
     run = TrainRun(Path("."), MODEL, ExplorationConfig(rho=0.2), 0, steps, joint_settings, kind="exploration")
     times = {"landmark": [0.0, 0.0], "exploration": [0.0, 0.0]}
@@ -242,6 +243,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     ttq.add_argument("--ttq-target", type=float, default=None, help="validation reward to reach (default 30.27)")
     ttq.add_argument(
+        "--ttq-threads", type=int, default=None, help="torch threads of those trainings (default: the settings')"
+    )
+    ttq.add_argument(
         "--ttq-baseline",
         action="store_true",
         help="also measure the committed models' settings right after (key time_to_paper_reward_committed_*)",
@@ -278,18 +282,25 @@ def _ttq_target(args: argparse.Namespace) -> QualityTarget:
     """The time-to-quality target of the flags (checked before anything runs)."""
     if args.ttq_eval_every <= 0:
         raise ValueError(f"--ttq-eval-every must be a positive integer, got {args.ttq_eval_every}")
+    if args.ttq_threads is not None and args.ttq_threads < 0:
+        raise ValueError(f"--ttq-threads must be an integer >= 0, got {args.ttq_threads}")
     reward = PAPER_REWARD if args.ttq_target is None else args.ttq_target
     return QualityTarget(reward=reward, max_steps=args.ttq_max_steps)
 
 
 def _time_to_quality(args: argparse.Namespace, target: QualityTarget, threads: int) -> dict[str, Any]:
-    """The time-to-quality figures of the default settings (and, with ``--ttq-baseline``, the committed ones)."""
+    """The time-to-quality figures of the default settings (and, with ``--ttq-baseline``, the committed ones).
+
+    Both get ``--ttq-threads`` torch threads (default: the default settings'), so they
+    differ only in their PPO settings.
+    """
     runs = [("time_to_paper_reward", "default settings", PPOSettings())]
     if args.ttq_baseline:
         runs.append(("time_to_paper_reward_committed", "committed models' settings", committed_settings()))
+    torch_threads = PPOSettings().torch_threads if args.ttq_threads is None else args.ttq_threads
     figures: dict[str, Any] = {}
     for key, label, settings in runs:
-        settings = replace(settings, eval_every=args.ttq_eval_every)
+        settings = replace(settings, eval_every=args.ttq_eval_every, torch_threads=torch_threads)
         figures.update(time_to_quality_figures(settings, target, key))
         torch.set_num_threads(threads)
         print(f"time to quality, PPO-att at 5 landmarks, {label}: {summary(figures[key])}")

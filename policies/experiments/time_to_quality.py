@@ -251,21 +251,27 @@ def measure_trial(sweep: Sweep, trial: Trial, full: bool = False, workdir: str |
 
 
 def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
-    """The sweep's table: settings -> steps, training time, CPU time to the target, final reward."""
+    """The sweep's table: settings -> steps, training time, CPU time to the target, final reward.
+
+    The settings column shows the PPO settings that differ between the rows; the final
+    reward is that of a run trained to its step cap (``--full``), "stopped" otherwise.
+    """
 
     def cell(value: Any, spec: str) -> str:
         return "—" if value is None else format(value, spec)
 
+    keys = list(dict.fromkeys(k for r in rows for k in r["ppo"]))
+    varying = [k for k in keys if len({repr(r["ppo"].get(k)) for r in rows}) > 1]
     lines = [
-        f"# Time to quality: sweep {sweep.name}",
+        f"# Time to quality: sweep {sweep.name} (target {rows[0]['target_reward'] if rows else '—'})",
         "",
         "| trial | settings | steps to target | training s | CPU s | s with validation | final reward "
         "(at step) | load before → after |",
         "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
-        settings = ", ".join(f"{k}={v}" for k, v in r["ppo"].items() if not k.startswith(("eval_", "checkpoint_")))
-        final = f"{r['final_reward']:.2f} ({r['trained_steps']})" if r["final_reward"] is not None else "—"
+        settings = ", ".join(f"{k}={r['ppo'][k]}" for k in varying if k in r["ppo"]) or "—"
+        final = "stopped" if r["stopped_at_target"] else f"{r['final_reward']:.2f} ({r['trained_steps']})"
         lines.append(
             f"| {r['trial']} | {settings} | {cell(r['steps_to_target'], 'd')} | {cell(r['time_to_target_s'], '.1f')} | "
             f"{cell(r['time_to_target_cpu_s'], '.1f')} | {cell(r['time_to_target_wall_s'], '.1f')} | {final} | "
