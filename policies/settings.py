@@ -35,7 +35,12 @@ class PPOSettings:
     """PPO hyper-parameters and the training loop's settings (docs/METHOD.md §5).
 
     The defaults are the project's fast setup: a native batched environment with
-    64 environments, larger minibatches and two torch threads.
+    64 environments, minibatches of 256, 3 epochs and a learning rate of 3e-3
+    decaying to a tenth, and one torch thread. They are the winner of the
+    time-to-quality sweep (``scripts/sweeps/time_to_quality.toml``, docs/SCALE_OUT.md):
+    PPO-att reaches the paper's reward at 5 landmarks in about half the CPU time of
+    the committed models' settings (64 × 32 steps, batch 1024, 10 epochs, lr 2e-3
+    constant), which ``scripts/sweeps/pretrained.toml`` pins for those models.
 
     Attributes:
         n_envs: Environments stepped in parallel in one batched environment.
@@ -54,9 +59,10 @@ class PPOSettings:
         max_grad_norm: Gradients are clipped to this global L2 norm.
         log_std_init: Initial log standard deviation of the Gaussian policy, in
             log units of the normalized action (0: std 1, SB3's default).
-        torch_threads: torch intra-op threads (0: torch's default). Two use both
-            cores of the reference machine; these small networks gain nothing
-            beyond that. Run parallel trainings with one each.
+        torch_threads: torch intra-op threads (0: torch's default). One: on the
+            shared 2-core reference machine two threads took 12 times the CPU
+            time to the paper's reward (docs/SCALE_OUT.md); run parallel
+            trainings rather than more threads.
         eval_every: Environment steps between validation evaluations (the best
             model is the best of them).
         eval_episodes: Validation episodes per evaluation (per landmark count
@@ -68,10 +74,10 @@ class PPOSettings:
 
     n_envs: int = 64
     n_steps: int = 32
-    batch_size: int = 1024
-    n_epochs: int = 10
-    learning_rate: float = 2e-3
-    lr_final_fraction: float = 1.0
+    batch_size: int = 256
+    n_epochs: int = 3
+    learning_rate: float = 3e-3
+    lr_final_fraction: float = 0.1
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -79,7 +85,7 @@ class PPOSettings:
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
     log_std_init: float = 0.0
-    torch_threads: int = 2
+    torch_threads: int = 1
     eval_every: int = 50_000
     eval_episodes: int = 100
     checkpoint_every: int = 50_000

@@ -2,7 +2,7 @@
 
 The default settings (:class:`policies.settings.PPOSettings`) are the project's
 fast setup: a native batched environment (:class:`sim.vec_env.LandmarkVecEnv`)
-with several environments, larger minibatches and two torch threads.
+with several environments, minibatches of 256 and one torch thread (the time-to-quality sweep's choice).
 ``PAPER_SETTINGS`` is the paper's setup (SB3 defaults on one environment), kept
 for the benchmark. The policies, PPO, seeds and the step budget are described in
 docs/METHOD.md §5.

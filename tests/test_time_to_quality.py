@@ -159,6 +159,20 @@ def test_time_to_quality_sweep_file_spells_out_what_it_sweeps():
         assert trial.settings().eval_episodes == 100
 
 
+CHOSEN = "b256-e3-lr3-decay"
+"""The family of scripts/sweeps/time_to_quality.toml that the defaults follow (docs/SCALE_OUT.md)."""
+
+
+def test_defaults_are_the_settings_the_time_to_quality_sweep_chose():
+    sweep = load_sweep(ROOT / "scripts" / "sweeps" / "time_to_quality.toml")
+    chosen = next(t for t in sweep.trials if t.family == CHOSEN).settings()
+    defaults = PPOSettings()
+    for key in ("n_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "lr_final_fraction"):
+        assert getattr(defaults, key) == getattr(chosen, key), key
+    committed = next(t for t in sweep.trials if t.family == "committed").settings()
+    assert (committed.batch_size, committed.n_epochs, committed.learning_rate) == (1024, 10, 2e-3)
+
+
 # -- the committed models' settings stay pinned --------------------------------------------------
 def test_pretrained_sweep_pins_the_settings_of_the_committed_models():
     """Each committed family trains, from pretrained.toml, with the settings its manifests record.
