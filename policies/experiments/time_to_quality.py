@@ -23,7 +23,7 @@ reports the default settings' figure as ``time_to_paper_reward_s``.
 
 Usage:
     python scripts/time_to_quality.py scripts/sweeps/time_to_quality.toml --out outputs/ttq
-    python scripts/time_to_quality.py scripts/sweeps/time_to_quality.toml --families defaults e5-lr3 --full
+    python scripts/time_to_quality.py scripts/sweeps/time_to_quality.toml --families committed b256-e3-lr3-decay --full
 """
 
 from __future__ import annotations
