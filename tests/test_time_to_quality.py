@@ -195,3 +195,19 @@ def test_pretrained_sweep_pins_the_settings_of_the_committed_models():
             assert f"--{key.replace('_', '-')} " in command, (trial.name, key)
         checked += 1
     assert checked >= 50
+
+
+def test_time_to_quality_command_refuses_bad_input_before_writing(tmp_path, capsys):
+    from policies.experiments.time_to_quality import main
+
+    out = tmp_path / "out"
+    assert main([str(tmp_path / "missing.toml"), "--out", str(out)]) == 2
+    assert "cannot be read" in capsys.readouterr().err
+    mixed = tmp_path / "mixed.toml"
+    mixed.write_text(
+        '[sweep]\nname = "m"\nsteps = 100\n[[family]]\nname = "f"\nmodel = "ppo-att"\nlandmarks = [[3, 5]]\n'
+    )
+    assert main([str(mixed), "--out", str(out)]) == 2
+    assert "one landmark count per trial" in capsys.readouterr().err
+    assert main([str(ROOT / "scripts" / "sweeps" / "time_to_quality.toml"), "--families", "nope"]) == 2
+    assert "no family 'nope'" in capsys.readouterr().err and not out.exists()
