@@ -60,8 +60,8 @@ class PPOSettings:
         log_std_init: Initial log standard deviation of the Gaussian policy, in
             log units of the normalized action (0: std 1, SB3's default).
         torch_threads: torch intra-op threads (0: torch's default). One: on the
-            shared 2-core reference machine two threads took over 12 times the CPU
-            time to the paper's reward (docs/SCALE_OUT.md); run parallel
+            shared reference machine of two cores, two threads took over 12 times
+            the CPU time to the paper's reward (docs/SCALE_OUT.md); run parallel
             trainings rather than more threads.
         eval_every: Environment steps between validation evaluations (the best
             model is the best of them).
