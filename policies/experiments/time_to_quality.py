@@ -155,7 +155,7 @@ def measure(
         (None when not reached), ``trained_steps``, ``final_reward`` (the last
         validation's; the final step's when the run was not stopped), ``best_reward``,
         ``validation_s``, ``curve`` (``[steps, reward, train_s]`` per validation),
-        the target, seed, task, ``settings`` and the load before and after.
+        the target, model, seed, landmark count, ``settings`` and the load before and after.
 
     """
     task = task or TaskConfig.preset(5)
@@ -220,7 +220,7 @@ def warm_up() -> None:
     first calls; measured runs that follow one another should not differ by that.
     """
     tiny = PPOSettings(n_envs=4, n_steps=16, batch_size=64, n_epochs=1, eval_every=64, eval_episodes=2)
-    measure(replace(tiny, torch_threads=0), QualityTarget(reward=-1e9, max_steps=64))
+    measure(replace(tiny, torch_threads=1), QualityTarget(reward=-1e9, max_steps=64))
 
 
 # -- a sweep of settings, one trial at a time ---------------------------------------------------
