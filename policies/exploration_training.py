@@ -38,6 +38,7 @@ EXPLORATION_SETTINGS = PPOSettings(
     batch_size=1024,
     n_epochs=10,
     learning_rate=2e-3,
+    lr_final_fraction=1.0,
     eval_every=100_000,
     eval_episodes=64,
     checkpoint_every=50_000,
