@@ -72,11 +72,51 @@ def test_committed_sweep_files_parse():
         assert load_sweep(path).trials, path
     pretrained = load_sweep(ROOT / "scripts" / "sweeps" / "pretrained.toml")
     names = [t.name for t in pretrained.trials]
-    assert len(names) == 6 * 9 + 3 + 3 and "ppo-att-mixed/n3-4-5-6-7-8/seed10" in names
+    assert len(names) == 6 * 9 + 3 + 3 + 6 and "ppo-att-mixed/n3-4-5-6-7-8/seed10" in names
     square = next(t for t in pretrained.trials if t.family == "ppo-att-square")
     run = square.run("runs")
     assert run.task.sensor.fov_shape == "square" and run.settings.torch_threads == 1 and run.total_steps == 1_000_000
     assert run.command.startswith("python scripts/train.py --model ppo-att --landmarks 3 --seed 0")
+
+
+def test_joint_families_rebuild_the_committed_joint_runs():
+    """pretrained.toml's ppo-joint trials build the run of each committed manifest's command."""
+    import dataclasses
+    import shlex
+
+    from policies.experiments.train import exploration_run, parse_args
+    from policies.experiments.train_pretrained import destination
+
+    pretrained = load_sweep(ROOT / "scripts" / "sweeps" / "pretrained.toml")
+    joint = [t for t in pretrained.trials if t.model == "ppo-joint"]
+    assert len(joint) == 6
+    for trial in joint:
+        dest = destination(trial, ROOT / "policies" / "pretrained")
+        assert dest.parent.name == f"seed{trial.seed}" and dest.parent.parent.name == trial.family
+        manifest = json.loads(dest.with_name("manifest.json").read_text())
+        mine = trial.run("runs")
+        recorded = exploration_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
+        assert mine.kind == recorded.kind == "exploration" and mine.model == "ppo-joint"
+        assert dataclasses.asdict(mine.task) == dataclasses.asdict(recorded.task)
+        assert json.loads(json.dumps(dataclasses.asdict(mine.task))) == manifest["task"]
+        assert mine.settings == recorded.settings and dataclasses.asdict(mine.settings) == manifest["settings"]
+        assert mine.network == recorded.network
+        assert mine.command.startswith("python scripts/train.py --task exploration --landmarks 5 --seed")
+
+
+@pytest.mark.parametrize(
+    ("family", "match"),
+    [
+        ({"model": "ppo-joint", "task": {"motion_noise": 0.2}}, "not options of the exploration task"),
+        ({"model": "ppo-att", "task": {"rho": 0.2}}, "not options of the landmark task"),
+        ({"model": "ppo-joint", "landmarks": [[3, 5]]}, "one landmark count"),
+        ({"model": "ppo-joint", "task": {"rho": 1.5}}, "rho"),
+    ],
+)
+def test_joint_family_options_are_checked(family, match):
+    data = with_(**{f"family__{k}": v for k, v in family.items()})
+    with pytest.raises(SweepError, match=match):
+        parse_sweep(data)
 
 
 def test_grid_expands_every_combination_with_names_of_what_varies():
