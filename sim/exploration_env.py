@@ -480,6 +480,12 @@ class JointExploration2DEnv(gym.Env):
             self.config,
             self.centres,
         )
+        return self._step_result(out)
+
+    def _step_result(
+        self, out: JointStep, **extra: Any
+    ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
+        """Advance the clock after an update of ``self.state``; the step's return with ``extra`` in ``info``."""
         self.t += 1
         self._trajectory.append(self.state.agent.copy())
         land, mapped = weighted_terms(float(out.r_land), float(out.r_map), self.config)
@@ -489,6 +495,7 @@ class JointExploration2DEnv(gym.Env):
             r_land=float(out.r_land),
             r_map=float(out.r_map),
             measured=out.measured.copy(),
+            **extra,
         )
         obs = joint_observation(self.state, self.config)
         return obs, land + mapped, self.t >= self.config.horizon, False, info

@@ -59,10 +59,8 @@ from sim.exploration import (
 )
 from sim.exploration_env import (
     JointExploration2DEnv,
-    joint_observation,
     joint_update,
     render_map,
-    weighted_terms,
 )
 from sim.fov import in_fov
 from sim.landmark_env import check_action
@@ -458,23 +456,14 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
             self.centres,
             landmark_var=got["variance"][:, None],
         )
-        self.t += 1
-        self._trajectory.append(self.state.agent.copy())
-        land, mapped = weighted_terms(float(out.r_land), float(out.r_map), self.config)
-        info = self._info_dict()
-        info.update(
-            reward_terms={"land": land, "map": mapped},
-            r_land=float(out.r_land),
-            r_map=float(out.r_map),
-            measured=out.measured.copy(),
+        return self._step_result(
+            out,
             tiles_read=int(tiles.read.sum()),
             reading_errors=int(np.sum(tiles.read & (tiles.occupancy != ep.occupancy))),
             tiles_hidden=int(got["hidden"].sum()),
             pixel_counts=det.pixels.copy(),
             detected=det.detected.copy(),
         )
-        obs = joint_observation(self.state, self.config)
-        return obs, land + mapped, self.t >= self.config.horizon, False, info
 
     # -- frames ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
