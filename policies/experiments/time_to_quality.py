@@ -40,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from policies.experiments import cli
+from policies.experiments.sweep import select
 from policies.reporting import PAPER_TABLE
 from policies.settings import PPOSettings
 from policies.sweeps import Sweep, SweepError, Trial, load_sweep
@@ -316,15 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         args = p.parse_args(argv)
         sweep = load_sweep(args.config)
-        trials = sweep.trials
-        if args.families:
-            known = list(dict.fromkeys(t.family for t in trials))
-            unknown = [f for f in args.families if f not in known]
-            if unknown:
-                raise SweepError(f"{sweep.path}: no family {unknown[0]!r} (families: {', '.join(known)})")
-            trials = tuple(t for t in trials if t.family in args.families)
-        if args.steps is not None:
-            trials = tuple(replace(t, steps=args.steps) for t in trials)
+        trials = select(sweep, args).trials
         mixed = [t.name for t in trials if len(t.landmarks) != 1]
         if mixed:
             raise SweepError(f"{sweep.path}: {mixed[0]}: time to quality needs one landmark count per trial")
