@@ -464,11 +464,7 @@ class JointExploration2DEnv(gym.Env):
         return joint_observation(self.state, self.config), self._info_dict()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        if self._episode is None:
-            raise RuntimeError("call reset() before step()")
-        if self.t >= self.config.horizon:
-            raise RuntimeError("episode is over (horizon reached); call reset()")
-        action = check_action(action)
+        action = self._checked_action(action)
         ep = self._episode
         self.state, out = joint_step(
             self.state,
@@ -481,6 +477,14 @@ class JointExploration2DEnv(gym.Env):
             self.centres,
         )
         return self._step_result(out)
+
+    def _checked_action(self, action: Any) -> np.ndarray:
+        """``action`` as a checked array, once the episode has begun and before its end."""
+        if self._episode is None:
+            raise RuntimeError("call reset() before step()")
+        if self.t >= self.config.horizon:
+            raise RuntimeError("episode is over (horizon reached); call reset()")
+        return check_action(action)
 
     def _step_result(
         self, out: JointStep, **extra: Any

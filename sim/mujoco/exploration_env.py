@@ -63,7 +63,6 @@ from sim.exploration_env import (
     render_map,
 )
 from sim.fov import in_fov
-from sim.landmark_env import check_action
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import SEG_COLOURS, FlightState, flight_path
@@ -434,11 +433,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         }
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        if self._episode is None:
-            raise RuntimeError("call reset() before step()")
-        if self.t >= self.config.horizon:
-            raise RuntimeError("episode is over (horizon reached); call reset()")
-        action = check_action(action)
+        action = self._checked_action(action)
         ep = self._episode
         # The 2-D move (no motion noise), so the camera measures from where the task is.
         agent = move(self.state.agent, action, self.config.action_scale, 0.0)
