@@ -26,7 +26,7 @@ The file::
     # learning_rate = { loguniform = [1e-4, 1e-2] }   # random search: uniform, loguniform, randint, choice
 
     [task]                   # task options of every family: horizon, bound, fov_shape, fov_size,
-    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob (scripts/train.py's task flags)
+    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob, count_sampling (scripts/train.py's task flags)
 
     [[family]]
     name = "ppo-att"         # required: the family's folder
@@ -60,6 +60,7 @@ from policies.settings import PPOSettings, flag_name, with_overrides
 from policies.training import TrainRun, read_checkpoint_state, training_task
 from sim.config import FOV_SHAPES
 from sim.io import read_json_file
+from sim.vec_env import COUNT_SAMPLINGS
 
 SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -85,8 +86,11 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "fov_size": (int, float),
     "motion_noise": (int, float),
     "high_info_prob": (int, float),
+    "count_sampling": str,
 }
-"""Task options a sweep may set (``scripts/train.py``'s task flags) and their TOML types."""
+"""Task options a sweep may set (``scripts/train.py``'s task flags) and their TOML types;
+``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`) is the mixed-count
+draw of :class:`~policies.training.TrainRun`, not a ``training_task`` keyword."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
     f.name: (int, float) if typing.get_type_hints(PPOSettings)[f.name] is float else int for f in fields(PPOSettings)
@@ -115,7 +119,7 @@ class Trial:
         seed: Training seed.
         steps: Environment steps to train for.
         ppo: PPO settings over :class:`PPOSettings`'s defaults.
-        task: Task options (``training_task`` keywords).
+        task: Task options (``training_task`` keywords, and ``count_sampling``).
 
     """
 
@@ -150,15 +154,17 @@ class Trial:
         """
         out = Path(root) / self.name
         counts = tuple(sorted(set(self.landmarks)))
+        options = {k: v for k, v in self.task.items() if k != "count_sampling"}
         return TrainRun(
             out,
             self.model,
-            training_task(counts, **self.task),
+            training_task(counts, **options),
             self.seed,
             self.steps,
             self.settings(),
             shlex.join(["python", "scripts/train.py", *self.train_args(out)]),
             landmark_counts=counts if len(counts) > 1 else None,
+            count_sampling=self.task.get("count_sampling", "episode"),
         )
 
 
@@ -381,6 +387,9 @@ def parse_sweep(data: dict[str, Any], path: str | Path = "<sweep>") -> Sweep:
         shape = trial.task.get("fov_shape")
         if shape is not None and shape not in FOV_SHAPES:
             raise check.fail("task.fov_shape", f"must be one of {', '.join(FOV_SHAPES)}, got {shape!r}")
+        sampling = trial.task.get("count_sampling")
+        if sampling is not None and sampling not in COUNT_SAMPLINGS:
+            raise check.fail("task.count_sampling", f"must be one of {', '.join(COUNT_SAMPLINGS)}, got {sampling!r}")
         try:
             trial.run("runs")
         except ValueError as exc:

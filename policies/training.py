@@ -67,7 +67,7 @@ from policies.settings import PAPER_SETTINGS, PPOSettings, with_overrides
 from sim.config import TaskConfig, check_non_negative_int, check_positive_int
 from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model
 from sim.landmark_env import make_task
-from sim.vec_env import LandmarkVecEnv
+from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv
 
 __all__ = [
     "DEFAULT_STEPS",
@@ -169,6 +169,11 @@ class TrainRun:
         command: The command line that started it (for the manifest).
         landmark_counts: Landmark counts of mixed-count training (ppo-att only),
             or None for ``task.n_landmarks`` alone.
+        count_sampling: How mixed-count training draws an episode's count, one of
+            :data:`sim.vec_env.COUNT_SAMPLINGS` (``"episode"``, the default: uniformly;
+            ``"step"``: probability ∝ 1 / horizon, the same share of steps per
+            count; docs/METHOD.md §5). Part of the run's identity only when not
+            ``"episode"``, so runs from before the option resume unchanged.
         kind: Task kind, a key of :data:`TASK_KINDS` (``"landmark"`` or
             ``"exploration"``, whose ``task`` is a
             :class:`sim.exploration_env.ExplorationConfig` and ``model`` ``"ppo-joint"``).
@@ -186,6 +191,7 @@ class TrainRun:
     settings: PPOSettings = field(default_factory=PPOSettings)
     command: str = ""
     landmark_counts: tuple[int, ...] | None = None
+    count_sampling: str = "episode"
     kind: str = "landmark"
     network: Any = None
 
@@ -201,6 +207,10 @@ class TrainRun:
                 from policies.joint_network import JointNetworkSettings
 
                 self.network = JointNetworkSettings()
+        if self.count_sampling not in COUNT_SAMPLINGS:
+            raise ValueError(f"count sampling must be one of {COUNT_SAMPLINGS}, got {self.count_sampling!r}")
+        if self.count_sampling != "episode" and not (self.landmark_counts and len(set(self.landmark_counts)) > 1):
+            raise ValueError("count sampling other than 'episode' needs several landmark counts")
         if self.landmark_counts and self.model != "ppo-att":
             raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
         check_non_negative_int("seed", self.seed)
@@ -241,15 +251,16 @@ class TrainRun:
                     "settings": asdict(self.settings),
                 }
             )
-        return _jsonable(
-            {
-                "model": self.model,
-                "seed": self.seed,
-                "landmark_counts": list(self.landmark_counts) if self.landmark_counts else None,
-                "task": asdict(self.task),
-                "settings": asdict(self.settings),
-            }
-        )
+        identity = {
+            "model": self.model,
+            "seed": self.seed,
+            "landmark_counts": list(self.landmark_counts) if self.landmark_counts else None,
+            "task": asdict(self.task),
+            "settings": asdict(self.settings),
+        }
+        if self.count_sampling != "episode":
+            identity["count_sampling"] = self.count_sampling
+        return _jsonable(identity)
 
 
 class LandmarkKind:
@@ -258,7 +269,7 @@ class LandmarkKind:
     models = MODELS
 
     def make_env(self, run: TrainRun) -> VecEnv:
-        return make_env(run.task, run.settings, run.seed, run.landmark_counts)
+        return make_env(run.task, run.settings, run.seed, run.landmark_counts, run.count_sampling)
 
     def new_model(self, run: TrainRun, env: VecEnv, tensorboard_log: Path | None) -> PPO:
         return new_model(run.model, env, run.settings, run.seed, tensorboard_log=tensorboard_log)
@@ -451,10 +462,14 @@ def git_commit() -> str:
 
 
 def make_env(
-    task: TaskConfig, settings: PPOSettings, seed: int, landmark_counts: tuple[int, ...] | None = None
+    task: TaskConfig,
+    settings: PPOSettings,
+    seed: int,
+    landmark_counts: tuple[int, ...] | None = None,
+    count_sampling: str = "episode",
 ) -> VecEnv:
     """The training environment: a monitored batched env seeded with ``seed``."""
-    venv = LandmarkVecEnv(settings.n_envs, task=task, landmark_counts=landmark_counts)
+    venv = LandmarkVecEnv(settings.n_envs, task=task, landmark_counts=landmark_counts, count_sampling=count_sampling)
     venv.seed(seed)
     return VecMonitor(venv)
 
@@ -615,6 +630,7 @@ class Progress:
             "wall_time_s": round(state["wall_s"], 1),
             "task": asdict(run.task),
             "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
+            **({"count_sampling": run.count_sampling} if run.landmark_counts else {}),
             "settings": asdict(run.settings),
             "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
             "final_validation": state["evaluations"][-1],

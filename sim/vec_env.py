@@ -25,6 +25,36 @@ from sim.dynamics import move, parse_reset_options, sample_episode, sense_analyt
 from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
+COUNT_SAMPLINGS = ("episode", "step")
+"""How mixed-count training draws each episode's landmark count (docs/METHOD.md §5):
+``"episode"``: uniformly over the counts (each count gets the same share of episodes);
+``"step"``: with probability proportional to 1 / the count's horizon (each count gets
+the same expected share of environment steps)."""
+
+
+def count_probabilities(horizons: Sequence[int], sampling: str) -> np.ndarray:
+    """The probability of drawing each count for an episode, from the counts' horizons.
+
+    Args:
+        horizons: Each count's episode horizon (steps), in the order of the counts.
+        sampling: One of :data:`COUNT_SAMPLINGS`.
+
+    Returns:
+        Probabilities (K,) summing to 1: uniform for ``"episode"``, proportional
+        to ``1 / horizon`` for ``"step"`` (so that ``p * horizon`` is uniform).
+
+    Raises:
+        ValueError: For an unknown ``sampling`` or a horizon that is not positive.
+
+    """
+    if sampling not in COUNT_SAMPLINGS:
+        raise ValueError(f"count_sampling must be one of {COUNT_SAMPLINGS}, got {sampling!r}")
+    h = np.asarray(horizons, dtype=float)
+    if h.ndim != 1 or h.size == 0 or np.any(h <= 0):
+        raise ValueError(f"horizons must be positive, got {list(horizons)}")
+    weights = np.ones_like(h) if sampling == "episode" else 1.0 / h
+    return weights / weights.sum()
+
 
 class ArrayVecEnv(VecEnv):
     """The plumbing of a batched environment that steps all its environments as arrays.
@@ -71,6 +101,9 @@ class LandmarkVecEnv(ArrayVecEnv):
         landmark_counts: Landmark counts to draw each episode's count from (padded
             to the largest, with each count's preset horizon and bound); None: the
             task's count only.
+        count_sampling: How an episode's count is drawn from ``landmark_counts``,
+            one of :data:`COUNT_SAMPLINGS` (``"episode"``: uniformly, the original
+            behaviour; ``"step"``: each count gets the same expected share of steps).
         **env_kwargs: Keyword arguments of :func:`sim.landmark_env.make_task`
             (``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...).
 
@@ -90,6 +123,7 @@ class LandmarkVecEnv(ArrayVecEnv):
         task: TaskConfig | None = None,
         auto_reset: bool = True,
         landmark_counts: Sequence[int] | None = None,
+        count_sampling: str = "episode",
         **env_kwargs: Any,
     ) -> None:
         num_envs = check_positive_int("num_envs", num_envs)
@@ -98,6 +132,8 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.task = task or make_task(**env_kwargs)
         self.tasks = self._count_tasks(self.task, landmark_counts)
         self.mixed = len(self.tasks) > 1
+        self.count_sampling = count_sampling
+        self.count_probs = count_probabilities([t.horizon for t in self.tasks.values()], count_sampling)
         padded = max(self.tasks.values(), key=lambda t: t.n_landmarks)
         padded = replace(padded, horizon=max(t.horizon for t in self.tasks.values()))
         super().__init__(num_envs, observation_space(padded), spaces.Box(-1.0, 1.0, (2,), np.float32))
@@ -134,7 +170,12 @@ class LandmarkVecEnv(ArrayVecEnv):
         if self.mixed:
             if self._options[i]:
                 raise ValueError("reset options need a fixed landmark count (no landmark_counts)")
-            task = self.tasks[list(self.tasks)[rng.integers(len(self.tasks))]]
+            # "episode" keeps its original uniform draw (the same stream as before the option).
+            if self.count_sampling == "episode":
+                pick = rng.integers(len(self.tasks))
+            else:
+                pick = rng.choice(len(self.tasks), p=self.count_probs)
+            task = self.tasks[list(self.tasks)[pick]]
         else:
             task = self.task
         n, h = task.n_landmarks, task.horizon

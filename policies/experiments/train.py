@@ -38,11 +38,13 @@ from policies.training import DEFAULT_STEPS, RunMismatch, TrainingInterrupted, T
 from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
 from sim.exploration_env import ExplorationConfig, make_config
 from sim.io import ensure_writable_dir
+from sim.vec_env import COUNT_SAMPLINGS
 
 TASK_FLAGS = {
     "model": "--model",
     "seed": "--seed",
     "landmark_counts": "--landmarks",
+    "count_sampling": "--count-sampling",
     "task.n_landmarks": "--landmarks",
     "task.horizon": "--horizon",
     "task.bound": "--bound",
@@ -77,6 +79,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         nargs="+",
         default=[5],
         help="number of landmarks (default 5); several (e.g. 3 5 8) train one PPO-att model on a mix",
+    )
+    p.add_argument(
+        "--count-sampling",
+        choices=COUNT_SAMPLINGS,
+        default=None,
+        help="with several --landmarks: draw each episode's count uniformly ('episode', the default) or "
+        "with probability ∝ 1/horizon, the same share of steps per count ('step'; docs/METHOD.md §5)",
     )
     p.add_argument(
         "--horizon", type=int, default=None, help="steps per episode (default: the preset, docs/METHOD.md §1–3)"
@@ -152,7 +161,7 @@ def mismatch_message(exc: RunMismatch) -> str:
     )
 
 
-LANDMARK_ONLY = ("horizon", "bound", "fov_shape", "fov_size", "motion_noise", "high_info_prob")
+LANDMARK_ONLY = ("count_sampling", "horizon", "bound", "fov_shape", "fov_size", "motion_noise", "high_info_prob")
 """Flags of the landmark task's presets that the exploration task does not take."""
 
 EXPLORATION_ONLY = ("rho", "tile", "conv_channels", "map_pool")
@@ -226,6 +235,7 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         settings_from_args(args),
         command,
         landmark_counts=counts if len(counts) > 1 else None,
+        count_sampling=args.count_sampling or "episode",
     )
 
 
