@@ -1,0 +1,111 @@
+"""Mixed-count training's count draw: per episode (uniform, the default) or per step (∝ 1/horizon)."""
+
+import numpy as np
+import pytest
+from gymnasium.utils import seeding
+
+from policies.experiments import train as train_cli
+from policies.settings import PPOSettings
+from policies.sweeps import SweepError, parse_sweep
+from policies.training import RunMismatch, TrainRun, train
+from sim.config import TaskConfig, preset_horizon_bound
+from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv, count_probabilities
+
+COUNTS = tuple(range(2, 13))
+TINY = PPOSettings(
+    n_envs=4, n_steps=32, batch_size=128, n_epochs=1, eval_every=128, eval_episodes=2, checkpoint_every=128
+)
+
+
+def step_shares(sampling: str, n_envs: int = 64, steps: int = 700, seed: int = 3) -> np.ndarray:
+    """Each count's share of the environment steps of ``steps`` batched steps under ``sampling``."""
+    venv = LandmarkVecEnv(n_envs, task=TaskConfig.preset(12), landmark_counts=COUNTS, count_sampling=sampling)
+    venv.seed(seed)
+    venv.reset()
+    rng = np.random.default_rng(0)
+    tally = np.zeros(max(COUNTS) + 1)
+    for _ in range(steps):
+        np.add.at(tally, venv.mask.sum(axis=1), 1)
+        venv.step(rng.uniform(-1, 1, (n_envs, 2)))
+    return tally[list(COUNTS)] / tally.sum()
+
+
+def test_count_probabilities():
+    h = [4, 8, 27]
+    np.testing.assert_allclose(count_probabilities(h, "episode"), [1 / 3] * 3)
+    p = count_probabilities(h, "step")
+    np.testing.assert_allclose(p.sum(), 1.0)
+    np.testing.assert_allclose(p * h, np.full(3, (p * h)[0]))  # the same expected steps per count
+    with pytest.raises(ValueError, match="count_sampling must be one of"):
+        count_probabilities(h, "steps")
+    with pytest.raises(ValueError, match="positive"):
+        count_probabilities([4, 0], "step")
+
+
+def test_step_sampling_gives_each_count_the_same_share_of_steps():
+    horizons = np.array([preset_horizon_bound(n)[0] for n in COUNTS], dtype=float)
+    step = step_shares("step")
+    np.testing.assert_allclose(step, np.full(len(COUNTS), 1 / len(COUNTS)), atol=0.02)
+    # The default's step shares follow the horizons (3 landmarks: ~4 %, 12: ~14 %).
+    episode = step_shares("episode")
+    np.testing.assert_allclose(episode, horizons / horizons.sum(), atol=0.02)
+    assert step[1] > 1.8 * episode[1]  # 3 landmarks: about twice the steps under "step"
+
+
+def test_default_keeps_the_original_uniform_draw():
+    """The default draws each env's first count as ``rng.integers(K)`` from its seeded generator, as before."""
+    task = TaskConfig.preset(12)
+    default = LandmarkVecEnv(16, task=task, landmark_counts=COUNTS)
+    explicit = LandmarkVecEnv(16, task=task, landmark_counts=COUNTS, count_sampling="episode")
+    for venv in (default, explicit):
+        venv.seed(7)
+        venv.reset()
+    expected = [COUNTS[seeding.np_random(7 + i)[0].integers(len(COUNTS))] for i in range(16)]
+    assert default.mask.sum(axis=1).tolist() == expected == explicit.mask.sum(axis=1).tolist()
+    np.testing.assert_array_equal(default.landmarks, explicit.landmarks)
+
+
+def test_run_identity_manifest_and_refused_resume(tmp_path):
+    task = TaskConfig.preset(3)
+    old = TrainRun(tmp_path / "run", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3))
+    assert "count_sampling" not in old.identity()  # runs from before the option resume unchanged
+    step = TrainRun(tmp_path / "run", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3), count_sampling="step")
+    assert step.identity()["count_sampling"] == "step"
+    manifest = train(old, resume=False, progress_bar=False, log_tensorboard=False)
+    assert manifest["count_sampling"] == "episode"
+    with pytest.raises(RunMismatch) as info:
+        train(step, progress_bar=False, log_tensorboard=False)
+    assert [k for k, _, _ in info.value.differences] == ["count_sampling"]
+    with pytest.raises(ValueError, match="several landmark counts"):
+        TrainRun(tmp_path / "one", "ppo-att", task, 0, 128, TINY, count_sampling="step")
+    with pytest.raises(ValueError, match="count sampling must be one of"):
+        TrainRun(tmp_path / "bad", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3), count_sampling="x")
+
+
+def test_cli_flag_reaches_the_run_and_is_refused_where_it_does_not_apply(tmp_path, capsys):
+    args = train_cli.parse_args(["--landmarks", "2", "3", "--count-sampling", "step", "--out", str(tmp_path / "r")])
+    run = train_cli.landmark_run(args, "cmd")
+    assert run.count_sampling == "step" and run.landmark_counts == (2, 3)
+    assert train_cli.landmark_run(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").count_sampling == "episode"
+    assert set(COUNT_SAMPLINGS) == {"episode", "step"}
+    for argv in (
+        ["--landmarks", "3", "--count-sampling", "step"],
+        ["--task", "exploration", "--count-sampling", "step"],
+    ):
+        code = train_cli.main([*argv, "--out", str(tmp_path / "never"), "--steps", "64"])
+        err = capsys.readouterr().err.strip()
+        assert code == 2 and "\n" not in err and ("several landmark counts" in err or "--count-sampling" in err), err
+        assert not (tmp_path / "never").exists()
+
+
+def test_sweep_task_option():
+    data = {
+        "sweep": {"name": "s", "steps": 128},
+        "family": [{"name": "f", "model": "ppo-att", "landmarks": [[2, 3]], "task": {"count_sampling": "step"}}],
+    }
+    (trial,) = parse_sweep(data).trials
+    run = trial.run("runs")
+    assert run.count_sampling == "step" and "--count-sampling step" in run.command
+    data["family"][0]["task"]["count_sampling"] = "often"
+    with pytest.raises(SweepError, match="count_sampling"):
+        parse_sweep(data)
