@@ -26,7 +26,7 @@ The file::
     # learning_rate = { loguniform = [1e-4, 1e-2] }   # random search: uniform, loguniform, randint, choice
 
     [task]                   # task options of every family: horizon, bound, fov_shape, fov_size,
-    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob, count_sampling (scripts/train.py's task flags)
+    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob, count_sampling, advantage_norm (train.py's flags)
 
     [[family]]
     name = "ppo-att"         # required: the family's folder
@@ -57,7 +57,7 @@ import numpy as np
 
 from policies.networks import MODELS
 from policies.settings import PPOSettings, flag_name, with_overrides
-from policies.training import TrainRun, read_checkpoint_state, training_task
+from policies.training import ADVANTAGE_NORMS, TrainRun, read_checkpoint_state, training_task
 from sim.config import FOV_SHAPES
 from sim.io import read_json_file
 from sim.vec_env import COUNT_SAMPLINGS
@@ -87,10 +87,15 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "motion_noise": (int, float),
     "high_info_prob": (int, float),
     "count_sampling": str,
+    "advantage_norm": str,
 }
 """Task options a sweep may set (``scripts/train.py``'s task flags) and their TOML types;
-``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`) is the mixed-count
-draw of :class:`~policies.training.TrainRun`, not a ``training_task`` keyword."""
+``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`) and ``advantage_norm``
+(one of :data:`policies.training.ADVANTAGE_NORMS`) are mixed-count options of
+:class:`~policies.training.TrainRun`, not ``training_task`` keywords."""
+
+RUN_OPTIONS = ("count_sampling", "advantage_norm")
+"""The task options that are :class:`~policies.training.TrainRun` fields."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
     f.name: (int, float) if typing.get_type_hints(PPOSettings)[f.name] is float else int for f in fields(PPOSettings)
@@ -154,7 +159,7 @@ class Trial:
         """
         out = Path(root) / self.name
         counts = tuple(sorted(set(self.landmarks)))
-        options = {k: v for k, v in self.task.items() if k != "count_sampling"}
+        options = {k: v for k, v in self.task.items() if k not in RUN_OPTIONS}
         return TrainRun(
             out,
             self.model,
@@ -165,6 +170,7 @@ class Trial:
             shlex.join(["python", "scripts/train.py", *self.train_args(out)]),
             landmark_counts=counts if len(counts) > 1 else None,
             count_sampling=self.task.get("count_sampling", "episode"),
+            advantage_norm=self.task.get("advantage_norm", "batch"),
         )
 
 
@@ -387,9 +393,10 @@ def parse_sweep(data: dict[str, Any], path: str | Path = "<sweep>") -> Sweep:
         shape = trial.task.get("fov_shape")
         if shape is not None and shape not in FOV_SHAPES:
             raise check.fail("task.fov_shape", f"must be one of {', '.join(FOV_SHAPES)}, got {shape!r}")
-        sampling = trial.task.get("count_sampling")
-        if sampling is not None and sampling not in COUNT_SAMPLINGS:
-            raise check.fail("task.count_sampling", f"must be one of {', '.join(COUNT_SAMPLINGS)}, got {sampling!r}")
+        for key, allowed in (("count_sampling", COUNT_SAMPLINGS), ("advantage_norm", ADVANTAGE_NORMS)):
+            value = trial.task.get(key)
+            if value is not None and value not in allowed:
+                raise check.fail(f"task.{key}", f"must be one of {', '.join(allowed)}, got {value!r}")
         try:
             trial.run("runs")
         except ValueError as exc:

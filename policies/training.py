@@ -64,6 +64,7 @@ from policies.episodes import EpisodeSet, generate_episode_sets
 from policies.networks import MODELS, policy_class, policy_kwargs
 from policies.rollouts import model_actor, run_batch
 from policies.settings import PAPER_SETTINGS, PPOSettings, with_overrides
+from sim import observation as obs_layout
 from sim.config import TaskConfig, check_non_negative_int, check_positive_int
 from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model
 from sim.landmark_env import make_task
@@ -174,6 +175,11 @@ class TrainRun:
             ``"step"``: probability ∝ 1 / horizon, the same share of steps per
             count; docs/METHOD.md §5). Part of the run's identity only when not
             ``"episode"``, so runs from before the option resume unchanged.
+        advantage_norm: How advantages are normalized before each update, one of
+            :data:`ADVANTAGE_NORMS` (``"batch"``, the default: SB3's per-minibatch
+            normalization only; ``"count"``: first to zero mean and unit standard
+            deviation within each landmark count of the rollout, mixed counts only;
+            docs/METHOD.md §5). Part of the identity only when not ``"batch"``.
         kind: Task kind, a key of :data:`TASK_KINDS` (``"landmark"`` or
             ``"exploration"``, whose ``task`` is a
             :class:`sim.exploration_env.ExplorationConfig` and ``model`` ``"ppo-joint"``).
@@ -192,6 +198,7 @@ class TrainRun:
     command: str = ""
     landmark_counts: tuple[int, ...] | None = None
     count_sampling: str = "episode"
+    advantage_norm: str = "batch"
     kind: str = "landmark"
     network: Any = None
 
@@ -211,6 +218,10 @@ class TrainRun:
             raise ValueError(f"count sampling must be one of {COUNT_SAMPLINGS}, got {self.count_sampling!r}")
         if self.count_sampling != "episode" and not (self.landmark_counts and len(set(self.landmark_counts)) > 1):
             raise ValueError("count sampling other than 'episode' needs several landmark counts")
+        if self.advantage_norm not in ADVANTAGE_NORMS:
+            raise ValueError(f"advantage norm must be one of {ADVANTAGE_NORMS}, got {self.advantage_norm!r}")
+        if self.advantage_norm != "batch" and not (self.landmark_counts and len(set(self.landmark_counts)) > 1):
+            raise ValueError("advantage norm other than 'batch' needs several landmark counts")
         if self.landmark_counts and self.model != "ppo-att":
             raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
         check_non_negative_int("seed", self.seed)
@@ -260,6 +271,8 @@ class TrainRun:
         }
         if self.count_sampling != "episode":
             identity["count_sampling"] = self.count_sampling
+        if self.advantage_norm != "batch":
+            identity["advantage_norm"] = self.advantage_norm
         return _jsonable(identity)
 
 
@@ -630,7 +643,11 @@ class Progress:
             "wall_time_s": round(state["wall_s"], 1),
             "task": asdict(run.task),
             "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
-            **({"count_sampling": run.count_sampling} if run.landmark_counts else {}),
+            **(
+                {"count_sampling": run.count_sampling, "advantage_norm": run.advantage_norm}
+                if run.landmark_counts
+                else {}
+            ),
             "settings": asdict(run.settings),
             "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
             "final_validation": state["evaluations"][-1],
@@ -658,6 +675,46 @@ class EvalCheckpointCallback(BaseCallback):
         self.model.num_timesteps = self._rollout_start
         self.progress.checkpoint(self.model)
         return False
+
+
+ADVANTAGE_NORMS = ("batch", "count")
+"""Advantage normalizations of :class:`TrainRun` (``advantage_norm``)."""
+
+
+def normalize_per_group(advantages: np.ndarray, groups: np.ndarray) -> np.ndarray:
+    """Advantages shifted and scaled to zero mean and unit std within each group.
+
+    Args:
+        advantages: Advantages, any shape.
+        groups: Integer group of each advantage (same shape), e.g. its landmark count.
+
+    Returns:
+        The normalized advantages (same shape); a group of one sample becomes 0.
+
+    """
+    a = np.asarray(advantages, dtype=float).ravel()
+    _, inverse = np.unique(np.asarray(groups).ravel(), return_inverse=True)
+    n = np.bincount(inverse)
+    mean = np.bincount(inverse, weights=a) / n
+    var = np.bincount(inverse, weights=(a - mean[inverse]) ** 2) / n
+    return ((a - mean[inverse]) / (np.sqrt(var[inverse]) + 1e-8)).reshape(np.shape(advantages))
+
+
+class PerCountAdvantages(BaseCallback):
+    """Normalizes each rollout's advantages within each landmark count before the update (docs/METHOD.md §5).
+
+    The count of a sample is the number of real (information > 0) slots of its
+    observation. SB3's minibatch normalization still follows; it only rescales
+    what is already about zero mean and unit std.
+    """
+
+    def _on_step(self) -> bool:
+        return True
+
+    def _on_rollout_end(self) -> None:
+        buffer = self.model.rollout_buffer
+        counts = obs_layout.padding_mask(obs_layout.split(buffer.observations).info).sum(axis=-1)
+        buffer.advantages[...] = normalize_per_group(buffer.advantages, counts)
 
 
 @contextlib.contextmanager
@@ -743,7 +800,9 @@ def train(
         progress.on_validation = on_validation
         remaining = run.total_steps - model.num_timesteps
         if remaining > 0 and not requests:
-            callback = EvalCheckpointCallback(progress, requests)
+            callback: Any = EvalCheckpointCallback(progress, requests)
+            if run.advantage_norm == "count":
+                callback = [callback, PerCountAdvantages()]
             model.learn(
                 remaining, callback=callback, reset_num_timesteps=False, progress_bar=progress_bar, tb_log_name="ppo"
             )

@@ -1,4 +1,5 @@
-"""Mixed-count training's count draw: per episode (uniform, the default) or per step (∝ 1/horizon)."""
+"""Mixed-count training options: the count draw (per episode, the default, or per step ∝ 1/horizon)
+and per-count advantage normalization."""
 
 import numpy as np
 import pytest
@@ -7,7 +8,8 @@ from gymnasium.utils import seeding
 from policies.experiments import train as train_cli
 from policies.settings import PPOSettings
 from policies.sweeps import SweepError, parse_sweep
-from policies.training import RunMismatch, TrainRun, train
+from policies.training import PerCountAdvantages, RunMismatch, TrainRun, normalize_per_group, train
+from sim import observation as layout
 from sim.config import TaskConfig, preset_horizon_bound
 from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv, count_probabilities
 
@@ -109,3 +111,53 @@ def test_sweep_task_option():
     data["family"][0]["task"]["count_sampling"] = "often"
     with pytest.raises(SweepError, match="count_sampling"):
         parse_sweep(data)
+
+
+def test_normalize_per_group():
+    rng = np.random.default_rng(0)
+    groups = rng.choice([3, 5, 12], size=(32, 8))
+    adv = rng.normal(0, 1, (32, 8)) * np.where(groups == 3, 0.1, 5.0) + np.where(groups == 12, 4.0, 0.0)
+    out = normalize_per_group(adv, groups)
+    assert out.shape == adv.shape
+    for g in (3, 5, 12):
+        np.testing.assert_allclose([out[groups == g].mean(), out[groups == g].std()], [0.0, 1.0], atol=1e-6)
+        a = adv[groups == g]
+        np.testing.assert_allclose(out[groups == g], (a - a.mean()) / a.std(), rtol=1e-6)
+    assert normalize_per_group(np.array([2.0, 1.0, 3.0]), np.array([1, 2, 2])).tolist()[0] == 0.0
+
+
+def test_per_count_advantages_reach_the_update(tmp_path, monkeypatch):
+    """With advantage_norm="count", each count's advantages are normalized before PPO's update."""
+    seen = []
+    real = PerCountAdvantages._on_rollout_end
+
+    def spy(self):
+        real(self)
+        buffer = self.model.rollout_buffer
+        counts = layout.padding_mask(layout.split(buffer.observations).info).sum(axis=-1)
+        seen.append(
+            {
+                int(n): (buffer.advantages[counts == n].mean(), buffer.advantages[counts == n].std())
+                for n in np.unique(counts)
+            }
+        )
+
+    monkeypatch.setattr(PerCountAdvantages, "_on_rollout_end", spy)
+    run = TrainRun(
+        tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3), advantage_norm="count"
+    )
+    assert run.identity()["advantage_norm"] == "count"
+    manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    assert manifest["advantage_norm"] == "count" and seen and set(seen[0]) == {2, 3}
+    for stats in seen:
+        for mean, std in stats.values():
+            assert abs(mean) < 1e-5 and abs(std - 1.0) < 1e-4
+    plain = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3))
+    assert "advantage_norm" not in plain.identity()
+    with pytest.raises(RunMismatch) as info:
+        train(plain, progress_bar=False, log_tensorboard=False)
+    assert [k for k, _, _ in info.value.differences] == ["advantage_norm"]
+    with pytest.raises(ValueError, match="several landmark counts"):
+        TrainRun(tmp_path / "one", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, advantage_norm="count")
+    args = train_cli.parse_args(["--landmarks", "2", "3", "--advantage-norm", "count"])
+    assert train_cli.landmark_run(args, "cmd").advantage_norm == "count"

@@ -34,7 +34,15 @@ from policies.exploration_training import EXPLORATION_SETTINGS, MODEL
 from policies.joint_network import JointNetworkSettings
 from policies.networks import MODELS
 from policies.settings import add_settings_arguments, flag_name, settings_from_args
-from policies.training import DEFAULT_STEPS, RunMismatch, TrainingInterrupted, TrainRun, train, training_task
+from policies.training import (
+    ADVANTAGE_NORMS,
+    DEFAULT_STEPS,
+    RunMismatch,
+    TrainingInterrupted,
+    TrainRun,
+    train,
+    training_task,
+)
 from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
 from sim.exploration_env import ExplorationConfig, make_config
 from sim.io import ensure_writable_dir
@@ -45,6 +53,7 @@ TASK_FLAGS = {
     "seed": "--seed",
     "landmark_counts": "--landmarks",
     "count_sampling": "--count-sampling",
+    "advantage_norm": "--advantage-norm",
     "task.n_landmarks": "--landmarks",
     "task.horizon": "--horizon",
     "task.bound": "--bound",
@@ -86,6 +95,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="with several --landmarks: draw each episode's count uniformly ('episode', the default) or "
         "with probability ∝ 1/horizon, the same share of steps per count ('step'; docs/METHOD.md §5)",
+    )
+    p.add_argument(
+        "--advantage-norm",
+        choices=ADVANTAGE_NORMS,
+        default=None,
+        help="with several --landmarks: normalize advantages per minibatch only ('batch', the default) or "
+        "first within each landmark count of a rollout ('count'; docs/METHOD.md §5)",
     )
     p.add_argument(
         "--horizon", type=int, default=None, help="steps per episode (default: the preset, docs/METHOD.md §1–3)"
@@ -161,7 +177,16 @@ def mismatch_message(exc: RunMismatch) -> str:
     )
 
 
-LANDMARK_ONLY = ("count_sampling", "horizon", "bound", "fov_shape", "fov_size", "motion_noise", "high_info_prob")
+LANDMARK_ONLY = (
+    "count_sampling",
+    "advantage_norm",
+    "horizon",
+    "bound",
+    "fov_shape",
+    "fov_size",
+    "motion_noise",
+    "high_info_prob",
+)
 """Flags of the landmark task's presets that the exploration task does not take."""
 
 EXPLORATION_ONLY = ("rho", "tile", "conv_channels", "map_pool")
@@ -236,6 +261,7 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         command,
         landmark_counts=counts if len(counts) > 1 else None,
         count_sampling=args.count_sampling or "episode",
+        advantage_norm=args.advantage_norm or "batch",
     )
 
 
