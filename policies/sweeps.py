@@ -27,7 +27,7 @@ The file::
     # learning_rate = { loguniform = [1e-4, 1e-2] }   # random search: uniform, loguniform, randint, choice
 
     [task]                   # task options of every family: horizon, bound, fov_shape, fov_size,
-    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob (scripts/train.py's task flags)
+    motion_noise = [0.0, 0.2]   # motion_noise, high_info_prob, count_sampling, advantage_norm (train.py's flags)
 
     [[family]]
     name = "ppo-att"         # required: the family's folder
@@ -68,10 +68,11 @@ from policies.exploration_training import MODEL as JOINT_MODEL
 from policies.joint_network import JointNetworkSettings
 from policies.networks import MODELS
 from policies.settings import PPOSettings, flag_name, with_overrides
-from policies.training import TrainRun, read_checkpoint_state, training_task
+from policies.training import ADVANTAGE_NORMS, TrainRun, read_checkpoint_state, training_task
 from sim.config import FOV_SHAPES
 from sim.exploration_env import make_config
 from sim.io import read_json_file
+from sim.vec_env import COUNT_SAMPLINGS
 
 SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
@@ -98,8 +99,13 @@ LANDMARK_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "fov_size": (int, float),
     "motion_noise": (int, float),
     "high_info_prob": (int, float),
+    "count_sampling": str,
+    "advantage_norm": str,
 }
-"""Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types."""
+"""Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types;
+``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`) and ``advantage_norm``
+(one of :data:`policies.training.ADVANTAGE_NORMS`) are mixed-count options of
+:class:`~policies.training.TrainRun`, not ``training_task`` keywords."""
 
 JOINT_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "rho": (int, float),
@@ -114,6 +120,9 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {**LANDMARK_TASK_OPTIONS, **J
 
 SWEEP_MODELS: tuple[str, ...] = (*MODELS, JOINT_MODEL)
 """Models a family may train."""
+
+RUN_OPTIONS = ("count_sampling", "advantage_norm")
+"""The task options that are :class:`~policies.training.TrainRun` fields."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
     f.name: (int, float) if typing.get_type_hints(PPOSettings)[f.name] is float else int for f in fields(PPOSettings)
@@ -143,7 +152,8 @@ class Trial:
         steps: Environment steps to train for.
         ppo: PPO settings over :class:`PPOSettings`'s defaults (``ppo-joint``: over
             :data:`~policies.exploration_training.EXPLORATION_SETTINGS`).
-        task: Task options (``training_task`` or ``sim.exploration_env.make_config`` keywords).
+        task: Task options (``training_task`` or ``sim.exploration_env.make_config`` keywords, and ``count_sampling``,
+            ``advantage_norm``).
 
     """
 
@@ -197,15 +207,18 @@ class Trial:
                 out, self.model, config, self.seed, self.steps, self.settings(), command,
                 kind="exploration", network=JointNetworkSettings(),
             )  # fmt: skip
+        options = {k: v for k, v in self.task.items() if k not in RUN_OPTIONS}
         return TrainRun(
             out,
             self.model,
-            training_task(counts, **self.task),
+            training_task(counts, **options),
             self.seed,
             self.steps,
             self.settings(),
             command,
             landmark_counts=counts if len(counts) > 1 else None,
+            count_sampling=self.task.get("count_sampling", "episode"),
+            advantage_norm=self.task.get("advantage_norm", "batch"),
         )
 
 
@@ -434,6 +447,10 @@ def parse_sweep(data: dict[str, Any], path: str | Path = "<sweep>") -> Sweep:
         shape = trial.task.get("fov_shape")
         if shape is not None and shape not in FOV_SHAPES:
             raise check.fail("task.fov_shape", f"must be one of {', '.join(FOV_SHAPES)}, got {shape!r}")
+        for key, allowed in (("count_sampling", COUNT_SAMPLINGS), ("advantage_norm", ADVANTAGE_NORMS)):
+            value = trial.task.get(key)
+            if value is not None and value not in allowed:
+                raise check.fail(f"task.{key}", f"must be one of {', '.join(allowed)}, got {value!r}")
         try:
             trial.run("runs")
         except ValueError as exc:
