@@ -120,21 +120,15 @@ class RayBackend:
     Without either flag the command runs serially in its own process, as without Ray.
     """
 
-    flags = ("--workers", "--address")
+    flags = cli.DISTRIBUTED_FLAGS
 
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
-        group = parser.add_argument_group("distributed (Ray)")
-        group.add_argument(
-            "--workers",
-            type=cli.positive_int,
-            default=None,
-            help="run the shards as Ray tasks, at most N at once (default: serially in this process)",
-        )
-        group.add_argument(
-            "--address",
-            default=None,
-            help="Ray cluster to run on (e.g. auto or ray://head:10001; every node needs the project installed); "
-            "default with --workers: a local cluster of this machine's cores",
+        cli.add_distributed_flags(
+            parser,
+            "distributed (Ray)",
+            workers_help="run the shards as Ray tasks, at most N at once (default: serially in this process)",
+            address_help="Ray cluster to run on (e.g. auto or ray://head:10001; every node needs the project "
+            "installed); default with --workers: a local cluster of this machine's cores",
         )
 
     @contextmanager
@@ -150,14 +144,6 @@ class RayBackend:
 
 
 # -- sweeps on Ray Tune ----------------------------------------------------------------------
-def experiment_name(trials: Sequence[Any]) -> str:
-    """Tune's experiment folder of a set of trials: a restart of the same command finds (and restores) it."""
-    import hashlib
-
-    key = "\n".join(f"{t.name} {t.steps}" for t in trials)
-    return "tune-" + hashlib.sha256(key.encode()).hexdigest()[:10]
-
-
 def tune_trial(config: dict[str, Any], trials: dict[str, Any], runs: str) -> None:
     """Tune's function trainable: one trial of the sweep, its validations reported to Tune."""
     from ray import tune
@@ -185,25 +171,19 @@ class TuneBackend:
     (re)start of a trial resumes the training from the checkpoint in its run folder.
     """
 
-    flags = ("--workers", "--address")
+    flags = cli.DISTRIBUTED_FLAGS
 
     def add_flags(self, parser: argparse.ArgumentParser) -> None:
-        group = parser.add_argument_group("distributed (Ray Tune)")
-        group.add_argument(
-            "--workers",
-            type=cli.positive_int,
-            default=None,
-            help="at most N trials at once (default: as many as the CPUs allow, cpus_per_trial each)",
-        )
-        group.add_argument(
-            "--address",
-            default=None,
-            help="Ray cluster to run on (every node needs the project installed and RUNS on shared storage); "
-            "default: a local cluster of this machine's cores",
+        cli.add_distributed_flags(
+            parser,
+            "distributed (Ray Tune)",
+            workers_help="at most N trials at once (default: as many as the CPUs allow, cpus_per_trial each)",
+            address_help="Ray cluster to run on (every node needs the project installed and RUNS on shared "
+            "storage); default: a local cluster of this machine's cores",
         )
 
     def run(self, sweep: Any, trials: Sequence[Any], runs: Path, out: Path, args: argparse.Namespace) -> None:
-        from policies.experiments.sweep import TrialsFailed
+        from policies.experiments.sweep import TrialsFailed, experiment_name
 
         ray = init(args.address)
         try:

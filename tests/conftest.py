@@ -1,4 +1,7 @@
+import json
 import os
+
+import pytest
 
 # Headless rendering everywhere in the tests; users may override.
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -28,3 +31,19 @@ def save_untrained_checkpoints(root, folders, n_landmarks=3, fov_shape="disc"):
                 path.parent.mkdir(parents=True)
                 ppo.save(path)
     return root
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """Tiny (untrained) PPO-att and PPO-mlp checkpoints for 3 landmarks, three seeds each."""
+    return save_untrained_checkpoints(tmp_path_factory.mktemp("ckpt"), {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp"})
+
+
+@pytest.fixture(scope="module")
+def episodes(tmp_path_factory):
+    """An episode file of 6 episodes each for 3 and 5 landmarks (seed 1)."""
+    from policies.episodes import episode_document, generate_episode_sets
+
+    path = tmp_path_factory.mktemp("ep") / "episodes.json"
+    path.write_text(json.dumps(episode_document(generate_episode_sets([3, 5], 6, seed=1))))
+    return path

@@ -34,18 +34,6 @@ def run(script, *args, timeout=600):
     )
 
 
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    return save_untrained_checkpoints(tmp_path_factory.mktemp("ckpt"), {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp"})
-
-
-@pytest.fixture(scope="module")
-def episodes(tmp_path_factory):
-    path = tmp_path_factory.mktemp("ep") / "episodes.json"
-    path.write_text(json.dumps(episode_document(generate_episode_sets([3, 5], 6, seed=1))))
-    return path
-
-
 def imported_modules(path: Path) -> set[str]:
     """Top-level names of every module a Python file imports (``import x.y``, ``from x import``, ``import_module``)."""
     tree = ast.parse(path.read_text(), filename=str(path))

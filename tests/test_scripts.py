@@ -8,9 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import save_untrained_checkpoints
 
-from policies.episodes import episode_document, generate_episode_sets, load_episode_file
+from policies.episodes import load_episode_file
 from policies.experiments import evaluate
 from policies.reporting import markdown_table, result_row
 from policies.rollouts import EpisodeResult
@@ -27,19 +26,6 @@ def run(script, *args, timeout=300):
         text=True,
         timeout=timeout,
     )
-
-
-@pytest.fixture(scope="module")
-def checkpoints(tmp_path_factory):
-    """Tiny (untrained) PPO-att and PPO-mlp checkpoints for 3 landmarks, three seeds each."""
-    return save_untrained_checkpoints(tmp_path_factory.mktemp("ckpt"), {"ppo-att": "ppo-att", "ppo-mlp": "ppo-mlp"})
-
-
-@pytest.fixture(scope="module")
-def episodes(tmp_path_factory):
-    path = tmp_path_factory.mktemp("ep") / "episodes.json"
-    path.write_text(json.dumps(episode_document(generate_episode_sets([3, 5], 6, seed=1))))
-    return path
 
 
 def test_make_episodes_is_seeded(tmp_path):

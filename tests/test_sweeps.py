@@ -119,6 +119,18 @@ def test_joint_family_options_are_checked(family, match):
         parse_sweep(data)
 
 
+def test_experiment_name_follows_the_trials_and_their_budget():
+    from dataclasses import replace
+
+    from policies.experiments.sweep import experiment_name
+
+    trials = parse_sweep(with_(family__seeds=[0, 10])).trials
+    name = experiment_name(trials)
+    assert name.startswith("tune-") and name == experiment_name(parse_sweep(with_(family__seeds=[0, 10])).trials)
+    assert experiment_name(trials[:1]) != name
+    assert experiment_name([replace(t, steps=t.steps + 1) for t in trials]) != name
+
+
 def test_grid_expands_every_combination_with_names_of_what_varies():
     data = with_(family__seeds=[0, 10], family__landmarks=[3, [3, 5]], ppo__learning_rate=[1e-3, 2e-3])
     data["task"] = {"motion_noise": 0.2}

@@ -94,6 +94,17 @@ def recorded_argv(argv: Sequence[str], backend: Backend | None) -> list[str]:
     return kept
 
 
+DISTRIBUTED_FLAGS = ("--workers", "--address")
+"""The flags a distributed backend adds (``scripts/ray_backend.py``); not recorded as commands' arguments."""
+
+
+def add_distributed_flags(parser: argparse.ArgumentParser, title: str, workers_help: str, address_help: str) -> None:
+    """Add ``--workers N`` and ``--address ADDR`` in a group ``title`` (the Ray backends' flags)."""
+    group = parser.add_argument_group(title)
+    group.add_argument("--workers", type=positive_int, default=None, help=workers_help)
+    group.add_argument("--address", default=None, help=address_help)
+
+
 class OutputError(ValueError):
     """The output folder cannot be built."""
 

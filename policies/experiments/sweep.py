@@ -80,6 +80,14 @@ ATTEMPTS_FILE = "attempts.jsonl"
 """In a trial's run folder: a line per start of its training (process id, step it started from, time)."""
 
 
+def experiment_name(trials: Sequence[Trial]) -> str:
+    """The scheduler's experiment folder of a set of trials: a restart of the same command finds (and restores) it."""
+    import hashlib
+
+    key = "\n".join(f"{t.name} {t.steps}" for t in trials)
+    return "tune-" + hashlib.sha256(key.encode()).hexdigest()[:10]
+
+
 def train_trial(trial: Trial, runs: Path, on_validation: Any = None) -> dict[str, Any]:
     """Train one trial in ``runs / trial.name``: resume it, complete it, or start it; returns its manifest.
 
