@@ -35,12 +35,16 @@ class InputScaling:
         log_info: Feed log(Y) instead of Y (Y spans 0.5 to ~80 1/m²).
         relative: Give landmark estimates relative to the agent (μ − x) rather
             than absolute; the attention then sees translation-invariant inputs.
+        count_scale: The landmark count is divided by this where a network reads
+            it (:class:`AttentionNetwork`'s ``count_input``), landmarks; the
+            paper's largest count.
 
     """
 
     position_scale: float = 10.0
     log_info: bool = True
     relative: bool = True
+    count_scale: float = 8.0
 
 
 def split_landmarks(obs: torch.Tensor, scaling: InputScaling) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -100,6 +104,14 @@ class AttentionNetwork(nn.Module):
     count is read from each batch, and every landmark goes through the same
     layers, so the output does not depend on the number or order of landmarks.
 
+    The softmax-weighted sum is a mean: it cannot tell three landmarks from six
+    copies of them, so neither the actor nor the critic of the paper's network
+    knows how many landmarks there are. One landmark count per model makes that
+    harmless; a model for many counts must know it, since the count sets the
+    horizon and the size of the return (docs/METHOD.md §5). ``count_input``
+    adds the number of real (unmasked) landmarks, over ``scaling.count_scale``,
+    to the join before the first output layer.
+
     Args:
         groups: Independent copies (2: actor and critic).
         agent_dim: Width of the agent and landmark embeddings.
@@ -107,6 +119,7 @@ class AttentionNetwork(nn.Module):
         latent_dim: Width of the two output layers.
         temperature: Divisor of the attention logits (the paper's 4).
         scaling: Input scaling.
+        count_input: Give the output layers the landmark count (off: the paper's network).
 
     """
 
@@ -118,17 +131,19 @@ class AttentionNetwork(nn.Module):
         latent_dim: int = 64,
         temperature: float = 4.0,
         scaling: InputScaling | None = None,
+        count_input: bool = False,
     ) -> None:
         super().__init__()
         self.groups = groups
         self.scaling = scaling or InputScaling()
         self.temperature = temperature
         self.latent_dim = latent_dim
+        self.count_input = count_input
         self.agent1 = GroupedLinear(groups, 2, agent_dim)
         self.agent2 = GroupedLinear(groups, agent_dim, agent_dim)
         self.landmark1 = GroupedLinear(groups, 4, landmark_hidden)
         self.landmark2 = GroupedLinear(groups, landmark_hidden, agent_dim)
-        self.head1 = GroupedLinear(groups, 2 * agent_dim, latent_dim)
+        self.head1 = GroupedLinear(groups, 2 * agent_dim + int(count_input), latent_dim)
         self.head2 = GroupedLinear(groups, latent_dim, latent_dim)
 
     def attention(
@@ -150,8 +165,11 @@ class AttentionNetwork(nn.Module):
     def forward(self, obs: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
         """Latents (G, B, latent_dim) of the selected groups."""
         e_x, weights, e_l = self.attention(obs, groups)
-        relation = torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))
-        hidden = torch.relu(self.head1(torch.cat([e_x, relation], dim=-1), groups))
+        joined = [e_x, torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))]
+        if self.count_input:
+            count = obs_layout.padding_mask(obs_layout.split(obs).info).sum(-1, keepdim=True)
+            joined.append((count / self.scaling.count_scale).to(e_x.dtype).expand(e_x.shape[0], -1, -1))
+        hidden = torch.relu(self.head1(torch.cat(joined, dim=-1), groups))
         return torch.relu(self.head2(hidden, groups))
 
 
@@ -230,16 +248,28 @@ def policy_class(model: str) -> type[ActorCriticPolicy] | str:
     raise ValueError(f"model must be one of {MODELS}, got {model!r}")
 
 
-def policy_kwargs(model: str, scaling: InputScaling | None = None) -> dict[str, Any]:
+def policy_kwargs(model: str, scaling: InputScaling | None = None, count_input: bool = False) -> dict[str, Any]:
     """SB3 ``policy_kwargs`` for ``"ppo-att"`` or ``"ppo-mlp"`` (docs/METHOD.md §5).
 
     PPO-att: separate attention networks for actor and critic, each ending in
     the 64-unit latent, then SB3's linear action and value heads. PPO-mlp:
     separate [512, 256] tanh MLPs over the same scaled inputs.
+
+    Args:
+        model: ``"ppo-att"`` or ``"ppo-mlp"``.
+        scaling: Input scaling (default :class:`InputScaling`).
+        count_input: PPO-att's networks read the landmark count
+            (:class:`AttentionNetwork`); for models of several counts.
+
+    Raises:
+        ValueError: For another model, or ``count_input`` with PPO-mlp (one count per model).
+
     """
     scale = asdict(scaling or InputScaling())
     if model == "ppo-att":
-        return {"attention": {"scaling": scale}}
+        return {"attention": {"scaling": scale, "count_input": True} if count_input else {"scaling": scale}}
+    if count_input and model == "ppo-mlp":
+        raise ValueError("count_input is for ppo-att: a PPO-mlp model serves one landmark count")
     if model == "ppo-mlp":
         return {
             "features_extractor_class": ScaledFlattenExtractor,

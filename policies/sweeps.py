@@ -101,11 +101,12 @@ LANDMARK_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "high_info_prob": (int, float),
     "count_sampling": str,
     "advantage_norm": str,
+    "count_input": bool,
 }
 """Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types;
-``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`) and ``advantage_norm``
-(one of :data:`policies.training.ADVANTAGE_NORMS`) are mixed-count options of
-:class:`~policies.training.TrainRun`, not ``training_task`` keywords."""
+``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`), ``advantage_norm``
+(one of :data:`policies.training.ADVANTAGE_NORMS`) and ``count_input`` (a switch) are
+mixed-count options of :class:`~policies.training.TrainRun`, not ``training_task`` keywords."""
 
 JOINT_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "rho": (int, float),
@@ -121,7 +122,7 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {**LANDMARK_TASK_OPTIONS, **J
 SWEEP_MODELS: tuple[str, ...] = (*MODELS, JOINT_MODEL)
 """Models a family may train."""
 
-RUN_OPTIONS = ("count_sampling", "advantage_norm")
+RUN_OPTIONS = ("count_sampling", "advantage_norm", "count_input")
 """The task options that are :class:`~policies.training.TrainRun` fields."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
@@ -180,7 +181,11 @@ class Trial:
         args = [*head, "--landmarks", *map(str, self.landmarks), "--seed", str(self.seed)]
         args += ["--steps", str(self.steps)]
         for key, value in self.task.items():
-            args += [flag_name(key), str(value)]
+            if isinstance(value, bool):
+                # The task's switches are plain flags: given when true.
+                args += [flag_name(key)] if value else []
+            else:
+                args += [flag_name(key), str(value)]
         for key, value in self.ppo.items():
             args += [flag_name(key), str(value)]
         return [*args, "--out", str(out), "--no-progress"]
@@ -219,6 +224,7 @@ class Trial:
             landmark_counts=counts if len(counts) > 1 else None,
             count_sampling=self.task.get("count_sampling", "episode"),
             advantage_norm=self.task.get("advantage_norm", "batch"),
+            count_input=self.task.get("count_input", False),
         )
 
 
@@ -259,12 +265,14 @@ class Sweep:
 
 def _type_name(kind: type | tuple[type, ...]) -> str:
     kinds = kind if isinstance(kind, tuple) else (kind,)
-    names = {int: "an integer", float: "a number", str: "a string"}
+    names = {int: "an integer", float: "a number", str: "a string", bool: "true or false"}
     return "a number" if float in kinds else names[kinds[0]]
 
 
 def _is(value: Any, kind: type | tuple[type, ...]) -> bool:
     kinds = kind if isinstance(kind, tuple) else (kind,)
+    if bool in kinds:
+        return isinstance(value, bool)
     return not isinstance(value, bool) and isinstance(value, kinds)
 
 

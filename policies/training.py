@@ -180,6 +180,9 @@ class TrainRun:
             normalization only; ``"count"``: first to zero mean and unit standard
             deviation within each landmark count of the rollout, mixed counts only;
             docs/METHOD.md §5). Part of the identity only when not ``"batch"``.
+        count_input: The attention networks read the landmark count
+            (:class:`policies.networks.AttentionNetwork`, mixed counts only;
+            docs/METHOD.md §5). Part of the identity only when set.
         kind: Task kind, a key of :data:`TASK_KINDS` (``"landmark"`` or
             ``"exploration"``, whose ``task`` is a
             :class:`sim.exploration_env.ExplorationConfig` and ``model`` ``"ppo-joint"``).
@@ -199,6 +202,7 @@ class TrainRun:
     landmark_counts: tuple[int, ...] | None = None
     count_sampling: str = "episode"
     advantage_norm: str = "batch"
+    count_input: bool = False
     kind: str = "landmark"
     network: Any = None
 
@@ -222,6 +226,8 @@ class TrainRun:
             raise ValueError(f"advantage norm must be one of {ADVANTAGE_NORMS}, got {self.advantage_norm!r}")
         if self.advantage_norm != "batch" and not (self.landmark_counts and len(set(self.landmark_counts)) > 1):
             raise ValueError("advantage norm other than 'batch' needs several landmark counts")
+        if self.count_input and not (self.landmark_counts and len(set(self.landmark_counts)) > 1):
+            raise ValueError("count input needs several landmark counts (one count per model needs no count input)")
         if self.landmark_counts and self.model != "ppo-att":
             raise ValueError("training on several landmark counts needs the attention policy (ppo-att)")
         check_non_negative_int("seed", self.seed)
@@ -273,6 +279,8 @@ class TrainRun:
             identity["count_sampling"] = self.count_sampling
         if self.advantage_norm != "batch":
             identity["advantage_norm"] = self.advantage_norm
+        if self.count_input:
+            identity["count_input"] = True
         return _jsonable(identity)
 
 
@@ -285,7 +293,9 @@ class LandmarkKind:
         return make_env(run.task, run.settings, run.seed, run.landmark_counts, run.count_sampling)
 
     def new_model(self, run: TrainRun, env: VecEnv, tensorboard_log: Path | None) -> PPO:
-        return new_model(run.model, env, run.settings, run.seed, tensorboard_log=tensorboard_log)
+        return new_model(
+            run.model, env, run.settings, run.seed, tensorboard_log=tensorboard_log, count_input=run.count_input
+        )
 
     def validators(self, run: TrainRun) -> list[tuple[str, Any]]:
         counts = run.landmark_counts or (run.task.n_landmarks,)
@@ -647,7 +657,11 @@ class Progress:
             "task": asdict(run.task),
             "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
             **(
-                {"count_sampling": run.count_sampling, "advantage_norm": run.advantage_norm}
+                {
+                    "count_sampling": run.count_sampling,
+                    "advantage_norm": run.advantage_norm,
+                    "count_input": run.count_input,
+                }
                 if run.landmark_counts
                 else {}
             ),
@@ -748,15 +762,23 @@ def stop_requests() -> Iterator[list[int]]:
 
 
 def new_model(
-    model: str, env: VecEnv, settings: PPOSettings, seed: int, tensorboard_log: str | Path | None = None
+    model: str,
+    env: VecEnv,
+    settings: PPOSettings,
+    seed: int,
+    tensorboard_log: str | Path | None = None,
+    count_input: bool = False,
 ) -> PPO:
-    """An untrained SB3 PPO of ``model`` (``"ppo-att"`` or ``"ppo-mlp"``) on ``env`` with ``settings``."""
+    """An untrained SB3 PPO of ``model`` (``"ppo-att"`` or ``"ppo-mlp"``) on ``env`` with ``settings``.
+
+    ``count_input``: the attention networks read the landmark count (:func:`policies.networks.policy_kwargs`).
+    """
     return PPO(
         policy_class(model),
         env,
         seed=seed,
         device="cpu",
-        policy_kwargs={**policy_kwargs(model), "log_std_init": settings.log_std_init},
+        policy_kwargs={**policy_kwargs(model, count_input=count_input), "log_std_init": settings.log_std_init},
         tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
         verbose=0,
         **settings.ppo_kwargs(),

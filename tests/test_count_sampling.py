@@ -7,7 +7,7 @@ from gymnasium.utils import seeding
 
 from policies.experiments import train as train_cli
 from policies.settings import PPOSettings
-from policies.sweeps import SweepError, parse_sweep
+from policies.sweeps import SweepError, load_sweep, parse_sweep
 from policies.training import PerCountAdvantages, RunMismatch, TrainRun, normalize_per_group, train
 from sim import observation as layout
 from sim.config import TaskConfig, preset_horizon_bound
@@ -161,3 +161,38 @@ def test_per_count_advantages_reach_the_update(tmp_path, monkeypatch):
         TrainRun(tmp_path / "one", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, advantage_norm="count")
     args = train_cli.parse_args(["--landmarks", "2", "3", "--advantage-norm", "count"])
     assert train_cli.landmark_run(args, "cmd").advantage_norm == "count"
+
+
+def test_count_input_is_a_mixed_count_run_option(tmp_path):
+    run = TrainRun(
+        tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3), count_input=True
+    )
+    assert run.identity()["count_input"] is True
+    manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
+    assert manifest["count_input"] is True
+    plain = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3))
+    assert "count_input" not in plain.identity()  # runs from before the option resume unchanged
+    with pytest.raises(RunMismatch) as info:
+        train(plain, progress_bar=False, log_tensorboard=False)
+    assert [k for k, _, _ in info.value.differences] == ["count_input"]
+    with pytest.raises(ValueError, match="several landmark counts"):
+        TrainRun(tmp_path / "one", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, count_input=True)
+    args = train_cli.parse_args(["--landmarks", "2", "3", "--count-input"])
+    assert train_cli.landmark_run(args, "cmd").count_input
+    assert not train_cli.landmark_run(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").count_input
+    with pytest.raises(ValueError, match="landmark task only"):
+        train_cli.exploration_run(train_cli.parse_args(["--task", "exploration", "--count-input"]), "cmd")
+
+
+def test_count_input_in_a_sweep_file(tmp_path):
+    path = tmp_path / "s.toml"
+    body = (
+        '[sweep]\nname = "c"\nsteps = 128\n'
+        '[[family]]\nname = "f"\nmodel = "ppo-att"\nlandmarks = [[2, 3]]\nseeds = [0]\n'
+    )
+    path.write_text(body + "task = { count_input = true }\n")
+    (trial,) = load_sweep(path).trials
+    assert trial.run("runs").count_input and "--count-input" in trial.train_args("out")
+    path.write_text(body + 'task = { count_input = "yes" }\n')
+    with pytest.raises(SweepError, match="count_input"):
+        load_sweep(path)

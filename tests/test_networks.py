@@ -116,3 +116,45 @@ def test_actor_and_critic_are_separate_networks(att_model):
         assert p.grad[1].abs().max() == 0 and p.grad[0].abs().max() > 0
     with pytest.raises(ValueError, match="model"):
         policy_kwargs("ppo-gnn")
+
+
+def duplicated(obs):
+    """The same observations with every landmark given twice."""
+    agent, info, mean = layout.split(obs)
+    return layout.build(agent, np.concatenate([info, info], axis=1), np.concatenate([mean, mean], axis=1))
+
+
+def test_only_the_count_input_tells_the_landmark_count():
+    """The attention's weighted mean cannot tell n landmarks from 2n copies; the count input can."""
+    torch.manual_seed(0)
+    obs = sample_obs(3)
+    paper, counted = AttentionNetwork(groups=2), AttentionNetwork(groups=2, count_input=True)
+    once, twice = torch.as_tensor(obs), torch.as_tensor(duplicated(obs))
+    torch.testing.assert_close(paper(twice), paper(once))
+    assert (counted(twice) - counted(once)).abs().max() > 1e-4
+    # Padding slots are not counted: a padded batch gives the unpadded outputs.
+    torch.testing.assert_close(counted(torch.as_tensor(layout.pad(obs, 12))), counted(once))
+    # The count enters the join as n / count_scale, a single extra input of the first head layer.
+    assert counted.head1.weight.shape == (2, 2 * 32 + 1, 64) and paper.head1.weight.shape == (2, 2 * 32, 64)
+
+
+def test_count_input_policy_kwargs_and_reload(tmp_path):
+    assert policy_kwargs("ppo-att", count_input=True)["attention"]["count_input"] is True
+    assert "count_input" not in policy_kwargs("ppo-att")["attention"]  # the paper's network, as before
+    with pytest.raises(ValueError, match="count_input is for ppo-att"):
+        policy_kwargs("ppo-mlp", count_input=True)
+    env = LandmarkVecEnv(2, task=TaskConfig.preset(12), landmark_counts=(3, 12))
+    model = PPO(
+        policy_class("ppo-att"),
+        env,
+        seed=0,
+        device="cpu",
+        policy_kwargs=policy_kwargs("ppo-att", count_input=True),
+        n_steps=16,
+        batch_size=32,
+    )
+    model.save(tmp_path / "m.zip")
+    loaded = PPO.load(tmp_path / "m.zip", device="cpu")  # no custom_objects
+    obs = layout.pad(sample_obs(3), 12)
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], model.predict(obs, deterministic=True)[0])
+    assert loaded.policy.mlp_extractor.net.count_input

@@ -54,6 +54,7 @@ TASK_FLAGS = {
     "landmark_counts": "--landmarks",
     "count_sampling": "--count-sampling",
     "advantage_norm": "--advantage-norm",
+    "count_input": "--count-input",
     "task.n_landmarks": "--landmarks",
     "task.horizon": "--horizon",
     "task.bound": "--bound",
@@ -104,6 +105,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         default=None,
         help="with several --landmarks: normalize advantages per minibatch only ('batch', the default) or "
         "first within each landmark count of a rollout ('count'; docs/METHOD.md §5)",
+    )
+    p.add_argument(
+        "--count-input",
+        action="store_const",
+        const=True,
+        default=None,
+        help="with several --landmarks: the attention networks also read the landmark count (docs/METHOD.md §5)",
     )
     p.add_argument(
         "--horizon", type=int, default=None, help="steps per episode (default: the preset, docs/METHOD.md §1–3)"
@@ -192,6 +200,7 @@ def mismatch_message(exc: RunMismatch) -> str:
 LANDMARK_ONLY = (
     "count_sampling",
     "advantage_norm",
+    "count_input",
     "horizon",
     "bound",
     "fov_shape",
@@ -277,6 +286,7 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         landmark_counts=counts if len(counts) > 1 else None,
         count_sampling=args.count_sampling or "episode",
         advantage_norm=args.advantage_norm or "batch",
+        count_input=bool(args.count_input),
     )
 
 
