@@ -143,6 +143,27 @@ def test_committed_any_count_family_loads_for_every_count():
         assert read_manifest(path)["landmark_counts"] == list(range(2, 13))
 
 
+def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
+    """pretrained.toml's ppo-att-any trials train what each committed manifest's command trained."""
+    import shlex
+    from pathlib import Path
+
+    from policies.checkpoints import read_manifest
+    from policies.experiments.train import landmark_run, parse_args
+    from policies.sweeps import load_sweep
+
+    sweep = load_sweep(Path(__file__).resolve().parents[1] / "scripts" / "sweeps" / "pretrained.toml")
+    trials = {t.seed: t for t in sweep.trials if t.family == "ppo-att-any"}
+    assert sorted(trials) == sorted(SEEDS)
+    for seed, path in zip(SEEDS, family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS), strict=True):
+        manifest = read_manifest(path)
+        recorded = landmark_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
+        mine = trials[seed].run("runs")
+        assert mine.identity() == recorded.identity()
+        assert manifest["count_input"] is True and manifest["count_sampling"] == "step"
+        assert read_manifest(path)["seed"] == seed
+
+
 def test_a_mixed_model_acts_the_same_on_padded_and_unpadded_observations(tiny_any_root):
     from policies.checkpoints import load_policy
     from policies.rollouts import pad_observations
