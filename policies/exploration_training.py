@@ -90,7 +90,10 @@ class ExplorationKind:
             env,
             seed=run.seed,
             device="cpu",
-            policy_kwargs={**joint_policy_kwargs(run.network), "log_std_init": run.settings.log_std_init},
+            policy_kwargs={
+                **joint_policy_kwargs(run.network, run.task.map.tile),
+                "log_std_init": run.settings.log_std_init,
+            },
             tensorboard_log=None if tensorboard_log is None else str(tensorboard_log),
             verbose=0,
             **run.settings.ppo_kwargs(),

@@ -5,7 +5,9 @@ Two branches, joined before two fully connected layers:
 - landmarks: the attention network of :class:`policies.networks.AttentionNetwork`
   without its last fully connected layer (agent and landmark embeddings, attention,
   then one FC 64, ReLU);
-- map: the 2-channel image (ξ, Ȳ) through two convolutions (ReLU) and a flatten.
+- map: the 2-channel image (ξ, Ȳ) through two convolutions (ReLU) and a flatten;
+  optionally (``centre_on_agent``) shifted after the pooling so that the agent is at
+  the image's centre (an egocentric map, :func:`centre_on_agent`).
 
 The concatenated features go through SB3's ``net_arch`` of two 64-unit ReLU layers, one
 stack for the actor and one for the critic; with ``share_features_extractor=False``
@@ -28,6 +30,7 @@ from torch import nn
 from policies.networks import AttentionNetwork, InputScaling
 from sim.config import check_positive_int
 from sim.exploration import unflatten_map
+from sim.observation import AGENT_DIM
 
 JOINT_SCALING = {"position_scale": 15.0, "log_info": True, "relative": True}
 """Input scaling of the landmark branch: positions over 15 m (half the 30 m area)."""
@@ -63,14 +66,58 @@ class LandmarkBranch(nn.Module):
         return torch.relu(self.net.head1(torch.cat([e_x, relation], dim=-1)))[0]
 
 
+OUTSIDE_TILE = (0.0, 1.0)
+"""What a tile outside the area reads in the agent-centred map, per channel (ξ, Ȳ).
+
+ξ = 0: it is not in view; Ȳ at its top value 1 (a tile seen fully at every step): there
+is nothing to gain there, since tiles outside the area do not exist and leaving the area
+gains nothing (docs/EXPLORATION.md, *The environment*)."""
+
+
+def centre_on_agent(image: torch.Tensor, agent: torch.Tensor, cell: float) -> torch.Tensor:
+    """The (B, C, H, W) map ``image`` shifted so the agent's pixel lands at (H // 2, W // 2).
+
+    An integer shift by whole pixels of side ``cell`` metres (one gather, no
+    interpolation): output pixel (i, j) is the input pixel (row + i − H // 2,
+    col + j − W // 2), where (row, col) = ⌊(y, x) / cell⌋ is the agent's pixel (rows ↔ y,
+    columns ↔ x, as :func:`sim.exploration.map_image`). The canvas keeps the input's
+    size, so pixels more than half the map away from the agent fall off, and the places
+    outside the area read :data:`OUTSIDE_TILE`. ``agent`` is (B, 2) positions (x, y) in
+    metres.
+    """
+    b, c, h, w = image.shape
+    at = torch.floor(agent / cell).long()
+    rows = at[:, 1:2] - h // 2 + torch.arange(h, device=image.device)  # (B, H)
+    cols = at[:, 0:1] - w // 2 + torch.arange(w, device=image.device)  # (B, W)
+    inside = ((rows >= 0) & (rows < h))[:, :, None] & ((cols >= 0) & (cols < w))[:, None, :]
+    index = rows.clamp(0, h - 1)[:, :, None] * w + cols.clamp(0, w - 1)[:, None, :]
+    flat = image.reshape(b, c, h * w).gather(2, index.reshape(b, 1, h * w).expand(b, c, h * w))
+    outside = torch.tensor(OUTSIDE_TILE[:c], dtype=image.dtype, device=image.device)[None, :, None, None]
+    return torch.where(inside[:, None], flat.reshape(b, c, h, w), outside)
+
+
 class MapBranch(nn.Module):
-    """Two convolutions (ReLU) and a flatten over the (B, 2, H, W) map image."""
+    """Two convolutions (ReLU) and a flatten over the (B, 2, H, W) map image.
+
+    With ``centre_tile`` (the tile side in metres) the pooled image is centred on the
+    agent's pooled pixel (:func:`centre_on_agent`, shifts by whole pooled pixels: the
+    gather over the pooled image costs a quarter of one over the tiles at pool 2)
+    before the convolutions; ``forward`` then needs the agent's positions. With an odd
+    pooled side (15 at 30 tiles and pool 2) the agent's pixel is the exact centre.
+    """
 
     def __init__(
-        self, side: int, channels: tuple[int, int] = (8, 16), kernels: tuple[int, int] = (4, 3), pool: int = 1
+        self,
+        side: int,
+        channels: tuple[int, int] = (8, 16),
+        kernels: tuple[int, int] = (4, 3),
+        pool: int = 1,
+        centre_tile: float | None = None,
     ) -> None:
         super().__init__()
         self.side = side
+        self.centre_tile = centre_tile
+        self.pool = pool
         # Averaging pool x pool tiles first cuts the convolutions' cost by pool² (docs/EXPLORATION.md).
         self.cnn = nn.Sequential(
             *([nn.AvgPool2d(pool)] if pool > 1 else []),
@@ -88,8 +135,15 @@ class MapBranch(nn.Module):
                 f"a {side} × {side} map pooled by {pool} is too small for convolutions of kernels {kernels}"
             ) from None
 
-    def forward(self, flat: torch.Tensor) -> torch.Tensor:
-        return self.cnn(unflatten_map(flat, (self.side, self.side)))
+    def forward(self, flat: torch.Tensor, agent: torch.Tensor | None = None) -> torch.Tensor:
+        image = unflatten_map(flat, (self.side, self.side))
+        if self.centre_tile is not None:
+            if agent is None:
+                raise ValueError("an agent-centred map branch needs the agent's positions")
+            head = 1 if self.pool > 1 else 0
+            pooled = self.cnn[:head](image)
+            return self.cnn[head:](centre_on_agent(pooled, agent, self.centre_tile * self.pool))
+        return self.cnn(image)
 
 
 class JointFeaturesExtractor(BaseFeaturesExtractor):
@@ -101,6 +155,10 @@ class JointFeaturesExtractor(BaseFeaturesExtractor):
         channels: Output channels of the two convolutions.
         kernels: Their kernel sizes (stride 2 each).
         attention: Further :class:`AttentionNetwork` arguments.
+        pool: Side of the average pooling of the map before the convolutions.
+        centre_tile: Tile side in metres to centre the pooled map on the agent (its
+            position is the landmark observation's first two entries) before the
+            convolutions; None: the map as observed.
 
     """
 
@@ -112,18 +170,20 @@ class JointFeaturesExtractor(BaseFeaturesExtractor):
         kernels: tuple[int, int] = (4, 3),
         attention: dict[str, Any] | None = None,
         pool: int = 1,
+        centre_tile: float | None = None,
     ) -> None:
         if not isinstance(observation_space, spaces.Dict) or set(observation_space.spaces) != {"landmarks", "map"}:
             raise ValueError(f"need a Dict observation space with keys landmarks and map, got {observation_space}")
         side = map_side(observation_space["map"])
         landmark = LandmarkBranch(InputScaling(**{**JOINT_SCALING, **(scaling or {})}), **(attention or {}))
-        map_branch = MapBranch(side, tuple(channels), tuple(kernels), pool)
+        map_branch = MapBranch(side, tuple(channels), tuple(kernels), pool, centre_tile)
         super().__init__(observation_space, features_dim=landmark.out_dim + map_branch.out_dim)
         self.landmark = landmark
         self.map = map_branch
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        return torch.cat([self.landmark(obs["landmarks"]), self.map(obs["map"])], dim=-1)
+        agent = obs["landmarks"][:, :AGENT_DIM]
+        return torch.cat([self.landmark(obs["landmarks"]), self.map(obs["map"], agent)], dim=-1)
 
 
 POLICY = "MultiInputPolicy"
@@ -145,6 +205,10 @@ class JointNetworkSettings:
         hidden: Width of the two fully connected layers after the join.
         share_features_extractor: One pair of branches for actor and critic
             (False: one each, as the landmark task's separate networks).
+        centre_on_agent: Shift the pooled map so the agent's pooled pixel is at its
+            centre before the convolutions (an egocentric map of the same size,
+            places outside the area reading :data:`OUTSIDE_TILE`); the same network
+            plus one gather over the pooled image.
 
     """
 
@@ -153,6 +217,7 @@ class JointNetworkSettings:
     pool: int = 2
     hidden: int = 64
     share_features_extractor: bool = True
+    centre_on_agent: bool = False
 
     def __post_init__(self) -> None:
         for name in ("channels", "kernels"):
@@ -164,14 +229,23 @@ class JointNetworkSettings:
             object.__setattr__(self, name, values)
         check_positive_int("pool", self.pool)
         check_positive_int("hidden", self.hidden)
+        if not isinstance(self.centre_on_agent, bool):
+            raise ValueError(f"centre_on_agent must be True or False, got {self.centre_on_agent!r}")
 
 
-def joint_policy_kwargs(network: JointNetworkSettings | None = None) -> dict[str, Any]:
-    """SB3 ``policy_kwargs`` of the joint network for :data:`POLICY` (default :class:`JointNetworkSettings`)."""
+def joint_policy_kwargs(network: JointNetworkSettings | None = None, tile: float = 1.0) -> dict[str, Any]:
+    """SB3 ``policy_kwargs`` of the joint network for :data:`POLICY` (default :class:`JointNetworkSettings`).
+
+    ``tile`` is the task's tile side in metres, which an agent-centred map needs to
+    find the agent's tile.
+    """
     net = network or JointNetworkSettings()
+    extractor: dict[str, Any] = {"channels": net.channels, "kernels": net.kernels, "pool": net.pool}
+    if net.centre_on_agent:
+        extractor["centre_tile"] = float(tile)
     return {
         "features_extractor_class": JointFeaturesExtractor,
-        "features_extractor_kwargs": {"channels": net.channels, "kernels": net.kernels, "pool": net.pool},
+        "features_extractor_kwargs": extractor,
         "share_features_extractor": net.share_features_extractor,
         "net_arch": {"pi": [net.hidden, net.hidden], "vf": [net.hidden, net.hidden]},
         "activation_fn": nn.ReLU,

@@ -8,7 +8,15 @@ from stable_baselines3 import PPO
 
 from policies.experiments import train as train_script
 from policies.exploration_training import validate
-from policies.joint_network import POLICY, JointFeaturesExtractor, JointNetworkSettings, joint_policy_kwargs, map_side
+from policies.joint_network import (
+    OUTSIDE_TILE,
+    POLICY,
+    JointFeaturesExtractor,
+    JointNetworkSettings,
+    centre_on_agent,
+    joint_policy_kwargs,
+    map_side,
+)
 from policies.training import PPOSettings, RunMismatch, TrainRun, read_checkpoint_state, train
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, observation_space
 
@@ -47,10 +55,10 @@ def test_map_side_rejects_non_square():
         map_side(spaces.Box(0, 1, (2 * 10,)))
 
 
-@pytest.mark.parametrize("share", [True, False])
-def test_ppo_trains_saves_and_loads(tmp_path, share):
+@pytest.mark.parametrize(("share", "centre"), [(True, False), (False, False), (True, True)])
+def test_ppo_trains_saves_and_loads(tmp_path, share, centre):
     venv = ExplorationVecEnv(2)
-    kwargs = joint_policy_kwargs(JointNetworkSettings(share_features_extractor=share))
+    kwargs = joint_policy_kwargs(JointNetworkSettings(share_features_extractor=share, centre_on_agent=centre))
     model = PPO(POLICY, venv, n_steps=8, batch_size=16, n_epochs=1, device="cpu", policy_kwargs=kwargs)
     shared = model.policy.pi_features_extractor is model.policy.vf_features_extractor
     assert shared == share
@@ -72,6 +80,49 @@ def test_default_network_pools_the_map_and_shares_the_extractor():
         JointFeaturesExtractor(observation_space(ExplorationConfig()), pool=15)
     with pytest.raises(ValueError, match="pool"):
         JointNetworkSettings(pool=0)
+
+
+def test_centre_on_agent_shifts_the_agents_pixel_to_the_centre():
+    image = torch.rand(3, 2, 15, 15)
+    # Pixels of 2 m: the agent's pixels are (row, col) = (7, 7), (0, 14) and (3, 1).
+    agent = torch.tensor([[15.5, 15.5], [29.9, 0.2], [3.0, 7.9]])
+    out = centre_on_agent(image, agent, 2.0)
+    assert out.shape == image.shape
+    for b, (row, col) in enumerate([(7, 7), (0, 14), (3, 1)]):
+        for di, dj in [(0, 0), (2, -1), (-7, 7), (7, -7)]:
+            i, j = row + di, col + dj
+            expected = image[b, :, i, j] if 0 <= i < 15 and 0 <= j < 15 else torch.tensor(OUTSIDE_TILE)
+            torch.testing.assert_close(out[b, :, 7 + di, 7 + dj], expected)
+    # The centred agent sees the map as it is; one far outside sees only the outside.
+    torch.testing.assert_close(out[0], image[0])
+    far = centre_on_agent(image[:1], torch.tensor([[-40.0, 100.0]]), 2.0)
+    torch.testing.assert_close(far[0, 0], torch.zeros(15, 15))
+    torch.testing.assert_close(far[0, 1], torch.ones(15, 15))
+
+
+def test_agent_centred_extractor_follows_the_agent():
+    space = observation_space(ExplorationConfig())
+    kwargs = joint_policy_kwargs(JointNetworkSettings(centre_on_agent=True))["features_extractor_kwargs"]
+    assert kwargs["centre_tile"] == 1.0
+    torch.manual_seed(0)
+    ext = JointFeaturesExtractor(space, **kwargs)
+    plain = JointFeaturesExtractor(space, **joint_policy_kwargs()["features_extractor_kwargs"])
+    assert ext.features_dim == plain.features_dim
+    assert sum(p.numel() for p in ext.parameters()) == sum(p.numel() for p in plain.parameters())
+    _, obs = _obs_batch(2)
+    out = ext(obs)
+    out.sum().backward()
+    assert all(p.grad is not None for p in ext.parameters())
+    # The same map seen from another pooled pixel gives other map features.
+    moved = dict(obs, landmarks=obs["landmarks"].clone())
+    moved["landmarks"][:, 0] += 4.0
+    assert not torch.allclose(
+        ext.map(moved["map"], moved["landmarks"][:, :2]), ext.map(obs["map"], obs["landmarks"][:, :2])
+    )
+    with pytest.raises(ValueError, match="agent's positions"):
+        ext.map(obs["map"])
+    with pytest.raises(ValueError, match="centre_on_agent"):
+        JointNetworkSettings(centre_on_agent=1)
 
 
 SMALL = PPOSettings(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, eval_every=16, eval_episodes=2, checkpoint_every=16)
@@ -106,6 +157,18 @@ def test_train_script_trains_exploration_and_refuses_changed_settings(tmp_path, 
     assert manifest["rho"] == 1.0 and "--task exploration" in manifest["command"]
     assert train_script.main(["--task", "exploration", "--rho", "0.2", "--steps", "32", "--out", out, *FLAGS]) == 2
     assert "--rho (checkpoint 1.0, now 0.2)" in capsys.readouterr().err
+    assert manifest["network"]["centre_on_agent"] is False
+
+
+def test_train_script_records_the_agent_centred_map(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert train_script.main(["--task", "exploration", "--steps", "16", "--out", out, "--centre-on-agent", *FLAGS]) == 0
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["network"]["centre_on_agent"] is True and "--centre-on-agent" in manifest["command"]
+    model = PPO.load(tmp_path / "run" / "model.zip", device="cpu")
+    assert model.policy.features_extractor.map.centre_tile == 1.0
+    assert train_script.main(["--task", "exploration", "--steps", "32", "--out", out, *FLAGS]) == 2
+    assert "--centre-on-agent (checkpoint True, now False)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
@@ -133,6 +196,8 @@ def test_train_script_keeps_exploration_flags_off_the_landmark_task(tmp_path, ca
     assert train_script.main(["--rho", "0.5", "--out", str(tmp_path / "r"), *FLAGS]) == 2
     assert "--rho are for --task exploration only" in capsys.readouterr().err
     assert train_script.main(["--model", "ppo-joint", "--out", str(tmp_path / "r"), *FLAGS]) == 2
+    assert train_script.main(["--centre-on-agent", "--out", str(tmp_path / "r"), *FLAGS]) == 2
+    assert "--centre-on-agent are for --task exploration only" in capsys.readouterr().err
 
 
 def test_benchmark_reports_exploration_against_landmark_training_in_one_run():

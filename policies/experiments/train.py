@@ -69,6 +69,7 @@ TASK_FLAGS = {
     "network.channels": "--conv-channels",
     "network.pool": "--map-pool",
     "network.share_features_extractor": "--separate-extractors",
+    "network.centre_on_agent": "--centre-on-agent",
 }
 """The flag of each run setting that is not a PPO setting (see :class:`policies.training.RunMismatch`)."""
 
@@ -158,6 +159,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     g.add_argument(
         "--separate-extractors", action="store_true", help="one features extractor each for actor and critic"
     )
+    g.add_argument("--centre-on-agent", action="store_true", help="shift the map so the agent's tile is at its centre")
     p.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
     p.add_argument(
         "--steps", type=int, default=DEFAULT_STEPS, help=f"environment steps to train for (default {DEFAULT_STEPS})"
@@ -233,6 +235,7 @@ def exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
         pool=base.pool if args.map_pool is None else args.map_pool,
         hidden=base.hidden,
         share_features_extractor=not args.separate_extractors,
+        centre_on_agent=args.centre_on_agent,
     )
     settings = settings_from_args(args, EXPLORATION_SETTINGS)
     out = args.out or Path("runs") / MODEL / f"rho{config.rho:g}" / f"seed{args.seed}"
@@ -251,6 +254,8 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
     given = [flag_name(k) for k in EXPLORATION_ONLY if getattr(args, k) is not None]
     if args.separate_extractors:
         given.append("--separate-extractors")
+    if args.centre_on_agent:
+        given.append("--centre-on-agent")
     if given:
         raise ValueError(f"{', '.join(given)} are for --task exploration only")
     args.model = args.model or "ppo-att"
