@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     with staged_dir(args.out) as stage:
         write_outputs(results, layouts, stage, figure_episode=args.figure_episode, meta=meta)
-    print(f"wrote {args.out}/results.json, results.md, coverage.png, snapshots_*.png")
+    print(f"wrote {args.out}/results.json, results.md, coverage.png, reward_terms.png, snapshots_*.png")
     return 0
 
 

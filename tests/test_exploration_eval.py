@@ -13,6 +13,7 @@ from policies.experiments.exploration import (
     generate_layouts,
     load_layouts,
     run_layouts,
+    step_rewards,
 )
 from policies.exploration_baselines import (
     FrontierExplorer,
@@ -116,6 +117,11 @@ def test_evaluate_rows():
     for r in results:
         land, mapped = 0.2 * r.reward_land, 0.8 * ExplorationConfig().alpha_map * r.reward_map
         np.testing.assert_allclose(r.reward, land + mapped, rtol=1e-5)
+        # The per-step terms add up to the episode sums, and weighted to the joint reward.
+        assert r.land_steps.shape == r.map_steps.shape == (3, ExplorationConfig().horizon)
+        np.testing.assert_allclose(r.land_steps.sum(axis=1), r.reward_land, rtol=1e-6)
+        np.testing.assert_allclose(r.map_steps.sum(axis=1), r.reward_map, rtol=1e-6)
+        np.testing.assert_allclose(step_rewards(r, ExplorationConfig()).sum(axis=1), r.reward, rtol=1e-5)
 
 
 def test_cli_writes_outputs(tmp_path):
@@ -124,9 +130,14 @@ def test_cli_writes_outputs(tmp_path):
     cmd += ["--methods", "random", "greedy", "--rho", "0.2", "1.0", "--no-pretrained"]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
-    for name in ("results.json", "results.md", "coverage.png", "snapshots_random.png", "snapshots_greedy.png"):
+    names = ("results.json", "results.md", "coverage.png", "reward_terms.png", "snapshots_random.png")
+    for name in (*names, "snapshots_greedy.png"):
         assert (out / name).is_file()
-    rows = json.loads((out / "results.json").read_text())["rows"]
+    doc = json.loads((out / "results.json").read_text())
+    rows = doc["rows"]
+    for terms, row in zip(doc["reward_terms_over_time"], rows, strict=True):
+        assert len(terms["land"]) == len(terms["map"]) == len(terms["reward"]) == ExplorationConfig().horizon
+        assert sum(terms["reward"]) == pytest.approx(row["reward_mean"], abs=1e-3)
     assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "greedy") for r in (0.2, 1.0)}
     bad = subprocess.run(
         [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--model", "nonsense"],

@@ -131,6 +131,10 @@ class ExplorationResult:
     """Unweighted Σ r_land."""
     reward_map: np.ndarray
     """Unweighted Σ r_map."""
+    land_steps: np.ndarray
+    """Unweighted r_land of every step (episodes, horizon); sums to ``reward_land``."""
+    map_steps: np.ndarray
+    """Unweighted r_map of every step (episodes, horizon); sums to ``reward_map``."""
     trajectory: np.ndarray
     """Agent positions (episodes, horizon + 1, 2)."""
     snapshots: dict[int, dict[str, np.ndarray]]
@@ -188,10 +192,14 @@ def run_layouts(
                 "info": s.info[figure_episode].copy(),
             }
 
+    land_steps, map_steps = [], []
     snap(0)
     for k in range(config.horizon):
+        land_before, map_before = venv.sum_land.copy(), venv.sum_map.copy()
         _, rewards, _, _ = venv.step(actor(venv))
         total += rewards
+        land_steps.append(venv.sum_land - land_before)
+        map_steps.append(venv.sum_map - map_before)
         cover.append(map_metrics(venv.state, occupancy)["coverage"])
         trajectory.append(venv.state.agent.copy())
         snap(k + 1)
@@ -207,6 +215,8 @@ def run_layouts(
         reward=total,
         reward_land=venv.sum_land.copy(),
         reward_map=venv.sum_map.copy(),
+        land_steps=np.stack(land_steps, axis=1),
+        map_steps=np.stack(map_steps, axis=1),
         trajectory=np.stack(trajectory, axis=1),
         snapshots=snapshots,
     )
@@ -237,7 +247,17 @@ def run_shares(
         parts.append(part)
     arrays = {
         f: np.concatenate([getattr(p, f) for p in parts])
-        for f in ("coverage", "map_error", "map_error_observed", "mae", "reward", "reward_land", "reward_map")
+        for f in (
+            "coverage",
+            "map_error",
+            "map_error_observed",
+            "mae",
+            "reward",
+            "reward_land",
+            "reward_map",
+            "land_steps",
+            "map_steps",
+        )
     }
     trajectory = np.concatenate([p.trajectory for p in parts])
     return ExplorationResult(method=method, rho=config.rho, trajectory=trajectory, snapshots=snapshots, **arrays)
@@ -295,6 +315,35 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     for row in rows:
         lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
     return "\n".join(lines) + "\n"
+
+
+def step_rewards(result: ExplorationResult, config: ExplorationConfig) -> np.ndarray:
+    """The joint reward of every step (episodes, horizon): ρ α_land r_land + (1 − ρ) α_map r_map at the result's ρ."""
+    rho = result.rho
+    return rho * config.alpha_land * result.land_steps + (1 - rho) * config.alpha_map * result.map_steps
+
+
+def save_reward_terms_figure(results: Sequence[ExplorationResult], path: str | Path) -> None:
+    """Mean unweighted r_land and r_map of every step, one line per (method, ρ), side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    for r in results:
+        steps = np.arange(1, r.land_steps.shape[1] + 1)
+        style = "-" if r.rho < 1 else "--"
+        (line,) = axes[0].plot(steps, r.land_steps.mean(axis=0), ls=style, label=f"{r.method}, ρ={r.rho:g}")
+        axes[1].plot(steps, r.map_steps.mean(axis=0), ls=style, color=line.get_color())
+    for ax, name in zip(axes, ("r_land (landmark log-det gain)", "r_map (map log-det gain)"), strict=True):
+        ax.set_xlabel("time step")
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
 
 
 def save_coverage_figure(results: Sequence[ExplorationResult], path: str | Path) -> None:
@@ -377,7 +426,7 @@ def write_outputs(
     figure_episode: int = 0,
     meta: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write results.json, results.md, coverage.png and one snapshot figure per method into ``out``."""
+    """Write results.json, results.md, coverage.png, reward_terms.png and a snapshot figure per method into ``out``."""
     from sim.io import atomic_write_json, atomic_write_text
 
     config = config or ExplorationConfig()
@@ -387,6 +436,18 @@ def write_outputs(
         "rows": rows,
         "coverage_over_time": [
             {"method": r.method, "rho": r.rho, "mean": np.round(r.coverage.mean(axis=0), 4).tolist()} for r in results
+        ],
+        # Where in the episode each method earns its reward: a policy that stops measuring the
+        # landmarks once the map pays more shows it here and not in the totals.
+        "reward_terms_over_time": [
+            {
+                "method": r.method,
+                "rho": r.rho,
+                "land": np.round(r.land_steps.mean(axis=0), 4).tolist(),
+                "map": np.round(r.map_steps.mean(axis=0), 4).tolist(),
+                "reward": np.round(step_rewards(r, config).mean(axis=0), 4).tolist(),
+            }
+            for r in results
         ],
         "per_episode": [
             {
@@ -402,6 +463,7 @@ def write_outputs(
     atomic_write_json(out / "results.json", doc)
     atomic_write_text(out / "results.md", markdown_table(rows))
     save_coverage_figure(results, out / "coverage.png")
+    save_reward_terms_figure(results, out / "reward_terms.png")
     for method in dict.fromkeys(r.method for r in results):
         chosen = sorted((r for r in results if r.method == method), key=lambda r: -r.rho)
         save_snapshot_figure(chosen, layouts[figure_episode], config, out / f"snapshots_{method}.png", figure_episode)
