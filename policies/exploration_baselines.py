@@ -195,7 +195,7 @@ def model_env_actor(model: Any, deterministic: bool = True) -> EnvActor:
     """Wrap an SB3 model of the joint network as an :data:`EnvActor`."""
 
     def act(venv: ExplorationVecEnv) -> np.ndarray:
-        return model.predict(joint_observation(venv.state, venv.config), deterministic=deterministic)[0]
+        return model.predict(joint_observation(venv.state, venv.config, venv.t), deterministic=deterministic)[0]
 
     return act
 

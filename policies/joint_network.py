@@ -150,7 +150,8 @@ class JointFeaturesExtractor(BaseFeaturesExtractor):
     """Landmark attention features (64) concatenated with the flattened map convolutions.
 
     Args:
-        observation_space: ``Dict(landmarks=Box(2 + 4n), map=Box(2 · H · W))``.
+        observation_space: ``Dict(landmarks=Box(2 + 4n), map=Box(2 · H · W))``, and
+            ``time=Box(1)`` with the environment's ``time_input``.
         scaling: :class:`policies.networks.InputScaling` fields of the landmark branch.
         channels: Output channels of the two convolutions.
         kernels: Their kernel sizes (stride 2 each).
@@ -172,18 +173,27 @@ class JointFeaturesExtractor(BaseFeaturesExtractor):
         pool: int = 1,
         centre_tile: float | None = None,
     ) -> None:
-        if not isinstance(observation_space, spaces.Dict) or set(observation_space.spaces) != {"landmarks", "map"}:
-            raise ValueError(f"need a Dict observation space with keys landmarks and map, got {observation_space}")
+        keys = set(observation_space.spaces) if isinstance(observation_space, spaces.Dict) else set()
+        if keys not in ({"landmarks", "map"}, {"landmarks", "map", "time"}):
+            raise ValueError(
+                "need a Dict observation space with keys landmarks and map (and optionally time), "
+                f"got {observation_space}"
+            )
         side = map_side(observation_space["map"])
         landmark = LandmarkBranch(InputScaling(**{**JOINT_SCALING, **(scaling or {})}), **(attention or {}))
         map_branch = MapBranch(side, tuple(channels), tuple(kernels), pool, centre_tile)
-        super().__init__(observation_space, features_dim=landmark.out_dim + map_branch.out_dim)
+        self.has_time = "time" in keys
+        super().__init__(observation_space, features_dim=landmark.out_dim + map_branch.out_dim + int(self.has_time))
         self.landmark = landmark
         self.map = map_branch
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         agent = obs["landmarks"][:, :AGENT_DIM]
-        return torch.cat([self.landmark(obs["landmarks"]), self.map(obs["map"], agent)], dim=-1)
+        parts = [self.landmark(obs["landmarks"]), self.map(obs["map"], agent)]
+        if self.has_time:
+            # The share of the episode left joins the features as it is (already in [0, 1]).
+            parts.append(obs["time"])
+        return torch.cat(parts, dim=-1)
 
 
 POLICY = "MultiInputPolicy"

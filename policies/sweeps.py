@@ -113,6 +113,7 @@ JOINT_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "cluster_prob": (int, float),
     "cluster_size": (int, float),
     "tile": (int, float),
+    "time_input": bool,
 }
 """Task options of ``ppo-joint`` (``scripts/train.py --task exploration``'s flags)."""
 

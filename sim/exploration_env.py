@@ -83,6 +83,10 @@ class ExplorationConfig:
         alpha_map: Normalizer α_map of r_map.
         sensor: Sensor and FoV, shared by landmarks and tiles.
         map: The tiled map.
+        time_input: The observation also carries ``"time"``, the share of the episode
+            left, (H − t) / H (off: the paper's two keys). The landmark state and the
+            map only imply how many steps are left, and a finite-horizon policy's best
+            action depends on it.
 
     """
 
@@ -99,6 +103,7 @@ class ExplorationConfig:
     alpha_map: float = ALPHA_MAP
     sensor: SensorConfig = field(default_factory=SensorConfig)
     map: MapConfig = field(default_factory=MapConfig)
+    time_input: bool = False
 
     def __post_init__(self) -> None:
         check_fraction("rho", self.rho)
@@ -149,10 +154,12 @@ def make_config(
     alpha_map: float = ALPHA_MAP,
     cluster_prob: float = 0.0,
     cluster_size: float = 5.0,
+    time_input: bool = False,
 ) -> ExplorationConfig:
     """An :class:`ExplorationConfig` from the environment's keyword arguments."""
     return ExplorationConfig(
         rho=rho,
+        time_input=time_input,
         n_landmarks=n_landmarks,
         horizon=horizon,
         cluster_prob=cluster_prob,
@@ -170,12 +177,13 @@ def observation_space(config: ExplorationConfig) -> spaces.Dict:
     lo, hi = config.position_range
     low = np.concatenate([np.full(2, lo), np.zeros(2 * n), np.full(2 * n, lo)]).astype(np.float32)
     high = np.concatenate([np.full(2, hi), np.full(2 * n, config.landmark_info_limit), np.full(2 * n, hi)])
-    return spaces.Dict(
-        {
-            "landmarks": spaces.Box(low, high.astype(np.float32), dtype=np.float32),
-            "map": spaces.Box(0.0, 1.0, shape=(2 * config.map.n_tiles,), dtype=np.float32),
-        }
-    )
+    keys = {
+        "landmarks": spaces.Box(low, high.astype(np.float32), dtype=np.float32),
+        "map": spaces.Box(0.0, 1.0, shape=(2 * config.map.n_tiles,), dtype=np.float32),
+    }
+    if config.time_input:
+        keys["time"] = spaces.Box(0.0, 1.0, shape=(1,), dtype=np.float32)
+    return spaces.Dict(keys)
 
 
 ACTION_SPACE = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -372,12 +380,16 @@ def weighted_terms(r_land: Any, r_map: Any, config: ExplorationConfig) -> tuple[
     return config.rho * config.alpha_land * r_land, (1.0 - config.rho) * config.alpha_map * r_map
 
 
-def joint_observation(state: JointState, config: ExplorationConfig) -> dict[str, np.ndarray]:
-    """The Dict observation of a (batch of) state(s)."""
-    return {
+def joint_observation(state: JointState, config: ExplorationConfig, t: Any = 0) -> dict[str, np.ndarray]:
+    """The Dict observation of a (batch of) state(s) at step(s) ``t`` (used with ``config.time_input``)."""
+    obs = {
         "landmarks": obs_layout.build(state.agent, state.info, state.mean),
         "map": map_image(state.xi, state.map_info, config.map, config.horizon),
     }
+    if config.time_input:
+        left = (config.horizon - np.asarray(t, dtype=np.float64)) / config.horizon
+        obs["time"] = left.reshape(*state.agent.shape[:-1], 1).astype(np.float32)
+    return obs
 
 
 def map_metrics(state: JointState, occupancy: np.ndarray) -> dict[str, np.ndarray]:
@@ -423,6 +435,7 @@ class JointExploration2DEnv(gym.Env):
         alpha_map: float = ALPHA_MAP,
         cluster_prob: float = 0.0,
         cluster_size: float = 5.0,
+        time_input: bool = False,
         render_mode: str | None = None,
         config: ExplorationConfig | None = None,
     ) -> None:
@@ -441,6 +454,7 @@ class JointExploration2DEnv(gym.Env):
             alpha_map,
             cluster_prob,
             cluster_size,
+            time_input,
         )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -461,7 +475,7 @@ class JointExploration2DEnv(gym.Env):
         self.state = initial_state(ep.agent, ep.mean, self.config, self.centres)
         self.t = 0
         self._trajectory = [ep.agent.copy()]
-        return joint_observation(self.state, self.config), self._info_dict()
+        return joint_observation(self.state, self.config, self.t), self._info_dict()
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         action = self._checked_action(action)
@@ -501,7 +515,7 @@ class JointExploration2DEnv(gym.Env):
             measured=out.measured.copy(),
             **extra,
         )
-        obs = joint_observation(self.state, self.config)
+        obs = joint_observation(self.state, self.config, self.t)
         return obs, land + mapped, self.t >= self.config.horizon, False, info
 
     def render(self) -> np.ndarray | None:
@@ -627,7 +641,7 @@ class ExplorationVecEnv(ArrayVecEnv):
         self._reset_seeds()
         self._reset_options()
         self.reset_infos = [{} for _ in range(self.num_envs)]
-        return joint_observation(self.state, self.config)
+        return joint_observation(self.state, self.config, self.t)
 
     def step_async(self, actions: np.ndarray) -> None:
         actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
@@ -659,7 +673,7 @@ class ExplorationVecEnv(ArrayVecEnv):
         land, mapped = weighted_terms(out.r_land, out.r_map, self.config)
         rewards = (land + mapped).astype(np.float32)
         dones = self.t >= self.config.horizon
-        obs = joint_observation(self.state, self.config)
+        obs = joint_observation(self.state, self.config, self.t)
         infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
         if dones.any():
             metrics = map_metrics(self.state, self.occupancy)
@@ -676,7 +690,7 @@ class ExplorationVecEnv(ArrayVecEnv):
                 if self.auto_reset:
                     self._reset_env(i)
             if self.auto_reset:
-                obs = joint_observation(self.state, self.config)
+                obs = joint_observation(self.state, self.config, self.t)
         self._actions = None
         return obs, rewards, dones, infos
 

@@ -13,6 +13,8 @@ from sim.exploration_env import (
     ExplorationVecEnv,
     JointExploration2DEnv,
     calibrate_normalizers,
+    make_config,
+    observation_space,
 )
 from sim.information import filter_update
 
@@ -189,3 +191,28 @@ def _after_one_episode(seed):
 def test_bad_cluster_settings_raise(kwargs, match):
     with pytest.raises(ValueError, match=match):
         JointExploration2DEnv(**kwargs)
+
+
+def test_time_input_carries_the_share_of_the_episode_left():
+    config = make_config(time_input=True)
+    space = observation_space(config)
+    assert set(space.spaces) == {"landmarks", "map", "time"} and space["time"].shape == (1,)
+    assert set(observation_space(ExplorationConfig()).spaces) == {"landmarks", "map"}  # the paper's, by default
+    env = JointExploration2DEnv(config=config)
+    obs, _ = env.reset(seed=3)
+    seen = [float(obs["time"][0])]
+    for _ in range(config.horizon):
+        obs, *_ = env.step(np.zeros(2))
+        seen.append(float(obs["time"][0]))
+        assert space.contains(obs)
+    np.testing.assert_allclose(seen, 1 - np.arange(config.horizon + 1) / config.horizon, atol=1e-7)
+    venv = ExplorationVecEnv(2, config=config)
+    venv.seed(3)
+    batch = venv.reset()
+    assert batch["time"].shape == (2, 1) and np.all(batch["time"] == 1.0)
+    batch, *_ = venv.step(np.zeros((2, 2)))
+    np.testing.assert_allclose(batch["time"], 1 - 1 / config.horizon)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        gym_check_env(gym.make(sim.ENV_ID_EXPLORATION, time_input=True).unwrapped)
+        sb3_check_env(JointExploration2DEnv(config=config))

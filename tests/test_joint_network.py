@@ -209,3 +209,36 @@ def test_benchmark_reports_exploration_against_landmark_training_in_one_run():
     ratio = figures["landmark_train_steps_per_s_same_run"] / figures["exploration_train_steps_per_s"]
     assert figures["exploration_train_ratio"] == pytest.approx(ratio)
     assert "load average" in figures["uptime"] and len(figures["load_average_before"]) == 3
+
+
+def test_extractor_reads_the_time_input(tmp_path):
+    config = ExplorationConfig(time_input=True)
+    ext = JointFeaturesExtractor(observation_space(config))
+    venv = ExplorationVecEnv(3, config=config)
+    venv.seed(0)
+    obs = {k: torch.as_tensor(v) for k, v in venv.reset().items()}
+    out = ext(obs)
+    assert out.shape == (3, 64 + ext.map.out_dim + 1)
+    torch.testing.assert_close(out[:, -1:], obs["time"])
+    model = PPO(POLICY, venv, policy_kwargs=joint_policy_kwargs(), n_steps=8, batch_size=12, seed=0, device="cpu")
+    model.save(tmp_path / "m.zip")
+    loaded = PPO.load(tmp_path / "m.zip", device="cpu")
+    later = {**{k: v.numpy() for k, v in obs.items()}, "time": np.zeros((3, 1), np.float32)}
+    first = {k: v.numpy() for k, v in obs.items()}
+    assert not np.allclose(
+        loaded.policy.predict_values(loaded.policy.obs_to_tensor(first)[0]).detach().numpy(),
+        loaded.policy.predict_values(loaded.policy.obs_to_tensor(later)[0]).detach().numpy(),
+    )
+    with pytest.raises(ValueError, match="optionally time"):
+        JointFeaturesExtractor(spaces.Dict({"landmarks": observation_space(config)["landmarks"]}))
+
+
+def test_train_script_records_the_time_input(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    assert train_script.main(["--task", "exploration", "--steps", "16", "--out", out, "--time-input", *FLAGS]) == 0
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["task"]["time_input"] is True and "--time-input" in manifest["command"]
+    assert train_script.main(["--task", "exploration", "--steps", "32", "--out", out, *FLAGS]) == 2
+    assert "--time-input (checkpoint True, now False)" in capsys.readouterr().err
+    assert train_script.main(["--time-input", "--out", str(tmp_path / "r"), *FLAGS]) == 2
+    assert "--time-input are for --task exploration only" in capsys.readouterr().err

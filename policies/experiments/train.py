@@ -67,6 +67,7 @@ TASK_FLAGS = {
     "task.map.tile": "--tile",
     "task.cluster_prob": "--cluster-prob",
     "task.cluster_size": "--cluster-size",
+    "task.time_input": "--time-input",
     "network.channels": "--conv-channels",
     "network.pool": "--map-pool",
     "network.share_features_extractor": "--separate-extractors",
@@ -157,6 +158,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--cluster-size", type=float, default=None, help=f"side of that square, m (default {joint.cluster_size})"
     )
     g.add_argument(
+        "--time-input",
+        action="store_true",
+        help="the observation also carries the share of the episode left (key 'time'; docs/EXPLORATION.md)",
+    )
+    g.add_argument(
         "--conv-channels",
         type=int,
         nargs=2,
@@ -236,6 +242,7 @@ def exploration_run(args: argparse.Namespace, command: str) -> TrainRun:
         n_landmarks=args.landmarks[0],
         cluster_prob=joint_default.cluster_prob if args.cluster_prob is None else args.cluster_prob,
         cluster_size=joint_default.cluster_size if args.cluster_size is None else args.cluster_size,
+        time_input=args.time_input,
     )
     base = JointNetworkSettings()
     network = JointNetworkSettings(
@@ -265,6 +272,8 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         given.append("--separate-extractors")
     if args.centre_on_agent:
         given.append("--centre-on-agent")
+    if args.time_input:
+        given.append("--time-input")
     if given:
         raise ValueError(f"{', '.join(given)} are for --task exploration only")
     args.model = args.model or "ppo-att"
