@@ -11,7 +11,7 @@ docs/EXPLORATION.md.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -192,10 +192,17 @@ class RandomActor:
 
 
 def model_env_actor(model: Any, deterministic: bool = True) -> EnvActor:
-    """Wrap an SB3 model of the joint network as an :data:`EnvActor`."""
+    """Wrap an SB3 model of the joint network as an :data:`EnvActor`.
+
+    The observation is built with the keys the model was trained on: a model with the
+    time input gets ``"time"`` whatever the environment's ``time_input``, one without
+    it never does, so models of both kinds run side by side on one environment.
+    """
+    with_time = "time" in getattr(model.observation_space, "spaces", {})
 
     def act(venv: ExplorationVecEnv) -> np.ndarray:
-        return model.predict(joint_observation(venv.state, venv.config, venv.t), deterministic=deterministic)[0]
+        config = replace(venv.config, time_input=with_time)
+        return model.predict(joint_observation(venv.state, config, venv.t), deterministic=deterministic)[0]
 
     return act
 

@@ -103,6 +103,11 @@ RUN_FILES = ("manifest.json", "checkpoint.zip", "model.zip", "train_state.json",
 """What a run folder holds (``train_state.json``: beside checkpoints of older versions), in removal order."""
 
 
+LATER_SWITCHES: tuple[tuple[str, str], ...] = (("task", "time_input"), ("network", "centre_on_agent"))
+"""Exploration-run switches (``ExplorationConfig.time_input``, ``JointNetworkSettings.centre_on_agent``)
+that a run's identity holds only when on: runs from before them resume unchanged."""
+
+
 class RunMismatch(ValueError):
     """A resumed run was asked for other settings than its checkpoint was trained with.
 
@@ -258,13 +263,18 @@ class TrainRun:
     def identity(self) -> dict[str, Any]:
         """What the run trains (everything but the step budget and the command), as JSON values."""
         if self.kind != "landmark":
+            task, network = asdict(self.task), asdict(self.network)
+            # Switches added after the first runs count only when on, so those runs resume unchanged.
+            for part, key in LATER_SWITCHES:
+                if not {"task": task, "network": network}[part].get(key, True):
+                    del {"task": task, "network": network}[part][key]
             return _jsonable(
                 {
                     "kind": self.kind,
                     "model": self.model,
                     "seed": self.seed,
-                    "task": asdict(self.task),
-                    "network": asdict(self.network),
+                    "task": task,
+                    "network": network,
                     "settings": asdict(self.settings),
                 }
             )
@@ -343,7 +353,8 @@ def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
 
 def run_differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[tuple[str, Any, Any]]:
     """``(key, saved value, wanted value)`` for every setting where two :meth:`TrainRun.identity` differ."""
-    a, b = _flatten(saved), _flatten(wanted)
+    off = {f"{part}.{key}": False for part, key in LATER_SWITCHES}  # absent: off (see TrainRun.identity)
+    a, b = {**off, **_flatten(saved)}, {**off, **_flatten(wanted)}
     return [(k, a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
 
 

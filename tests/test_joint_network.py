@@ -242,3 +242,27 @@ def test_train_script_records_the_time_input(tmp_path, capsys):
     assert "--time-input (checkpoint True, now False)" in capsys.readouterr().err
     assert train_script.main(["--time-input", "--out", str(tmp_path / "r"), *FLAGS]) == 2
     assert "--time-input are for --task exploration only" in capsys.readouterr().err
+
+
+def test_runs_from_before_the_later_switches_resume(tmp_path):
+    """An exploration run whose identity predates time_input and centre_on_agent still matches when both are off."""
+    from policies.training import LATER_SWITCHES, run_differences
+
+    run = TrainRun(tmp_path, "ppo-joint", ExplorationConfig(), 0, 16, kind="exploration")
+    identity = run.identity()
+    assert "time_input" not in identity["task"] and "centre_on_agent" not in identity["network"]
+    assert run_differences(identity, run.identity()) == []
+    on = TrainRun(
+        tmp_path,
+        "ppo-joint",
+        ExplorationConfig(time_input=True),
+        0,
+        16,
+        kind="exploration",
+        network=JointNetworkSettings(centre_on_agent=True),
+    )
+    assert {(part, key) for part, key in LATER_SWITCHES} == {("task", "time_input"), ("network", "centre_on_agent")}
+    assert sorted(k for k, _, _ in run_differences(identity, on.identity())) == [
+        "network.centre_on_agent",
+        "task.time_input",
+    ]

@@ -98,7 +98,7 @@ def test_joint_families_rebuild_the_committed_joint_runs():
         recorded = exploration_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
         assert mine.kind == recorded.kind == "exploration" and mine.model == "ppo-joint"
         assert dataclasses.asdict(mine.task) == dataclasses.asdict(recorded.task)
-        assert json.loads(json.dumps(dataclasses.asdict(mine.task))) == manifest["task"]
+        assert mine.identity()["task"] == manifest["task"]  # later switches, when off, are not in it
         assert mine.settings == recorded.settings and dataclasses.asdict(mine.settings) == manifest["settings"]
         assert mine.network == recorded.network
         assert mine.command.startswith("python scripts/train.py --task exploration --landmarks 5 --seed")
