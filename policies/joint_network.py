@@ -61,9 +61,7 @@ class LandmarkBranch(nn.Module):
         self.out_dim = self.net.latent_dim
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        e_x, weights, e_l = self.net.attention(obs)
-        relation = torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))
-        return torch.relu(self.net.head1(torch.cat([e_x, relation], dim=-1)))[0]
+        return torch.relu(self.net.head1(self.net.join(obs)))[0]
 
 
 OUTSIDE_TILE = (0.0, 1.0)

@@ -150,6 +150,12 @@ class AttentionNetwork(nn.Module):
         self, obs: torch.Tensor, groups: slice = slice(None)
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Agent embeddings (G, B, 32), attention weights (G, B, n), landmark embeddings (G, B, n, 32)."""
+        return self._attend(obs, groups)[:3]
+
+    def _attend(
+        self, obs: torch.Tensor, groups: slice
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """:meth:`attention`'s three tensors and the padding mask (B, n) they were computed with."""
         agent, landmarks, mask = split_landmarks(obs, self.scaling)
         batch, n = landmarks.shape[:2]
         g = len(range(self.groups)[groups])
@@ -160,16 +166,20 @@ class AttentionNetwork(nn.Module):
         # Broadcast-and-sum, not matmul: B·n products of 32-vectors are far too small for batched GEMMs.
         logits = (e_l * e_x.unsqueeze(-2)).sum(-1) / self.temperature
         logits = logits.masked_fill(~mask, float("-inf"))
-        return e_x, torch.softmax(logits, dim=-1), e_l
+        return e_x, torch.softmax(logits, dim=-1), e_l, mask
+
+    def join(self, obs: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
+        """The first head layer's input (G, B, 64; 65 with ``count_input``): e_x, the attended embedding, the count."""
+        e_x, weights, e_l, mask = self._attend(obs, groups)
+        joined = [e_x, torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))]
+        if self.count_input:
+            count = mask.sum(-1, keepdim=True).to(e_x.dtype) / self.scaling.count_scale
+            joined.append(count.expand(e_x.shape[0], -1, -1))
+        return torch.cat(joined, dim=-1)
 
     def forward(self, obs: torch.Tensor, groups: slice = slice(None)) -> torch.Tensor:
         """Latents (G, B, latent_dim) of the selected groups."""
-        e_x, weights, e_l = self.attention(obs, groups)
-        joined = [e_x, torch.relu((weights.unsqueeze(-1) * e_l).sum(-2))]
-        if self.count_input:
-            count = obs_layout.padding_mask(obs_layout.split(obs).info).sum(-1, keepdim=True)
-            joined.append((count / self.scaling.count_scale).to(e_x.dtype).expand(e_x.shape[0], -1, -1))
-        hidden = torch.relu(self.head1(torch.cat(joined, dim=-1), groups))
+        hidden = torch.relu(self.head1(self.join(obs, groups), groups))
         return torch.relu(self.head2(hidden, groups))
 
 

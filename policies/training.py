@@ -103,9 +103,16 @@ RUN_FILES = ("manifest.json", "checkpoint.zip", "model.zip", "train_state.json",
 """What a run folder holds (``train_state.json``: beside checkpoints of older versions), in removal order."""
 
 
-LATER_SWITCHES: tuple[tuple[str, str], ...] = (("task", "time_input"), ("network", "centre_on_agent"))
-"""Exploration-run switches (``ExplorationConfig.time_input``, ``JointNetworkSettings.centre_on_agent``)
-that a run's identity holds only when on: runs from before them resume unchanged."""
+LATER_OPTIONS: dict[str, Any] = {
+    "count_sampling": "episode",
+    "advantage_norm": "batch",
+    "count_input": False,
+    "task.time_input": False,
+    "network.centre_on_agent": False,
+}
+"""Options added after the first runs, by identity key (``.`` between levels), and their defaults.
+A run's identity holds one only when it differs from the default, and a missing one reads as
+the default, so the runs from before each option resume unchanged."""
 
 
 class RunMismatch(ValueError):
@@ -263,34 +270,32 @@ class TrainRun:
     def identity(self) -> dict[str, Any]:
         """What the run trains (everything but the step budget and the command), as JSON values."""
         if self.kind != "landmark":
-            task, network = asdict(self.task), asdict(self.network)
-            # Switches added after the first runs count only when on, so those runs resume unchanged.
-            for part, key in LATER_SWITCHES:
-                if not {"task": task, "network": network}[part].get(key, True):
-                    del {"task": task, "network": network}[part][key]
-            return _jsonable(
-                {
-                    "kind": self.kind,
-                    "model": self.model,
-                    "seed": self.seed,
-                    "task": task,
-                    "network": network,
-                    "settings": asdict(self.settings),
-                }
-            )
-        identity = {
-            "model": self.model,
-            "seed": self.seed,
-            "landmark_counts": list(self.landmark_counts) if self.landmark_counts else None,
-            "task": asdict(self.task),
-            "settings": asdict(self.settings),
-        }
-        if self.count_sampling != "episode":
-            identity["count_sampling"] = self.count_sampling
-        if self.advantage_norm != "batch":
-            identity["advantage_norm"] = self.advantage_norm
-        if self.count_input:
-            identity["count_input"] = True
+            identity = {
+                "kind": self.kind,
+                "model": self.model,
+                "seed": self.seed,
+                "task": asdict(self.task),
+                "network": asdict(self.network),
+                "settings": asdict(self.settings),
+            }
+        else:
+            identity = {
+                "model": self.model,
+                "seed": self.seed,
+                "landmark_counts": list(self.landmark_counts) if self.landmark_counts else None,
+                "task": asdict(self.task),
+                "settings": asdict(self.settings),
+                "count_sampling": self.count_sampling,
+                "advantage_norm": self.advantage_norm,
+                "count_input": self.count_input,
+            }
+        for key, default in LATER_OPTIONS.items():
+            *parents, name = key.split(".")
+            table = identity
+            for part in parents:
+                table = table.get(part, {})
+            if name in table and table[name] == default:
+                del table[name]
         return _jsonable(identity)
 
 
@@ -353,8 +358,7 @@ def _flatten(data: Any, prefix: str = "") -> dict[str, Any]:
 
 def run_differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[tuple[str, Any, Any]]:
     """``(key, saved value, wanted value)`` for every setting where two :meth:`TrainRun.identity` differ."""
-    off = {f"{part}.{key}": False for part, key in LATER_SWITCHES}  # absent: off (see TrainRun.identity)
-    a, b = {**off, **_flatten(saved)}, {**off, **_flatten(wanted)}
+    a, b = {**LATER_OPTIONS, **_flatten(saved)}, {**LATER_OPTIONS, **_flatten(wanted)}  # absent: the default
     return [(k, a.get(k), b.get(k)) for k in sorted(a.keys() | b.keys()) if a.get(k) != b.get(k)]
 
 

@@ -246,7 +246,7 @@ def test_train_script_records_the_time_input(tmp_path, capsys):
 
 def test_runs_from_before_the_later_switches_resume(tmp_path):
     """An exploration run whose identity predates time_input and centre_on_agent still matches when both are off."""
-    from policies.training import LATER_SWITCHES, run_differences
+    from policies.training import LATER_OPTIONS, run_differences
 
     run = TrainRun(tmp_path, "ppo-joint", ExplorationConfig(), 0, 16, kind="exploration")
     identity = run.identity()
@@ -261,7 +261,7 @@ def test_runs_from_before_the_later_switches_resume(tmp_path):
         kind="exploration",
         network=JointNetworkSettings(centre_on_agent=True),
     )
-    assert {(part, key) for part, key in LATER_SWITCHES} == {("task", "time_input"), ("network", "centre_on_agent")}
+    assert LATER_OPTIONS["task.time_input"] is False and LATER_OPTIONS["network.centre_on_agent"] is False
     assert sorted(k for k, _, _ in run_differences(identity, on.identity())) == [
         "network.centre_on_agent",
         "task.time_input",

@@ -195,11 +195,10 @@ def run_layouts(
     land_steps, map_steps = [], []
     snap(0)
     for k in range(config.horizon):
-        land_before, map_before = venv.sum_land.copy(), venv.sum_map.copy()
         _, rewards, _, _ = venv.step(actor(venv))
         total += rewards
-        land_steps.append(venv.sum_land - land_before)
-        map_steps.append(venv.sum_map - map_before)
+        land_steps.append(venv.last_r_land.copy())
+        map_steps.append(venv.last_r_map.copy())
         cover.append(map_metrics(venv.state, occupancy)["coverage"])
         trajectory.append(venv.state.agent.copy())
         snap(k + 1)
