@@ -1,5 +1,10 @@
 """Baselines of the joint exploration task: frontier exploration, one-step greedy, random.
 
+Beside them, one reference planner that is not a baseline of the issue's table: a
+receding-horizon cross-entropy search over short action sequences on the predicted
+joint reward (``"cem"``, :class:`RecedingHorizonCEM`), a measure of what planning a
+few steps ahead gains over the one-step greedy rule.
+
 Each baseline is an *env actor*: called with the batched
 :class:`sim.exploration_env.ExplorationVecEnv` between steps, it returns the actions
 (B, 2) in [−1, 1]² of all its environments. The frontier baseline reads the estimated
@@ -17,7 +22,8 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
-from sim.config import check_non_negative, check_positive_int
+from sim.config import check_fraction, check_non_negative, check_non_negative_int, check_positive_int
+from sim.dynamics import move
 from sim.exploration import estimate_occupancy, map_log_det_gain, tile_visibility
 from sim.exploration_env import ExplorationVecEnv, joint_observation, weighted_terms
 from sim.fov import soft_visibility
@@ -27,7 +33,10 @@ EnvActor = Callable[[ExplorationVecEnv], np.ndarray]
 """A batched decision rule over the joint environment's state: venv -> actions (B, 2)."""
 
 BASELINES: tuple[str, ...] = ("frontier", "greedy", "random")
-"""Names of the baselines, as used in results files and ``--methods``."""
+"""Names of the baselines, as used in results files and ``--methods`` (the default methods)."""
+
+REFERENCES: tuple[str, ...] = ("cem",)
+"""Reference planners run on request only (``--methods cem``): slower than the baselines."""
 
 
 def toward(agent: np.ndarray, target: np.ndarray, action_scale: float) -> np.ndarray:
@@ -138,25 +147,36 @@ class JointGreedyConfig:
         check_non_negative("min_gain", self.min_gain)
 
 
-def predicted_rewards(venv: ExplorationVecEnv, candidates: np.ndarray) -> np.ndarray:
-    """Predicted one-step joint reward (B, C) of each candidate action (C, 2).
+def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.ndarray:
+    """Predicted joint reward (B, C) of each action sequence ``plans`` (B, C, T, 2), summed over its T steps.
 
     The soft information updates of the landmarks (at their current estimates) and of
-    the tiles, as the environment computes them, without the measurements' effect on
-    the estimates (unknown before the step).
+    the tiles, step after step along each sequence, as the environment computes them,
+    without the measurements' effect on the estimates (unknown before the steps).
     """
     cfg, s = venv.config, venv.state
-    agent = s.agent[:, None, :] + cfg.action_scale * candidates[None]  # (B, C, 2)
-    vis = soft_visibility(agent, s.mean[:, None], cfg.sensor)  # (B, C, n)
-    info = s.info[:, None]
-    r_land = log_det_gain(
-        np.broadcast_to(info, (*vis.shape, 2)), information_update(info, vis, cfg.sensor.measurement_info)
-    ).sum(axis=-1)
-    xi = tile_visibility(agent, venv.centres, cfg.sensor)  # (B, C, n_m)
-    before = s.map_info[:, None]
-    r_map = map_log_det_gain(np.broadcast_to(before, xi.shape), before + xi * cfg.map.measurement_info)
-    land, mapped = weighted_terms(r_land, r_map, cfg)
-    return land + mapped
+    plans = np.asarray(plans, dtype=float)
+    shape = plans.shape[:2]
+    agent = np.broadcast_to(s.agent[:, None], (*shape, 2))
+    info = np.broadcast_to(s.info[:, None], (*shape, *s.info.shape[1:]))
+    map_info = np.broadcast_to(s.map_info[:, None], (*shape, s.map_info.shape[-1]))
+    total = np.zeros(shape)
+    for k in range(plans.shape[2]):
+        agent = move(agent, plans[:, :, k], cfg.action_scale, 0.0)
+        updated = information_update(
+            info, soft_visibility(agent, s.mean[:, None], cfg.sensor), cfg.sensor.measurement_info
+        )
+        mapped = map_info + tile_visibility(agent, venv.centres, cfg.sensor) * cfg.map.measurement_info
+        land, tiles = weighted_terms(log_det_gain(info, updated).sum(axis=-1), map_log_det_gain(map_info, mapped), cfg)
+        total += land + tiles
+        info, map_info = updated, mapped
+    return total
+
+
+def predicted_rewards(venv: ExplorationVecEnv, candidates: np.ndarray) -> np.ndarray:
+    """Predicted one-step joint reward (B, C) of each candidate action (C, 2): plans of one step."""
+    plans = np.broadcast_to(np.asarray(candidates, dtype=float)[None, :, None], (venv.num_envs, len(candidates), 1, 2))
+    return predicted_plan_rewards(venv, plans)
 
 
 class JointGreedy:
@@ -179,6 +199,80 @@ class JointGreedy:
         nearest = mean[np.arange(len(agent)), np.linalg.norm(offsets, axis=-1).argmin(axis=1)]
         stuck = gains.max(axis=1) < self.config.min_gain
         return np.where(stuck[:, None], toward(agent, nearest, venv.config.action_scale), best)
+
+
+# -- receding-horizon cross-entropy planning (a reference) ------------------------------------
+@dataclass(frozen=True)
+class RecedingHorizonConfig:
+    """Settings of the receding-horizon cross-entropy planner (docs/EXPLORATION.md, *Baselines*).
+
+    Attributes:
+        plan_steps: Steps each plan looks ahead (fewer near the episode's end).
+        samples: Action sequences drawn per environment and iteration.
+        iterations: Cross-entropy iterations per decision.
+        elite_fraction: Share of the samples, the best, that set the next distribution.
+        min_std: Floor of the sampling standard deviation, in units of the normalized action.
+        seed: Seed of the sampling generator.
+
+    """
+
+    plan_steps: int = 3
+    samples: int = 256
+    iterations: int = 5
+    elite_fraction: float = 0.1
+    min_std: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_positive_int("plan_steps", self.plan_steps)
+        check_positive_int("samples", self.samples)
+        check_positive_int("iterations", self.iterations)
+        check_fraction("elite_fraction", self.elite_fraction)
+        check_non_negative("min_std", self.min_std)
+        check_non_negative_int("seed", self.seed)
+        if self.elite_fraction == 0.0:
+            raise ValueError("elite_fraction must be above 0 (at least one elite sequence)")
+
+
+class RecedingHorizonCEM:
+    """Receding-horizon cross-entropy search on :func:`predicted_plan_rewards`.
+
+    Each step it searches ``plan_steps``-step action sequences, flies the first action
+    of the best one found, and searches again at the next step. The first sample of the
+    first iteration is the greedy baseline's action held for the whole plan, so the
+    search never starts below the one-step rule's choice.
+    """
+
+    def __init__(self, config: RecedingHorizonConfig | None = None) -> None:
+        self.config = config or RecedingHorizonConfig()
+        self.rng = np.random.default_rng(self.config.seed)
+        self.greedy = JointGreedy()
+
+    def plan(self, venv: ExplorationVecEnv) -> tuple[np.ndarray, np.ndarray]:
+        """The best sequences found (B, T, 2) and their predicted joint rewards (B,)."""
+        cfg = self.config
+        b, rows = venv.num_envs, np.arange(venv.num_envs)
+        steps = int(max(1, min(cfg.plan_steps, venv.config.horizon - int(venv.t.min()))))
+        n_elite = max(1, round(cfg.elite_fraction * cfg.samples))
+        mean, std = np.zeros((b, steps, 2)), np.ones((b, steps, 2))
+        best, best_value = np.zeros((b, steps, 2)), np.full(b, -np.inf)
+        start = self.greedy(venv)
+        for i in range(cfg.iterations):
+            plans = mean[:, None] + std[:, None] * self.rng.standard_normal((b, cfg.samples, steps, 2))
+            plans = np.clip(plans, -1.0, 1.0)
+            if i == 0:
+                plans[:, 0] = start[:, None]
+            values = predicted_plan_rewards(venv, plans)
+            order = np.argsort(-values, axis=1)[:, :n_elite]
+            elite = np.take_along_axis(plans, order[:, :, None, None], axis=1)
+            mean, std = elite.mean(axis=1), np.maximum(elite.std(axis=1), cfg.min_std)
+            top = values[rows, order[:, 0]]
+            better = top > best_value
+            best[better], best_value[better] = elite[better, 0], top[better]
+        return best, best_value
+
+    def __call__(self, venv: ExplorationVecEnv) -> np.ndarray:
+        return self.plan(venv)[0][:, 0]
 
 
 class RandomActor:
@@ -208,7 +302,7 @@ def model_env_actor(model: Any, deterministic: bool = True) -> EnvActor:
 
 
 def make_baseline(name: str, seed: int = 0) -> EnvActor:
-    """The baseline ``name`` (one of :data:`BASELINES`).
+    """The baseline or reference planner ``name`` (one of :data:`BASELINES` or :data:`REFERENCES`).
 
     Raises:
         ValueError: For an unknown name.
@@ -220,4 +314,6 @@ def make_baseline(name: str, seed: int = 0) -> EnvActor:
         return JointGreedy()
     if name == "random":
         return RandomActor(seed)
-    raise ValueError(f"unknown baseline {name!r}; choose from {BASELINES}")
+    if name == "cem":
+        return RecedingHorizonCEM(RecedingHorizonConfig(seed=seed))
+    raise ValueError(f"unknown baseline {name!r}; choose from {BASELINES + REFERENCES}")

@@ -33,7 +33,7 @@ from policies.experiments.exploration import (
     load_pretrained,
     write_outputs,
 )
-from policies.exploration_baselines import BASELINES
+from policies.exploration_baselines import BASELINES, REFERENCES
 from sim.io import check_output_location, staged_dir
 
 
@@ -51,7 +51,14 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=Path, default=EPISODES_FILE, help="layout file")
     p.add_argument("--out", type=Path, required=True, help="output folder (replaced as a whole)")
-    p.add_argument("--methods", nargs="*", default=list(BASELINES), choices=BASELINES)
+    p.add_argument(
+        "--methods",
+        nargs="*",
+        default=list(BASELINES),
+        choices=BASELINES + REFERENCES,
+        help=f"methods besides the trained policies (default {' '.join(BASELINES)}; "
+        "cem: the slower receding-horizon planner)",
+    )
     p.add_argument("--rho", type=float, nargs="+", default=list(RHOS))
     p.add_argument("--model", action="append", default=[], help="NAME:RHO=PATH of a trained joint model")
     p.add_argument("--limit", type=int, default=None, help="use only the first N layouts")

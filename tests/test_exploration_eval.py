@@ -18,8 +18,11 @@ from policies.experiments.exploration import (
 from policies.exploration_baselines import (
     FrontierExplorer,
     JointGreedy,
+    RecedingHorizonCEM,
+    RecedingHorizonConfig,
     frontier_cells,
     make_baseline,
+    predicted_plan_rewards,
     predicted_rewards,
     toward,
 )
@@ -96,6 +99,51 @@ def test_greedy_map_prediction_is_exact():
     best = predicted.max(axis=1)
     _, rewards, _, _ = venv.step(actions)
     np.testing.assert_allclose(rewards, best, rtol=1e-5)
+
+
+def test_plan_prediction_of_the_map_is_exact_over_several_steps():
+    venv = _venv(rho=0.0)
+    plans = np.random.default_rng(3).uniform(-1.0, 1.0, size=(2, 4, 3, 2))
+    predicted = predicted_plan_rewards(venv, plans)
+    for c in range(plans.shape[1]):  # brute force: fly each plan and add up the rewards
+        flown = _venv(rho=0.0)
+        total = np.zeros(2)
+        for k in range(plans.shape[2]):
+            total += flown.step(plans[:, c, k])[1]
+        np.testing.assert_allclose(predicted[:, c], total, rtol=1e-5)
+    # The one-step prediction is the plan of one step.
+    np.testing.assert_allclose(
+        predicted_rewards(venv, plans[0, :, 0]),
+        predicted_plan_rewards(venv, np.broadcast_to(plans[0, None, :, :1], (2, 4, 1, 2))),
+    )
+
+
+def test_receding_horizon_planner_starts_from_greedy_and_plans():
+    venv = _venv(rho=0.2)
+    cfg = RecedingHorizonConfig(plan_steps=3, samples=32, iterations=2)
+    planner = RecedingHorizonCEM(cfg)
+    actions = planner(venv)
+    assert actions.shape == (2, 2) and np.all(np.abs(actions) <= 1.0)
+    # The greedy action held for the plan is one of the samples, so the plan found is no worse.
+    plans, values = RecedingHorizonCEM(cfg).plan(venv)
+    np.testing.assert_allclose(plans[:, 0], actions)
+    np.testing.assert_allclose(predicted_plan_rewards(venv, plans[:, None])[:, 0], values)
+    held = np.repeat(JointGreedy()(venv)[:, None, None], 3, axis=2)
+    assert np.all(values >= predicted_plan_rewards(venv, held)[:, 0] - 1e-12)
+    # Near the end the plan shortens to the steps left.
+    for _ in range(venv.config.horizon - 1):
+        venv.step(np.zeros((2, 2)))
+    assert planner(venv).shape == (2, 2)
+    assert isinstance(make_baseline("cem"), RecedingHorizonCEM)
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [("samples", 0, "samples"), ("elite_fraction", 0.0, "elite"), ("plan_steps", 1.5, "plan_steps")],
+)
+def test_receding_horizon_config_rejects_bad_values(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        RecedingHorizonConfig(**{field: value})
 
 
 def test_greedy_exploits_at_rho_one_and_explores_below():
