@@ -1,9 +1,11 @@
 """Baselines of the joint exploration task: frontier exploration, one-step greedy, random.
 
-Beside them, one reference planner that is not a baseline of the issue's table: a
-receding-horizon cross-entropy search over short action sequences on the predicted
-joint reward (``"cem"``, :class:`RecedingHorizonCEM`), a measure of what planning a
-few steps ahead gains over the one-step greedy rule.
+Beside them, two reference planners that are not baselines of the issue's table, to
+measure what planning gains over the one-step greedy rule: a receding-horizon
+cross-entropy search over short action sequences on the predicted joint reward
+(``"cem"``, :class:`RecedingHorizonCEM`), and an open-loop plan of the whole episode by
+gradient ascent through the soft FoV (``"icr"``, :class:`GradientPlanner`, the landmark
+task's iCR applied to the joint reward).
 
 Each baseline is an *env actor*: called with the batched
 :class:`sim.exploration_env.ExplorationVecEnv` between steps, it returns the actions
@@ -15,17 +17,21 @@ docs/EXPLORATION.md.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
+import torch
 from scipy import ndimage
 
-from sim.config import check_fraction, check_non_negative, check_non_negative_int, check_positive_int
+from policies.planners import soft_visibility_torch
+from sim.config import check_fraction, check_non_negative, check_non_negative_int, check_positive, check_positive_int
 from sim.dynamics import move
 from sim.exploration import estimate_occupancy, map_log_det_gain, tile_visibility
-from sim.exploration_env import ExplorationVecEnv, joint_observation, weighted_terms
+from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, JointState, joint_observation, weighted_terms
 from sim.fov import soft_visibility
 from sim.information import information_update, log_det_gain
 
@@ -35,7 +41,7 @@ EnvActor = Callable[[ExplorationVecEnv], np.ndarray]
 BASELINES: tuple[str, ...] = ("frontier", "greedy", "random")
 """Names of the baselines, as used in results files and ``--methods`` (the default methods)."""
 
-REFERENCES: tuple[str, ...] = ("cem",)
+REFERENCES: tuple[str, ...] = ("cem", "icr")
 """Reference planners run on request only (``--methods cem``): slower than the baselines."""
 
 
@@ -275,6 +281,124 @@ class RecedingHorizonCEM:
         return self.plan(venv)[0][:, 0]
 
 
+# -- open-loop gradient planning of the whole episode (a reference) -----------------------------
+def joint_plan_objective_torch(
+    controls: torch.Tensor,
+    state: JointState,
+    centres: np.ndarray,
+    config: ExplorationConfig,
+) -> torch.Tensor:
+    """:func:`predicted_plan_rewards` in torch for autograd: plans (B, C, T, 2) -> (B, C).
+
+    The information only adds up along a plan, so the chained one-step gains telescope
+    into the log-ratio of the final to the initial information of every landmark axis
+    and tile.
+    """
+    t = functools.partial(torch.as_tensor, dtype=controls.dtype)
+    agent, mean, info, map_info = t(state.agent), t(state.mean), t(state.info), t(state.map_info)
+    positions = agent[:, None, None] + config.action_scale * torch.cumsum(controls.clamp(-1.0, 1.0), dim=-2)
+    vis = soft_visibility_torch(positions, mean[:, None, None], config.sensor).sum(dim=-2)  # (B, C, n)
+    info_end = info[:, None] + vis[..., None] * config.sensor.measurement_info
+    xi = soft_visibility_torch(positions, t(centres), config.sensor).sum(dim=-2)  # (B, C, n_m)
+    map_end = map_info[:, None] + xi * config.map.measurement_info
+    r_land = torch.log(info_end / info[:, None]).sum(dim=(-2, -1))
+    r_map = torch.log(map_end / map_info[:, None]).sum(dim=-1)
+    land, mapped = weighted_terms(r_land, r_map, config)
+    return land + mapped
+
+
+@dataclass(frozen=True)
+class GradientPlanConfig:
+    """Settings of the open-loop gradient planner (docs/EXPLORATION.md, *Baselines*).
+
+    Attributes:
+        starts: Plans optimized side by side per episode: greedy's predicted flight
+            and ``starts − 1`` uniform random sequences.
+        iterations: Adam steps on the plans.
+        step: Adam step size, in units of the normalized action.
+        seed: Seed of the random starts.
+
+    """
+
+    starts: int = 8
+    iterations: int = 200
+    step: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        check_positive_int("starts", self.starts)
+        check_non_negative_int("iterations", self.iterations)
+        check_positive("step", self.step)
+        check_non_negative_int("seed", self.seed)
+
+
+class GradientPlanner:
+    """Open-loop planning of the whole episode by gradient ascent through the soft FoV.
+
+    At the episode's first step it runs Adam on :func:`joint_plan_objective_torch` from
+    several starts (projected to [−1, 1]²) and then flies the best plan open loop. One
+    start is the greedy rule flown on the predicted beliefs (no measurements, so it knows
+    nothing the robot does not), and a start is kept where Adam ends below it, so the plan
+    is never predicted below greedy's. All environments must start their episodes
+    together (as in an evaluation).
+    """
+
+    def __init__(self, config: GradientPlanConfig | None = None) -> None:
+        self.config = config or GradientPlanConfig()
+        self.rng = np.random.default_rng(self.config.seed)
+        self.greedy = JointGreedy()
+        self.plans: np.ndarray | None = None
+
+    def greedy_flight(self, venv: ExplorationVecEnv) -> np.ndarray:
+        """Greedy's actions (B, H, 2) on the beliefs predicted along its own flight."""
+        cfg = venv.config
+        belief = replace(venv.state)
+        ahead = SimpleNamespace(config=cfg, state=belief, centres=venv.centres, num_envs=venv.num_envs)
+        actions = []
+        for _ in range(cfg.horizon):
+            a = self.greedy(ahead)
+            agent = move(belief.agent, a, cfg.action_scale, 0.0)
+            info = information_update(
+                belief.info, soft_visibility(agent, belief.mean, cfg.sensor), cfg.sensor.measurement_info
+            )
+            map_info = belief.map_info + tile_visibility(agent, venv.centres, cfg.sensor) * cfg.map.measurement_info
+            belief = replace(belief, agent=agent, info=info, map_info=map_info)
+            ahead.state = belief
+            actions.append(a)
+        return np.stack(actions, axis=1)
+
+    def plan(self, venv: ExplorationVecEnv) -> tuple[np.ndarray, np.ndarray]:
+        """The best plans (B, H, 2) from the current state and their predicted joint rewards (B,)."""
+        cfg, b = self.config, venv.num_envs
+        starts = self.rng.uniform(-1.0, 1.0, size=(b, cfg.starts, venv.config.horizon, 2))
+        starts[:, 0] = self.greedy_flight(venv)
+        controls = torch.tensor(starts, dtype=torch.float64, requires_grad=True)
+        with torch.no_grad():
+            first = joint_plan_objective_torch(controls, venv.state, venv.centres, venv.config).numpy()
+        optimizer = torch.optim.Adam([controls], lr=cfg.step)
+        for _ in range(cfg.iterations):
+            optimizer.zero_grad()
+            (-joint_plan_objective_torch(controls, venv.state, venv.centres, venv.config).sum()).backward()
+            optimizer.step()
+            with torch.no_grad():
+                controls.clamp_(-1.0, 1.0)
+        with torch.no_grad():
+            value = joint_plan_objective_torch(controls, venv.state, venv.centres, venv.config).numpy()
+        # Adam need not climb every start, so a start is kept where its last plan fell below it.
+        plans = np.where((value >= first)[..., None, None], controls.detach().numpy(), starts)
+        value = np.maximum(value, first)
+        rows, best = np.arange(b), value.argmax(axis=1)
+        return plans[rows, best], value[rows, best]
+
+    def __call__(self, venv: ExplorationVecEnv) -> np.ndarray:
+        t = venv.t
+        if np.all(t == 0):
+            self.plans = self.plan(venv)[0]
+        elif self.plans is None or np.any(t != t[0]):
+            raise ValueError("the gradient planner plans whole episodes: all environments must start together")
+        return self.plans[:, int(t[0])]
+
+
 class RandomActor:
     """Uniform random actions in [−1, 1]² from a seeded generator."""
 
@@ -316,4 +440,6 @@ def make_baseline(name: str, seed: int = 0) -> EnvActor:
         return RandomActor(seed)
     if name == "cem":
         return RecedingHorizonCEM(RecedingHorizonConfig(seed=seed))
+    if name == "icr":
+        return GradientPlanner(GradientPlanConfig(seed=seed))
     raise ValueError(f"unknown baseline {name!r}; choose from {BASELINES + REFERENCES}")

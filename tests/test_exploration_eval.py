@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from policies.experiments.exploration import (
     EPISODES_FILE,
@@ -17,10 +18,13 @@ from policies.experiments.exploration import (
 )
 from policies.exploration_baselines import (
     FrontierExplorer,
+    GradientPlanConfig,
+    GradientPlanner,
     JointGreedy,
     RecedingHorizonCEM,
     RecedingHorizonConfig,
     frontier_cells,
+    joint_plan_objective_torch,
     make_baseline,
     predicted_plan_rewards,
     predicted_rewards,
@@ -135,6 +139,34 @@ def test_receding_horizon_planner_starts_from_greedy_and_plans():
         venv.step(np.zeros((2, 2)))
     assert planner(venv).shape == (2, 2)
     assert isinstance(make_baseline("cem"), RecedingHorizonCEM)
+
+
+def test_torch_plan_objective_is_the_chained_prediction():
+    venv = _venv(rho=0.2)
+    plans = np.random.default_rng(4).uniform(-1.2, 1.2, size=(2, 4, 5, 2))  # beyond the bounds: clipped
+    torch_value = joint_plan_objective_torch(torch.tensor(plans), venv.state, venv.centres, venv.config)
+    np.testing.assert_allclose(torch_value.numpy(), predicted_plan_rewards(venv, plans), rtol=1e-9)
+
+
+def test_gradient_planner_starts_from_greedy_and_flies_its_plan():
+    venv = _venv(rho=0.2)
+    planner = GradientPlanner(GradientPlanConfig(starts=3, iterations=5))
+    flight = planner.greedy_flight(venv)
+    assert flight.shape == (2, venv.config.horizon, 2)
+    np.testing.assert_allclose(flight[:, 0], JointGreedy()(venv))
+    plans, values = planner.plan(venv)
+    np.testing.assert_allclose(predicted_plan_rewards(venv, plans[:, None])[:, 0], values, rtol=1e-9)
+    assert np.all(values >= predicted_plan_rewards(venv, flight[:, None])[:, 0] - 1e-9)
+    first = planner(venv)
+    np.testing.assert_allclose(first, planner.plans[:, 0])
+    venv.step(first)
+    np.testing.assert_allclose(planner(venv), planner.plans[:, 1])
+    venv.t[1] = 5  # environments out of step: refused, not planned wrongly
+    with pytest.raises(ValueError, match="start together"):
+        planner(venv)
+    assert isinstance(make_baseline("icr"), GradientPlanner)
+    with pytest.raises(ValueError, match="starts"):
+        GradientPlanConfig(starts=0)
 
 
 @pytest.mark.parametrize(
