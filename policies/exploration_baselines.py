@@ -153,12 +153,31 @@ class JointGreedyConfig:
         check_non_negative("min_gain", self.min_gain)
 
 
+def predicted_move(
+    agent: np.ndarray,
+    info: np.ndarray,
+    map_info: np.ndarray,
+    mean: np.ndarray,
+    action: np.ndarray,
+    centres: np.ndarray,
+    config: ExplorationConfig,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One predicted step: the new position and the soft information of the landmarks and tiles.
+
+    The environment's soft updates (landmarks at the estimates ``mean``, which broadcast
+    against ``agent``'s leading dimensions), without the measurements' effect on the
+    estimates, unknown before the step. Returns ``(agent', info', map_info')``.
+    """
+    agent = move(agent, action, config.action_scale, 0.0)
+    sensor = config.sensor
+    info = information_update(info, soft_visibility(agent, mean, sensor), sensor.measurement_info)
+    return agent, info, map_info + tile_visibility(agent, centres, sensor) * config.map.measurement_info
+
+
 def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.ndarray:
     """Predicted joint reward (B, C) of each action sequence ``plans`` (B, C, T, 2), summed over its T steps.
 
-    The soft information updates of the landmarks (at their current estimates) and of
-    the tiles, step after step along each sequence, as the environment computes them,
-    without the measurements' effect on the estimates (unknown before the steps).
+    :func:`predicted_move` step after step along each sequence, from the current beliefs.
     """
     cfg, s = venv.config, venv.state
     plans = np.asarray(plans, dtype=float)
@@ -168,11 +187,9 @@ def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.nda
     map_info = np.broadcast_to(s.map_info[:, None], (*shape, s.map_info.shape[-1]))
     total = np.zeros(shape)
     for k in range(plans.shape[2]):
-        agent = move(agent, plans[:, :, k], cfg.action_scale, 0.0)
-        updated = information_update(
-            info, soft_visibility(agent, s.mean[:, None], cfg.sensor), cfg.sensor.measurement_info
+        agent, updated, mapped = predicted_move(
+            agent, info, map_info, s.mean[:, None], plans[:, :, k], venv.centres, cfg
         )
-        mapped = map_info + tile_visibility(agent, venv.centres, cfg.sensor) * cfg.map.measurement_info
         land, tiles = weighted_terms(log_det_gain(info, updated).sum(axis=-1), map_log_det_gain(map_info, mapped), cfg)
         total += land + tiles
         info, map_info = updated, mapped
@@ -357,11 +374,9 @@ class GradientPlanner:
         actions = []
         for _ in range(cfg.horizon):
             a = self.greedy(ahead)
-            agent = move(belief.agent, a, cfg.action_scale, 0.0)
-            info = information_update(
-                belief.info, soft_visibility(agent, belief.mean, cfg.sensor), cfg.sensor.measurement_info
+            agent, info, map_info = predicted_move(
+                belief.agent, belief.info, belief.map_info, belief.mean, a, venv.centres, cfg
             )
-            map_info = belief.map_info + tile_visibility(agent, venv.centres, cfg.sensor) * cfg.map.measurement_info
             belief = replace(belief, agent=agent, info=info, map_info=map_info)
             ahead.state = belief
             actions.append(a)
