@@ -27,8 +27,8 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from policies.planners import soft_visibility_torch
-from sim.config import check_fraction, check_non_negative, check_non_negative_int, check_positive, check_positive_int
+from policies.planners import planning_objective_torch, soft_visibility_torch
+from sim.config import check_non_negative, check_non_negative_int, check_number, check_positive, check_positive_int
 from sim.dynamics import move
 from sim.exploration import estimate_occupancy, map_log_det_gain, tile_visibility
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, JointState, joint_observation, weighted_terms
@@ -42,7 +42,7 @@ BASELINES: tuple[str, ...] = ("frontier", "greedy", "random")
 """Names of the baselines, as used in results files and ``--methods`` (the default methods)."""
 
 REFERENCES: tuple[str, ...] = ("cem", "icr")
-"""Reference planners run on request only (``--methods cem``): slower than the baselines."""
+"""Reference planners run on request only (``--methods cem icr``): slower than the baselines."""
 
 
 def toward(agent: np.ndarray, target: np.ndarray, action_scale: float) -> np.ndarray:
@@ -250,11 +250,11 @@ class RecedingHorizonConfig:
         check_positive_int("plan_steps", self.plan_steps)
         check_positive_int("samples", self.samples)
         check_positive_int("iterations", self.iterations)
-        check_fraction("elite_fraction", self.elite_fraction)
+        check_number(
+            "elite_fraction", self.elite_fraction, low=0.0, high=1.0, low_open=True, allowed="a number in (0, 1]"
+        )
         check_non_negative("min_std", self.min_std)
         check_non_negative_int("seed", self.seed)
-        if self.elite_fraction == 0.0:
-            raise ValueError("elite_fraction must be above 0 (at least one elite sequence)")
 
 
 class RecedingHorizonCEM:
@@ -308,18 +308,16 @@ def joint_plan_objective_torch(
     """:func:`predicted_plan_rewards` in torch for autograd: plans (B, C, T, 2) -> (B, C).
 
     The information only adds up along a plan, so the chained one-step gains telescope
-    into the log-ratio of the final to the initial information of every landmark axis
-    and tile.
+    into the log-ratio of the final to the initial information: the landmark term is the
+    landmark task's :func:`policies.planners.planning_objective_torch` at the estimates,
+    the map term the same sum over the tiles.
     """
     t = functools.partial(torch.as_tensor, dtype=controls.dtype)
-    agent, mean, info, map_info = t(state.agent), t(state.mean), t(state.info), t(state.map_info)
-    positions = agent[:, None, None] + config.action_scale * torch.cumsum(controls.clamp(-1.0, 1.0), dim=-2)
-    vis = soft_visibility_torch(positions, mean[:, None, None], config.sensor).sum(dim=-2)  # (B, C, n)
-    info_end = info[:, None] + vis[..., None] * config.sensor.measurement_info
-    xi = soft_visibility_torch(positions, t(centres), config.sensor).sum(dim=-2)  # (B, C, n_m)
-    map_end = map_info[:, None] + xi * config.map.measurement_info
-    r_land = torch.log(info_end / info[:, None]).sum(dim=(-2, -1))
-    r_map = torch.log(map_end / map_info[:, None]).sum(dim=-1)
+    agent, info, map_info = t(state.agent)[:, None], t(state.info)[:, None], t(state.map_info)[:, None]
+    steps = config.action_scale * controls.clamp(-1.0, 1.0)
+    r_land = planning_objective_torch(steps, agent, t(state.mean)[:, None], info, config.sensor)
+    xi = soft_visibility_torch(agent[..., None, :] + torch.cumsum(steps, dim=-2), t(centres), config.sensor)
+    r_map = torch.log1p(xi.sum(dim=-2) * config.map.measurement_info / map_info).sum(dim=-1)
     land, mapped = weighted_terms(r_land, r_map, config)
     return land + mapped
 

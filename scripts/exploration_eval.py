@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         default=list(BASELINES),
         choices=BASELINES + REFERENCES,
         help=f"methods besides the trained policies (default {' '.join(BASELINES)}; "
-        "cem: the slower receding-horizon planner)",
+        "cem, icr: the slower reference planners, docs/EXPLORATION.md)",
     )
     p.add_argument("--rho", type=float, nargs="+", default=list(RHOS))
     p.add_argument("--model", action="append", default=[], help="NAME:RHO=PATH of a trained joint model")
