@@ -204,6 +204,50 @@ def test_evaluate_rows():
         np.testing.assert_allclose(step_rewards(r, ExplorationConfig()).sum(axis=1), r.reward, rtol=1e-5)
 
 
+def test_paired_difference_hand_made():
+    from policies.experiments.exploration import paired_difference
+
+    # Differences 1, -1, 2: mean 2/3, sample std sqrt(7/3), so the standard error is sqrt(7/9).
+    out = paired_difference([3.0, 1.0, 4.0], [2.0, 2.0, 2.0])
+    assert out == {
+        "diff_mean": pytest.approx(2 / 3, abs=1e-4),
+        "diff_se": pytest.approx(np.sqrt(7 / 9), abs=1e-4),
+        "wins": 2,
+        "losses": 1,
+        "episodes": 3,
+    }
+    assert paired_difference([1.0], [1.0]) == {"diff_mean": 0.0, "diff_se": 0.0, "wins": 0, "losses": 0, "episodes": 1}
+    with pytest.raises(ValueError, match="same layouts"):
+        paired_difference([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+def test_paired_rows_set_each_policy_against_each_baseline_at_its_rho():
+    from policies.experiments.exploration import ExplorationResult, paired_rows
+
+    def result(method, rho, rewards):
+        z = np.zeros((len(rewards), 1))
+        return ExplorationResult(
+            method, rho, z, z[:, 0], z[:, 0], z[:, 0], np.array(rewards), z[:, 0], z[:, 0], z, z, z, {}
+        )
+
+    results = [
+        result("greedy", 0.2, [2.0, 2.0]),
+        result("random", 0.2, [0.0, 1.0]),
+        result("ppo-joint", 0.2, [3.0, 1.0]),
+        result("greedy", 1.0, [5.0, 5.0]),
+        result("ppo-joint", 1.0, [6.0, 7.0]),
+    ]
+    rows = paired_rows(results)
+    assert [(r["method"], r["baseline"], r["rho"]) for r in rows] == [
+        ("ppo-joint", "greedy", 0.2),
+        ("ppo-joint", "random", 0.2),
+        ("ppo-joint", "greedy", 1.0),
+    ]
+    assert rows[0]["diff_mean"] == 0.0 and (rows[0]["wins"], rows[0]["losses"]) == (1, 1)
+    assert rows[1]["diff_mean"] == 1.5 and rows[1]["diff_se"] == 1.5  # differences 3 and 0
+    assert rows[2]["diff_mean"] == 1.5 and rows[2]["wins"] == 2
+
+
 def test_cli_writes_outputs(tmp_path):
     out = tmp_path / "eval"
     cmd = [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--limit", "3"]
@@ -219,6 +263,7 @@ def test_cli_writes_outputs(tmp_path):
         assert len(terms["land"]) == len(terms["map"]) == len(terms["reward"]) == ExplorationConfig().horizon
         assert sum(terms["reward"]) == pytest.approx(row["reward_mean"], abs=1e-3)
     assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "greedy") for r in (0.2, 1.0)}
+    assert doc["paired"] == []  # baselines only: nothing to pair
     bad = subprocess.run(
         [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--model", "nonsense"],
         cwd=ROOT,

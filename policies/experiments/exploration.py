@@ -316,6 +316,62 @@ def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def paired_difference(reward: np.ndarray, baseline: np.ndarray) -> dict[str, Any]:
+    """Per-layout difference ``reward − baseline`` of two methods on the same layouts.
+
+    Returns its mean, the standard error of that mean (sample std with ddof = 1 over
+    √n; 0 for one layout), and on how many layouts each side scored higher. Pairing by
+    layout removes the spread between layouts, which is much larger than the spread
+    between methods on one layout.
+
+    Raises:
+        ValueError: If the two arrays are not the same length (not the same layouts).
+
+    """
+    reward, baseline = np.asarray(reward, dtype=float), np.asarray(baseline, dtype=float)
+    if reward.shape != baseline.shape or reward.ndim != 1 or len(reward) == 0:
+        raise ValueError(
+            f"a paired comparison needs rewards on the same layouts, got shapes {reward.shape} and {baseline.shape}"
+        )
+    diff = reward - baseline
+    se = float(diff.std(ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else 0.0
+    return {
+        "diff_mean": round(float(diff.mean()), 4),
+        "diff_se": round(se, 4),
+        "wins": int((diff > 0).sum()),
+        "losses": int((diff < 0).sum()),
+        "episodes": len(diff),
+    }
+
+
+def paired_rows(results: Sequence[ExplorationResult]) -> list[dict[str, Any]]:
+    """Every non-baseline method (policies, reference planners) against every baseline at the same ρ.
+
+    Rows ``{method, baseline, rho, diff_mean, diff_se, wins, losses, episodes}`` from
+    :func:`paired_difference` of the joint rewards; "beats a baseline" reads as a
+    positive ``diff_mean`` several ``diff_se`` above 0.
+    """
+    rows = []
+    for r in results:
+        if r.method in BASELINES:
+            continue
+        for b in results:
+            if b.method in BASELINES and b.rho == r.rho:
+                pair = {"method": r.method, "baseline": b.method, "rho": r.rho}
+                rows.append({**pair, **paired_difference(r.reward, b.reward)})
+    return rows
+
+
+def paired_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The paired rows as a Markdown table (empty string when there are none)."""
+    if not rows:
+        return ""
+    keys = ["method", "baseline", "rho", "diff_mean", "diff_se", "wins", "losses", "episodes"]
+    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+    lines += ["| " + " | ".join(str(row[k]) for k in keys) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
 def step_rewards(result: ExplorationResult, config: ExplorationConfig) -> np.ndarray:
     """The joint reward of every step (episodes, horizon): ρ α_land r_land + (1 − ρ) α_map r_map at the result's ρ."""
     rho = result.rho
@@ -425,14 +481,19 @@ def write_outputs(
     figure_episode: int = 0,
     meta: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write results.json, results.md, coverage.png, reward_terms.png and a snapshot figure per method into ``out``."""
+    """Write results.json, results.md, coverage.png, reward_terms.png and a snapshot figure per method into ``out``.
+
+    results.json and results.md also hold the paired comparisons of :func:`paired_rows`.
+    """
     from sim.io import atomic_write_json, atomic_write_text
 
     config = config or ExplorationConfig()
     rows = [r.row() for r in results]
+    paired = paired_rows(results)
     doc = {
         **(meta or {}),
         "rows": rows,
+        "paired": paired,
         "coverage_over_time": [
             {"method": r.method, "rho": r.rho, "mean": np.round(r.coverage.mean(axis=0), 4).tolist()} for r in results
         ],
@@ -460,7 +521,11 @@ def write_outputs(
         ],
     }
     atomic_write_json(out / "results.json", doc)
-    atomic_write_text(out / "results.md", markdown_table(rows))
+    table = markdown_table(rows)
+    if paired:
+        table += "\nJoint reward against each baseline, paired by layout (mean difference, its standard error):\n\n"
+        table += paired_table(paired)
+    atomic_write_text(out / "results.md", table)
     save_coverage_figure(results, out / "coverage.png")
     save_reward_terms_figure(results, out / "reward_terms.png")
     for method in dict.fromkeys(r.method for r in results):
