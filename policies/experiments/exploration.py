@@ -307,9 +307,15 @@ def evaluate(
 
 
 # -- outputs -----------------------------------------------------------------------------------------
-def markdown_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The results rows as a Markdown table."""
-    keys = ["method", "rho", "coverage", "map_error", "mae", "reward_mean", "reward_land", "reward_map", "episodes"]
+ROW_KEYS = ("method", "rho", "coverage", "map_error", "mae", "reward_mean", "reward_land", "reward_map", "episodes")
+"""Columns of the results table."""
+
+PAIRED_KEYS = ("method", "baseline", "rho", "diff_mean", "diff_se", "wins", "losses", "episodes")
+"""Columns of the paired-comparison table (:func:`paired_rows`)."""
+
+
+def markdown_table(rows: Sequence[dict[str, Any]], keys: Sequence[str] = ROW_KEYS) -> str:
+    """The rows' ``keys`` as a Markdown table (the results rows by default)."""
     lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
     for row in rows:
         lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
@@ -360,16 +366,6 @@ def paired_rows(results: Sequence[ExplorationResult]) -> list[dict[str, Any]]:
                 pair = {"method": r.method, "baseline": b.method, "rho": r.rho}
                 rows.append({**pair, **paired_difference(r.reward, b.reward)})
     return rows
-
-
-def paired_table(rows: Sequence[dict[str, Any]]) -> str:
-    """The paired rows as a Markdown table (empty string when there are none)."""
-    if not rows:
-        return ""
-    keys = ["method", "baseline", "rho", "diff_mean", "diff_se", "wins", "losses", "episodes"]
-    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
-    lines += ["| " + " | ".join(str(row[k]) for k in keys) + " |" for row in rows]
-    return "\n".join(lines) + "\n"
 
 
 def step_rewards(result: ExplorationResult, config: ExplorationConfig) -> np.ndarray:
@@ -524,7 +520,7 @@ def write_outputs(
     table = markdown_table(rows)
     if paired:
         table += "\nJoint reward against each baseline, paired by layout (mean difference, its standard error):\n\n"
-        table += paired_table(paired)
+        table += markdown_table(paired, PAIRED_KEYS)
     atomic_write_text(out / "results.md", table)
     save_coverage_figure(results, out / "coverage.png")
     save_reward_terms_figure(results, out / "reward_terms.png")
