@@ -20,7 +20,6 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -174,12 +173,14 @@ def predicted_move(
     return agent, info, map_info + tile_visibility(agent, centres, sensor) * config.map.measurement_info
 
 
-def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.ndarray:
-    """Predicted joint reward (B, C) of each action sequence ``plans`` (B, C, T, 2), summed over its T steps.
+def belief_plan_rewards(
+    state: JointState, centres: np.ndarray, config: ExplorationConfig, plans: np.ndarray
+) -> np.ndarray:
+    """Predicted joint reward (B, C) of each action sequence ``plans`` (B, C, T, 2) from the beliefs ``state``.
 
-    :func:`predicted_move` step after step along each sequence, from the current beliefs.
+    :func:`predicted_move` step after step along each sequence, summed over its T steps.
     """
-    cfg, s = venv.config, venv.state
+    s = state
     plans = np.asarray(plans, dtype=float)
     shape = plans.shape[:2]
     agent = np.broadcast_to(s.agent[:, None], (*shape, 2))
@@ -187,19 +188,32 @@ def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.nda
     map_info = np.broadcast_to(s.map_info[:, None], (*shape, s.map_info.shape[-1]))
     total = np.zeros(shape)
     for k in range(plans.shape[2]):
-        agent, updated, mapped = predicted_move(
-            agent, info, map_info, s.mean[:, None], plans[:, :, k], venv.centres, cfg
+        agent, updated, mapped = predicted_move(agent, info, map_info, s.mean[:, None], plans[:, :, k], centres, config)
+        land, tiles = weighted_terms(
+            log_det_gain(info, updated).sum(axis=-1), map_log_det_gain(map_info, mapped), config
         )
-        land, tiles = weighted_terms(log_det_gain(info, updated).sum(axis=-1), map_log_det_gain(map_info, mapped), cfg)
         total += land + tiles
         info, map_info = updated, mapped
     return total
 
 
-def predicted_rewards(venv: ExplorationVecEnv, candidates: np.ndarray) -> np.ndarray:
+def predicted_plan_rewards(venv: ExplorationVecEnv, plans: np.ndarray) -> np.ndarray:
+    """:func:`belief_plan_rewards` from the environments' current beliefs: plans (B, C, T, 2) -> (B, C)."""
+    return belief_plan_rewards(venv.state, venv.centres, venv.config, plans)
+
+
+def candidate_rewards(
+    state: JointState, centres: np.ndarray, config: ExplorationConfig, candidates: np.ndarray
+) -> np.ndarray:
     """Predicted one-step joint reward (B, C) of each candidate action (C, 2): plans of one step."""
-    plans = np.broadcast_to(np.asarray(candidates, dtype=float)[None, :, None], (venv.num_envs, len(candidates), 1, 2))
-    return predicted_plan_rewards(venv, plans)
+    b = state.agent.shape[0]
+    plans = np.broadcast_to(np.asarray(candidates, dtype=float)[None, :, None], (b, len(candidates), 1, 2))
+    return belief_plan_rewards(state, centres, config, plans)
+
+
+def predicted_rewards(venv: ExplorationVecEnv, candidates: np.ndarray) -> np.ndarray:
+    """:func:`candidate_rewards` from the environments' current beliefs."""
+    return candidate_rewards(venv.state, venv.centres, venv.config, candidates)
 
 
 class JointGreedy:
@@ -214,14 +228,18 @@ class JointGreedy:
         axis = np.linspace(-1.0, 1.0, self.config.grid_points)
         self.candidates = np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
 
-    def __call__(self, venv: ExplorationVecEnv) -> np.ndarray:
-        gains = predicted_rewards(venv, self.candidates)
+    def act(self, state: JointState, centres: np.ndarray, config: ExplorationConfig) -> np.ndarray:
+        """Greedy's actions (B, 2) on the beliefs ``state`` (the environments' or predicted ones)."""
+        gains = candidate_rewards(state, centres, config, self.candidates)
         best = self.candidates[gains.argmax(axis=1)]
-        agent, mean = venv.state.agent, venv.state.mean
+        agent, mean = state.agent, state.mean
         offsets = mean - agent[:, None]
         nearest = mean[np.arange(len(agent)), np.linalg.norm(offsets, axis=-1).argmin(axis=1)]
         stuck = gains.max(axis=1) < self.config.min_gain
-        return np.where(stuck[:, None], toward(agent, nearest, venv.config.action_scale), best)
+        return np.where(stuck[:, None], toward(agent, nearest, config.action_scale), best)
+
+    def __call__(self, venv: ExplorationVecEnv) -> np.ndarray:
+        return self.act(venv.state, venv.centres, venv.config)
 
 
 # -- receding-horizon cross-entropy planning (a reference) ------------------------------------
@@ -366,17 +384,14 @@ class GradientPlanner:
 
     def greedy_flight(self, venv: ExplorationVecEnv) -> np.ndarray:
         """Greedy's actions (B, H, 2) on the beliefs predicted along its own flight."""
-        cfg = venv.config
-        belief = replace(venv.state)
-        ahead = SimpleNamespace(config=cfg, state=belief, centres=venv.centres, num_envs=venv.num_envs)
+        cfg, belief = venv.config, venv.state
         actions = []
         for _ in range(cfg.horizon):
-            a = self.greedy(ahead)
+            a = self.greedy.act(belief, venv.centres, cfg)
             agent, info, map_info = predicted_move(
                 belief.agent, belief.info, belief.map_info, belief.mean, a, venv.centres, cfg
             )
             belief = replace(belief, agent=agent, info=info, map_info=map_info)
-            ahead.state = belief
             actions.append(a)
         return np.stack(actions, axis=1)
 
