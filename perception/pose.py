@@ -245,3 +245,54 @@ def estimated_camera_pose(
     else:
         rot = small_rotation(np.array([0.0, 0.0, error.attitude[2]])) @ np.asarray(commanded_rotation, dtype=float)
     return CameraPose(true_pose.position + error.position, rot)
+
+
+POSE_COMPONENTS = 6
+"""Components of the navigation error: x, y, z position (m), roll, pitch, yaw (rad)."""
+
+
+def pose_error_start(config: PoseErrorConfig, normals: np.ndarray) -> np.ndarray:
+    """Stationary start of the navigation error from standard normals (..., 6), as (..., 6)."""
+    return config.stds * np.asarray(normals, dtype=float)
+
+
+def pose_error_advance(
+    state: np.ndarray, dt: np.ndarray | float, config: PoseErrorConfig, normals: np.ndarray
+) -> np.ndarray:
+    """Advance navigation errors (..., 6) by ``dt`` seconds (...,) with the given standard normals (..., 6).
+
+    The exact discretization of :func:`gauss_markov_step`, batched, with its draws
+    made by the caller: the 2-D twin and the MuJoCo environment take them from the
+    same pre-drawn stream, so with the same seed and the same flight times they
+    share the error path draw for draw.
+    """
+    dt = np.asarray(dt, dtype=float)[..., None]
+    phi = np.exp(-dt / config.taus)
+    return phi * np.asarray(state, dtype=float) + config.stds * np.sqrt(1.0 - phi**2) * normals
+
+
+def ground_shift(offset: np.ndarray, altitude: float, error: np.ndarray, rigid: bool) -> np.ndarray:
+    """Shift of back-projected ground points caused by the navigation error, (..., n, 2) metres.
+
+    A point at planar ``offset`` (..., n, 2) from the camera, ``altitude`` metres
+    below it, back-projected at the estimated pose lands at the true point plus the
+    position error plus ω × d, d = (offset, −altitude), to first order in the
+    attitude error ω (second-order terms are below a millimetre at the presets'
+    angles). A rigid camera carries the whole attitude error; a gimbal levels
+    itself, so only the heading error turns its view (:func:`estimated_camera_pose`).
+
+    Args:
+        offset: Ground points minus the camera's planar position, (..., n, 2).
+        altitude: Camera height above the ground, metres.
+        error: Navigation errors (..., 6): position (m) then roll, pitch, yaw (rad).
+        rigid: Whether the camera is rigidly mounted (else on a gimbal).
+
+    """
+    error = np.asarray(error, dtype=float)[..., None, :]
+    dx, dy = offset[..., 0], offset[..., 1]
+    roll, pitch, yaw = error[..., 3], error[..., 4], error[..., 5]
+    if not rigid:
+        roll = pitch = 0.0
+    sx = error[..., 0] - pitch * altitude - yaw * dy
+    sy = error[..., 1] + roll * altitude + yaw * dx
+    return np.stack(np.broadcast_arrays(sx, sy), axis=-1)

@@ -17,11 +17,13 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 
+from perception.pose import pose_error_advance, pose_error_start
 from sim import observation as obs_layout
 from sim.config import SensorConfig, TaskConfig
-from sim.dynamics import Episode, move, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import Episode, move, parse_reset_options, sample_episode
 from sim.information import filter_update, sensed_update
 from sim.render2d import render_frame
+from sim.sensor_model import Reading, SensorModel, make_sensor_model
 
 
 def make_task(
@@ -140,6 +142,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         high_info: float = 25.0,
         render_mode: str | None = None,
         task: TaskConfig | None = None,
+        sensor_model: str | SensorModel | None = None,
     ) -> None:
         """Create the environment.
 
@@ -157,6 +160,11 @@ class LandmarkLocalization2DEnv(gym.Env):
             high_info: That landmark's initial information, 1/m².
             render_mode: ``None`` or ``"rgb_array"``.
             task: A full :class:`TaskConfig`; overrides the other task arguments.
+            sensor_model: ``"paper"`` (default: the paper's analytic sensor), the
+                name of a MuJoCo preset (its calibrated 2-D twin, which needs the
+                camera footprint as FoV: ``fov_shape="square"``, ``fov_size=2``),
+                the path of a twin calibration file, or a
+                :class:`~sim.sensor_model.SensorModel` (:mod:`sim.sensor_model`).
 
         """
         if task is not None and not isinstance(task, TaskConfig):
@@ -177,24 +185,36 @@ class LandmarkLocalization2DEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
+        self.sensor_model = make_sensor_model(sensor_model, self.task.sensor)
+        """Which landmarks are measured, where, with which V; the robot's navigation error."""
         self.observation_space = observation_space(self.task)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self._episode: Episode | None = None
         self._trajectory: list[np.ndarray] = []
 
     # -- the sensor: the only part a subclass replaces ---------------------------------
-    def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Measure from the current position.
+    def _sense(self) -> Reading:
+        """Measure from the current (true) position with :attr:`sensor_model`.
 
         Returns:
-            ``(measured (n,), z (n, 2), meas_var)``; ``meas_var`` None means σ²,
-            otherwise the variance per axis of each measurement (broadcasting to
-            (n, 2)), used by the Kalman mean update.
+            The :class:`~sim.sensor_model.Reading`: which landmarks were measured,
+            their centres, the per-axis V of each (None: σ²), and which true
+            centres lie in the hard FoV.
 
         """
-        ep = self._episode
-        measured, z = sense_analytic(self.agent, ep.landmarks, ep.meas_noise[self.t], self.task.sensor)
-        return measured, z, None
+        ep, t = self._episode, self.t
+        draws = {k: v[t] for k, v in self._draws.items() if k != "pose"}
+        slots = np.arange(self.task.n_landmarks)
+        return self.sensor_model.sense(self.agent, ep.landmarks, ep.meas_noise[t], draws, self.pose_error, slots)
+
+    @property
+    def estimated_agent(self) -> np.ndarray:
+        """Where the robot believes it is (2,): the truth plus its navigation error's planar part.
+
+        The observation, the soft-FoV information update and the reward use it;
+        the true position (:attr:`agent`) only moves the robot, renders and scores.
+        """
+        return self.agent + self.pose_error[:2]
 
     def _on_reset(self) -> None:
         """Hook for subclasses to sync their own state after a reset."""
@@ -206,12 +226,18 @@ class LandmarkLocalization2DEnv(gym.Env):
         super().reset(seed=seed)
         fixed = parse_reset_options(options or {}, self.task)
         self._episode = sample_episode(self.np_random, self.task, **fixed)
+        # The sensor model's own draws come after the episode's, so the 2-D part is the same under every model.
+        self._draws = self.sensor_model.draw(self.np_random, self.task.horizon, self.task.n_landmarks)
+        pose = self.sensor_model.pose
+        self.pose_error = pose_error_start(pose.error, self._draws["pose"][0]) if pose.enabled else np.zeros(6)
         self.t = 0
         self.agent = self._episode.agent.copy()
         self.mean = self._episode.mean.copy()
         self.info = self._episode.info.copy()
         self.sensed_info = self._episode.info.copy()
         self.sensed_return = 0.0
+        self.measured_info = self._episode.info.copy()
+        self.measured_info_return = 0.0
         self._trajectory = [self.agent.copy()]
         self._on_reset()
         return self._obs(), self._info_dict()
@@ -225,15 +251,25 @@ class LandmarkLocalization2DEnv(gym.Env):
         ep, task = self._episode, self.task
         # docs/METHOD.md §3 order: move, measure, Kalman mean update, soft information update,
         # reward; then the sensed information of what was measured (§4).
+        start = self.agent
         self.agent = move(self.agent, action, task.action_scale, ep.motion_noise[self.t])
-        measured, z, meas_var = self._sense()
-        belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, meas_var)
+        pose = self.sensor_model.pose
+        if pose.enabled:
+            dt = pose.durations(np.linalg.norm(self.agent - start))
+            self.pose_error = pose_error_advance(self.pose_error, dt, pose.error, self._draws["pose"][self.t + 1])
+        reading = self._sense()
+        measured, z, meas_var = reading.measured, reading.z, reading.variance
+        var = None if meas_var is None else np.asarray(meas_var)[..., None]
+        belief = filter_update(self.estimated_agent, self.mean, self.info, z, measured, task.sensor, var)
         self.mean, self.info = belief.mean, belief.info
-        # The same M as the reward, not 1/V: sensed and paper's reward are then comparable.
+        # Paper's unit (M = I/σ² a detection), comparable with the reward; and I/V, what each detection carries.
         sensed = sensed_update(self.sensed_info, measured, task.sensor)
         self.sensed_info = sensed.info
         sensed_reward = float(sensed.gains.sum())
         self.sensed_return += sensed_reward
+        honest = sensed_update(self.measured_info, measured, task.sensor, var)
+        self.measured_info = honest.info
+        self.measured_info_return += float(honest.gains.sum())
         self.t += 1
         self._trajectory.append(self.agent.copy())
         terms = {f"landmark_{j}": float(g) for j, g in enumerate(belief.gains)}
@@ -241,9 +277,12 @@ class LandmarkLocalization2DEnv(gym.Env):
         info.update(
             reward_terms=terms,
             measured=np.array(measured, dtype=bool),
+            measured_in_fov=np.array(measured & reading.in_fov, dtype=bool),
             measurements={int(j): z[j].copy() for j in np.flatnonzero(measured)},
+            meas_var=None if meas_var is None else np.array(meas_var, dtype=float),
             sensed_gain=sensed.gains,
             sensed_reward=sensed_reward,
+            sensed_info_gain=honest.gains,
         )
         return self._obs(), float(belief.gains.sum()), self.t >= task.horizon, False, info
 
@@ -272,7 +311,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         return np.array(self._trajectory)
 
     def _obs(self) -> np.ndarray:
-        return obs_layout.build(self.agent, self.info, self.mean)
+        return obs_layout.build(self.estimated_agent, self.info, self.mean)
 
     def _info_dict(self) -> dict[str, Any]:
         return {
@@ -281,7 +320,10 @@ class LandmarkLocalization2DEnv(gym.Env):
             "information": self.info.copy(),
             "sensed_information": self.sensed_info.copy(),
             "sensed_return": self.sensed_return,
+            "measured_information": self.measured_info.copy(),
+            "sensed_info_return": self.measured_info_return,
             "agent": self.agent.copy(),
+            "estimated_agent": self.estimated_agent.copy(),
             "mae": float(mean_absolute_error(self._episode.landmarks, self.mean)),
         }
 

@@ -19,11 +19,13 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
+from perception.pose import pose_error_advance, pose_error_start
 from sim import observation as obs_layout
 from sim.config import TaskConfig, check_positive_int
-from sim.dynamics import move, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import move, parse_reset_options, sample_episode
 from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
+from sim.sensor_model import SensorModel, make_sensor_model
 
 COUNT_SAMPLINGS = ("episode", "step")
 """How mixed-count training draws each episode's landmark count (docs/METHOD.md §5):
@@ -104,6 +106,8 @@ class LandmarkVecEnv(ArrayVecEnv):
         count_sampling: How an episode's count is drawn from ``landmark_counts``,
             one of :data:`COUNT_SAMPLINGS` (``"episode"``: uniformly, the original
             behaviour; ``"step"``: each count gets the same expected share of steps).
+        sensor_model: The sensor model, as the gymnasium environment's
+            ``sensor_model`` (default: the paper's analytic sensor).
         **env_kwargs: Keyword arguments of :func:`sim.landmark_env.make_task`
             (``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...).
 
@@ -124,12 +128,14 @@ class LandmarkVecEnv(ArrayVecEnv):
         auto_reset: bool = True,
         landmark_counts: Sequence[int] | None = None,
         count_sampling: str = "episode",
+        sensor_model: str | SensorModel | None = None,
         **env_kwargs: Any,
     ) -> None:
         num_envs = check_positive_int("num_envs", num_envs)
         if task is not None and not isinstance(task, TaskConfig):
             raise ValueError(f"task must be a TaskConfig, got {type(task).__name__}")
         self.task = task or make_task(**env_kwargs)
+        self.sensor_model = make_sensor_model(sensor_model, self.task.sensor)
         self.tasks = self._count_tasks(self.task, landmark_counts)
         self.mixed = len(self.tasks) > 1
         self.count_sampling = count_sampling
@@ -147,6 +153,11 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.info = np.ones((b, n, 2))
         self.sensed_info = np.ones((b, n, 2))
         self.sensed_return = np.zeros(b)
+        self.measured_info = np.ones((b, n, 2))
+        self.measured_info_return = np.zeros(b)
+        self.pose_error = np.zeros((b, 6))
+        self.draws = {k: np.zeros((b, *shape)) for k, shape in self.sensor_model.draw_shapes(h, n).items()}
+        self._slots = np.arange(n)
         self.meas_noise = np.zeros((b, h, n, 2))
         self.motion_noise = np.zeros((b, h, 2))
         self.t = np.zeros(b, dtype=np.int64)
@@ -180,8 +191,14 @@ class LandmarkVecEnv(ArrayVecEnv):
             task = self.task
         n, h = task.n_landmarks, task.horizon
         ep = sample_episode(rng, task, **parse_reset_options(self._options[i], task))
-        for array in (self.landmarks, self.mean, self.info, self.sensed_info, self.meas_noise, self.motion_noise):
+        draws = self.sensor_model.draw(rng, h, n)
+        for array in (self.landmarks, self.mean, self.info, self.sensed_info, self.measured_info, self.meas_noise,
+                      self.motion_noise, *self.draws.values()):  # fmt: skip
             array[i] = 0.0
+        for name, values in draws.items():
+            self.draws[name][i][tuple(slice(0, s) for s in values.shape)] = values
+        pose = self.sensor_model.pose
+        self.pose_error[i] = pose_error_start(pose.error, draws["pose"][0]) if pose.enabled else 0.0
         self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (
             ep.landmarks,
             ep.agent,
@@ -190,6 +207,8 @@ class LandmarkVecEnv(ArrayVecEnv):
         )
         self.sensed_info[i, :n] = ep.info
         self.sensed_return[i] = 0.0
+        self.measured_info[i, :n] = ep.info
+        self.measured_info_return[i] = 0.0
         self.meas_noise[i, :h, :n], self.motion_noise[i, :h] = ep.meas_noise, ep.motion_noise
         self.mask[i] = np.arange(self.mask.shape[1]) < n
         self.horizon[i] = h
@@ -222,14 +241,25 @@ class LandmarkVecEnv(ArrayVecEnv):
         mask = self.mask if self.mixed else None
         # docs/METHOD.md §3 order: move, measure, Kalman mean update, soft information update,
         # reward; then the sensed information of what was measured (§4).
+        start = self.agent
         self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
-        measured, z = sense_analytic(self.agent, self.landmarks, self.meas_noise[rows, k], task.sensor)
-        belief = filter_update(self.agent, self.mean, self.info, z, measured, task.sensor, mask=mask)
+        model, pose = self.sensor_model, self.sensor_model.pose
+        if pose.enabled:
+            dt = pose.durations(np.linalg.norm(self.agent - start, axis=-1))
+            self.pose_error = pose_error_advance(self.pose_error, dt, pose.error, self.draws["pose"][rows, k + 1])
+        draws = {name: v[rows, k] for name, v in self.draws.items() if name != "pose"}
+        reading = model.sense(self.agent, self.landmarks, self.meas_noise[rows, k], draws, self.pose_error, self._slots)
+        measured, z = reading.measured, reading.z
+        var = None if reading.variance is None else reading.variance[..., None]
+        belief = filter_update(self.estimated_agent, self.mean, self.info, z, measured, task.sensor, var, mask=mask)
         self.mean, self.info = belief.mean, belief.info
         sensed = sensed_update(self.sensed_info, measured, task.sensor, mask=mask)
         self.sensed_info = sensed.info
         sensed_rewards = sensed.gains.sum(axis=-1)
         self.sensed_return += sensed_rewards
+        honest = sensed_update(self.measured_info, measured, task.sensor, var, mask=mask)
+        self.measured_info = honest.info
+        self.measured_info_return += honest.gains.sum(axis=-1)
         self.t += 1
         rewards = belief.gains.sum(axis=-1).astype(np.float32)
         dones = self.t >= self.horizon
@@ -241,6 +271,7 @@ class LandmarkVecEnv(ArrayVecEnv):
                 "sensed_gain": sensed.gains[i, : counts[i]].copy(),
                 "sensed_reward": float(sensed_rewards[i]),
                 "sensed_return": float(self.sensed_return[i]),
+                "sensed_info_return": float(self.measured_info_return[i]),
             }
             for i in range(self.num_envs)
         ]
@@ -257,9 +288,14 @@ class LandmarkVecEnv(ArrayVecEnv):
                 )
                 if self.auto_reset:
                     self._reset_env(i)
-                    obs[i] = obs_layout.build(self.agent[i], self.info[i], self.mean[i])
+                    obs[i] = obs_layout.build(self.estimated_agent[i], self.info[i], self.mean[i])
         self._actions = None
         return obs, rewards, dones, infos
 
+    @property
+    def estimated_agent(self) -> np.ndarray:
+        """Where each robot believes it is (num_envs, 2): the truth plus its navigation error's planar part."""
+        return self.agent + self.pose_error[:, :2]
+
     def _obs(self) -> np.ndarray:
-        return obs_layout.build(self.agent, self.info, self.mean)
+        return obs_layout.build(self.estimated_agent, self.info, self.mean)

@@ -10,6 +10,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import sim
 from sim.landmark_env import LandmarkLocalization2DEnv
+from sim.sensor_model import PaperSensor, Reading
 
 
 def rollout(env, seed, actions, options=None):
@@ -212,25 +213,32 @@ def test_sensed_information_in_step_info():
     assert reward_terms[1] > 1.0  # the paper's reward gains from the soft margin; the sensed does not
 
 
-class VarianceSensor(LandmarkLocalization2DEnv):
-    """A subclass whose sensor reports a variance per measurement (as the MuJoCo environment does)."""
+class VarianceSensor(PaperSensor):
+    """A sensor model that reports a variance per measurement (as the MuJoCo chain and the twins do)."""
 
-    def _sense(self):
-        measured, z, _ = super()._sense()
-        var = np.where(measured, 0.1 * (1 + np.arange(len(measured))), np.inf)[:, None]
-        return measured, z, var
+    def sense(self, agent, landmarks, noise, draws, pose_error, slots):
+        r = super().sense(agent, landmarks, noise, draws, pose_error, slots)
+        return Reading(r.measured, r.z, np.where(r.measured, 0.1 * (1 + np.arange(len(r.measured))), np.inf), r.in_fov)
 
 
-def test_sensed_information_counts_the_rewards_m_whatever_variance_the_sensor_reports():
-    env = VarianceSensor(n_landmarks=2)
+def test_sensed_information_keeps_the_papers_unit_and_measured_information_adds_one_over_v():
+    env = LandmarkLocalization2DEnv(n_landmarks=2)
+    env = LandmarkLocalization2DEnv(n_landmarks=2, sensor_model=VarianceSensor(env.task.sensor))
     env.reset(seed=0, options={"landmarks": [[0.5, 0.0], [0.0, -1.0]], "agent": [0.0, 0.0]})
-    _, _, _, _, info = env.step(np.zeros(2))
+    steps, honest = 3, np.zeros(2)
+    for _ in range(steps):
+        _, _, _, _, info = env.step(np.zeros(2))
+        honest += info["sensed_info_gain"]
     assert info["measured"].tolist() == [True, True]
     m = env.task.sensor.measurement_info
-    np.testing.assert_allclose(info["sensed_information"], [[0.5 + m] * 2, [0.5 + m] * 2])
-    np.testing.assert_allclose(info["sensed_gain"], 2 * np.log([(0.5 + m) / 0.5] * 2))
-    # The paper's information keeps M = I / σ² too; the variance only reaches the Kalman gain.
-    assert np.all(info["information"] < 0.5 + m + 1e-9)
+    np.testing.assert_allclose(info["sensed_information"], [[0.5 + steps * m] * 2] * 2)
+    # Brute force: Y₀ plus the sum of 1/V over the detections, per landmark.
+    expected = 0.5 + steps / np.array([0.1, 0.2])
+    np.testing.assert_allclose(info["measured_information"], np.repeat(expected[:, None], 2, axis=1))
+    assert info["sensed_info_return"] == pytest.approx(2 * np.log(expected / 0.5).sum(), rel=1e-12)
+    assert honest.sum() == pytest.approx(info["sensed_info_return"], rel=1e-12)
+    # The paper's information keeps M = I / σ²; the variance only reaches the Kalman gain.
+    assert np.all(info["information"] < 0.5 + steps * m + 1e-9)
 
 
 def test_settings_are_forwarded_by_keyword_only():

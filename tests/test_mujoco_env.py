@@ -166,7 +166,7 @@ def test_step_flies_then_senses_and_sense_never_moves_the_quadrotor():
     np.testing.assert_allclose(env.camera_pose().position[:2], [3.0, 0.0], atol=1e-9)
     before = env.data.mocap_pos[quad].copy()
     env.agent = np.array([-5.0, 5.0])  # the sensor hook must measure from where the quadrotor is
-    measured, _, _ = env._sense()
+    measured = env._sense().measured
     np.testing.assert_array_equal(env.data.mocap_pos[quad], before)
     assert not measured.any()
     env.close()

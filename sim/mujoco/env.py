@@ -21,6 +21,7 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import cv2
@@ -29,14 +30,15 @@ import numpy as np
 
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
-from perception.pose import PoseError, pose_error_init, pose_error_step
+from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step
 from sim.config import TaskConfig
 from sim.dynamics import move
+from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
-from sim.mujoco.fidelity import FidelityConfig, resolve_fidelity
+from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
 from sim.mujoco.flight import (
     _GL_TO_CV,
     NADIR_CAMERA,
@@ -50,6 +52,7 @@ from sim.mujoco.flight import (
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
 from sim.mujoco.sensor import RenderedSensor, SensorChain, SensorReading
+from sim.sensor_model import Reading, SensorModel
 
 PANEL_PX = 160
 """Side of each sensor panel (RGB, depth, segmentation) in the composite frame, pixels."""
@@ -225,7 +228,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
             )
         self._objects = library_objects(objects)
-        super().__init__(task=task, render_mode=render_mode)
+        super().__init__(task=task, render_mode=render_mode, sensor_model=RenderedModel(self.fidelity, cam.altitude))
         n = task.n_landmarks
         spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config)
         self.model = compile_spec(spec)
@@ -255,7 +258,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.flight_log: dict[str, np.ndarray] = {}
         """Substep times (s), positions, accelerations and body quaternions of the last flight."""
         self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude) if not self._ideal else [])
-        """Evaluation posterior with the calibrated V of each detection (docs/METHOD.md §7)."""
+        """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
+        self.image_consistency = ConsistencyFilter([])
+        """The same posterior fed with the detections less their true pose shift: tests the image V alone."""
 
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
@@ -291,9 +296,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._substep_frames = []
         self._last_reading = None
         self.flight_log = {}
-        self._shared = np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
-                                 for j in range(n)])  # fmt: skip
+        scale = self.fidelity.variance_scale
+        self._shared = scale * np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
+                                         for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
+        self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -314,6 +321,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         )
         if terminated or truncated:
             info["nees"] = self.consistency.nees(self._episode.landmarks)
+            info["nees_image"] = self.image_consistency.nees(self._episode.landmarks)
         return obs, reward, terminated, truncated, info
 
     def _next_position(self, action: Any) -> np.ndarray:
@@ -321,29 +329,35 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         noise = self._episode.motion_noise[self.t]
         return move(self.agent, check_action(action), self.task.action_scale, noise)
 
-    def _sense(self) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    def _sense(self) -> Reading:
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
+        f = self._flight
+        f.pose_error = PoseError(self.pose_error[:3].copy(), self.pose_error[3:].copy())
+        scale = self.fidelity.variance_scale
         if self._ideal:
             eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
             reading = self.sensor.measure(self.data, eps)
+            if reading.variance is not None and scale != 1.0:
+                reading = replace(reading, variance=scale * reading.variance)
             white = reading.variance
-            evaluation = self.fidelity.evaluation_measurement
-            if evaluation is not None and white is not None:
-                white = evaluation.variance(reading.detection.pixels, self.sensor_config.depth_noise.std)
         else:
-            f = self._flight
             mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
             reading = self.sensor.measure_chain(self.data, f.pose_error, f.commanded, self.mean, mean_std, f.rng)
             white = reading.white_variance
         self._last_reading = reading
         det = reading.detection
-        # The evaluation posterior (not the policy's state): its own V, its own bias model.
+        # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         if white is not None:
             self.consistency.predict(self._flight.duration)
-            camera_xy = self.data.mocap_pos[self._quad_mocap][:2] + self._flight.pose_error.position[:2]
             white = np.maximum(white - self._shared, 1e-8)  # the shared part is a state
-            self.consistency.update(det.detected, det.centres, white, camera_xy)
-        return det.detected, det.centres, None if reading.variance is None else reading.variance[:, None]
+            self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
+            camera = self.data.cam_xpos[self._down_cam]
+            offset = self._episode.landmarks - camera[:2]
+            rigid = self.fidelity.mount.mount == "rigid"
+            known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
+            self.image_consistency.update(det.detected, known, white, self.estimated_agent)
+        inside = in_fov(self.agent, self._episode.landmarks, self.task.sensor)
+        return Reading(det.detected, det.centres, reading.variance, inside)
 
     def fly(self, target: np.ndarray) -> None:
         """Move the quadrotor to ``target`` (x, y) over the physics substeps.
@@ -382,7 +396,6 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             if capture:
                 mujoco.mj_forward(self.model, self.data)
                 self._substep_frames.append(self._composite(sensor_images=False))
-        f.advance_pose(duration, cfg)
         f.duration = duration
         self.flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
         mujoco.mj_forward(self.model, self.data)
@@ -536,3 +549,18 @@ class FlightState:
     def advance_pose(self, dt: float, fidelity: FidelityConfig) -> None:
         """Advance the navigation error by ``dt`` seconds."""
         self.pose_error = pose_error_step(self.pose_error, dt, fidelity.pose, self.rng)
+
+
+class RenderedModel(SensorModel):
+    """The sensor model of a MuJoCo preset as the task sees it: its own-pose process.
+
+    The measurements come from the rendered chain (:meth:`LandmarkLocalizationMuJoCoEnv._sense`);
+    the navigation error is the task's, drawn and advanced exactly as in the preset's 2-D twin.
+    """
+
+    def __init__(self, fidelity: FidelityConfig, altitude: float) -> None:
+        self.name = fidelity.name
+        self.pose = own_pose(fidelity, altitude)
+
+    def sense(self, agent, landmarks, noise, draws, pose_error, slots) -> Reading:
+        raise NotImplementedError("the MuJoCo environment senses through its rendered camera")

@@ -45,6 +45,7 @@ from perception.segmentation import (
 )
 from sim.mujoco.config import CALIBRATED_MEASUREMENT
 from sim.mujoco.flight import CameraMountConfig, FlightConfig
+from sim.sensor_model import OwnPose
 
 PRESETS = ("ideal", "realistic", "harsh")
 """Named sensor settings, from today's sensor to a low-cost drone."""
@@ -67,9 +68,6 @@ HARSH_MEASUREMENT = MeasurementModel(floor=3.99e-4, noise_coef=0.0, pixel_coef=0
 """Image part of V of the ``harsh`` chain (same calibration: 1559 detections, 721 truncated,
 42 gross errors beyond 0.25 m left out; RMSE 2.1 cm full, 3.8 cm truncated; truncation
 term 5.0·10⁻⁴ m², shared 3.0·10⁻⁴ m²)."""
-IDEAL_EVALUATION_MEASUREMENT = MeasurementModel(floor=3.07e-5)
-"""Image V of the ``ideal`` chain on the views the test flies (``--fidelity ideal``: 844 detections,
-RMSE 5.5 mm; the committed fit, on uniform poses, has a floor of 2.65·10⁻⁵ m²)."""
 _SHARED = {
     "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
     "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
@@ -116,10 +114,9 @@ class FidelityConfig:
             objects not in ``shared_by_object``.
         shared_by_object: ``(object name, m²)`` pairs: the shared part per
             library object (it depends on the shape: a barrel's differs from a crate's).
-        evaluation_measurement: Image V of the evaluation posterior where it must
-            differ from the policy's (``ideal``: the policy keeps the committed
-            fit so its figures stay bit-identical; the posterior uses the fit on
-            the views the test flies); None: ``measurement``.
+        variance_scale: Factor on the image part of V that the chain reports
+            (1: the calibrated V). Consistency tests scale it to show that the
+            NEES notices a wrong V (docs/METHOD.md §7).
 
     """
 
@@ -138,7 +135,7 @@ class FidelityConfig:
     depth_filter_px: int = 0
     shared_variance: float = 0.0
     shared_by_object: tuple[tuple[str, float], ...] = ()
-    evaluation_measurement: MeasurementModel | None = None
+    variance_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.use_truncated, bool):
@@ -148,6 +145,9 @@ class FidelityConfig:
             isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and float(p[1]) >= 0 for p in shared
         ):
             raise ValueError(f"FidelityConfig.shared_by_object must be (name, m² >= 0) pairs, got {shared!r}")
+        scale = self.variance_scale
+        if isinstance(scale, bool) or not isinstance(scale, int | float) or not np.isfinite(scale) or scale <= 0:
+            raise ValueError(f"FidelityConfig.variance_scale must be a finite number > 0, got {scale!r}")
         for name in ("truncated_variance", "shared_variance"):
             tv = getattr(self, name)
             if isinstance(tv, bool) or not isinstance(tv, int | float) or not np.isfinite(tv) or tv < 0:
@@ -203,7 +203,6 @@ class FidelityConfig:
                 boundary=NO_BOUNDARY_ERRORS,
                 shared_variance=9.3e-6,
                 shared_by_object=_SHARED["ideal"],
-                evaluation_measurement=IDEAL_EVALUATION_MEASUREMENT,
             )
         if name == "realistic":
             return cls(
@@ -360,6 +359,17 @@ def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> n
         sel = mask > 0
         out[sel] = total[sel] / count[sel]
     return out
+
+
+def own_pose(fidelity: FidelityConfig, altitude: float) -> OwnPose:
+    """The navigation error process of a preset as the task sees it (the 2-D twin's and the MuJoCo env's)."""
+    f = fidelity.flight
+    return OwnPose(
+        error=fidelity.pose,
+        rigid=fidelity.mount.mount == "rigid",
+        altitude=float(altitude),
+        flight=(f.profile, float(f.step_duration), float(f.max_speed), float(f.max_acceleration)),
+    )
 
 
 def resolve_fidelity(fidelity: str | FidelityConfig | None, ideal_default: bool = False) -> FidelityConfig:

@@ -126,14 +126,23 @@ def segment_duration(distance: float, config: FlightConfig) -> float:
     ``linear`` profile is limited by speed only).
     """
     _check("segment_duration", "distance", distance, positive=False)
-    v, a, d = config.max_speed, config.max_acceleration, float(distance)
+    return float(segment_durations(np.asarray(float(distance)), config))
+
+
+def segment_durations(distance: np.ndarray, config: FlightConfig) -> np.ndarray:
+    """:func:`segment_duration` of many distances (..., metres, finite and >= 0), seconds (...).
+
+    The batched 2-D twin advances its navigation error by these flight times, so
+    it uses the very formula the MuJoCo flight does.
+    """
+    v, a, d = config.max_speed, config.max_acceleration, np.asarray(distance, dtype=float)
     if config.profile == "linear":
         shortest = d / v
     elif config.profile == "min_jerk":
-        shortest = max(MIN_JERK_PEAK_SPEED * d / v, math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / a))
+        shortest = np.maximum(MIN_JERK_PEAK_SPEED * d / v, np.sqrt(MIN_JERK_PEAK_ACCELERATION * d / a))
     else:  # trapezoidal, minimum time: triangular below d = v²/a, else with a cruise phase
-        shortest = 2.0 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
-    return max(config.step_duration, shortest)
+        shortest = np.where(d <= v * v / a, 2.0 * np.sqrt(d / a), d / v + v / a)
+    return np.maximum(config.step_duration, shortest)
 
 
 def scalar_profile(

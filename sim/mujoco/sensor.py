@@ -199,7 +199,7 @@ class SensorChain(RenderedSensor):
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
         det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
-        white = self.white_variance(det)
+        white = cfg.variance_scale * self.white_variance(det)
         return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white)
 
     def white_variance(self, det) -> np.ndarray:
