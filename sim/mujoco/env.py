@@ -422,6 +422,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         return self.sensor.rgb(self.data)
 
     @property
+    def last_reading(self) -> SensorReading | None:
+        """What the sensor returned at the last step (None after a reset, before the first step)."""
+        return self._last_reading
+
+    @property
     def last_sensor_images(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(depth, labels)`` the last step measured from (None after a reset, before the first step)."""
         reading = self._last_reading
