@@ -40,6 +40,9 @@ class EpisodeResult:
         measurements: (landmark, step) measurements the sensor made, where the env reports them.
         sensed_reward: Sensed return, the log-det gain of what the sensor really measured
             (docs/METHOD.md §4; ``info["sensed_return"]`` at the episode end).
+        sensed_info: The same with each detection's own V (I/V a detection;
+            ``info["sensed_info_return"]``), where the env reports it.
+        measurements_in_fov: The measurements whose true centre lay in the hard FoV.
 
     """
 
@@ -52,12 +55,16 @@ class EpisodeResult:
     decision_s: float = 0.0
     measurements: int | None = None
     sensed_reward: float | None = None
+    sensed_info: float | None = None
+    measurements_in_fov: int | None = None
 
     def summary(self) -> dict[str, float]:
         """The per-episode record written to results files."""
         record = {"reward": round(self.reward, 6), "mae": round(self.mae, 6)}
         if self.sensed_reward is not None:
             record["sensed_reward"] = round(self.sensed_reward, 6)
+        if self.sensed_info is not None:
+            record["sensed_info"] = round(self.sensed_info, 6)
         return record
 
 
@@ -153,7 +160,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
     measurements) in its step info.
     """
     obs, _ = env.reset(seed=seed, options={"landmarks": episode["landmarks"], "agent": episode["agent"]})
-    total, measurements, spent = 0.0, 0, 0.0
+    total, measurements, in_fov, spent = 0.0, 0, 0, 0.0
     terminated = truncated = False
     info: dict = {}
     while not (terminated or truncated):
@@ -163,6 +170,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         obs, reward, terminated, truncated, info = env.step(action)
         total += reward
         measurements += int(np.sum(info.get("measured", 0)))
+        in_fov += int(np.sum(info.get("measured_in_fov", 0)))
     base = env.unwrapped
     return EpisodeResult(
         reward=float(total),
@@ -174,6 +182,8 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         decision_s=spent / max(1, base.t),
         measurements=measurements,
         sensed_reward=float(info["sensed_return"]) if "sensed_return" in info else None,
+        sensed_info=float(info["sensed_info_return"]) if "sensed_info_return" in info else None,
+        measurements_in_fov=in_fov if "measured_in_fov" in info else None,
     )
 
 

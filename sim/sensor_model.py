@@ -31,7 +31,6 @@ from __future__ import annotations
 import hashlib
 import json
 from dataclasses import dataclass, field
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +42,6 @@ from sim.fov import body_frame, in_fov, sdf_square
 
 SENSOR_MODELS = ("paper", "ideal", "realistic", "harsh")
 """Names of the sensor models: the paper's analytic sensor and the twins of the MuJoCo presets."""
-CALIBRATION_PACKAGE = "sim.mujoco.asset_files"
-"""Package whose ``twin/<preset>.json`` files hold the committed twin calibrations (the ``assets/`` folder)."""
-CALIBRATION_FOLDER = "twin"
-"""Folder of the twin calibrations inside ``assets/``."""
 CALIBRATION_VERSION = 1
 """Schema version of a twin calibration file."""
 
@@ -267,7 +262,9 @@ class TwinCalibration:
 
 def calibration_path(preset: str) -> Path:
     """Where the committed calibration of ``preset`` lives (``assets/twin/<preset>.json``)."""
-    return Path(str(resources.files(CALIBRATION_PACKAGE).joinpath(CALIBRATION_FOLDER, f"{preset}.json")))
+    from sim.mujoco.assets import TWIN_DIR
+
+    return TWIN_DIR / f"{preset}.json"
 
 
 def load_calibration(source: str | Path) -> TwinCalibration:

@@ -50,6 +50,8 @@ from policies.episodes import (
     select_configurations,
 )
 from policies.experiments import cli
+from policies.experiments.twin_calibration import check_matches
+from policies.planners import make_planner
 from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
@@ -58,13 +60,18 @@ from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
 from sim.mujoco.consistency import nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 from sim.mujoco.fidelity import PRESETS
+from sim.sensor_model import load_calibration
 
 DEFAULT_MODEL = "ppo-att-square"
 """PPO-att trained in 2-D with the square FoV of the camera footprint."""
-REWARD_RATIO_TARGET = 0.90
-"""Transfer criterion: the MuJoCo reward is at least 90 % of the 2-D reward."""
-MAE_GAP_TARGET = 0.05
-"""Transfer criterion: the MuJoCo MAE is at most 0.05 m above the 2-D MAE."""
+TWIN_TOLERANCE = 0.10
+"""The twin predicts MuJoCo when its detections, sensed information and MAE are each within ±10 %."""
+ENVS = ("2d", "twin", "mujoco")
+"""The sides of the comparison: the paper's 2-D sensor, the calibrated 2-D twin of a preset, MuJoCo."""
+PLANNER_METHODS = ("oracle", "icr", "greedy", "random")
+"""Planning baselines that run in every env through the actor interface (``policies.planners``)."""
+RANKED_BASELINES = ("greedy", "icr", "random")
+"""Methods the policy must beat in MuJoCo for Table I's ranking to survive."""
 VIDEO_FPS = 20
 """Frames per second of the videos (substep frames make the motion smooth)."""
 FIGURE_COLUMNS = 3
@@ -87,101 +94,188 @@ def transfer_task(episode_set: EpisodeSet) -> TaskConfig:
 
 
 def summary_row(
-    env_name: str, n: int, results: Sequence[EpisodeResult], fidelity: str | None = None, nees: Sequence | None = None
+    env_name: str,
+    method: str,
+    n: int,
+    results: Sequence[EpisodeResult],
+    fidelity: str | None = None,
+    nees: Sequence | None = None,
+    nees_image: Sequence | None = None,
 ) -> dict:
-    """One entry of ``results.json``: rewards, MAE, detections and NEES of one env, preset and configuration.
+    """One entry of ``results.json``: one env, method, preset and configuration.
 
-    ``nees`` holds one array per episode (the NEES of its measured landmarks at
-    the end); ``nees_mean`` is their mean over all samples, with the sample count
-    and the 95 % χ² interval of docs/METHOD.md §7.
+    ``sensed_info_mean`` counts each detection with its own V (I/V),
+    ``sensed_reward_mean`` in the paper's unit (I/σ² a detection; docs/METHOD.md §4);
+    ``detections_in_fov_mean`` the detections whose true centre lay in the footprint.
+    ``nees`` and ``nees_image`` hold one array per episode (the NEES of its measured
+    landmarks at the end, of the full evaluation posterior and of the one with the
+    pose bias known); their means come with the sample count and the 95 % χ² interval
+    of docs/METHOD.md §7.
     """
     rewards = np.array([r.reward for r in results])
     sensed = np.array([r.sensed_reward for r in results])
+    honest = np.array([r.sensed_info for r in results])
     row = {
         "env": env_name,
+        "method": method,
         "fidelity": fidelity,
         "landmarks": n,
         "reward_mean": round(float(rewards.mean()), 4),
         "reward_std": round(float(rewards.std()), 4),
+        "sensed_info_mean": round(float(honest.mean()), 4),
         "sensed_reward_mean": round(float(sensed.mean()), 4),
         "sensed_reward_std": round(float(sensed.std()), 4),
-        "mae": round(float(np.mean([r.mae for r in results])), 4),
         "detections_mean": round(float(np.mean([r.measurements for r in results])), 3),
+        "detections_in_fov_mean": round(float(np.mean([r.measurements_in_fov for r in results])), 3),
+        "mae": round(float(np.mean([r.mae for r in results])), 4),
         "nees_mean": None,
+        "nees_image_mean": None,
         "episodes": [{**r.summary(), "measurements": int(r.measurements)} for r in results],
     }
-    if nees is not None:
-        values = np.concatenate([np.asarray(v, dtype=float) for v in nees]) if len(nees) else np.zeros(0)
+    for key, arrays in (("nees", nees), ("nees_image", nees_image)):
+        if arrays is None:
+            continue
+        values = np.concatenate([np.asarray(v, dtype=float) for v in arrays]) if len(arrays) else np.zeros(0)
         if len(values):
             low, high = nees_interval(len(values))
-            row["nees_mean"] = round(float(values.mean()), 4)
-            row["nees_samples"] = len(values)
-            row["nees_interval"] = [round(low, 4), round(high, 4)]
+            row[f"{key}_mean"] = round(float(values.mean()), 4)
+            row[f"{key}_samples"] = len(values)
+            row[f"{key}_interval"] = [round(low, 4), round(high, 4)]
     return row
 
 
-def gap_row(flat: dict, mj: dict) -> dict:
-    """Sensed-reward ratio and MAE gap of one preset and configuration, and whether the criteria are met.
-
-    The criterion is on the *sensed* reward (docs/METHOD.md §4): the paper's
-    reward is a function of the trajectory and the estimates and barely moves
-    when perception fails; its ratio is kept for reference.
-    """
-    ratio = mj["sensed_reward_mean"] / flat["sensed_reward_mean"] if flat["sensed_reward_mean"] > 0 else float("nan")
-    paper = mj["reward_mean"] / flat["reward_mean"] if flat["reward_mean"] > 0 else float("nan")
-    gap = mj["mae"] - flat["mae"]
-    nees_ok = None
-    if mj.get("nees_mean") is not None:
-        low, high = mj["nees_interval"]
-        nees_ok = bool(low <= mj["nees_mean"] <= high)
-    return {
-        "fidelity": mj["fidelity"],
-        "landmarks": flat["landmarks"],
-        "sensed_ratio": round(ratio, 4),
-        "reward_ratio": round(paper, 4),
-        "mae_gap": round(gap, 4),
-        "meets_target": bool(ratio >= REWARD_RATIO_TARGET and gap <= MAE_GAP_TARGET),
-        "nees_consistent": nees_ok,
-    }
+def ratio(a: float, b: float) -> float:
+    """A / b, NaN where b is not positive."""
+    return round(a / b, 4) if b > 0 else float("nan")
 
 
-def markdown(rows: list[dict], gaps: list[dict], model: str) -> str:
-    """The transfer table per preset, and the NEES table (docs/METHOD.md §7)."""
+def twin_row(twin: dict, mj: dict) -> dict:
+    """How well the twin predicts MuJoCo for one method, preset and configuration (ratios twin / MuJoCo)."""
+    keys = {"detections": "detections_mean", "sensed_info": "sensed_info_mean", "mae": "mae"}
+    out = {"method": mj["method"], "fidelity": mj["fidelity"], "landmarks": mj["landmarks"]}
+    for name, key in keys.items():
+        out[f"{name}_ratio"] = ratio(twin[key], mj[key])
+    out["within_target"] = bool(all(abs(out[f"{k}_ratio"] - 1.0) <= TWIN_TOLERANCE for k in keys))
+    return out
+
+
+def nees_inside(row: dict, key: str = "nees") -> bool | None:
+    """Whether a row's mean NEES lies in its 95 % interval (None without samples)."""
+    if row.get(f"{key}_mean") is None:
+        return None
+    low, high = row[f"{key}_interval"]
+    return bool(low <= row[f"{key}_mean"] <= high)
+
+
+def ranking_rows(rows: Sequence[dict], policy: str) -> list[dict]:
+    """In MuJoCo, per preset and configuration: the policy's sensed information against every other method's."""
+    out = []
+    mj = [r for r in rows if r["env"] == "mujoco"]
+    for r in (r for r in mj if r["method"] == policy):
+        others = {
+            o["method"]: o["sensed_info_mean"]
+            for o in mj
+            if o["fidelity"] == r["fidelity"] and o["landmarks"] == r["landmarks"] and o["method"] != policy
+        }
+        baselines = {m: v for m, v in others.items() if m in RANKED_BASELINES}
+        out.append({
+            "fidelity": r["fidelity"],
+            "landmarks": r["landmarks"],
+            "method": policy,
+            "sensed_info_mean": r["sensed_info_mean"],
+            "above": sorted(m for m, v in baselines.items() if r["sensed_info_mean"] > v),
+            "below": sorted(m for m, v in baselines.items() if r["sensed_info_mean"] <= v),
+            "oracle_ratio": ratio(r["sensed_info_mean"], others["oracle"]) if "oracle" in others else None,
+        })  # fmt: skip
+    return out
+
+
+def fmt(value: object, spec: str = ".2f") -> str:
+    """A table cell: numbers formatted, None as a dash."""
+    if value is None:
+        return "—"
+    if isinstance(value, float) and not np.isfinite(value):
+        return "—"
+    return format(value, spec) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
+
+
+def markdown(rows: list[dict], twins: list[dict], ranking: list[dict]) -> str:
+    """The transfer tables: every env side by side, the twin's prediction, the ranking, the NEES."""
     lines = [
-        f"# Sim-to-sim transfer of {model} (2-D square FoV → MuJoCo, per sensor fidelity preset)",
+        "# Sim-to-sim transfer: the paper's 2-D, the calibrated 2-D twin and MuJoCo, on the same episodes",
         "",
-        "Criterion: MuJoCo sensed reward ≥ 0.90 × the 2-D sensed reward, MuJoCo MAE ≤ 2-D MAE + 0.05 m.",
+        "sensed info: log-det gain of the information the detections carry, each with its own V (I/V); "
+        "sensed (paper unit): the same with I/σ² a detection; detections: total (of them, true centre in the "
+        "footprint). Twin and MuJoCo at a preset share its detection rule, V and own-pose error; the 2-D "
+        "column is the paper's sensor (σ = 0.5 m, centre in the footprint, true pose).",
         "",
-        "| fidelity | landmarks | 2-D sensed | MuJoCo sensed | sensed ratio | reward 2-D / MuJoCo (ratio) | "
-        "detections 2-D / MuJoCo | 2-D MAE | MuJoCo MAE | MAE gap | met |",
+        "| fidelity | landmarks | method | env | reward | sensed info | sensed (paper unit) | detections (in FoV) "
+        "| MAE | NEES | NEES (image) |",
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
-    by = {(r["env"], r["fidelity"], r["landmarks"]): r for r in rows}
-    for g in gaps:
-        f, m = by["2d", None, g["landmarks"]], by["mujoco", g["fidelity"], g["landmarks"]]
-        lines.append(
-            f"| {g['fidelity']} | {g['landmarks']} | {f['sensed_reward_mean']:.2f} | {m['sensed_reward_mean']:.2f} | "
-            f"{g['sensed_ratio']:.3f} | {f['reward_mean']:.2f} / {m['reward_mean']:.2f} ({g['reward_ratio']:.3f}) | "
-            f"{f['detections_mean']:.1f} / {m['detections_mean']:.1f} | {f['mae']:.3f} | {m['mae']:.3f} | "
-            f"{g['mae_gap']:+.3f} | {'yes' if g['meets_target'] else 'NO'} |"
-        )
+    flat = {(r["method"], r["landmarks"]): r for r in rows if r["env"] == "2d"}
+    presets = list(dict.fromkeys(r["fidelity"] for r in rows if r["fidelity"] is not None))
+    for fidelity in presets:
+        for r in rows:
+            if r["fidelity"] != fidelity or r["env"] != "mujoco":
+                continue
+            group = [flat.get((r["method"], r["landmarks"]))]
+            group += [t for t in rows if t["env"] == "twin" and t["fidelity"] == fidelity
+                      and t["method"] == r["method"] and t["landmarks"] == r["landmarks"]]  # fmt: skip
+            for g in [*group, r]:
+                if g is None:
+                    continue
+                lines.append(
+                    f"| {fidelity} | {g['landmarks']} | {g['method']} | {g['env']} | {fmt(g['reward_mean'])} | "
+                    f"{fmt(g['sensed_info_mean'])} | {fmt(g['sensed_reward_mean'])} | "
+                    f"{fmt(g['detections_mean'], '.1f')} ({fmt(g['detections_in_fov_mean'], '.1f')}) | "
+                    f"{fmt(g['mae'], '.3f')} | {fmt(g['nees_mean'])} | {fmt(g['nees_image_mean'])} |"
+                )
     lines += [
         "",
-        "## Filter consistency (NEES of the evaluation posterior, measured landmarks at the episode end)",
+        f"## The twin's prediction of MuJoCo (twin / MuJoCo; target within ±{TWIN_TOLERANCE:.0%})",
         "",
-        "| fidelity | landmarks | samples N | mean NEES | 95 % interval | inside |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| fidelity | landmarks | method | detections | sensed info | MAE | within |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
-    for g in gaps:
-        m = by["mujoco", g["fidelity"], g["landmarks"]]
-        if m.get("nees_mean") is None:
-            lines.append(f"| {g['fidelity']} | {g['landmarks']} | 0 | — | — | — |")
-            continue
-        low, high = m["nees_interval"]
-        inside = "yes" if g["nees_consistent"] else "NO"
+    for t in twins:
         lines.append(
-            f"| {g['fidelity']} | {g['landmarks']} | {m['nees_samples']} | {m['nees_mean']:.2f} | "
-            f"[{low:.2f}, {high:.2f}] | {inside} |"
+            f"| {t['fidelity']} | {t['landmarks']} | {t['method']} | {fmt(t['detections_ratio'], '.3f')} | "
+            f"{fmt(t['sensed_info_ratio'], '.3f')} | {fmt(t['mae_ratio'], '.3f')} | "
+            f"{'yes' if t['within_target'] else 'NO'} |"
+        )
+    if ranking:
+        lines += [
+            "",
+            "## Ranking in MuJoCo (sensed info of the policy against the baselines; share of the oracle's)",
+            "",
+            "| fidelity | landmarks | method | sensed info | above | not above | / oracle |",
+            "| --- | --- | --- | --- | --- | --- | --- |",
+        ]
+        for k in ranking:
+            lines.append(
+                f"| {k['fidelity']} | {k['landmarks']} | {k['method']} | {fmt(k['sensed_info_mean'])} | "
+                f"{', '.join(k['above']) or '—'} | {', '.join(k['below']) or '—'} | {fmt(k['oracle_ratio'], '.3f')} |"
+            )
+    lines += [
+        "",
+        "## Filter consistency in MuJoCo (NEES of the evaluation posteriors, measured landmarks at the episode end)",
+        "",
+        "| fidelity | landmarks | method | samples N | mean NEES | image NEES (pose bias known) | 95 % interval "
+        "| inside |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        if r["env"] != "mujoco":
+            continue
+        if r.get("nees_mean") is None:
+            lines.append(f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | 0 | — | — | — | — |")
+            continue
+        low, high = r["nees_interval"]
+        inside = all(nees_inside(r, k) in (True, None) for k in ("nees", "nees_image"))
+        lines.append(
+            f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | {r['nees_samples']} | {r['nees_mean']:.2f} | "
+            f"{fmt(r['nees_image_mean'])} | [{low:.2f}, {high:.2f}] | {'yes' if inside else 'NO'} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -248,7 +342,15 @@ def build_parser() -> argparse.ArgumentParser:
     """The command's flags."""
     p = cli.Parser(prog="transfer_eval.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--episodes", type=Path, default=EPISODES_FILE, help="episode file (docs/METHOD.md §6 schema)")
-    p.add_argument("--models", type=Path, default=PRETRAINED_DIR / DEFAULT_MODEL, help="folder with n<N>/seed<S>/")
+    p.add_argument(
+        "--methods", nargs="+", default=[DEFAULT_MODEL], type=method_name,
+        help=f"methods: learned families (folders of policies/pretrained/, e.g. {DEFAULT_MODEL}, "
+        f"ppo-att-twin-harsh) and planners {list(PLANNER_METHODS)} (default: {DEFAULT_MODEL})",
+    )  # fmt: skip
+    p.add_argument(
+        "--models", type=Path, default=PRETRAINED_DIR / DEFAULT_MODEL,
+        help=f"folder with n<N>/seed<S>/ of the method {DEFAULT_MODEL} (others: policies/pretrained/<name>)",
+    )  # fmt: skip
     p.add_argument("--seeds", type=cli.non_negative_int, nargs="+", default=list(SEEDS), help="model seeds")
     p.add_argument("--landmarks", type=cli.positive_int, nargs="+", default=None, help="configurations (default: all)")
     p.add_argument(
@@ -257,6 +359,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--fidelity", choices=PRESETS, nargs="+", default=list(PRESETS), help="sensor presets (default: all three)"
     )
+    p.add_argument(
+        "--envs", choices=ENVS, nargs="+", default=list(ENVS),
+        help="which sides to run (default: all: the paper's 2-D, the twin of each preset, MuJoCo)",
+    )  # fmt: skip
     p.add_argument(
         "--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std of the ideal sensor, m (>= 0)"
     )
@@ -271,25 +377,34 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def method_name(value: str) -> str:
+    """A ``--methods`` entry: a planner name or the name of a learned family's folder."""
+    if value in PLANNER_METHODS or (value and "/" not in value and not value.startswith(".")):
+        return value
+    raise argparse.ArgumentTypeError(f"{value!r} is neither a planner {list(PLANNER_METHODS)} nor a family name")
+
+
 @dataclass(frozen=True)
 class TransferJob:
-    """One configuration: its (limited) episodes, the 2-D task and the seed models' checkpoints (checked)."""
+    """One configuration: its (limited) episodes, the 2-D task and each learned method's checkpoints (checked)."""
 
     episode_set: EpisodeSet
     task: TaskConfig
-    checkpoints: tuple[Path, ...]
+    checkpoints: dict[str, tuple[Path, ...]]
 
 
 @dataclass(frozen=True)
 class EpisodeShard:
-    """Consecutive episodes of one configuration and one seed model, in 2-D or in MuJoCo with one preset.
+    """Consecutive episodes of one configuration, one method (and seed model), in one env.
 
     Attributes:
         job: Index of its :class:`TransferJob`.
         task: The configuration's 2-D task.
         sensor: The MuJoCo sensor of the ``ideal`` preset.
-        fidelity: The MuJoCo sensor preset, or None for the 2-D env.
-        checkpoint: The seed model that runs these episodes (docs/METHOD.md §6).
+        method: A learned family or a planner.
+        env: One of :data:`ENVS`.
+        fidelity: The preset of the twin or of MuJoCo; None for the paper's 2-D env.
+        checkpoint: The seed model that runs these episodes (docs/METHOD.md §6); None for a planner.
         indices: The episodes' indices in the configuration.
         episodes: Their layouts.
 
@@ -298,15 +413,17 @@ class EpisodeShard:
     job: int
     task: TaskConfig
     sensor: MuJoCoSensorConfig
+    method: str
+    env: str
     fidelity: str | None
-    checkpoint: Path
+    checkpoint: Path | None
     indices: range
     episodes: tuple[dict[str, Any], ...]
 
 
 @dataclass(frozen=True)
 class VideoShard:
-    """The video of a configuration's first episode, by its first seed model, with the main preset.
+    """The video of a configuration's first episode, by the first method's first seed model, with the main preset.
 
     Attributes:
         job: Index of its :class:`TransferJob`.
@@ -326,26 +443,40 @@ class VideoShard:
     episode: dict[str, Any]
 
 
+def method_folder(method: str, args: argparse.Namespace) -> Path:
+    """Where a learned method's seed models live."""
+    return args.models if method == DEFAULT_MODEL else PRETRAINED_DIR / method
+
+
 def plan(args: argparse.Namespace) -> list[TransferJob]:
-    """Read the episodes and load every checkpoint before anything runs.
+    """Read the episodes, load every checkpoint and every twin calibration before anything runs.
 
     Raises:
         ValueError: Naming the first missing or broken input.
 
     """
+    if "twin" in args.envs:
+        for preset in args.fidelity:
+            check_matches(load_calibration(preset), preset)
     sets = select_configurations(load_episode_file(args.episodes), args.landmarks, args.episodes)
+    learned = [m for m in dict.fromkeys(args.methods) if m not in PLANNER_METHODS]
     jobs = []
     for n, episode_set in sets.items():
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
-        try:
-            load_family(args.models, "", n, args.seeds, observation_space(task))
-        except MissingCheckpointError as exc:
-            shown = [str(p) for p in exc.missing]
-            raise ValueError(
-                f"missing checkpoints: {shown[:3]}{' …' if len(shown) > 3 else ''}; {TRAIN_HINT}"
-            ) from None
-        jobs.append(TransferJob(es, task, tuple(family_paths(args.models, "", n, args.seeds))))
+        checkpoints = {}
+        for method in learned:
+            root = method_folder(method, args)
+            try:
+                load_family(root, "", n, args.seeds, observation_space(task))
+            except MissingCheckpointError as exc:
+                shown = [str(p) for p in exc.missing]
+                hint = TRAIN_HINT if method == DEFAULT_MODEL else f"train it or leave {method} out of --methods"
+                raise ValueError(
+                    f"missing checkpoints of {method}: {shown[:3]}{' …' if len(shown) > 3 else ''}; {hint}"
+                ) from None
+            checkpoints[method] = tuple(family_paths(root, "", n, args.seeds))
+        jobs.append(TransferJob(es, task, checkpoints))
     return jobs
 
 
@@ -366,58 +497,87 @@ def env_kwargs(task: TaskConfig, fidelity: str, sensor: MuJoCoSensorConfig) -> d
     return {"task": task, "fidelity": fidelity, **({"sensor": sensor} if fidelity == "ideal" else {})}
 
 
+def sides(envs: Sequence[str], presets: Sequence[str]) -> list[tuple[str, str | None]]:
+    """The (env, preset) pairs a configuration runs in."""
+    out: list[tuple[str, str | None]] = [("2d", None)] if "2d" in envs else []
+    return out + [(env, p) for env in ("twin", "mujoco") if env in envs for p in presets]
+
+
 def plan_shards(
     jobs: Sequence[TransferJob],
     sensor: MuJoCoSensorConfig,
     presets: Sequence[str],
     chunk_episodes: int,
     video: bool,
+    methods: Sequence[str] = (DEFAULT_MODEL,),
+    envs: Sequence[str] = ENVS,
 ) -> list[EpisodeShard | VideoShard]:
-    """Split every configuration into episode shards (2-D, and each preset; within a seed model's share) and videos."""
+    """Split every configuration into episode shards (per method, env and preset; within a seed model's share).
+
+    Planners split like the learned methods (their randomness is seeded per episode, so the split does not
+    change their results). One video per configuration, by the first learned method, where MuJoCo runs.
+    """
     shards: list[EpisodeShard | VideoShard] = []
+    methods = list(dict.fromkeys(methods))
     for j, job in enumerate(jobs):
         episodes = job.episode_set.episodes
-        if video:
-            shards.append(VideoShard(j, job.task, sensor, main_preset(presets), job.checkpoints[0], episodes[0]))
-        for fidelity in (None, *presets):
-            for path, share in zip(job.checkpoints, protocol_chunks(len(episodes), len(job.checkpoints)), strict=True):
-                for start in range(share.start, share.stop, chunk_episodes):
-                    chunk = range(start, min(start + chunk_episodes, share.stop))
-                    episode_chunk = tuple(episodes[i] for i in chunk)
-                    shards.append(EpisodeShard(j, job.task, sensor, fidelity, path, chunk, episode_chunk))
-    # Videos, then MuJoCo before 2-D, the largest configurations (longest episodes) first: the tail is short.
+        learned = [m for m in methods if m in job.checkpoints]
+        if video and learned and "mujoco" in envs and presets:
+            first = job.checkpoints[learned[0]][0]
+            shards.append(VideoShard(j, job.task, sensor, main_preset(presets), first, episodes[0]))
+        for method in methods:
+            paths = job.checkpoints.get(method, (None,) * len(SEEDS))
+            for env, fidelity in sides(envs, presets):
+                for path, share in zip(paths, protocol_chunks(len(episodes), len(paths)), strict=True):
+                    for start in range(share.start, share.stop, chunk_episodes):
+                        chunk = range(start, min(start + chunk_episodes, share.stop))
+                        part = tuple(episodes[i] for i in chunk)
+                        shards.append(EpisodeShard(j, job.task, sensor, method, env, fidelity, path, chunk, part))
+    # Videos, then MuJoCo, the oracle's plans and the largest configurations (longest episodes) first: short tail.
     return sorted(
         shards,
-        key=lambda s: (isinstance(s, EpisodeShard), isinstance(s, EpisodeShard) and s.fidelity is None,
-                       -s.task.n_landmarks),
+        key=lambda s: (isinstance(s, EpisodeShard), isinstance(s, EpisodeShard) and s.env != "mujoco",
+                       isinstance(s, EpisodeShard) and s.method != "oracle", -s.task.n_landmarks),
     )  # fmt: skip
+
+
+def shard_actors(shard: EpisodeShard, seeds: Sequence[int]) -> list[Actor]:
+    """One actor per episode: the shard's seed model, or a planner seeded by the episode's own seed."""
+    if shard.checkpoint is not None:
+        actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
+        return [actor] * len(seeds)
+    return [make_planner(shard.method, shard.task, [ep], seed=seed) for ep, seed in zip(shard.episodes, seeds,
+                                                                                        strict=True)]  # fmt: skip
 
 
 def run_shard(shard: EpisodeShard | VideoShard) -> Any:
     """Run one shard in this process.
 
     Returns:
-        For a 2-D :class:`EpisodeShard`, its results in episode order; for a MuJoCo one,
-        ``(results, NEES of each episode's measured landmarks)``; for a :class:`VideoShard`,
-        ``(MP4 bytes, frame count)``.
+        For an :class:`EpisodeShard`, ``(results in episode order, NEES arrays, image NEES arrays)``
+        (the NEES lists are empty outside MuJoCo); for a :class:`VideoShard`, ``(MP4 bytes, frame count)``.
 
     """
-    actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
-    seeds = episode_seeds([0]) if isinstance(shard, VideoShard) else episode_seeds(shard.indices)
     if isinstance(shard, VideoShard):
-        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.sensor), shard.episode, seeds[0])
-    if shard.fidelity is None:
-        flat_env = LandmarkLocalization2DEnv(task=shard.task)
-        return [run_episode(actor, flat_env, ep, seed) for ep, seed in zip(shard.episodes, seeds, strict=True)]
-    mj_env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.sensor))
-    results, nees = [], []
+        actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
+        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.sensor), shard.episode,
+                            episode_seeds([0])[0])  # fmt: skip
+    seeds = episode_seeds(shard.indices)
+    actors = shard_actors(shard, seeds)
+    if shard.env == "mujoco":
+        env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.sensor))
+    else:
+        env = LandmarkLocalization2DEnv(task=shard.task, sensor_model=shard.fidelity if shard.env == "twin" else None)
+    results, nees, nees_image = [], [], []
     try:
-        for episode, seed in zip(shard.episodes, seeds, strict=True):
-            results.append(run_episode(actor, mj_env, episode, seed))
-            nees.append(mj_env.consistency.nees(mj_env.landmarks))
+        for actor, episode, seed in zip(actors, shard.episodes, seeds, strict=True):
+            results.append(run_episode(actor, env, episode, seed))
+            if shard.env == "mujoco":
+                nees.append(env.consistency.nees(env.landmarks))
+                nees_image.append(env.image_consistency.nees(env.landmarks))
     finally:
-        mj_env.close()
-    return results, nees
+        env.close()
+    return results, nees, nees_image
 
 
 @dataclass
@@ -425,88 +585,90 @@ class Merged:
     """A configuration's results, merged from its shards.
 
     Attributes:
-        flat: 2-D results in episode order.
-        mujoco: Per preset, the MuJoCo results and NEES arrays in episode order.
+        runs: Per (method, env, preset), the results, NEES and image NEES arrays in episode order.
         video: The first episode's MP4 bytes, if rendered.
 
     """
 
-    flat: list[EpisodeResult] = field(default_factory=list)
-    mujoco: dict[str, tuple[list[EpisodeResult], list[np.ndarray]]] = field(default_factory=dict)
+    runs: dict[tuple[str, str, str | None], tuple[list, list, list]] = field(default_factory=dict)
     video: bytes | None = None
 
 
 def merge(jobs: Sequence[TransferJob], shards: Sequence[EpisodeShard | VideoShard], partials: Sequence) -> list[Merged]:
-    """Each configuration's 2-D and MuJoCo results in episode order (and its video), from the shards' results."""
+    """Each configuration's results per method, env and preset in episode order (and its video)."""
     merged = [Merged() for _ in jobs]
     pairs = list(zip(shards, partials, strict=True))
     episode_parts = sorted(
         ((s, p) for s, p in pairs if isinstance(s, EpisodeShard)), key=lambda sp: (sp[0].job, sp[0].indices.start)
     )
     for shard, part in episode_parts:
-        if shard.fidelity is None:
-            merged[shard.job].flat.extend(part)
-        else:
-            results, nees = merged[shard.job].mujoco.setdefault(shard.fidelity, ([], []))
-            results.extend(part[0])
-            nees.extend(part[1])
+        runs = merged[shard.job].runs.setdefault((shard.method, shard.env, shard.fidelity), ([], [], []))
+        for into, values in zip(runs, part, strict=True):
+            into.extend(values)
     for shard, part in pairs:
         if isinstance(shard, VideoShard):
             merged[shard.job].video = part[0]
     return merged
 
 
-def run_flat(job: TransferJob) -> list[EpisodeResult]:
-    """Every episode of a configuration in 2-D, each by its protocol seed model, in this process."""
-    shards = plan_shards([job], MuJoCoSensorConfig(), (), CHUNK_EPISODES, video=False)
-    return merge([job], shards, [run_shard(s) for s in shards])[0].flat
-
-
-def run_mujoco(
-    job: TransferJob, fidelity: str, sensor: MuJoCoSensorConfig
-) -> tuple[list[EpisodeResult], list[np.ndarray]]:
-    """Every episode in MuJoCo with one preset, in this process; also each episode's NEES."""
-    shards = [s for s in plan_shards([job], sensor, (fidelity,), CHUNK_EPISODES, video=False) if s.fidelity]
-    return merge([job], shards, [run_shard(s) for s in shards])[0].mujoco[fidelity]
+def run_side(job: TransferJob, method: str, env: str, fidelity: str | None,
+             sensor: MuJoCoSensorConfig | None = None) -> tuple[list[EpisodeResult], list, list]:  # fmt: skip
+    """Every episode of a configuration by one method in one env, in this process (results, NEES, image NEES)."""
+    shards = plan_shards([job], sensor or MuJoCoSensorConfig(), [fidelity] if fidelity else [], CHUNK_EPISODES,
+                         video=False, methods=[method], envs=[env])  # fmt: skip
+    shards = [s for s in shards if isinstance(s, EpisodeShard) and s.env == env]
+    return merge([job], shards, [run_shard(s) for s in shards])[0].runs[method, env, fidelity]
 
 
 def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: cli.Executor = cli.serial_map) -> None:
-    """Run every configuration's shards with ``executor``; write results, table, figures and videos into ``out``."""
+    """Run every configuration's shards with ``executor``; write results, tables, figures and videos into ``out``."""
     sensor = sensor_config(args.depth_noise)
-    shards = plan_shards(jobs, sensor, args.fidelity, args.chunk_episodes, video=not args.no_video)
-    rows, gaps = [], []
+    methods = list(dict.fromkeys(args.methods))
+    shards = plan_shards(jobs, sensor, args.fidelity, args.chunk_episodes, not args.no_video, methods, args.envs)
+    rows: list[dict] = []
     main = main_preset(args.fidelity)
     for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
         n = job.episode_set.n_landmarks
-        flat = merged.flat
-        flat_row = summary_row("2d", n, flat)
-        rows.append(flat_row)
-        for fidelity in args.fidelity:
-            mj, nees = merged.mujoco[fidelity]
-            mj_row = summary_row("mujoco", n, mj, fidelity, nees)
-            rows.append(mj_row)
-            gaps.append(gap_row(flat_row, mj_row))
-            suffix = "" if fidelity == main else f"_{fidelity}"
-            save_transfer_figure(out / f"trajectories_n{n}{suffix}.png", flat, mj, job.task)
-            if merged.video is not None and fidelity == main:
-                atomic_write_bytes(out / f"episode_n{n}.mp4", merged.video)
-            g = gaps[-1]
-            print(
-                f"n={n} {fidelity}: sensed 2-D {flat_row['sensed_reward_mean']:.2f} MuJoCo "
-                f"{mj_row['sensed_reward_mean']:.2f} (ratio {g['sensed_ratio']:.3f}), MAE {flat_row['mae']:.3f} / "
-                f"{mj_row['mae']:.3f} (gap {g['mae_gap']:+.3f}), NEES {mj_row['nees_mean']}",
-                flush=True,
-            )
+        for method in methods:
+            for env, fidelity in sides(args.envs, args.fidelity):
+                results, nees, nees_image = merged.runs[method, env, fidelity]
+                mj = env == "mujoco"
+                rows.append(summary_row(env, method, n, results, fidelity, nees if mj else None,
+                                        nees_image if mj else None))  # fmt: skip
+                r = rows[-1]
+                print(
+                    f"n={n} {method} {env}{'' if fidelity is None else ' ' + fidelity}: sensed info "
+                    f"{r['sensed_info_mean']:.2f}, detections {r['detections_mean']:.1f} "
+                    f"({r['detections_in_fov_mean']:.1f} in FoV), MAE {r['mae']:.3f}"
+                    + (f", NEES {r['nees_mean']} / image {r['nees_image_mean']}" if mj else ""),
+                    flush=True,
+                )
+        first = methods[0]
+        if ("2d", None) in sides(args.envs, args.fidelity) and "mujoco" in args.envs:
+            flat = merged.runs[first, "2d", None][0]
+            for fidelity in args.fidelity:
+                suffix = "" if fidelity == main else f"_{fidelity}"
+                mj_results = merged.runs[first, "mujoco", fidelity][0]
+                save_transfer_figure(out / f"trajectories_n{n}{suffix}.png", flat, mj_results, job.task)
+        if merged.video is not None:
+            atomic_write_bytes(out / f"episode_n{n}.mp4", merged.video)
+    by = {(r["env"], r["method"], r["fidelity"], r["landmarks"]): r for r in rows}
+    twins = [twin_row(by["twin", r["method"], r["fidelity"], r["landmarks"]], r) for r in rows
+             if r["env"] == "mujoco" and ("twin", r["method"], r["fidelity"], r["landmarks"]) in by]  # fmt: skip
+    ranking = ranking_rows(rows, methods[0]) if len(methods) > 1 else []
     document = {
         "model": str(args.models),
+        "methods": methods,
         "episodes_file": str(args.episodes),
         "fidelity": list(args.fidelity),
+        "envs": list(args.envs),
         "depth_noise_std": sensor.depth_noise.std,
-        "targets": {"sensed_ratio": REWARD_RATIO_TARGET, "mae_gap": MAE_GAP_TARGET},
+        "twin_tolerance": TWIN_TOLERANCE,
         "results": rows,
-        "gap": gaps,
+        "twin": twins,
+        "ranking": ranking,
     }
-    table = markdown(rows, gaps, args.models.name)
+    table = markdown(rows, twins, ranking)
     atomic_write_json(out / "results.json", document)
     atomic_write_text(out / "transfer.md", table)
     print(table)

@@ -32,6 +32,10 @@ MESH_SUBDIR = "meshes"
 
 MESH_DIR = ASSETS_DIR / MESH_SUBDIR
 """The committed meshes, written by ``scripts/make_assets.py``."""
+TWIN_SUBDIR = "twin"
+"""Folder of the 2-D twins' calibrations inside an asset folder."""
+TWIN_DIR = ASSETS_DIR / TWIN_SUBDIR
+"""The committed twin calibrations, ``<preset>.json`` (``python -m policies.experiments.twin_calibration``)."""
 
 SCENE_FILE = "scene.xml"
 """File name of a scene (world + landmarks), which includes :data:`ROBOT_FILE`."""
