@@ -99,6 +99,7 @@ def run_batch(
     episodes: Sequence[dict[str, Any]],
     seeds: Sequence[int],
     info: Any = None,
+    sensor_model: Any = None,
 ) -> list[EpisodeResult]:
     """Run fixed episodes side by side in one :class:`LandmarkVecEnv`.
 
@@ -108,6 +109,7 @@ def run_batch(
         episodes: Fixed layouts ``{"landmarks", "agent"}``.
         seeds: One seed per episode (initial estimates and noise).
         info: Optional initial information for every episode (scalar, n or n×2).
+        sensor_model: The env's sensor model (default: the paper's sensor; :mod:`sim.sensor_model`).
 
     Returns:
         One :class:`EpisodeResult` per episode, in order.
@@ -115,7 +117,7 @@ def run_batch(
     """
     if len(seeds) != len(episodes):
         raise ValueError(f"need one seed per episode, got {len(seeds)} seeds for {len(episodes)} episodes")
-    venv = LandmarkVecEnv(len(episodes), task=task, auto_reset=False)
+    venv = LandmarkVecEnv(len(episodes), task=task, auto_reset=False, sensor_model=sensor_model)
     venv._seeds = [int(s) for s in seeds]
     options = [{"landmarks": ep["landmarks"], "agent": ep["agent"]} for ep in episodes]
     if info is not None:

@@ -68,6 +68,7 @@ from sim import observation as obs_layout
 from sim.config import TaskConfig, check_non_negative_int, check_positive_int
 from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model
 from sim.landmark_env import make_task
+from sim.sensor_model import SENSOR_MODELS, make_sensor_model
 from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv
 
 __all__ = [
@@ -109,6 +110,7 @@ LATER_OPTIONS: dict[str, Any] = {
     "count_input": False,
     "task.time_input": False,
     "network.centre_on_agent": False,
+    "sensor_model": "paper",
 }
 """Options added after the first runs, by identity key (``.`` between levels), and their defaults.
 A run's identity holds one only when it differs from the default, and a missing one reads as
@@ -201,6 +203,9 @@ class TrainRun:
         network: The exploration kind's
             :class:`policies.joint_network.JointNetworkSettings` (None: its
             defaults); unused by the landmark kind.
+        sensor_model: The landmark task's sensor model (:data:`sim.sensor_model.SENSOR_MODELS`:
+            ``"paper"``, the default, or the calibrated 2-D twin of a MuJoCo preset, which
+            needs the camera footprint as FoV). Part of the identity only when not ``"paper"``.
 
     """
 
@@ -217,9 +222,16 @@ class TrainRun:
     count_input: bool = False
     kind: str = "landmark"
     network: Any = None
+    sensor_model: str = "paper"
 
     def __post_init__(self) -> None:
         self.out = Path(self.out)
+        if self.sensor_model not in SENSOR_MODELS:
+            raise ValueError(f"sensor model must be one of {list(SENSOR_MODELS)}, got {self.sensor_model!r}")
+        if self.sensor_model != "paper":
+            if self.kind != "landmark":
+                raise ValueError("a twin sensor model is for the landmark task only")
+            make_sensor_model(self.sensor_model, self.task.sensor)  # the twin needs the camera footprint as FoV
         models = task_kind(self.kind).models
         if self.model not in models:
             raise ValueError(f"model of the {self.kind} task must be one of {models}, got {self.model!r}")
@@ -288,6 +300,7 @@ class TrainRun:
                 "count_sampling": self.count_sampling,
                 "advantage_norm": self.advantage_norm,
                 "count_input": self.count_input,
+                "sensor_model": self.sensor_model,
             }
         for key, default in LATER_OPTIONS.items():
             *parents, name = key.split(".")
@@ -305,7 +318,7 @@ class LandmarkKind:
     models = MODELS
 
     def make_env(self, run: TrainRun) -> VecEnv:
-        return make_env(run.task, run.settings, run.seed, run.landmark_counts, run.count_sampling)
+        return make_env(run.task, run.settings, run.seed, run.landmark_counts, run.count_sampling, run.sensor_model)
 
     def new_model(self, run: TrainRun, env: VecEnv, tensorboard_log: Path | None) -> PPO:
         return new_model(
@@ -318,7 +331,7 @@ class LandmarkKind:
         out = []
         for t in tasks:
             episodes = validation_set(t, run.settings.eval_episodes)
-            out.append((str(t.n_landmarks), lambda model, t=t, e=episodes: validate(model, t, e)))
+            out.append((str(t.n_landmarks), lambda model, t=t, e=episodes: validate(model, t, e, run.sensor_model)))
         return out
 
 
@@ -505,9 +518,16 @@ def make_env(
     seed: int,
     landmark_counts: tuple[int, ...] | None = None,
     count_sampling: str = "episode",
+    sensor_model: str = "paper",
 ) -> VecEnv:
     """The training environment: a monitored batched env seeded with ``seed``."""
-    venv = LandmarkVecEnv(settings.n_envs, task=task, landmark_counts=landmark_counts, count_sampling=count_sampling)
+    venv = LandmarkVecEnv(
+        settings.n_envs,
+        task=task,
+        landmark_counts=landmark_counts,
+        count_sampling=count_sampling,
+        sensor_model=sensor_model,
+    )
     venv.seed(seed)
     return VecMonitor(venv)
 
@@ -518,10 +538,10 @@ def validation_set(task: TaskConfig, n_episodes: int) -> EpisodeSet:
     return EpisodeSet(task.n_landmarks, task.horizon, task.bound, base.episodes)
 
 
-def validate(model: PPO, task: TaskConfig, episodes: EpisodeSet) -> dict[str, float]:
-    """Deterministic reward and MAE of ``model`` on the validation episodes."""
+def validate(model: PPO, task: TaskConfig, episodes: EpisodeSet, sensor_model: str = "paper") -> dict[str, float]:
+    """Deterministic reward and MAE of ``model`` on the validation episodes (with the run's sensor model)."""
     seeds = [VALIDATION_NOISE_SEED + i for i in range(len(episodes.episodes))]
-    results = run_batch(model_actor(model), task, episodes.episodes, seeds)
+    results = run_batch(model_actor(model), task, episodes.episodes, seeds, sensor_model=sensor_model)
     return {
         "reward_mean": float(np.mean([r.reward for r in results])),
         "reward_std": float(np.std([r.reward for r in results])),
@@ -671,6 +691,7 @@ class Progress:
             "wall_time_s": round(state["wall_s"], 1),
             "task": asdict(run.task),
             "landmark_counts": list(run.landmark_counts) if run.landmark_counts else None,
+            **({"sensor_model": run.sensor_model} if run.sensor_model != "paper" else {}),
             **(
                 {
                     "count_sampling": run.count_sampling,

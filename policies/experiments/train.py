@@ -46,6 +46,7 @@ from policies.training import (
 from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
 from sim.exploration_env import ExplorationConfig, make_config
 from sim.io import ensure_writable_dir
+from sim.sensor_model import SENSOR_MODELS, load_calibration
 from sim.vec_env import COUNT_SAMPLINGS
 
 TASK_FLAGS = {
@@ -55,6 +56,7 @@ TASK_FLAGS = {
     "count_sampling": "--count-sampling",
     "advantage_norm": "--advantage-norm",
     "count_input": "--count-input",
+    "sensor_model": "--sensor-model",
     "task.n_landmarks": "--landmarks",
     "task.horizon": "--horizon",
     "task.bound": "--bound",
@@ -93,6 +95,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         nargs="+",
         default=[5],
         help="number of landmarks (default 5); several (e.g. 3 5 8) train one PPO-att model on a mix",
+    )
+    p.add_argument(
+        "--sensor-model",
+        choices=SENSOR_MODELS,
+        default=None,
+        help="the sensor: 'paper' (default, the paper's analytic sensor) or the calibrated 2-D twin of a MuJoCo "
+        "preset (its detection rule, V and own-pose error; the FoV defaults to the camera footprint, a square "
+        "of half-side 2 m; docs/METHOD.md §7)",
     )
     p.add_argument(
         "--count-sampling",
@@ -206,6 +216,7 @@ def mismatch_message(exc: RunMismatch) -> str:
 
 
 LANDMARK_ONLY = (
+    "sensor_model",
     "count_sampling",
     "advantage_norm",
     "count_input",
@@ -278,6 +289,10 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         raise ValueError(f"{', '.join(given)} are for --task exploration only")
     args.model = args.model or "ppo-att"
     counts = tuple(sorted(set(args.landmarks)))
+    sensor_model = args.sensor_model or "paper"
+    if sensor_model != "paper" and args.fov_shape is None and args.fov_size is None:
+        # A twin sees the camera footprint; without FoV flags, train with it.
+        args.fov_shape, args.fov_size = "square", load_calibration(sensor_model).footprint_half_side
     task = training_task(
         counts,
         horizon=args.horizon,
@@ -301,6 +316,7 @@ def landmark_run(args: argparse.Namespace, command: str) -> TrainRun:
         count_sampling=args.count_sampling or "episode",
         advantage_norm=args.advantage_norm or "batch",
         count_input=bool(args.count_input),
+        sensor_model=sensor_model,
     )
 
 
