@@ -102,6 +102,7 @@ LANDMARK_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
     "count_sampling": str,
     "advantage_norm": str,
     "count_input": bool,
+    "sensor_model": str,
 }
 """Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types;
 ``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`), ``advantage_norm``
@@ -123,7 +124,7 @@ TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {**LANDMARK_TASK_OPTIONS, **J
 SWEEP_MODELS: tuple[str, ...] = (*MODELS, JOINT_MODEL)
 """Models a family may train."""
 
-RUN_OPTIONS = ("count_sampling", "advantage_norm", "count_input")
+RUN_OPTIONS = ("count_sampling", "advantage_norm", "count_input", "sensor_model")
 """The task options that are :class:`~policies.training.TrainRun` fields."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
@@ -226,6 +227,7 @@ class Trial:
             count_sampling=self.task.get("count_sampling", "episode"),
             advantage_norm=self.task.get("advantage_norm", "batch"),
             count_input=self.task.get("count_input", False),
+            sensor_model=self.task.get("sensor_model", "paper"),
         )
 
 

@@ -58,22 +58,27 @@ def test_transfer_eval_writes_results_table_figures_and_video(tiny_models, episo
     out = tmp_path / "out"
     rc, _, err = run_script(
         capsys, "--episodes", episodes_file, "--models", tiny_models, "--landmarks", 3, "--limit", 2,
-        "--fidelity", "ideal", "realistic", "--out", out,
+        "--fidelity", "ideal", "realistic", "--methods", "ppo-att-square", "greedy", "--out", out,
     )  # fmt: skip
     assert rc == 0, err
     doc = json.loads((out / "results.json").read_text())
-    rows = {(r["env"], r["fidelity"]): r for r in doc["results"]}
-    assert set(rows) == {("2d", None), ("mujoco", "ideal"), ("mujoco", "realistic")}
-    schema = {"env", "fidelity", "landmarks", "reward_mean", "sensed_reward_mean", "mae", "detections_mean",
-              "nees_mean", "episodes"}  # fmt: skip
+    rows = {(r["env"], r["method"], r["fidelity"]): r for r in doc["results"]}
+    sides = {("2d", None), ("twin", "ideal"), ("twin", "realistic"), ("mujoco", "ideal"), ("mujoco", "realistic")}
+    assert set(rows) == {(e, m, f) for m in ("ppo-att-square", "greedy") for e, f in sides}
+    schema = {"env", "method", "fidelity", "landmarks", "reward_mean", "sensed_info_mean", "sensed_reward_mean",
+              "detections_mean", "detections_in_fov_mean", "mae", "nees_mean", "nees_image_mean", "episodes"}  # fmt: skip
     for row in rows.values():
         assert schema <= set(row)
         assert row["landmarks"] == 3 and len(row["episodes"]) == 2
-    assert rows["2d", None]["nees_mean"] is None
-    assert [g["fidelity"] for g in doc["gap"]] == ["ideal", "realistic"]
-    assert {"sensed_ratio", "mae_gap", "meets_target", "nees_consistent"} <= set(doc["gap"][0])
+        assert row["detections_in_fov_mean"] <= row["detections_mean"]
+    assert rows["2d", "greedy", None]["nees_mean"] is None
+    assert rows["mujoco", "greedy", "realistic"]["nees_samples"] >= 1
+    assert [(t["method"], t["fidelity"]) for t in doc["twin"]] == [
+        (m, f) for m in ("ppo-att-square", "greedy") for f in ("ideal", "realistic")
+    ]
+    assert [k["fidelity"] for k in doc["ranking"]] == ["ideal", "realistic"]
     table = (out / "transfer.md").read_text()
-    assert "sensed ratio" in table and "NEES" in table
+    assert "twin" in table and "NEES" in table and "Ranking" in table
     assert (out / "trajectories_n3.png").stat().st_size > 0
     assert (out / "trajectories_n3_ideal.png").stat().st_size > 0
     assert (out / "episode_n3.mp4").stat().st_size > 0
@@ -86,19 +91,24 @@ def test_transfer_eval_reports_missing_models(episodes_file, tmp_path, capsys):
     assert rc == 2 and "does not exist" in err
 
 
-def test_gap_row_of_hand_built_rows():
-    """Sensed 20.0 / MAE 0.30 against MuJoCo 18.0 / 0.34: ratio 0.9 and gap +0.04 meet both criteria."""
-    flat = {"env": "2d", "fidelity": None, "landmarks": 5, "reward_mean": 30.0, "sensed_reward_mean": 20.0, "mae": 0.30}
-    mj = {**flat, "env": "mujoco", "fidelity": "realistic", "sensed_reward_mean": 18.0, "mae": 0.34}
-    assert transfer.gap_row(flat, mj) == {
-        "fidelity": "realistic", "landmarks": 5, "sensed_ratio": 0.9, "reward_ratio": 1.0, "mae_gap": 0.04,
-        "meets_target": True, "nees_consistent": None}  # fmt: skip
-    low = transfer.gap_row(flat, {**mj, "sensed_reward_mean": 17.9, "mae": 0.30})
-    assert low["sensed_ratio"] == 0.895 and not low["meets_target"]
-    far = transfer.gap_row(flat, {**mj, "sensed_reward_mean": 25.0, "mae": 0.36})
-    assert far["mae_gap"] == 0.06 and not far["meets_target"]
-    nees = transfer.gap_row(flat, {**mj, "nees_mean": 3.0, "nees_interval": [1.6, 2.4]})
-    assert nees["nees_consistent"] is False
+def test_twin_row_of_hand_built_rows():
+    """Twin 11 detections / 22 sensed info / MAE 0.21 against MuJoCo 10 / 20 / 0.20: ratios 1.1, 1.1, 1.05."""
+    mj = {"method": "m", "fidelity": "harsh", "landmarks": 5, "detections_mean": 10.0, "sensed_info_mean": 20.0,
+          "mae": 0.20}  # fmt: skip
+    twin = {**mj, "detections_mean": 11.0, "sensed_info_mean": 22.0, "mae": 0.21}
+    row = transfer.twin_row(twin, mj)
+    assert row == {"method": "m", "fidelity": "harsh", "landmarks": 5, "detections_ratio": 1.1,
+                   "sensed_info_ratio": 1.1, "mae_ratio": 1.05, "within_target": True}  # fmt: skip
+    assert not transfer.twin_row({**twin, "mae": 0.23}, mj)["within_target"]
+
+
+def test_ranking_rows_compare_the_policy_with_each_baseline():
+    def row(method, value):
+        return {"env": "mujoco", "method": method, "fidelity": "realistic", "landmarks": 5, "sensed_info_mean": value}
+
+    rows = [row("p", 30.0), row("greedy", 25.0), row("icr", 31.0), row("random", 5.0), row("oracle", 40.0)]
+    (k,) = transfer.ranking_rows(rows, "p")
+    assert k["above"] == ["greedy", "random"] and k["below"] == ["icr"] and k["oracle_ratio"] == 0.75
 
 
 def test_single_env_rollout_matches_the_batched_one(tiny_models, episodes_file):

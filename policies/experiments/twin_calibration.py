@@ -35,6 +35,7 @@ from policies.training import git_commit
 from sim.fov import body_frame, sdf_square
 from sim.io import atomic_write_json
 from sim.landmark_env import make_task, observation_space
+from sim.mujoco.assets import REPO_ROOT
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 from sim.mujoco.fidelity import PRESETS, FidelityConfig, own_pose
@@ -179,7 +180,7 @@ def calibrate(preset: str, counts: Sequence[int], episodes: int, models: Path, c
         source={
             "command": command,
             "commit": git_commit(),
-            "model": str(models),
+            "model": shown_path(models),
             "counts": list(counts),
             "episodes_per_count": episodes,
             "episode_seed": CALIBRATION_EPISODE_SEED,
@@ -188,6 +189,14 @@ def calibrate(preset: str, counts: Sequence[int], episodes: int, models: Path, c
             "detections_beyond_edges": table["beyond_edges_detected"],
         },
     )
+
+
+def shown_path(path: Path) -> str:
+    """``path`` relative to the repository where it lies inside it (a calibration names no machine's folders)."""
+    try:
+        return str(Path(path).resolve().relative_to(REPO_ROOT))
+    except ValueError:
+        return str(path)
 
 
 def scene_signature(preset: str) -> dict:
