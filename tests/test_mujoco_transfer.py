@@ -65,8 +65,8 @@ def test_transfer_eval_writes_results_table_figures_and_video(tiny_models, episo
     rows = {(r["env"], r["method"], r["fidelity"]): r for r in doc["results"]}
     sides = {("2d", None), ("twin", "ideal"), ("twin", "realistic"), ("mujoco", "ideal"), ("mujoco", "realistic")}
     assert set(rows) == {(e, m, f) for m in ("ppo-att-square", "greedy") for e, f in sides}
-    schema = {"env", "method", "fidelity", "landmarks", "reward_mean", "sensed_info_mean", "sensed_reward_mean",
-              "detections_mean", "detections_in_fov_mean", "mae", "nees_mean", "nees_image_mean", "episodes"}  # fmt: skip
+    schema = {"env", "method", "fidelity", "landmarks", "reward_mean", "sensed_info_mean", "sensed_reward_mean"}
+    schema |= {"detections_mean", "detections_in_fov_mean", "mae", "nees_mean", "nees_image_mean", "episodes"}
     for row in rows.values():
         assert schema <= set(row)
         assert row["landmarks"] == 3 and len(row["episodes"]) == 2
