@@ -52,12 +52,12 @@ def test_twin_detection_rule_against_renderer_samples():
     cal = load_calibration("realistic")
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=5, fidelity="realistic")
     inside, inside_hits, beyond = 0, 0, 0
-    rng = np.random.default_rng(0)
+    actor = model_actor(load_policy(PRETRAINED_DIR / "ppo-att-square" / "n5" / "seed0" / "model.zip"))
     try:
         for seed in range(3):
-            env.reset(seed=900 + seed)
+            obs, _ = env.reset(seed=900 + seed)
             for _ in range(env.task.horizon):
-                _, _, _, _, info = env.step(rng.uniform(-1, 1, 2))
+                obs, _, _, _, info = env.step(actor(np.asarray(obs)[None])[0])
                 d = sdf_square(body_frame(info["agent"], env.landmarks), 2.0)
                 sure = d < -0.6
                 inside += int(sure.sum())
