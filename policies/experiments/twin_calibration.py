@@ -164,6 +164,7 @@ def calibrate(preset: str, counts: Sequence[int], episodes: int, models: Path, c
     env = LandmarkLocalizationMuJoCoEnv(task=transfer_task(counts[0]), fidelity=preset)
     objects = tuple(o.name for o in env._objects)
     env.close()
+    commit = git_commit()  # the code that collects, read before the long run
     samples = collect(preset, counts, episodes, models)
     table = fit(samples, len(objects))
     return TwinCalibration(
@@ -179,7 +180,7 @@ def calibrate(preset: str, counts: Sequence[int], episodes: int, models: Path, c
         scene=scene_signature(preset),
         source={
             "command": command,
-            "commit": git_commit(),
+            "commit": commit,
             "model": shown_path(models),
             "counts": list(counts),
             "episodes_per_count": episodes,
