@@ -28,6 +28,7 @@ episode's, so the 2-D part of an episode is the same under every model.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass, field
@@ -84,18 +85,29 @@ class OwnPose:
     altitude: float = 6.0
     flight: tuple[str, float, float, float] = ("linear", 1.0, 1e3, 1e3)
 
+    def __post_init__(self) -> None:
+        # Read on every step of the batched env: computed once.
+        object.__setattr__(self, "_enabled", self.error.enabled)
+
     @property
     def enabled(self) -> bool:
         """Whether the robot's position estimate differs from the truth."""
-        return self.error.enabled
+        return self._enabled
 
     def durations(self, distance: np.ndarray) -> np.ndarray:
         """Flight time of steps of ``distance`` metres (...,), seconds."""
-        from sim.mujoco.flight import FlightConfig, segment_durations
+        from sim.mujoco.flight import segment_durations
 
-        profile, step, speed, accel = self.flight
-        config = FlightConfig(profile=profile, step_duration=step, max_speed=speed, max_acceleration=accel)
-        return segment_durations(distance, config)
+        return segment_durations(distance, flight_config(self.flight))
+
+
+@functools.lru_cache(maxsize=32)
+def flight_config(flight: tuple[str, float, float, float]):
+    """The :class:`sim.mujoco.flight.FlightConfig` of an :attr:`OwnPose.flight` tuple (built once per tuple)."""
+    from sim.mujoco.flight import FlightConfig
+
+    profile, step, speed, accel = flight
+    return FlightConfig(profile=profile, step_duration=step, max_speed=speed, max_acceleration=accel)
 
 
 class SensorModel:

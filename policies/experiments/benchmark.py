@@ -72,6 +72,37 @@ def env_throughput(n_landmarks: int, steps: int, n_envs: int) -> tuple[float, fl
     return batched, single
 
 
+TWIN_REPEATS = 3
+"""Interleaved repeats of the twin and paper batched envs (the median of each is reported)."""
+
+
+def batched_throughput(n_landmarks: int, steps: int, n_envs: int, sensor_model: str | None, **task: Any) -> float:
+    """Env-steps/s of the batched env with a sensor model (None: the paper's sensor)."""
+    venv = LandmarkVecEnv(n_envs, n_landmarks=n_landmarks, sensor_model=sensor_model, **task)
+    venv.seed(0)
+    venv.reset()
+    actions = np.random.default_rng(0).uniform(-1, 1, (max(1, steps // n_envs), n_envs, 2))
+    start = time.perf_counter()
+    for a in actions:
+        venv.step(a)
+    return len(actions) * n_envs / (time.perf_counter() - start)
+
+
+def twin_figures(steps: int, n_envs: int = 64, n_landmarks: int = 5) -> dict[str, Any]:
+    """Batched env-steps/s of each twin against the paper's batched env, interleaved in the same run."""
+    square = {"fov_shape": "square", "fov_size": 2.0}
+    runs: dict[str, list[float]] = {"paper": [], "realistic": [], "harsh": []}
+    for _ in range(TWIN_REPEATS):
+        for name in runs:
+            model = None if name == "paper" else name
+            runs[name].append(batched_throughput(n_landmarks, steps, n_envs, model, **square))
+    median = {k: float(np.median(v)) for k, v in runs.items()}
+    return {
+        "twin_vec_env_steps_per_s": {k: round(v) for k, v in median.items()},
+        "twin_vs_paper_vec_env": {k: round(median[k] / median["paper"], 3) for k in ("realistic", "harsh")},
+    }
+
+
 def train_throughput(settings: PPOSettings, steps: int, paper_env: bool, n_landmarks: int = 5) -> float:
     """Env-steps/s of PPO-att training with ``settings`` (model construction excluded)."""
     task = TaskConfig.preset(n_landmarks)
@@ -323,6 +354,11 @@ def _throughput(args: argparse.Namespace, threads: int) -> dict[str, Any]:
         f"env-steps/s, ratio {default / paper:.1f}x"
     )
     figures = landmark_figures(batched, single, default, paper)
+    figures.update(twin_figures(args.env_steps))
+    print(
+        f"batched env, 5 landmarks, square FoV: paper sensor {figures['twin_vec_env_steps_per_s']['paper']:,} "
+        f"steps/s; twins (ratio to it): {figures['twin_vs_paper_vec_env']}"
+    )
     if args.mujoco_steps > 0:
         try:
             from sim.mujoco.benchmark import benchmark_mujoco_presets
