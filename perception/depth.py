@@ -47,6 +47,8 @@ class StereoDepthConfig:
         dropout: Fraction of pixels with no depth, in [0, 1).
         constant_std: Extra range-independent Gaussian σ, metres (the ``ideal``
             sensor's 2 cm per pixel).
+        max_error: Largest per-pixel error, metres: the noise is clipped to
+            ±max_error (the paper's Unity code clips its N(0, 0.5²) at ±1 m); inf: none.
 
     """
 
@@ -55,8 +57,11 @@ class StereoDepthConfig:
     focal_px: float | None = None
     dropout: float = 0.0
     constant_std: float = 0.0
+    max_error: float = math.inf
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.max_error, int | float) and self.max_error > 0) or math.isnan(self.max_error):
+            raise ValueError(f"StereoDepthConfig.max_error must be > 0 metres (inf: no clip), got {self.max_error!r}")
         for name in ("baseline", "subpixel_std", "constant_std"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
@@ -88,6 +93,8 @@ NO_DEPTH_NOISE = StereoDepthConfig(baseline=0.0, subpixel_std=0.0)
 """Perfect depth."""
 IDEAL_DEPTH = StereoDepthConfig(baseline=0.0, subpixel_std=0.0, constant_std=0.02)
 """Today's sensor: 2 cm Gaussian per pixel, no dropout."""
+UNITY_DEPTH = StereoDepthConfig(baseline=0.0, subpixel_std=0.0, constant_std=0.5, max_error=1.0)
+"""The paper's Unity test (its public code): per-pixel N(0, 0.5²) m, clipped to ±1 m."""
 D435_STEREO = StereoDepthConfig(dropout=0.02)
 """D435-like stereo noise at the rendered camera's focal length, 2% invalid pixels.
 
@@ -133,7 +140,10 @@ def stereo_depth(
     values = flat[index]
     if config.subpixel_std > 0 or config.constant_std > 0:
         std = config.std_at(values, focal_px).astype(np.float32)
-        values = values + std * rng.standard_normal(values.shape, dtype=np.float32)
+        error = std * rng.standard_normal(values.shape, dtype=np.float32)
+        if math.isfinite(config.max_error):
+            np.clip(error, -config.max_error, config.max_error, out=error)
+        values = values + error
         np.maximum(values, np.finfo(np.float32).eps, out=values)
     if config.dropout > 0:
         values = np.where(rng.random(values.shape, dtype=np.float32) < config.dropout, INVALID_DEPTH, values)

@@ -25,6 +25,10 @@ BACKGROUND = -1
 _NEIGHBOURS = ((0, 1), (0, -1), (1, 0), (-1, 0))
 
 
+CENTRES = ("hull", "mean")
+"""How a detection's planar centre is computed (:attr:`DetectionConfig.centre`)."""
+
+
 @dataclass(frozen=True)
 class DetectionConfig:
     """How pixels become detections.
@@ -38,6 +42,10 @@ class DetectionConfig:
         reject_occluded: Drop landmarks that another, nearer landmark partly hides.
         occlusion_margin: Depth step that counts a neighbouring landmark pixel
             as in front, metres (guards against z-buffer ties).
+        centre: How the back-projected points become the planar centre, one of
+            :data:`CENTRES`: ``"hull"``, the area centroid of their ground
+            projection's convex hull (unbiased by the side faces an oblique view
+            shows), or ``"mean"``, their plain mean (the paper's Unity code).
 
     """
 
@@ -45,8 +53,11 @@ class DetectionConfig:
     reject_truncated: bool = True
     reject_occluded: bool = True
     occlusion_margin: float = 0.01
+    centre: str = "hull"
 
     def __post_init__(self) -> None:
+        if self.centre not in CENTRES:
+            raise ValueError(f"DetectionConfig.centre must be one of {list(CENTRES)}, got {self.centre!r}")
         if isinstance(self.min_pixels, bool) or not isinstance(self.min_pixels, int) or self.min_pixels < 1:
             raise ValueError(f"min_pixels must be an integer >= 1, got {self.min_pixels!r}")
         if not (np.isfinite(self.occlusion_margin) and self.occlusion_margin >= 0):
@@ -180,7 +191,8 @@ def detect_landmarks(
             if mine.sum() < config.min_pixels:
                 detected[j] = False
                 continue
-            centres[j] = planar_centre(points[mine, :2])
+            xy = points[mine, :2]
+            centres[j] = planar_centre(xy) if config.centre == "hull" else xy.mean(axis=0)
     return Detection(detected, centres, pixels, truncated, occluded)
 
 

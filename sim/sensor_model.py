@@ -41,7 +41,9 @@ from perception.pose import PERFECT_POSE, POSE_COMPONENTS, PoseErrorConfig, grou
 from sim.config import SensorConfig
 from sim.fov import body_frame, in_fov, sdf_square
 
-SENSOR_MODELS = ("paper", "ideal", "realistic", "harsh")
+TWIN_PRESETS = ("ideal", "realistic", "harsh")
+"""MuJoCo presets with a calibrated 2-D twin (the ``paper`` preset's 2-D side is the paper's sensor itself)."""
+SENSOR_MODELS = ("paper", *TWIN_PRESETS)
 """Names of the sensor models: the paper's analytic sensor and the twins of the MuJoCo presets."""
 CALIBRATION_VERSION = 1
 """Schema version of a twin calibration file."""

@@ -131,9 +131,7 @@ def test_transfer_planning_builds_no_mujoco_env(monkeypatch, tmp_path):
         ["--episodes", str(episodes), "--models", str(root / "ppo-att"), "--chunk-episodes", "2"]
     )
     jobs = transfer.plan(args)
-    shards = transfer.plan_shards(
-        jobs, transfer.sensor_config(None), ("ideal",), args.chunk_episodes, video=True, envs=("2d", "mujoco")
-    )
+    shards = transfer.plan_shards(jobs, None, ("ideal",), args.chunk_episodes, video=True, envs=("2d", "mujoco"))
     assert isinstance(shards[0], transfer.VideoShard) and shards[0].fidelity == "ideal"
     chunks = [range(0, 2), range(2, 4), range(4, 5), range(5, 7)]  # seed models own episodes 0-1, 2-4, 5-6
     assert [(s.env, s.fidelity, s.indices) for s in shards[1:]] == [("mujoco", "ideal", c) for c in chunks] + [

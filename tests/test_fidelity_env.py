@@ -130,10 +130,10 @@ def test_bad_settings_give_clear_errors():
         replace(FidelityConfig.preset("realistic"), truncated_variance=-1.0)
     with pytest.raises(ValueError, match="fidelity must be"):
         LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=3)
-    from sim.mujoco.config import MuJoCoSensorConfig
-
-    with pytest.raises(ValueError, match="configures the ideal sensor"):
-        LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity="realistic", sensor=MuJoCoSensorConfig())
+    with pytest.raises(ValueError, match="variance_scale"):
+        replace(FidelityConfig.preset("ideal"), variance_scale=0.0)
+    with pytest.raises(ValueError, match="max_error"):
+        StereoDepthConfig(max_error=-1.0)
 
 
 def test_two_envs_with_the_same_seed_agree_exactly():

@@ -9,21 +9,21 @@ import numpy as np
 import pytest
 
 import sim
-from perception.noise import DepthNoise
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.benchmark import benchmark_mujoco_env
-from sim.mujoco.config import CALIBRATED_MEASUREMENT, MuJoCoSensorConfig
+from sim.mujoco.config import CALIBRATED_MEASUREMENT
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
-from sim.mujoco.sensor import RenderedSensor, SensorReading
+from sim.mujoco.fidelity import FidelityConfig, with_depth_noise
+from sim.mujoco.sensor import SensorChain, SensorReading
 
 
 def LandmarkLocalizationMuJoCoEnv(**kwargs):
     return _Env(**{"fidelity": "ideal", **kwargs})
 
 
-NO_NOISE = MuJoCoSensorConfig(depth_noise=DepthNoise())
+NO_NOISE = with_depth_noise(FidelityConfig.preset("ideal"), 0.0)
 CENTRE_BOUND = 0.03
 """A detection's centre lies within 3 cm of the true landmark (depth noise 2 cm or none)."""
 
@@ -64,10 +64,10 @@ def test_spaces_match_the_square_fov_2d_env():
 
 def test_seeded_determinism_with_depth_noise():
     actions = np.random.default_rng(0).uniform(-1, 1, (8, 2))
-    sensor = MuJoCoSensorConfig(depth_noise=DepthNoise(std=0.05))
+    sensor = with_depth_noise(FidelityConfig.preset("ideal"), 0.05)
     runs = []
     for _ in range(2):
-        env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, sensor=sensor)
+        env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=sensor)
         runs.append(rollout(env, 7, actions))
         env.close()
     np.testing.assert_array_equal(runs[0][0], runs[1][0])
@@ -79,7 +79,7 @@ def test_seeded_determinism_with_depth_noise():
 def test_same_episode_as_2d_and_measurements_near_truth():
     # Landmarks placed on the path: start above landmark 0, then fly over 1; 2 stays far away.
     options = {"landmarks": [[0.0, 0.0], [3.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]}
-    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, sensor=MuJoCoSensorConfig(depth_noise=DepthNoise()))
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=NO_NOISE)
     flat = LandmarkLocalization2DEnv(n_landmarks=3, fov_shape="square", fov_size=2.0)
     obs, _ = env.reset(seed=1, options=options)
     obs2d, _ = flat.reset(seed=1, options=options)
@@ -123,7 +123,7 @@ def footprint_pixels(name, env):
 
 @pytest.mark.parametrize("name", sorted(TOP_OUTLINES))
 def test_pixel_count_at_nadir_is_the_analytic_footprint(name):
-    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=1, objects=[name], sensor=NO_NOISE)
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=1, objects=[name], fidelity=NO_NOISE)
     expected = footprint_pixels(name, env)
     for seed in range(3):  # random headings
         env.reset(seed=seed, options={"landmarks": [[0.0, 0.0]], "agent": [0.0, 0.0]})
@@ -136,8 +136,8 @@ def test_pixel_count_at_nadir_is_the_analytic_footprint(name):
 
 def test_every_detection_is_near_its_landmark_over_random_episodes():
     rng = np.random.default_rng(5)
-    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=5, bound=3.0)  # small area: many detections
-    noise_std = env.sensor_config.depth_noise.std
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=5, bound=3.0, fidelity="ideal")  # small area: many detections
+    noise_std = env.fidelity.depth.constant_std
     detections = 0
     for episode in range(3):
         env.reset(seed=episode)
@@ -147,7 +147,7 @@ def test_every_detection_is_near_its_landmark_over_random_episodes():
             assert sorted(info["measurements"]) == np.flatnonzero(measured).tolist()
             for j, z in info["measurements"].items():
                 assert np.linalg.norm(z - info["landmarks"][j]) < CENTRE_BOUND, (episode, j)
-                assert info["pixel_counts"][j] >= env.sensor_config.detection.min_pixels
+                assert info["pixel_counts"][j] >= env.fidelity.detection.min_pixels
                 # seen from inside the footprint: the landmark is within the square plus an object's size
                 assert np.abs(info["landmarks"][j] - env.agent).max() < env.scene_config.camera.footprint_half_side
             detections += int(measured.sum())
@@ -158,7 +158,7 @@ def test_every_detection_is_near_its_landmark_over_random_episodes():
 
 
 def test_step_flies_then_senses_and_sense_never_moves_the_quadrotor():
-    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, sensor=NO_NOISE)
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, fidelity=NO_NOISE)
     env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
     quad = env.model.body_mocapid[env.model.body(A.QUADROTOR_BODY).id]
     env.step([1.0, 0.0])
@@ -173,17 +173,17 @@ def test_step_flies_then_senses_and_sense_never_moves_the_quadrotor():
 
 
 def test_a_composed_sensor_replaces_the_rendered_one():
-    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, sensor=NO_NOISE)
-    assert isinstance(env.sensor, RenderedSensor)
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, fidelity=NO_NOISE)
+    assert isinstance(env.sensor, SensorChain)
     calls = []
 
     class Recording:
         def __init__(self, inner):
             self.inner = inner
 
-        def measure(self, data, depth_eps=None):
+        def measure(self, data, *args):
             calls.append(data.mocap_pos[0].copy())
-            return self.inner.measure(data, depth_eps)
+            return self.inner.measure(data, *args)
 
     env.sensor = Recording(env.sensor)
     env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})

@@ -38,7 +38,6 @@ from typing import Any
 import numpy as np
 
 import sim.mujoco  # noqa: F401  (selects the OpenGL backend before anything imports mujoco)
-from perception.noise import DepthNoise
 from policies.checkpoints import SEEDS, MissingCheckpointError, family_paths, load_family, load_policy
 from policies.episodes import (
     EPISODES_FILE,
@@ -56,11 +55,11 @@ from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
-from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
+from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
-from sim.mujoco.fidelity import PRESETS
-from sim.sensor_model import load_calibration
+from sim.mujoco.fidelity import PRESETS, FidelityConfig, with_depth_noise
+from sim.sensor_model import TWIN_PRESETS, load_calibration
 
 DEFAULT_MODEL = "ppo-att-square"
 """PPO-att trained in 2-D with the square FoV of the camera footprint."""
@@ -71,6 +70,8 @@ ENVS = ("2d", "twin", "mujoco")
 PLANNER_METHODS = ("oracle", "icr", "greedy", "random")
 """Planning baselines that run in every env through the actor interface (``policies.planners``)."""
 RANKED_BASELINES = ("greedy", "icr", "random")
+"""Methods the policy must beat in MuJoCo for Table I's ranking to survive."""
+
 """Methods the policy must beat in MuJoCo for Table I's ranking to survive."""
 VIDEO_FPS = 20
 """Frames per second of the videos (substep frames make the motion smooth)."""
@@ -400,7 +401,7 @@ class EpisodeShard:
     Attributes:
         job: Index of its :class:`TransferJob`.
         task: The configuration's 2-D task.
-        sensor: The MuJoCo sensor of the ``ideal`` preset.
+        depth_noise: The depth noise σ of the ``ideal`` preset, metres (None: the preset's).
         method: A learned family or a planner.
         env: One of :data:`ENVS`.
         fidelity: The preset of the twin or of MuJoCo; None for the paper's 2-D env.
@@ -412,7 +413,7 @@ class EpisodeShard:
 
     job: int
     task: TaskConfig
-    sensor: MuJoCoSensorConfig
+    depth_noise: float | None
     method: str
     env: str
     fidelity: str | None
@@ -428,7 +429,7 @@ class VideoShard:
     Attributes:
         job: Index of its :class:`TransferJob`.
         task: The configuration's 2-D task.
-        sensor: The MuJoCo sensor of the ``ideal`` preset.
+        depth_noise: The depth noise σ of the ``ideal`` preset, metres (None: the preset's).
         fidelity: The preset it renders.
         checkpoint: The first seed model.
         episode: The first episode's layout.
@@ -437,7 +438,7 @@ class VideoShard:
 
     job: int
     task: TaskConfig
-    sensor: MuJoCoSensorConfig
+    depth_noise: float | None
     fidelity: str
     checkpoint: Path
     episode: dict[str, Any]
@@ -456,7 +457,12 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
 
     """
     if "twin" in args.envs:
-        for preset in args.fidelity:
+        if args.depth_noise is not None and "ideal" in args.fidelity:
+            raise ValueError(
+                "--depth-noise changes the ideal preset, whose twin is calibrated at its own noise: "
+                "leave out --depth-noise, or the twin (--envs 2d mujoco)"
+            )
+        for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
             check_matches(load_calibration(preset), preset)
     sets = select_configurations(load_episode_file(args.episodes), args.landmarks, args.episodes)
     learned = [m for m in dict.fromkeys(args.methods) if m not in PLANNER_METHODS]
@@ -480,32 +486,28 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
     return jobs
 
 
-def sensor_config(depth_noise: float | None) -> MuJoCoSensorConfig:
-    """The MuJoCo sensor: its defaults, with the depth noise std replaced if given."""
-    default = MuJoCoSensorConfig()
-    noise = default.depth_noise if depth_noise is None else DepthNoise(std=depth_noise)
-    return MuJoCoSensorConfig(depth_noise=noise, detection=default.detection)
-
-
 def main_preset(presets: Sequence[str]) -> str:
     """The preset of the video and the unsuffixed figure: ``realistic`` where it runs (its flight tilts)."""
     return "realistic" if "realistic" in presets else presets[0]
 
 
-def env_kwargs(task: TaskConfig, fidelity: str, sensor: MuJoCoSensorConfig) -> dict:
-    """MuJoCo env keywords of a preset (the ideal sensor keeps its ``sensor`` settings)."""
-    return {"task": task, "fidelity": fidelity, **({"sensor": sensor} if fidelity == "ideal" else {})}
+def env_kwargs(task: TaskConfig, fidelity: str, depth_noise: float | None = None) -> dict:
+    """MuJoCo env keywords of a preset (``depth_noise`` replaces the ``ideal`` preset's depth σ)."""
+    if fidelity == "ideal" and depth_noise is not None:
+        return {"task": task, "fidelity": with_depth_noise(FidelityConfig.preset("ideal"), depth_noise)}
+    return {"task": task, "fidelity": fidelity}
 
 
 def sides(envs: Sequence[str], presets: Sequence[str]) -> list[tuple[str, str | None]]:
     """The (env, preset) pairs a configuration runs in."""
     out: list[tuple[str, str | None]] = [("2d", None)] if "2d" in envs else []
-    return out + [(env, p) for env in ("twin", "mujoco") if env in envs for p in presets]
+    twins = [("twin", p) for p in presets if p in TWIN_PRESETS] if "twin" in envs else []
+    return out + twins + ([("mujoco", p) for p in presets] if "mujoco" in envs else [])
 
 
 def plan_shards(
     jobs: Sequence[TransferJob],
-    sensor: MuJoCoSensorConfig,
+    depth_noise: float | None,
     presets: Sequence[str],
     chunk_episodes: int,
     video: bool,
@@ -524,7 +526,7 @@ def plan_shards(
         learned = [m for m in methods if m in job.checkpoints]
         if video and learned and "mujoco" in envs and presets:
             first = job.checkpoints[learned[0]][0]
-            shards.append(VideoShard(j, job.task, sensor, main_preset(presets), first, episodes[0]))
+            shards.append(VideoShard(j, job.task, depth_noise, main_preset(presets), first, episodes[0]))
         for method in methods:
             paths = job.checkpoints.get(method, (None,) * len(SEEDS))
             for env, fidelity in sides(envs, presets):
@@ -532,7 +534,7 @@ def plan_shards(
                     for start in range(share.start, share.stop, chunk_episodes):
                         chunk = range(start, min(start + chunk_episodes, share.stop))
                         part = tuple(episodes[i] for i in chunk)
-                        shards.append(EpisodeShard(j, job.task, sensor, method, env, fidelity, path, chunk, part))
+                        shards.append(EpisodeShard(j, job.task, depth_noise, method, env, fidelity, path, chunk, part))
     # Videos, then MuJoCo, the oracle's plans and the largest configurations (longest episodes) first: short tail.
     return sorted(
         shards,
@@ -560,12 +562,12 @@ def run_shard(shard: EpisodeShard | VideoShard) -> Any:
     """
     if isinstance(shard, VideoShard):
         actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
-        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.sensor), shard.episode,
+        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.depth_noise), shard.episode,
                             episode_seeds([0])[0])  # fmt: skip
     seeds = episode_seeds(shard.indices)
     actors = shard_actors(shard, seeds)
     if shard.env == "mujoco":
-        env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.sensor))
+        env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.depth_noise))
     else:
         env = LandmarkLocalization2DEnv(task=shard.task, sensor_model=shard.fidelity if shard.env == "twin" else None)
     results, nees, nees_image = [], [], []
@@ -611,20 +613,19 @@ def merge(jobs: Sequence[TransferJob], shards: Sequence[EpisodeShard | VideoShar
     return merged
 
 
-def run_side(job: TransferJob, method: str, env: str, fidelity: str | None,
-             sensor: MuJoCoSensorConfig | None = None) -> tuple[list[EpisodeResult], list, list]:  # fmt: skip
+def run_side(job: TransferJob, method: str, env: str, fidelity: str | None) -> tuple[list[EpisodeResult], list, list]:
     """Every episode of a configuration by one method in one env, in this process (results, NEES, image NEES)."""
-    shards = plan_shards([job], sensor or MuJoCoSensorConfig(), [fidelity] if fidelity else [], CHUNK_EPISODES,
-                         video=False, methods=[method], envs=[env])  # fmt: skip
+    shards = plan_shards([job], None, [fidelity] if fidelity else [], CHUNK_EPISODES, video=False, methods=[method],
+                         envs=[env])  # fmt: skip
     shards = [s for s in shards if isinstance(s, EpisodeShard) and s.env == env]
     return merge([job], shards, [run_shard(s) for s in shards])[0].runs[method, env, fidelity]
 
 
 def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: cli.Executor = cli.serial_map) -> None:
     """Run every configuration's shards with ``executor``; write results, tables, figures and videos into ``out``."""
-    sensor = sensor_config(args.depth_noise)
     methods = list(dict.fromkeys(args.methods))
-    shards = plan_shards(jobs, sensor, args.fidelity, args.chunk_episodes, not args.no_video, methods, args.envs)
+    video = not args.no_video
+    shards = plan_shards(jobs, args.depth_noise, args.fidelity, args.chunk_episodes, video, methods, args.envs)
     rows: list[dict] = []
     main = main_preset(args.fidelity)
     for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
@@ -662,7 +663,7 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
         "episodes_file": str(args.episodes),
         "fidelity": list(args.fidelity),
         "envs": list(args.envs),
-        "depth_noise_std": sensor.depth_noise.std,
+        "depth_noise_std": args.depth_noise,
         "twin_tolerance": TWIN_TOLERANCE,
         "results": rows,
         "twin": twins,

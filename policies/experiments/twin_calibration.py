@@ -38,8 +38,8 @@ from sim.landmark_env import make_task, observation_space
 from sim.mujoco.assets import REPO_ROOT
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
-from sim.mujoco.fidelity import PRESETS, FidelityConfig, own_pose
-from sim.sensor_model import TwinCalibration, calibration_path, fingerprint
+from sim.mujoco.fidelity import FidelityConfig, own_pose
+from sim.sensor_model import TWIN_PRESETS, TwinCalibration, calibration_path, fingerprint
 
 CALIBRATION_EPISODE_SEED = 500_000
 """Offset of the held-out episode seeds (the test episodes use policies.episodes.EVAL_SEED + i)."""
@@ -98,7 +98,7 @@ def collect(preset: str, counts: Sequence[int], episodes: int, models: Path, pro
                     y, x = env.landmarks, env.agent
                     reading = env.last_reading
                     det = reading.detection
-                    white = reading.variance if reading.white_variance is None else reading.white_variance
+                    white = reading.white_variance
                     camera = env.data.cam_xpos[env.sensor.camera_id]
                     shift = ground_shift(y - camera[:2], float(camera[2]), env.pose_error, rigid)
                     err = np.where(det.detected[:, None], det.centres - y - shift, 0.0)
@@ -232,7 +232,7 @@ def check_matches(calibration: TwinCalibration, preset: str) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """The command's flags."""
     p = cli.Parser(prog="twin_calibration", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--fidelity", choices=PRESETS, nargs="+", required=True, help="presets to calibrate")
+    p.add_argument("--fidelity", choices=TWIN_PRESETS, nargs="+", required=True, help="presets to calibrate")
     p.add_argument("--episodes", type=cli.positive_int, default=EPISODES, help="episodes per landmark count")
     p.add_argument("--models", type=Path, default=PRETRAINED_DIR / MODEL, help="folder with n<N>/seed<S>/")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: the committed assets/twin/)")

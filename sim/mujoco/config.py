@@ -11,9 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from perception.detection import DetectionConfig
 from perception.measurement_model import MeasurementModel
-from perception.noise import DepthNoise
 
 
 @dataclass(frozen=True)
@@ -108,22 +106,3 @@ Fitted on 5490 detections of the six library objects at the default camera
 RMSE per axis 5.1 mm without noise and 6.7 mm at 0.1 m. Refit after changing
 the camera or the library.
 """
-
-
-@dataclass(frozen=True)
-class MuJoCoSensorConfig:
-    """How the MuJoCo sensor turns images into measurements.
-
-    Attributes:
-        depth_noise: Gaussian depth noise (the paper's Unity test adds some;
-            its value is not given: 2 cm by default).
-        detection: Pixel-count threshold and the handling of partly visible
-            landmarks.
-        measurement: Variance model of a detection's centre, used as V in the
-            Kalman mean update; None uses the 2-D sensor's σ² instead.
-
-    """
-
-    depth_noise: DepthNoise = field(default_factory=lambda: DepthNoise(std=0.02))
-    detection: DetectionConfig = field(default_factory=DetectionConfig)
-    measurement: MeasurementModel | None = CALIBRATED_MEASUREMENT

@@ -21,7 +21,6 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
 from typing import Any, NamedTuple
 
 import cv2
@@ -36,7 +35,7 @@ from sim.dynamics import move
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
-from sim.mujoco.config import MuJoCoSensorConfig, SceneConfig
+from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
 from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
 from sim.mujoco.flight import (
@@ -51,7 +50,7 @@ from sim.mujoco.flight import (
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
-from sim.mujoco.sensor import RenderedSensor, SensorChain, SensorReading
+from sim.mujoco.sensor import SensorChain, SensorReading
 from sim.sensor_model import Reading, SensorModel
 
 PANEL_PX = 160
@@ -157,7 +156,6 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         render_mode: str | None = None,
         task: TaskConfig | None = None,
         scene: SceneConfig | None = None,
-        sensor: MuJoCoSensorConfig | None = None,
         objects: Sequence[str] = A.LANDMARK_LIBRARY,
         capture_substeps: bool = False,
         fidelity: str | FidelityConfig | None = None,
@@ -176,16 +174,12 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             render_mode: ``None`` or ``"rgb_array"``.
             task: A full task; its FoV must be the camera footprint (square).
             scene: Scene and camera settings.
-            sensor: Depth noise, detection and measurement-variance settings.
             objects: Library object names, assigned to landmarks in turn.
             capture_substeps: Keep a composite frame per physics substep for
                 smooth videos (see :meth:`pop_substep_frames`).
             fidelity: The sensor chain: a preset name of
                 :data:`~sim.mujoco.fidelity.PRESETS` or a
-                :class:`~sim.mujoco.fidelity.FidelityConfig`. ``"ideal"`` is the
-                original sensor, draw for draw (the committed figures); None
-                means ``"realistic"``, or ``"ideal"`` where ``sensor`` is given
-                (``sensor`` configures the ideal sensor only).
+                :class:`~sim.mujoco.fidelity.FidelityConfig` (None: ``"realistic"``).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -193,15 +187,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
         """
         self.scene_config = scene or SceneConfig()
-        self.fidelity = resolve_fidelity(fidelity, sensor is not None)
-        # The ideal preset runs the original sensor and flight code, so its results stay bit-identical.
-        self._ideal = self.fidelity == FidelityConfig.preset("ideal")
-        if sensor is not None and not self._ideal:
-            raise ValueError(
-                f"sensor= configures the ideal sensor; the {self.fidelity.name!r} chain takes its settings from "
-                "fidelity= (a FidelityConfig)"
-            )
-        self.sensor_config = sensor or MuJoCoSensorConfig()
+        self.fidelity = resolve_fidelity(fidelity)
         cam = self.scene_config.camera
         half = cam.footprint_half_side
         if task is None:
@@ -243,21 +229,17 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             max(cam.resolution, self.scene_config.chase_width),
             max(cam.resolution, self.scene_config.chase_height),
         )
-        if self._ideal:
-            self.sensor = RenderedSensor(self.renderer, cam, self.sensor_config, n)
-        else:
-            self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
-        """The downward camera's sensor (shares :attr:`renderer` with the chase view)."""
+        self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
+        """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
         self._substep_frames: list[np.ndarray] = []
-        self._depth_eps: np.ndarray | None = None
         self._last_reading: SensorReading | None = None
         self._flight = FlightState.zero()
         self.flight_log: dict[str, np.ndarray] = {}
         """Substep times (s), positions, accelerations and body quaternions of the last flight."""
-        self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude) if not self._ideal else [])
+        self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude))
         """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
         self.image_consistency = ConsistencyFilter([])
         """The same posterior fed with the detections less their true pose shift: tests the image V alone."""
@@ -276,22 +258,15 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             raise ValueError(f"{exc}: MuJoCo landmarks must lie in [-{ground}, {ground}]² (the ground plane)") from None
         # Drawn after the parent's episode, so the 2-D part of the episode is the same as in 2-D.
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
-        if self._ideal:
-            noise = self.sensor_config.depth_noise
-            shape = (self.task.horizon, cam.resolution, cam.resolution)
-            self._depth_eps = self.np_random.standard_normal(shape, dtype=np.float32) if noise.enabled else None
-        else:
-            # One child generator for the chain, seeded from the episode's: same seed, same episode.
-            self._depth_eps = None
-            rng = np.random.default_rng(self.np_random.integers(2**63))
-            self._flight = FlightState.initial(self.fidelity, rng)
+        # One child generator for the chain, seeded from the episode's: same seed, same episode.
+        rng = np.random.default_rng(self.np_random.integers(2**63))
+        self._flight = FlightState.initial(self.fidelity, rng)
         mujoco.mj_resetData(self.model, self.data)
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
             self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], 0.0]
             self.data.mocap_quat[self._landmark_mocap[j]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         self.data.mocap_pos[self._quad_mocap] = [self.agent[0], self.agent[1], cam.altitude]
-        if not self._ideal:
-            self.model.cam_quat[self._down_cam] = [1.0, 0.0, 0.0, 0.0]
+        self.model.cam_quat[self._down_cam] = [1.0, 0.0, 0.0, 0.0]
         mujoco.mj_forward(self.model, self.data)
         self._substep_frames = []
         self._last_reading = None
@@ -333,48 +308,33 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
         f = self._flight
         f.pose_error = PoseError(self.pose_error[:3].copy(), self.pose_error[3:].copy())
-        scale = self.fidelity.variance_scale
-        if self._ideal:
-            eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
-            reading = self.sensor.measure(self.data, eps)
-            if reading.variance is not None and scale != 1.0:
-                reading = replace(reading, variance=scale * reading.variance)
-            white = reading.variance
-        else:
-            mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
-            reading = self.sensor.measure_chain(self.data, f.pose_error, f.commanded, self.mean, mean_std, f.rng)
-            white = reading.white_variance
+        mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
+        reading = self.sensor.measure(self.data, f.pose_error, f.commanded, self.mean, mean_std, f.rng)
         self._last_reading = reading
         det = reading.detection
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
-        if white is not None:
-            self.consistency.predict(self._flight.duration)
-            white = np.maximum(white - self._shared, 1e-8)  # the shared part is a state
-            self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
-            camera = self.data.cam_xpos[self._down_cam]
-            offset = self._episode.landmarks - camera[:2]
-            rigid = self.fidelity.mount.mount == "rigid"
-            known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
-            self.image_consistency.update(det.detected, known, white, self.estimated_agent)
+        self.consistency.predict(self._flight.duration)
+        white = np.maximum(reading.white_variance - self._shared, 1e-8)  # the shared part is a state
+        self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
+        camera = self.data.cam_xpos[self._down_cam]
+        offset = self._episode.landmarks - camera[:2]
+        rigid = self.fidelity.mount.mount == "rigid"
+        known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
+        self.image_consistency.update(det.detected, known, white, self.estimated_agent)
         inside = in_fov(self.agent, self._episode.landmarks, self.task.sensor)
         return Reading(det.detected, det.centres, reading.variance, inside)
 
     def fly(self, target: np.ndarray) -> None:
         """Move the quadrotor to ``target`` (x, y) over the physics substeps.
 
-        ``ideal``: straight interpolation with a level body (the original
-        sensor). Otherwise the multicopter model of :mod:`sim.mujoco.flight`:
-        the preset's velocity profile over the step's duration, the body's
-        attitude from the thrust direction (tilt atan(a/g)) plus the hover
-        disturbance, the camera on its gimbal (with its residual) or rigid;
-        the navigation error advances by the step's duration.
+        The preset's multicopter model of :mod:`sim.mujoco.flight` (the one the
+        exploration env flies too): its velocity profile over the step's duration
+        (``ideal``: constant velocity), the body's attitude from the thrust
+        direction (tilt atan(a/g)) plus the hover disturbance, the camera on its
+        gimbal (with its residual) or rigid. The navigation error advances with
+        the task's step (:class:`~sim.landmark_env.LandmarkLocalization2DEnv`), by
+        the same flight time.
         """
-        if self._ideal:
-            self._fly_kinematic(target)
-        else:
-            self._fly_multicopter(target)
-
-    def _fly_multicopter(self, target: np.ndarray) -> None:
         cfg, f = self.fidelity, self._flight
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
@@ -400,22 +360,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
         mujoco.mj_forward(self.model, self.data)
 
-    def _fly_kinematic(self, target: np.ndarray) -> None:
-        start = self.data.mocap_pos[self._quad_mocap].copy()
-        goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
-        steps = self.scene_config.substeps
-        for k in range(1, steps + 1):
-            self.data.mocap_pos[self._quad_mocap] = start + (goal - start) * (k / steps)
-            mujoco.mj_step(self.model, self.data)
-            if self.capture_substeps and self.render_mode == "rgb_array" and k < steps:
-                mujoco.mj_forward(self.model, self.data)
-                self._substep_frames.append(self._composite(sensor_images=False))
-        mujoco.mj_forward(self.model, self.data)
-
     def sensor_images(self) -> tuple[np.ndarray, np.ndarray]:
-        """Render the downward camera now: ``(depth (H, W) metres with noise, labels (H, W))``."""
-        eps = None if self._depth_eps is None else self._depth_eps[min(self.t, self.task.horizon - 1)]
-        return self.sensor.images(self.data, eps)
+        """Render the downward camera now: ``(true depth (H, W) metres, ground-truth labels (H, W))``."""
+        return self.sensor.images(self.data)
 
     def downward_rgb(self) -> np.ndarray:
         """Render the downward camera's RGB image now, (H, W, 3) uint8."""
@@ -502,7 +449,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         # The body's tilt from the vertical (the flight model's attitude), printed so it shows in videos.
         q = self.data.xquat[self._quad_body]
         tilt = np.degrees(np.arccos(np.clip(1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2), -1.0, 1.0)))
-        _label(chase, f"step {self.t}/{self.task.horizon}" + ("" if self._ideal else f"  tilt {tilt:4.1f} deg"))
+        _label(chase, f"step {self.t}/{self.task.horizon}  tilt {tilt:4.1f} deg")
         return np.ascontiguousarray(np.concatenate([chase, side], axis=1))
 
     def close(self) -> None:

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from perception.camera import CameraPose, Intrinsics
-from perception.depth import D435_STEREO, IDEAL_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
+from perception.depth import D435_STEREO, IDEAL_DEPTH, UNITY_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
 from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks, recentre_truncated
 from perception.measurement_model import MeasurementModel
 from perception.pose import (
@@ -47,8 +47,8 @@ from sim.mujoco.config import CALIBRATED_MEASUREMENT
 from sim.mujoco.flight import CameraMountConfig, FlightConfig
 from sim.sensor_model import OwnPose
 
-PRESETS = ("ideal", "realistic", "harsh")
-"""Named sensor settings, from today's sensor to a low-cost drone."""
+PRESETS = ("ideal", "paper", "realistic", "harsh")
+"""Named sensor settings: an idealized camera, the paper's Unity sensor, a good drone, a low-cost drone."""
 SEGMENTATION_SOURCES = ("ground_truth", "rgb_detector")
 """Where the landmark pixels come from."""
 
@@ -56,6 +56,10 @@ _HOVER_JITTER_DEG = 1.0
 """Roll/pitch disturbance of a small multicopter hovering in light wind, degrees (a modelling choice)."""
 
 
+PAPER_MEASUREMENT = MeasurementModel(floor=0.25)
+"""V of the ``paper`` preset: the paper's σ = 0.5 m in the Kalman gain, whatever the detection."""
+PAPER_DETECTION = DetectionConfig(min_pixels=1, reject_truncated=False, reject_occluded=False, centre="mean")
+"""The paper's Unity code: every landmark with pixels of its ID colour, centred at the mean of its points."""
 REALISTIC_MEASUREMENT = MeasurementModel(floor=2.11e-4, noise_coef=0.0, pixel_coef=0.0301)
 """Image part of V of the ``realistic`` chain, m² per axis (pixel term at its fixed depth σ).
 
@@ -178,8 +182,13 @@ class FidelityConfig:
     def preset(cls, name: str) -> FidelityConfig:
         """One of :data:`PRESETS`.
 
-        - ``ideal``: today's sensor: constant-velocity flight with a level
-          body, perfect pose, 2 cm Gaussian depth noise, ground-truth segmentation.
+        - ``ideal``: constant-velocity flight with a level body, perfect
+          pose, 2 cm Gaussian depth noise, ground-truth segmentation, landmarks
+          cut by the image border dropped.
+        - ``paper``: the paper's Unity sensor (its public code): the same
+          flight and pose, per-pixel depth noise N(0, 0.5²) m clipped at ±1 m,
+          ID-coloured (exact) segmentation, the plain mean of the back-projected
+          points as the centre, σ = 0.5 m as V.
         - ``realistic``: minimum-jerk flight within PX4's default limits with a
           1° hover disturbance, camera on a 3-axis gimbal (0.1° residual),
           RTK-GNSS + INS pose, D435-like stereo depth with 2% invalid pixels,
@@ -203,6 +212,18 @@ class FidelityConfig:
                 boundary=NO_BOUNDARY_ERRORS,
                 shared_variance=9.3e-6,
                 shared_by_object=_SHARED["ideal"],
+            )
+        if name == "paper":
+            return cls(
+                name="paper",
+                flight=FlightConfig(profile="linear", step_duration=1.0, max_speed=1e3),
+                mount=CameraMountConfig(mount="gimbal", residual_std=0.0),
+                pose=PERFECT_POSE,
+                depth=UNITY_DEPTH,
+                segmentation="ground_truth",
+                boundary=NO_BOUNDARY_ERRORS,
+                detection=PAPER_DETECTION,
+                measurement=PAPER_MEASUREMENT,
             )
         if name == "realistic":
             return cls(
@@ -372,15 +393,20 @@ def own_pose(fidelity: FidelityConfig, altitude: float) -> OwnPose:
     )
 
 
-def resolve_fidelity(fidelity: str | FidelityConfig | None, ideal_default: bool = False) -> FidelityConfig:
-    """A preset name or a config, as a :class:`FidelityConfig` (None: ``realistic``, or ``ideal``).
+def with_depth_noise(fidelity: FidelityConfig, std: float) -> FidelityConfig:
+    """The preset with its range-independent depth noise σ replaced (metres, >= 0)."""
+    return replace(fidelity, depth=replace(fidelity.depth, constant_std=float(std)))
+
+
+def resolve_fidelity(fidelity: str | FidelityConfig | None) -> FidelityConfig:
+    """A preset name or a config, as a :class:`FidelityConfig` (None: ``realistic``).
 
     Raises:
         ValueError: For an unknown preset name or anything else.
 
     """
     if fidelity is None:
-        return FidelityConfig.preset("ideal" if ideal_default else "realistic")
+        return FidelityConfig.preset("realistic")
     if isinstance(fidelity, FidelityConfig):
         return fidelity
     if isinstance(fidelity, str):
