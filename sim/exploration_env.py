@@ -505,7 +505,7 @@ class JointExploration2DEnv(gym.Env):
     ) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         """Advance the clock after an update of ``self.state``; the step's return with ``extra`` in ``info``."""
         self.t += 1
-        self._trajectory.append(self.state.agent.copy())
+        self._trajectory.append(self.true_agent.copy())
         land, mapped = weighted_terms(float(out.r_land), float(out.r_map), self.config)
         info = self._info_dict()
         info.update(
@@ -524,6 +524,11 @@ class JointExploration2DEnv(gym.Env):
         return render_map(self.state, self._episode, self.config)
 
     @property
+    def true_agent(self) -> np.ndarray:
+        """The robot's true position (2,); the belief's ``state.agent`` is where it believes it is (the same in 2-D)."""
+        return self.state.agent
+
+    @property
     def episode(self) -> ExplorationEpisode:
         """The current episode (true landmarks, obstacles, noise)."""
         return self._episode
@@ -540,7 +545,8 @@ class JointExploration2DEnv(gym.Env):
             "landmarks": ep.landmarks.copy(),
             "estimates": s.mean.copy(),
             "information": s.info.copy(),
-            "agent": s.agent.copy(),
+            "agent": self.true_agent.copy(),
+            "estimated_agent": s.agent.copy(),
             "mae": float(mean_absolute_error(ep.landmarks, s.mean)),
             **metrics,
         }

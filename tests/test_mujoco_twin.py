@@ -96,3 +96,19 @@ def test_nees_leaves_its_interval_when_v_is_wrong(preset):
         means[scale] = (float(values.mean()), low, high)
     assert means[0.25][0] > means[0.25][2], means  # V too small: overconfident
     assert means[4.0][0] < means[4.0][1], means  # V too large: underconfident
+
+
+def test_mujoco_exploration_observes_its_estimated_pose():
+    from sim.mujoco.exploration_env import JointExplorationMuJoCoEnv
+
+    env = JointExplorationMuJoCoEnv(fidelity="harsh", rho=0.2)
+    try:
+        obs, info = env.reset(seed=2)
+        error = env._flight.pose_error.position[:2]
+        np.testing.assert_allclose(obs["landmarks"][:2], info["agent"] + error, atol=1e-5)
+        obs, _, _, _, info = env.step(np.array([0.5, -0.5]))
+        np.testing.assert_allclose(info["estimated_agent"], info["agent"] + env._flight.pose_error.position[:2])
+        np.testing.assert_allclose(obs["landmarks"][:2], info["estimated_agent"], atol=1e-5)
+        np.testing.assert_allclose(env.trajectory[-1], info["agent"])
+    finally:
+        env.close()

@@ -59,6 +59,8 @@ from sim.exploration import (
 )
 from sim.exploration_env import (
     JointExploration2DEnv,
+    initial_state,
+    joint_observation,
     joint_update,
     render_map,
 )
@@ -310,6 +312,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         """Whether the tile reading takes the ground level from each image (else from the pose)."""
         self.blocks: list[ObstacleBlock] = []
         self._flight = FlightState.zero()
+        self._true: np.ndarray | None = None
         self.renderer: OffscreenRenderer | None = None
         n = self.config.n_landmarks
         centre = np.full((n, 2), self.config.map.size / 2.0)
@@ -342,6 +345,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         options = dict(options or {})
         fixed = {k: options.pop(k) for k in RESET_OPTIONS if k in options}
+        self._true = None
         obs, info = super().reset(seed=seed, options=options)
         ep = self._episode
         # Drawn after the 2-D episode, so that episode (layout, noise) is the 2-D one draw for draw.
@@ -350,6 +354,11 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, self.config.n_landmarks)
         rng = np.random.default_rng(self.np_random.integers(2**63))
         self._flight = FlightState.initial(self.fidelity, rng)
+        # The belief (observation, soft FoV, reward) starts from where the robot believes it is.
+        self._true = ep.agent.copy()
+        self.state = initial_state(self._true + self._flight.pose_error.position[:2], ep.mean, self.config,
+                                   self.centres)  # fmt: skip
+        obs, info = joint_observation(self.state, self.config, self.t), self._info_dict()
         self.blocks = blocks
         self._build(blocks, ep.landmarks, yaws)
         self.data.mocap_pos[self._quad_mocap] = [ep.agent[0], ep.agent[1], self.scene_config.camera.altitude]
@@ -371,6 +380,11 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
                 raise ValueError(f"options['obstacle_shapes'] must be {k} names of {list(OBSTACLE_SHAPES)}")
             blocks = [ObstacleBlock(b.rect, b.height, s, b.seed) for b, s in zip(blocks, shapes, strict=True)]
         return blocks
+
+    @property
+    def true_agent(self) -> np.ndarray:
+        """The quadrotor's true planar position (2,); ``state.agent`` is its estimate."""
+        return self.state.agent if self._true is None else self._true
 
     def camera_pose(self) -> CameraPose:
         """The downward camera's true pose now."""
@@ -435,14 +449,14 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         action = self._checked_action(action)
         ep = self._episode
-        # The 2-D move (no motion noise), so the camera measures from where the task is.
-        agent = move(self.state.agent, action, self.config.action_scale, 0.0)
-        self.fly(agent)
+        # The 2-D move (no motion noise) of the true position; the belief updates at the estimated one.
+        self._true = move(self._true, action, self.config.action_scale, 0.0)
+        self.fly(self._true)
         self._last = got = self.sense()
         det, tiles = got["detection"], got["tiles"]
         self.state, out = joint_update(
             self.state,
-            agent,
+            self._true + self._flight.pose_error.position[:2],
             det.centres,
             got["measured"],
             tiles.occupancy + ep.map_noise[self.t],
