@@ -31,17 +31,22 @@ def make_mujoco_time_limited(**kwargs: Any) -> gym.Env:
     return TimeLimit(env, max_episode_steps=env.task.horizon)
 
 
+# No PassiveEnvChecker in gym.make: after a first reset that raised (refused options) it
+# keeps no reset data and fails every later first step with a TypeError. The environments
+# validate their own inputs, and the tests run gymnasium's and SB3's full check_env.
+CHECKER = {"disable_env_checker": True}
+
 if ENV_ID_2D not in gym.registry:
-    gym.register(id=ENV_ID_2D, entry_point="sim.landmark_env:make_time_limited")
+    gym.register(id=ENV_ID_2D, entry_point="sim.landmark_env:make_time_limited", **CHECKER)
 
 # Guarded and lazy: registering must not import mujoco, whose OpenGL backend is chosen by
 # sim.mujoco before the first import.
 if importlib.util.find_spec("mujoco") is not None and ENV_ID_MUJOCO not in gym.registry:
-    gym.register(id=ENV_ID_MUJOCO, entry_point="sim:make_mujoco_time_limited")
+    gym.register(id=ENV_ID_MUJOCO, entry_point="sim:make_mujoco_time_limited", **CHECKER)
 
 # Joint exploration and landmark localization (docs/EXPLORATION.md), limited at its horizon too.
 ENV_ID_EXPLORATION = "JointExploration2D-v0"
 if ENV_ID_EXPLORATION not in gym.registry:
-    gym.register(id=ENV_ID_EXPLORATION, entry_point="sim.exploration_env:make_time_limited")
+    gym.register(id=ENV_ID_EXPLORATION, entry_point="sim.exploration_env:make_time_limited", **CHECKER)
 
 __all__ = ["ENV_ID_2D", "ENV_ID_EXPLORATION", "ENV_ID_MUJOCO", "PRESETS", "SensorConfig", "TaskConfig"]

@@ -76,22 +76,28 @@ class Episode:
 def as_numbers(value: object, what: str) -> np.ndarray:
     """``value`` as a float array, refusing anything but real numbers (strings and bools included).
 
-    ``np.asarray(["1", "2"], dtype=float)`` would quietly parse strings; this does not.
+    ``np.asarray(["1", "2"], dtype=float)`` would quietly parse strings and
+    ``np.asarray([True, 2.0])`` turn a bool into 1.0; this does neither. A numeric numpy
+    array (the hot path: actions of a policy) is only converted.
 
     Raises:
         ValueError: Naming ``what`` for a non-numeric entry or a ragged nesting.
 
     """
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        return value.astype(float)
     try:
         arr = np.asarray(value)
     except ValueError:  # ragged nesting
         raise ValueError(f"{what} must be an array of numbers, got {value!r}") from None
-    if arr.dtype.kind == "O":
-        flat = arr.ravel().tolist()
+    if arr.dtype.kind == "O" or (arr.dtype.kind in "iuf" and not isinstance(value, np.ndarray)):
+        # Nested Python sequences: every entry must be a real number itself, not a bool or a string.
+        flat = np.asarray(value, dtype=object).ravel().tolist()
         if not all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in flat):
-            raise ValueError(f"{what} must hold numbers only, got {value!r}")
+            raise ValueError(f"{what} must hold numbers only (no strings or booleans), got {value!r}")
     elif arr.dtype.kind not in "iuf":
-        raise ValueError(f"{what} must hold numbers only (not {arr.dtype.name} values), got {value!r}")
+        kind = {"U": "strings", "S": "strings", "b": "booleans"}.get(arr.dtype.kind, f"{arr.dtype.name} values")
+        raise ValueError(f"{what} must hold numbers only (not {kind}), got {value!r}")
     return arr.astype(float)
 
 
@@ -116,7 +122,9 @@ def initial_info_array(value: object, n: int) -> np.ndarray:
     return arr
 
 
-def as_points(value: object, n: int | None, what: str, limit: float | None = None) -> np.ndarray:
+def as_points(
+    value: object, n: int | None, what: str, limit: float | None = None, limit_name: str = "the task's reset limits"
+) -> np.ndarray:
     """Validate a (n, 2) array of finite planar points; ``n=None`` accepts any n >= 1.
 
     Args:
@@ -124,6 +132,7 @@ def as_points(value: object, n: int | None, what: str, limit: float | None = Non
         n: Required count, or None.
         what: Name for the messages.
         limit: If given, every coordinate must lie in [−limit, limit] (metres).
+        limit_name: What ``limit`` is, for the message.
 
     Raises:
         ValueError: For non-numbers, a wrong shape, non-finite entries or a coordinate beyond ``limit``.
@@ -137,8 +146,7 @@ def as_points(value: object, n: int | None, what: str, limit: float | None = Non
         raise ValueError(f"{what} must be finite")
     if limit is not None and np.abs(arr).max() > limit:
         raise ValueError(
-            f"{what} must lie in [-{limit:g}, {limit:g}] m per coordinate (the task's observation bounds), "
-            f"got {np.abs(arr).max():g}"
+            f"{what} must lie in [-{limit:g}, {limit:g}] m per coordinate ({limit_name}), got {np.abs(arr).max():g}"
         )
     return arr
 
@@ -147,34 +155,47 @@ RESET_OPTIONS = ("agent", "info", "landmarks")
 """Keys ``reset(options=...)`` accepts to fix parts of an episode."""
 
 
-def parse_reset_options(options: dict, task: TaskConfig) -> dict[str, np.ndarray]:
+AGENT_LIMIT_NAME = "the env's reset limit of the agent, TaskConfig.reset_limits"
+"""How messages name the agent's allowed range."""
+
+LANDMARK_LIMIT_NAME = "the env's reset limit of the landmarks, TaskConfig.reset_limits"
+"""How messages name the landmarks' allowed range."""
+
+
+def parse_reset_options(options: dict, task: TaskConfig, what: str = "options") -> dict[str, np.ndarray]:
     """Validate ``reset`` options into keyword arguments of :func:`sample_episode`.
+
+    Episode files go through this same check before a run (:mod:`policies.episodes`),
+    so an episode the file check accepts is one ``reset`` accepts.
 
     Args:
         options: ``{"landmarks": n×2, "agent": [x, y], "info": scalar | n | n×2}``, any subset.
         task: The environment's task: gives n and the allowed ranges of the positions
             (:meth:`TaskConfig.reset_limits`), which keep every observation of the
             episode inside the observation space.
+        what: How messages name ``options`` (``"options['agent'] must ..."``).
 
     Raises:
         ValueError: For an unknown key, a value of the wrong shape or type, or a position out of range.
 
     """
     if not isinstance(options, dict):
-        raise ValueError(f"reset options must be a dict, got {type(options).__name__}")
+        raise ValueError(f"reset {what} must be a dict, got {type(options).__name__}")
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
-        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
+        raise ValueError(f"unknown reset {what} {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
     n = task.n_landmarks
     agent_limit, landmark_limit = task.reset_limits()
     fixed: dict[str, np.ndarray] = {}
     if "landmarks" in options:
-        fixed["landmarks"] = as_points(options["landmarks"], n, "options['landmarks']", landmark_limit)
+        name = f"{what}['landmarks']"
+        fixed["landmarks"] = as_points(options["landmarks"], n, name, landmark_limit, LANDMARK_LIMIT_NAME)
     if "agent" in options:
-        agent = as_numbers(options["agent"], "options['agent']")
+        name = f"{what}['agent']"
+        agent = as_numbers(options["agent"], name)
         if agent.shape != (2,):
-            raise ValueError(f"options['agent'] must be [x, y], got shape {agent.shape}")
-        fixed["agent"] = as_points(agent[None], 1, "options['agent']", agent_limit)[0]
+            raise ValueError(f"{name} must be [x, y], got shape {agent.shape}")
+        fixed["agent"] = as_points(agent[None], 1, name, agent_limit, AGENT_LIMIT_NAME)[0]
     if "info" in options:
         fixed["info"] = initial_info_array(options["info"], n)
     return fixed

@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sim import observation as obs_layout
 from sim.config import SensorConfig, check_fraction, check_positive, check_positive_int
-from sim.dynamics import as_points, move
+from sim.dynamics import as_numbers, as_points, move
 from sim.exploration import (
     MapConfig,
     coverage,
@@ -43,7 +43,7 @@ from sim.exploration import (
 from sim.fov import in_fov
 from sim.information import filter_update
 from sim.landmark_env import check_action, mean_absolute_error
-from sim.vec_env import ArrayVecEnv
+from sim.vec_env import ArrayVecEnv, check_actions
 
 ALPHA_LAND = 1.0
 """Normalizer of the landmark term: 1, so r_land keeps the landmark task's scale (reward ~ 30)."""
@@ -210,24 +210,51 @@ class ExplorationEpisode:
     """Tile measurement noise (horizon, n_m)."""
 
 
-def parse_reset_options(options: dict, config: ExplorationConfig) -> dict[str, np.ndarray]:
+def parse_reset_options(options: dict, config: ExplorationConfig, what: str = "options") -> dict[str, np.ndarray]:
     """Validate ``reset`` options ``{"landmarks": n×2, "agent": [x, y], "obstacles": K×4}``.
 
+    Positions must be real numbers inside the map [0, size]²; exploration episode files
+    go through this same check before a run (:func:`policies.experiments.exploration.load_layouts`).
+
+    Args:
+        options: Any subset of :data:`RESET_OPTIONS`.
+        config: The task: n and the map.
+        what: How messages name ``options`` (``"options['agent'] must ..."``).
+
     Raises:
-        ValueError: For an unknown key, a wrong shape or obstacles outside the area.
+        ValueError: For an unknown key, a non-number, a wrong shape or a position or obstacle outside the map.
 
     """
+    if not isinstance(options, dict):
+        raise ValueError(f"reset {what} must be a dict, got {type(options).__name__}")
     unknown = set(options) - set(RESET_OPTIONS)
     if unknown:
-        raise ValueError(f"unknown reset options {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
+        raise ValueError(f"unknown reset {what} {sorted(unknown)}; allowed: {list(RESET_OPTIONS)}")
     fixed: dict[str, np.ndarray] = {}
     if "landmarks" in options:
-        fixed["landmarks"] = as_points(options["landmarks"], config.n_landmarks, "options['landmarks']")
+        fixed["landmarks"] = _map_points(options["landmarks"], config.n_landmarks, f"{what}['landmarks']", config)
     if "agent" in options:
-        fixed["agent"] = as_points(np.asarray(options["agent"], dtype=float).reshape(1, -1), 1, "options['agent']")[0]
+        name = f"{what}['agent']"
+        agent = as_numbers(options["agent"], name)
+        if agent.shape != (2,):
+            raise ValueError(f"{name} must be [x, y], got shape {agent.shape}")
+        fixed["agent"] = _map_points(agent[None], 1, name, config)[0]
     if "obstacles" in options:
-        fixed["obstacles"] = validate_obstacles(options["obstacles"], config.map)
+        name = f"{what}['obstacles']"
+        try:
+            fixed["obstacles"] = validate_obstacles(as_numbers(options["obstacles"], name), config.map)
+        except ValueError as exc:
+            raise ValueError(f"{name}: {exc}") from None
     return fixed
+
+
+def _map_points(value: object, n: int, what: str, config: ExplorationConfig) -> np.ndarray:
+    """``value`` as n checked points inside the map [0, size]²."""
+    points = as_points(value, n, what)
+    size = config.map.size
+    if np.any(points < 0.0) or np.any(points > size):
+        raise ValueError(f"{what} must lie inside the map [0, {size:g}]² m, got {points.tolist()}")
+    return points
 
 
 def sample_episode(
@@ -469,8 +496,9 @@ class JointExploration2DEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        super().reset(seed=seed)
+        # Options first: a refused reset leaves the environment (and its generator) as it was.
         fixed = parse_reset_options(options or {}, self.config)
+        super().reset(seed=seed)
         self._episode = ep = sample_episode(self.np_random, self.config, **fixed)
         self.state = initial_state(ep.agent, ep.mean, self.config, self.centres)
         self.t = 0
@@ -644,11 +672,7 @@ class ExplorationVecEnv(ArrayVecEnv):
         return joint_observation(self.state, self.config, self.t)
 
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
-        if not np.all(np.isfinite(actions)):
-            bad = np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()
-            raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
-        self._actions = actions
+        self._actions = check_actions(actions, self.num_envs)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:

@@ -19,7 +19,7 @@ from gymnasium.wrappers import TimeLimit
 
 from sim import observation as obs_layout
 from sim.config import SensorConfig, TaskConfig
-from sim.dynamics import Episode, move, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import Episode, as_numbers, move, parse_reset_options, sample_episode, sense_analytic
 from sim.information import filter_update, sensed_update
 from sim.render2d import render_frame
 
@@ -78,8 +78,16 @@ def observation_space(task: TaskConfig) -> spaces.Box:
 
 
 def check_action(action: Any) -> np.ndarray:
-    """Validate an action: two finite numbers (values outside [−1, 1] are clipped)."""
-    arr = np.asarray(action, dtype=float)
+    """Validate an action: two finite real numbers (values outside [−1, 1] are clipped).
+
+    Strings and booleans are refused, even numeric ones (``"0.5"``); a numeric numpy
+    array, what a policy returns, takes the fast path of :func:`sim.dynamics.as_numbers`.
+
+    Raises:
+        ValueError: For a non-number, a shape other than (2,) or a non-finite entry.
+
+    """
+    arr = as_numbers(action, "action")
     if arr.shape != (2,):
         raise ValueError(f"action must have shape (2,), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -203,8 +211,9 @@ class LandmarkLocalization2DEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
+        # Options first: a refused reset leaves the environment (and its generator) as it was.
         fixed = parse_reset_options(options or {}, self.task)
+        super().reset(seed=seed)
         self._episode = sample_episode(self.np_random, self.task, **fixed)
         self.t = 0
         self.agent = self._episode.agent.copy()

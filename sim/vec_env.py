@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices,
 
 from sim import observation as obs_layout
 from sim.config import TaskConfig, check_positive_int
-from sim.dynamics import move, parse_reset_options, sample_episode, sense_analytic
+from sim.dynamics import as_numbers, move, parse_reset_options, sample_episode, sense_analytic
 from sim.information import filter_update, sensed_update
 from sim.landmark_env import make_task, mean_absolute_error, observation_space
 
@@ -54,6 +54,26 @@ def count_probabilities(horizons: Sequence[int], sampling: str) -> np.ndarray:
         raise ValueError(f"horizons must be positive, got {list(horizons)}")
     weights = np.ones_like(h) if sampling == "episode" else 1.0 / h
     return weights / weights.sum()
+
+
+def check_actions(actions: object, num_envs: int) -> np.ndarray:
+    """Validate the actions of ``num_envs`` environments: real numbers, finite, ``num_envs`` × 2.
+
+    Strings and booleans are refused as in the single environment
+    (:func:`sim.landmark_env.check_action`); a numeric numpy array takes the fast path.
+
+    Raises:
+        ValueError: For a non-number, a wrong count or a non-finite entry (naming the environments).
+
+    """
+    arr = as_numbers(actions, "actions")
+    if arr.size != 2 * num_envs:
+        raise ValueError(f"actions must be {num_envs}x2 numbers, got shape {arr.shape}")
+    arr = arr.reshape(num_envs, 2)
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr).all(axis=1)).tolist()
+        raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
+    return arr
 
 
 class ArrayVecEnv(VecEnv):
@@ -207,11 +227,7 @@ class LandmarkVecEnv(ArrayVecEnv):
 
     # -- stepping -------------------------------------------------------------------
     def step_async(self, actions: np.ndarray) -> None:
-        actions = np.asarray(actions, dtype=float).reshape(self.num_envs, 2)
-        if not np.all(np.isfinite(actions)):
-            bad = np.flatnonzero(~np.isfinite(actions).all(axis=1)).tolist()
-            raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
-        self._actions = actions
+        self._actions = check_actions(actions, self.num_envs)
 
     def step_wait(self) -> VecEnvStepReturn:
         if self._actions is None:
