@@ -2,10 +2,10 @@
 
 A family is the seed models of one method and landmark count,
 ``<root>/<method>/n<N>/seed<S>/model.zip`` for every seed (``<root>/<method>/seed<S>/``
-for a count-agnostic family of :data:`ANY_COUNT_METHODS`), each optionally with the
+for a count-agnostic family of :data:`ANY_COUNT_METHODS`), each with the
 ``manifest.json`` its training wrote beside it. :func:`load_family` loads and checks a
 whole family before any episode runs, so a missing, truncated or foreign checkpoint or
-a corrupt manifest becomes one error naming the file instead of a traceback halfway
+a missing or corrupt manifest becomes one error naming the file instead of a traceback halfway
 through an experiment.
 """
 
@@ -78,15 +78,29 @@ def family_paths(root: str | Path, method: str, n_landmarks: int | str, seeds: S
     return [checkpoint_path(method, n_landmarks, s, root) for s in seeds]
 
 
-def read_manifest(checkpoint: str | Path) -> dict[str, Any]:
-    """The ``manifest.json`` beside a checkpoint (``{}`` when there is none).
+MANIFEST_FILE = "manifest.json"
+"""The file training writes beside every ``model.zip``: the task (FoV, noise) the model was trained with."""
+
+
+def read_manifest(checkpoint: str | Path, required: bool = False) -> dict[str, Any]:
+    """The ``manifest.json`` beside a checkpoint (``{}`` when there is none and it is not ``required``).
+
+    A seed folder of a family must have one (:func:`load_family`): without it the
+    evaluation would silently run the task's defaults (e.g. the disc FoV) instead of
+    the task the model was trained on.
 
     Raises:
-        ValueError: Naming the manifest if it is not UTF-8 JSON or its sections are not objects.
+        ValueError: Naming the manifest if it is required and missing, not UTF-8 JSON,
+            or its sections are not objects.
 
     """
-    path = Path(checkpoint).with_name("manifest.json")
+    path = Path(checkpoint).with_name(MANIFEST_FILE)
     if not path.exists():
+        if required:
+            raise ValueError(
+                f"checkpoint manifest {path} does not exist: every seed folder needs the {MANIFEST_FILE} its "
+                "training wrote beside model.zip (it records the task the model was trained on)"
+            )
         return {}
     data = read_json_file(path, "checkpoint manifest")
     task = data.get("task", {}) if isinstance(data, dict) else None
@@ -112,6 +126,22 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
 
 
+def load_ppo(path: str | Path, hint: str = "train one with scripts/train.py") -> PPO:
+    """Load any SB3 PPO checkpoint on the CPU.
+
+    Raises:
+        ValueError: Naming the checkpoint if it is missing or is not an SB3 PPO zip (truncated, foreign).
+
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"checkpoint {path} does not exist ({hint})")
+    try:
+        return PPO.load(path, device="cpu")
+    except Exception as exc:  # a broken zip raises anything from BadZipFile to KeyError or pickle errors
+        raise ValueError(f"checkpoint {path} cannot be loaded as a PPO model ({_one_line(exc)})") from None
+
+
 def load_policy(path: str | Path, observation_space: gym.spaces.Box | None = None) -> PPO:
     """Load a PPO checkpoint on the CPU, adapted to ``observation_space`` if given.
 
@@ -124,13 +154,11 @@ def load_policy(path: str | Path, observation_space: gym.spaces.Box | None = Non
 
     """
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint {path} does not exist (train one with scripts/train.py)")
+    model = load_ppo(path)
     try:
-        model = PPO.load(path, device="cpu")
         trained_n = landmark_count(model.observation_space.shape[0])
-    except Exception as exc:  # a broken zip raises anything from BadZipFile to KeyError or pickle errors
-        raise ValueError(f"checkpoint {path} cannot be loaded as a PPO model ({_one_line(exc)})") from None
+    except Exception as exc:  # a PPO model of another task (e.g. the joint policy's dict observation)
+        raise ValueError(f"checkpoint {path} is not a landmark policy ({_one_line(exc)})") from None
     if observation_space is None or observation_space.shape == model.observation_space.shape:
         return model
     wanted_n = landmark_count(observation_space.shape[0])
@@ -155,8 +183,8 @@ def load_family(
 ) -> list[PPO]:
     """Load and validate the seed models of one family, in seed order.
 
-    Every checkpoint must exist, load as a PPO model that serves ``observation_space``,
-    and have a readable manifest if one lies beside it.
+    Every checkpoint must exist, have a readable manifest beside it and load as a PPO
+    model that serves ``observation_space``.
 
     Raises:
         MissingCheckpointError: If any checkpoint is absent (all of them listed).
@@ -169,6 +197,6 @@ def load_family(
         raise MissingCheckpointError(missing)
     models = []
     for path in paths:
-        read_manifest(path)
+        read_manifest(path, required=True)
         models.append(load_policy(path, observation_space))
     return models

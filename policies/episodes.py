@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from sim.config import TaskConfig
+from sim.dynamics import as_points, parse_reset_options
 from sim.io import read_json_file
 from sim.landmark_env import make_task
 
@@ -55,6 +56,7 @@ class EpisodeSet:
         horizon: Steps per episode.
         bound: Landmark area half-width, metres.
         episodes: ``[{"landmarks": [[x, y], ...], "agent": [x, y]}, ...]``.
+        source: The file they came from, for messages.
 
     """
 
@@ -62,6 +64,7 @@ class EpisodeSet:
     horizon: int
     bound: float
     episodes: list[dict[str, Any]] = field(default_factory=list)
+    source: str = field(default="<episodes>", compare=False)
 
     def task(self, **overrides: Any) -> TaskConfig:
         """The :class:`TaskConfig` of this configuration (keyword overrides as in ``make_task``)."""
@@ -74,6 +77,38 @@ class EpisodeSet:
 
 def _schema_error(path: Path | str, where: str, what: str) -> ValueError:
     return ValueError(f"{path}: {where}: {what}. Expected episode-file schema (docs/METHOD.md §6) {SCHEMA}")
+
+
+def _checked_episode(ep: Any, task: TaskConfig, source: str | Path, where: str) -> dict[str, Any]:
+    """One episode as ``{"landmarks", "agent"}`` lists, checked as ``reset`` will check it for ``task``.
+
+    Coordinates must be real numbers (no strings or booleans), finite; the agent inside the
+    env's reset limit (:meth:`TaskConfig.reset_limits`), the landmarks inside the
+    configuration's area [−bound, bound]² (which lies inside the env's limit).
+    """
+    if not isinstance(ep, dict) or "landmarks" not in ep or "agent" not in ep:
+        raise _schema_error(source, where, "needs 'landmarks' and 'agent'")
+    try:
+        fixed = parse_reset_options({"landmarks": ep["landmarks"], "agent": ep["agent"]}, task, where)
+        as_points(fixed["landmarks"], None, f"{where}['landmarks']", task.bound, "the configuration's bound")
+    except ValueError as exc:
+        raise ValueError(f"{source}: {exc}") from None
+    return {"landmarks": fixed["landmarks"].tolist(), "agent": fixed["agent"].tolist()}
+
+
+def check_episodes(episode_set: EpisodeSet, task: TaskConfig) -> None:
+    """Check every episode of ``episode_set`` against the task a command runs it with.
+
+    The file check uses the configuration's own task; a command that changes it (motion
+    noise narrows the agent's reset limit) checks again before its first step.
+
+    Raises:
+        ValueError: Naming the file, the configuration and the episode.
+
+    """
+    where = f"configs[{str(episode_set.n_landmarks)!r}]"
+    for i, ep in enumerate(episode_set.episodes):
+        _checked_episode(ep, task, episode_set.source, f"{where}.episodes[{i}]")
 
 
 def parse_episode_sets(data: Any, source: str = "<episodes>") -> dict[int, EpisodeSet]:
@@ -100,24 +135,12 @@ def parse_episode_sets(data: Any, source: str = "<episodes>") -> dict[int, Episo
             raise _schema_error(source, where, f"'bound' must be a positive number, got {bound!r}")
         if not isinstance(episodes, list) or not episodes:
             raise _schema_error(source, where, "'episodes' must be a non-empty list")
-        clean = []
-        for i, ep in enumerate(episodes):
-            ew = f"{where}.episodes[{i}]"
-            if not isinstance(ep, dict) or "landmarks" not in ep or "agent" not in ep:
-                raise _schema_error(source, ew, "needs 'landmarks' and 'agent'")
-            try:
-                lm = np.asarray(ep["landmarks"], dtype=float)
-                agent = np.asarray(ep["agent"], dtype=float)
-            except (TypeError, ValueError) as exc:
-                raise _schema_error(source, ew, f"non-numeric values ({exc})") from None
-            if lm.shape != (n, 2):
-                raise _schema_error(source, ew, f"'landmarks' must be {n}x2, got shape {lm.shape}")
-            if agent.shape != (2,):
-                raise _schema_error(source, ew, f"'agent' must be [x, y], got shape {agent.shape}")
-            if not (np.all(np.isfinite(lm)) and np.all(np.isfinite(agent))):
-                raise _schema_error(source, ew, "values must be finite")
-            clean.append({"landmarks": lm.tolist(), "agent": agent.tolist()})
-        sets[n] = EpisodeSet(n, horizon, float(bound), clean)
+        try:
+            task = make_task(n, horizon=horizon, bound=float(bound))
+        except ValueError as exc:
+            raise _schema_error(source, where, str(exc)) from None
+        clean = [_checked_episode(ep, task, source, f"{where}.episodes[{i}]") for i, ep in enumerate(episodes)]
+        sets[n] = EpisodeSet(n, horizon, float(bound), clean, source=str(source))
     return dict(sorted(sets.items()))
 
 

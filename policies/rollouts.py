@@ -11,11 +11,13 @@ is the evaluation protocol of docs/METHOD.md §6 (seed model k runs its share).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+import torch
 from stable_baselines3 import PPO
 
 from policies.episodes import EpisodeSet, episode_seeds, protocol_chunks
@@ -23,6 +25,23 @@ from sim.config import TaskConfig
 from sim.landmark_env import mean_absolute_error
 from sim.observation import landmark_count, pad
 from sim.vec_env import LandmarkVecEnv
+
+INFERENCE_THREADS = 1
+"""Torch intra-op threads while an evaluation's policies run. A matrix product sums in an
+order that depends on the thread count, so the actions, and the results in their 5th or
+6th decimal, would depend on the process (the driver has one thread per core, a Ray
+worker one); one thread everywhere makes every executor write the same bytes."""
+
+
+@contextmanager
+def inference_threads(threads: int = INFERENCE_THREADS) -> Iterator[None]:
+    """Run the block with ``threads`` torch intra-op threads, restoring the previous count after."""
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 @dataclass

@@ -39,6 +39,7 @@ from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
+    check_episodes,
     episode_seeds,
     load_episode_file,
     protocol_chunks,
@@ -53,7 +54,7 @@ from policies.reporting import (
     save_trajectory_figure,
     timing_row,
 )
-from policies.rollouts import EpisodeResult, model_actor, run_batch
+from policies.rollouts import EpisodeResult, inference_threads, model_actor, run_batch
 from sim.config import FOV_SHAPES, TaskConfig
 from sim.io import atomic_write_json, atomic_write_text
 from sim.landmark_env import observation_space
@@ -145,6 +146,7 @@ def plan(args: argparse.Namespace) -> list[EvaluationJob]:
             if args.fov_size is not None:
                 sensor["fov_size"] = args.fov_size
             task = episode_set.task(motion_noise=args.motion_noise, **sensor)
+            check_episodes(episode_set, task)
             load_family(args.checkpoints, model, folder, args.seeds, observation_space(task))
             paths = tuple(family_paths(args.checkpoints, model, folder, args.seeds))
             jobs.append(EvaluationJob(model, episode_set, task, paths))
@@ -165,7 +167,8 @@ def plan_shards(jobs: Sequence[EvaluationJob]) -> list[Shard]:
 def run_shard(shard: Shard) -> list[EpisodeResult]:
     """Run one shard: its seed model on its episodes, batched (what :func:`~policies.rollouts.evaluate_actors` does)."""
     policy = load_policy(shard.checkpoint, observation_space(shard.task))
-    return run_batch(model_actor(policy), shard.task, list(shard.episodes), episode_seeds(shard.indices))
+    with inference_threads():
+        return run_batch(model_actor(policy), shard.task, list(shard.episodes), episode_seeds(shard.indices))
 
 
 def merge(jobs: Sequence[EvaluationJob], shards: Sequence[Shard], partials: Sequence[list[EpisodeResult]]) -> list:

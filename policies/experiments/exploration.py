@@ -17,8 +17,16 @@ import numpy as np
 
 from policies.episodes import EVAL_SEED, protocol_chunks
 from policies.exploration_baselines import BASELINES, EnvActor, make_baseline, model_env_actor
-from sim.exploration import MapConfig, sample_obstacles, validate_obstacles
-from sim.exploration_env import TEST_LANDMARK_AREA, ExplorationConfig, ExplorationVecEnv, map_metrics
+from policies.rollouts import inference_threads
+from sim.exploration import sample_obstacles
+from sim.exploration_env import (
+    TEST_LANDMARK_AREA,
+    ExplorationConfig,
+    ExplorationVecEnv,
+    map_metrics,
+    observation_space,
+    parse_reset_options,
+)
 from sim.io import read_json_file, save_figure
 
 LAYOUT_SEED = 2023
@@ -76,22 +84,48 @@ def generate_layouts(n_episodes: int = 30, seed: int = LAYOUT_SEED, config: Expl
     }
 
 
-def load_layouts(path: str | Path) -> list[dict[str, Any]]:
-    """The episodes of a layout file, validated.
+LAYOUT_TASK_KEYS = ("n_landmarks", "horizon", "area")
+"""Keys of a layout file that describe its task; each, if present, must be the evaluated task's."""
+
+
+def load_layouts(path: str | Path, config: ExplorationConfig | None = None) -> list[dict[str, Any]]:
+    """The episodes of a layout file, each checked as ``reset`` checks it (one error naming file and episode).
+
+    The file's ``n_landmarks``, ``horizon`` and ``area`` (map side, metres), where given,
+    must equal the task's (``config``, default :class:`ExplorationConfig`): the policies
+    are trained for that task, so a different one is refused rather than ignored.
+    Coordinates must be real numbers (no strings or booleans), the landmarks and the
+    agent inside the map, the obstacles rectangles inside it
+    (:func:`sim.exploration_env.parse_reset_options`).
 
     Raises:
         ValueError: If the file is not a layout document or an episode is malformed.
 
     """
+    config = config or ExplorationConfig()
     doc = read_json_file(path, "exploration episode file")
     if not isinstance(doc, dict) or not isinstance(doc.get("episodes"), list) or not doc["episodes"]:
         raise ValueError(f"exploration episode file {path} needs a non-empty 'episodes' list")
-    map_config = MapConfig(size=float(doc.get("area", MapConfig().size)))
+    task = {"n_landmarks": config.n_landmarks, "horizon": config.horizon, "area": config.map.size}
+    for key in LAYOUT_TASK_KEYS:
+        value = doc.get(key, task[key])
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != task[key]:
+            raise ValueError(
+                f"exploration episode file {path}: {key!r} is {value!r}, but the task has {task[key]!r} "
+                f"(JointExploration2D-v0; layouts for another task cannot be evaluated)"
+            )
+    episodes = []
     for i, ep in enumerate(doc["episodes"]):
+        where = f"episodes[{i}]"
         if not isinstance(ep, dict) or not {"landmarks", "agent"} <= set(ep):
-            raise ValueError(f"{path}: episode {i} needs 'landmarks' and 'agent' (and optionally 'obstacles')")
-        validate_obstacles(ep.get("obstacles", []), map_config)
-    return doc["episodes"]
+            raise ValueError(f"{path}: {where} needs 'landmarks' and 'agent' (and optionally 'obstacles')")
+        options = {k: ep[k] for k in ("landmarks", "agent", "obstacles") if k in ep}
+        try:
+            fixed = parse_reset_options(options, config, where)
+        except ValueError as exc:
+            raise ValueError(f"exploration episode file {path}: {exc}") from None
+        episodes.append({k: v.tolist() for k, v in fixed.items()})
+    return episodes
 
 
 def pretrained_path(rho: float, seed: int, root: str | Path = PRETRAINED_DIR) -> Path:
@@ -99,17 +133,54 @@ def pretrained_path(rho: float, seed: int, root: str | Path = PRETRAINED_DIR) ->
     return Path(root) / f"ppo-joint-rho{float(rho)!r}" / f"seed{seed}" / "model.zip"
 
 
+def load_joint_model(path: str | Path, config: ExplorationConfig | None = None) -> Any:
+    """Load a joint exploration policy (SB3 PPO) and check it reads this task's observation.
+
+    Raises:
+        ValueError: Naming the file if it is missing, not a PPO zip (truncated, foreign)
+            or a policy of another task.
+
+    """
+    from policies.checkpoints import load_ppo
+
+    model = load_ppo(path, "train one with scripts/train_exploration.py")
+    spaces = getattr(model.observation_space, "spaces", None)
+    # The time input is optional: a model with it gets it whatever the env's setting (model_env_actor).
+    wanted = observation_space(replace(config or ExplorationConfig(), time_input=False)).spaces
+    if (
+        spaces is None
+        or set(spaces) - {"time"} != set(wanted)
+        or any(spaces[k].shape != space.shape for k, space in wanted.items())
+    ):
+        shapes = {k: space.shape for k, space in wanted.items()}
+        raise ValueError(f"checkpoint {path} is not a joint exploration policy of this task (observation {shapes})")
+    return model
+
+
 def load_pretrained(
     rhos: Sequence[float] = RHOS, seeds: Sequence[int] = SEEDS, root: str | Path = PRETRAINED_DIR
 ) -> dict[float, list[Any]]:
-    """The committed seed models per ρ (``{rho: [models in seed order]}``); a ρ missing any seed is left out."""
-    from stable_baselines3 import PPO
+    """The committed seed models per ρ (``{rho: [models in seed order]}``), every one checked.
+
+    Raises:
+        ValueError: Naming the first seed model that is missing, has no manifest
+            (``manifest.json`` beside it) or cannot be loaded as a joint policy.
+
+    """
+    from policies.checkpoints import read_manifest
 
     models: dict[float, list[Any]] = {}
     for rho in rhos:
-        paths = [pretrained_path(rho, s, root) for s in seeds]
-        if all(p.is_file() for p in paths):
-            models[float(rho)] = [PPO.load(p, device="cpu") for p in paths]
+        family = []
+        for path in (pretrained_path(rho, s, root) for s in seeds):
+            if not path.is_file():
+                raise ValueError(
+                    f"joint policy {path} does not exist (pass --pretrained with the folder of "
+                    "ppo-joint-rho<RHO>/seed<S>/model.zip, or --no-pretrained to leave the committed policies out)"
+                )
+            read_manifest(path, required=True)
+            family.append(load_joint_model(path))
+        models[float(rho)] = family
     return models
 
 
@@ -298,7 +369,8 @@ def evaluate(
                 family = chosen if isinstance(chosen, (list, tuple)) else [chosen]
                 actors.append((name, [model_env_actor(m) for m in family]))
         for name, family in actors:
-            result = run_shares(family, cfg, layouts, name, figure_episode)
+            with inference_threads():  # the results do not depend on the machine's core count
+                result = run_shares(family, cfg, layouts, name, figure_episode)
             results.append(result)
             if progress is not None:
                 row = result.row()

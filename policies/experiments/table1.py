@@ -69,6 +69,7 @@ from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
+    check_episodes,
     episode_seeds,
     load_episode_file,
     protocol_chunks,
@@ -278,6 +279,8 @@ def plan_jobs(args: argparse.Namespace) -> Plan:
     ]
     if not jobs:
         raise ValueError("nothing to run: every selected method was left out (see --skip-missing)")
+    for job in jobs:
+        check_episodes(job.episode_set, job.episode_set.task(motion_noise=job.motion_noise))
     return Plan(jobs, models, skipped)
 
 

@@ -44,13 +44,14 @@ from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
+    check_episodes,
     episode_seeds,
     load_episode_file,
     protocol_chunks,
     select_configurations,
 )
 from policies.experiments import cli
-from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
+from policies.rollouts import Actor, EpisodeResult, inference_threads, model_actor, run_episode
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
@@ -338,6 +339,7 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
     for n, episode_set in sets.items():
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
+        check_episodes(es, task)
         try:
             load_family(args.models, "", n, args.seeds, observation_space(task))
         except MissingCheckpointError as exc:
@@ -402,6 +404,11 @@ def run_shard(shard: EpisodeShard | VideoShard) -> Any:
         ``(MP4 bytes, frame count)``.
 
     """
+    with inference_threads():
+        return _run_shard(shard)
+
+
+def _run_shard(shard: EpisodeShard | VideoShard) -> Any:
     actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
     seeds = episode_seeds([0]) if isinstance(shard, VideoShard) else episode_seeds(shard.indices)
     if isinstance(shard, VideoShard):

@@ -75,8 +75,24 @@ def compare(
 ) -> tuple[dict[str, Any], dict[str, list[np.ndarray]]]:
     """The seed models ``family`` on ``layouts`` in 2-D and in MuJoCo at each preset; ``(results, frames)``.
 
-    ``frames[preset]`` is the video of layout ``video_episode`` (empty when None).
+    ``frames[preset]`` is the video of layout ``video_episode`` (empty when None). The
+    policies run with :data:`policies.rollouts.INFERENCE_THREADS` torch threads, so the
+    results do not depend on the machine's core count.
     """
+    from policies.rollouts import inference_threads
+
+    with inference_threads():
+        return _compare(family, layouts, rho, fidelities, video_episode, progress)
+
+
+def _compare(
+    family: Sequence[Any],
+    layouts: Sequence[dict[str, Any]],
+    rho: float,
+    fidelities: Sequence[str],
+    video_episode: int | None,
+    progress: Any,
+) -> tuple[dict[str, Any], dict[str, list[np.ndarray]]]:
     from sim.mujoco.exploration_env import JointExplorationMuJoCoEnv
 
     config = ExplorationConfig(rho=rho)
