@@ -305,6 +305,46 @@ def test_sb3_fork_workers_after_rendering_fail_fast():
     assert "start_method" in run.stderr + run.stdout, (run.stdout, run.stderr[-2000:])
 
 
+def test_an_inherited_rendered_env_raises_in_a_forked_child_on_every_call():
+    # Stepping (or rendering, or resetting) an env whose renderer the parent created used to hang.
+    code = textwrap.dedent("""
+        import multiprocessing as mp
+        from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+        env = LandmarkLocalizationMuJoCoEnv(n_landmarks=1, render_mode="rgb_array")
+        env.reset(seed=0)
+        env.step([0.1, 0.0])
+
+        def child(conn):
+            for name, call in (("step", lambda: env.step([0.1, 0.0])), ("render", env.render),
+                               ("reset", lambda: env.reset(seed=1)), ("step", lambda: env.step([0.0, 0.1]))):
+                try:
+                    call()
+                    conn.send(f"{name}: no error")
+                except RuntimeError as exc:
+                    conn.send(f"{name}: {type(exc).__name__}: {exc}")
+            env.close()
+            conn.send("closed")
+
+        parent, other = mp.get_context("fork").Pipe()
+        proc = mp.get_context("fork").Process(target=child, args=(other,))
+        proc.start()
+        for _ in range(5):
+            if not parent.poll(60):
+                proc.kill()
+                print("HANG")
+                break
+            print(parent.recv(), flush=True)
+        proc.join(30)
+        env.step([0.0, 0.1])  # the parent's env is untouched
+        print("parent ok")
+    """)
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=150)
+    lines = run.stdout.splitlines()
+    assert run.returncode == 0 and "HANG" not in lines, (run.stdout, run.stderr[-2000:])
+    assert sum("ForkedContextError" in line and '"spawn"' in line for line in lines) == 4, run.stdout
+    assert lines[-2:] == ["closed", "parent ok"], run.stdout
+
+
 # -- user meshes and layouts -----------------------------------------------------------
 def test_authored_scene_compiles_and_steps(tmp_path):
     trimesh.creation.icosphere().export(tmp_path / "ball.obj")

@@ -262,6 +262,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
     # -- episode state --------------------------------------------------------------------
     def _on_reset(self) -> None:
+        self.renderer.check_owner()  # an env inherited through a fork fails here, not at its first render
         n, cam = self.task.n_landmarks, self.scene_config.camera
         ground = self.scene_config.ground_half_size
         try:

@@ -11,7 +11,9 @@ A process that has created an OpenGL context cannot create one in a ``fork``-ed
 child: EGL (and Mesa's rasterizer threads) inherit a state that never recovers,
 and the child hangs forever in context creation. :func:`note_context_created`
 records the context and :func:`check_fork_safety` turns the hang into an error
-that names the fix (worker start method ``"spawn"`` or ``"forkserver"``).
+that names the fix (worker start method ``"spawn"`` or ``"forkserver"``). A context
+inherited by such a child hangs as well when it is used: the renderer checks
+:func:`check_context_owner` on every call.
 """
 
 from __future__ import annotations
@@ -77,6 +79,27 @@ def fork_message() -> str:
         'with start_method "spawn" or "forkserver" (e.g. SubprocVecEnv(..., start_method="spawn"), '
         'multiprocessing.get_context("spawn")), or create no renderer in the parent before forking.'
     )
+
+
+def inherited_context_message(owner: int) -> str:
+    """The error text for a renderer used in a process other than the one that created it."""
+    return (
+        f"this renderer's OpenGL context belongs to process {owner}, not to process {os.getpid()}: it was "
+        "inherited through a fork, and using it here would hang forever. Create the environment in the "
+        'process that uses it, and start worker processes with start_method "spawn" or "forkserver" '
+        '(e.g. multiprocessing.get_context("spawn")).'
+    )
+
+
+def check_context_owner(owner: int | None) -> None:
+    """Raise instead of hanging when a context created in process ``owner`` is used in another one.
+
+    Raises:
+        ForkedContextError: In a ``fork``-ed child that inherited the context.
+
+    """
+    if owner is not None and owner != os.getpid():
+        raise ForkedContextError(inherited_context_message(owner))
 
 
 def check_fork_safety() -> None:

@@ -9,6 +9,7 @@ model's ``offsamples`` is 0 so no multisampling blends edges.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 
 import mujoco
@@ -17,6 +18,7 @@ import numpy as np
 from sim.mujoco import BACKEND
 from sim.mujoco.gl import (
     RenderBackendError,
+    check_context_owner,
     check_fork_safety,
     gl_context_class,
     missing_backend_message,
@@ -59,13 +61,15 @@ class OffscreenRenderer:
         Raises:
             RenderBackendError: If no OpenGL context can be created.
             ForkedContextError: In a ``fork``-ed child of a process that has
-                rendered (the context creation would hang; use ``"spawn"``).
+                rendered (the context creation would hang; use ``"spawn"``); every
+                render call raises it too in a child that inherited this renderer.
 
         """
         self.model = model
         self._backend = backend
         self._gl = None
         self._con = None
+        self._owner: int | None = None
         self._scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
@@ -83,6 +87,7 @@ class OffscreenRenderer:
         cls = gl_context_class(self._backend)
         try:
             self._gl = cls(glob.offwidth, glob.offheight)
+            self._owner = os.getpid()
             note_context_created()
             self._gl.make_current()
             self._con = mujoco.MjrContext(self.model, mujoco.mjtFontScale.mjFONTSCALE_100)
@@ -96,6 +101,10 @@ class OffscreenRenderer:
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR
 
     def _free_contexts(self) -> None:
+        if self._owner is not None and self._owner != os.getpid():
+            # A context inherited through a fork is the parent's: touching it here would hang.
+            self._con = self._gl = self._owner = None
+            return
         if self._con is not None:
             if self._gl is not None:
                 self._gl.make_current()
@@ -104,6 +113,15 @@ class OffscreenRenderer:
         if self._gl is not None:
             self._gl.free()
             self._gl = None
+
+    def check_owner(self) -> None:
+        """Raise, instead of hanging later, if this process did not create the renderer's context.
+
+        Raises:
+            ForkedContextError: In a ``fork``-ed child that inherited the renderer.
+
+        """
+        check_context_owner(self._owner)
 
     @property
     def buffer_size(self) -> tuple[int, int]:
@@ -145,6 +163,7 @@ class OffscreenRenderer:
         segmentation: bool,
         decorate: object = None,
     ) -> mujoco.MjrRect:
+        self.check_owner()
         if self._con is None:
             raise RuntimeError("renderer is closed")
         self.ensure_size(width, height)
