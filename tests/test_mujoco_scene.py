@@ -1,5 +1,7 @@
 """MuJoCo scenes, rendering and back-projection accuracy (analytic checks)."""
 
+import contextlib
+import io
 import json
 import os
 import subprocess
@@ -19,10 +21,11 @@ from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import detect_landmarks
 from sim.io import OUTPUT_MARKER
 from sim.mujoco import assets as A
+from sim.mujoco import author_scene, meshes
 from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import check_authored_layout, write_scene_files
 from sim.mujoco.config import CameraConfig, SceneConfig
-from sim.mujoco.meshes import load_mesh, load_user_meshes
+from sim.mujoco.meshes import load_mesh, load_user_meshes, mesh_name
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import build_scene, compile_spec, library_objects, step_warnings
 
@@ -366,33 +369,21 @@ def test_author_scene_script(tmp_path):
         "configs": {"2": {"horizon": 5, "bound": 4, "episodes": [{"landmarks": [[1, 1], [-2, 0]], "agent": [0, 0]}]}}
     }
     (tmp_path / "layout.json").write_text(json.dumps(layout))
-    script = str(ROOT / "scripts" / "author_scene.py")
-    run = subprocess.run(
-        [
-            sys.executable,
-            script,
-            "--meshes",
-            str(tmp_path / "rock.stl"),
-            "--landmarks",
-            "3",
-            "--out",
-            str(tmp_path / "a"),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    run = author("--meshes", tmp_path / "rock.stl", "--landmarks", "3", "--out", tmp_path / "a")
     assert run.returncode == 0, run.stderr
     assert mujoco.MjModel.from_xml_path(str(tmp_path / "a" / A.SCENE_FILE)).nmocap == 4
-    args = ["--meshes", str(tmp_path / "rock.stl"), "--layout", str(tmp_path / "layout.json"), "--landmarks", "2"]
-    run = subprocess.run([sys.executable, script, *args, "--out", str(tmp_path / "b")], capture_output=True, text=True)
+    args = ["--meshes", tmp_path / "rock.stl", "--layout", tmp_path / "layout.json", "--landmarks", "2"]
+    run = author(*args, "--out", tmp_path / "b")
     assert run.returncode == 0, run.stderr
-    bad = subprocess.run([sys.executable, script, "--meshes", str(tmp_path / "nope.obj"), "--out", str(tmp_path / "c")])
-    assert bad.returncode == 2
+    assert author("--meshes", tmp_path / "nope.obj", "--out", tmp_path / "c").returncode == 2
 
 
 def author(*args):
-    script = str(ROOT / "scripts" / "author_scene.py")
-    return subprocess.run([sys.executable, script, *map(str, args)], capture_output=True, text=True, timeout=120)
+    """Run the command's ``main`` in this process; its exit code and output as a CompletedProcess."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = author_scene.main([str(a) for a in args])
+    return subprocess.CompletedProcess(args, code, out.getvalue(), err.getvalue())
 
 
 def assert_one_line_error(run):
@@ -484,6 +475,37 @@ def test_bad_meshes_give_clear_errors(tmp_path, make, message):
     path = make(tmp_path)
     with pytest.raises(ValueError, match=message):
         load_user_meshes([path])
+
+
+def test_mesh_over_mujocos_face_limit_is_refused_first_with_the_limit_and_the_file(tmp_path, monkeypatch):
+    sphere = trimesh.creation.icosphere(subdivisions=2)  # 320 faces
+    sphere.export(tmp_path / "dense.stl")
+    monkeypatch.setattr(meshes, "MAX_FACES", 100)
+    run = author("--meshes", tmp_path / "dense.stl", "--out", tmp_path / "out")
+    assert_one_line_error(run)
+    assert "dense.stl" in run.stderr and "320 faces" in run.stderr and "limit of 100" in run.stderr
+    assert "decimate" in run.stderr and not (tmp_path / "out").exists()
+
+
+def test_a_directory_given_as_a_mesh_is_named_a_directory(tmp_path):
+    (tmp_path / "meshes.obj").mkdir()
+    run = author("--meshes", tmp_path / "meshes.obj", "--out", tmp_path / "out")
+    assert_one_line_error(run)
+    assert "is a directory" in run.stderr and "does not exist" not in run.stderr
+
+
+def test_non_ascii_mesh_names_are_unique_deterministic_and_mjcf_safe(tmp_path):
+    for stem in ("ä", "ö", "a", "中", "文"):
+        trimesh.creation.box().export(tmp_path / f"{stem}.obj")
+    paths = [tmp_path / f"{stem}.obj" for stem in ("ä", "ö", "a", "中", "文")]
+    names = [m.name for m in load_user_meshes(paths)]
+    assert len(set(names)) == 5 and names[2] == "a"
+    assert names == [mesh_name(p) for p in paths]  # the same on every run
+    assert all(n.isascii() and (n[0].isalpha() or n[0] == "_") for n in names)
+    assert names[0].startswith("a_") and names[1].startswith("o_")
+    run = author("--meshes", *paths[:2], "--out", tmp_path / "scene")
+    assert run.returncode == 0, run.stderr
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "scene" / A.SCENE_FILE)).nmocap == 3
 
 
 def test_duplicate_mesh_names(tmp_path):

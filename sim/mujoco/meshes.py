@@ -8,8 +8,10 @@ the perception uses) at the origin, and optionally a given footprint.
 
 from __future__ import annotations
 
+import hashlib
 import io
 import re
+import unicodedata
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +29,12 @@ MIN_EXTENT = 1e-3
 
 TEXT_SUFFIXES: tuple[str, ...] = (".obj", ".off")
 """Text mesh formats: read as UTF-8, else Latin-1 (any byte is valid), then parsed from memory."""
+
+MAX_FACES = 200_000
+"""MuJoCo's limit on the faces of one mesh (its compiler refuses more)."""
+
+NAME_HASH_CHARS = 8
+"""Hex digits of the hash that keeps names of non-ASCII file stems apart."""
 
 _NAME_RE = re.compile(r"[^A-Za-z0-9_]+")
 
@@ -53,8 +61,18 @@ class MeshInfo:
 
 
 def mesh_name(path: str | Path) -> str:
-    """An MJCF-safe element name from a file path's stem."""
-    stem = _NAME_RE.sub("_", Path(path).stem).strip("_")
+    """An MJCF-safe element name from a file path's stem, the same on every run.
+
+    Non-ASCII letters are transliterated (``ä`` → ``a``) and such a stem gets a short
+    hash of the original suffixed, so ``ä.obj`` and ``a.obj`` (or ``中.obj`` and
+    ``文.obj``) keep different names.
+    """
+    original = Path(path).stem
+    ascii_stem = unicodedata.normalize("NFKD", original).encode("ascii", "ignore").decode("ascii")
+    stem = _NAME_RE.sub("_", ascii_stem).strip("_")
+    if not original.isascii():
+        digest = hashlib.sha256(original.encode("utf-8")).hexdigest()[:NAME_HASH_CHARS]
+        stem = f"{stem}_{digest}" if stem else digest
     return stem if stem and not stem[0].isdigit() else f"mesh_{stem}"
 
 
@@ -62,12 +80,14 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
     """Read a mesh file and check it describes a solid object.
 
     Raises:
-        ValueError: For a missing file, an unsupported type, a file trimesh
-            cannot read as a mesh, an empty mesh, non-finite vertices or a
-            degenerate (flat or zero-size) mesh.
+        ValueError: For a missing file or a directory, an unsupported type, a file
+            trimesh cannot read as a mesh, more than :data:`MAX_FACES` faces, an empty
+            mesh, non-finite vertices or a degenerate (flat or zero-size) mesh.
 
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"mesh file {path} is a directory; give the mesh files themselves")
     if not path.is_file():
         raise ValueError(f"mesh file {path} does not exist")
     if path.suffix.lower() not in MESH_SUFFIXES:
@@ -80,6 +100,11 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
         raise ValueError(f"mesh file {path} is not a readable mesh: {exc}") from None
     if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError(f"mesh file {path} is not a triangle mesh (got {type(loaded).__name__})")
+    if len(loaded.faces) > MAX_FACES:
+        raise ValueError(
+            f"mesh file {path} has {len(loaded.faces)} faces, over MuJoCo's limit of {MAX_FACES} per mesh: "
+            "decimate it below the limit (e.g. trimesh's simplify_quadric_decimation or Blender's Decimate)"
+        )
     return check_mesh(loaded, str(path))
 
 
