@@ -7,6 +7,12 @@ import pytest
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+def write_manifest(checkpoint, model, task=None):
+    """Write the ``manifest.json`` training would write beside ``checkpoint`` (its model and task)."""
+    manifest = {"model": model, "task": task or {}}
+    checkpoint.with_name("manifest.json").write_text(json.dumps(manifest))
+
+
 def save_untrained_checkpoints(root, folders, n_landmarks=3, fov_shape="disc"):
     """Save one untrained model per folder as ``root/<folder>/n<N>/seed<S>/model.zip`` for every seed.
 
@@ -30,6 +36,8 @@ def save_untrained_checkpoints(root, folders, n_landmarks=3, fov_shape="disc"):
                 path = checkpoint_path(folder, n_landmarks, seed, root)
                 path.parent.mkdir(parents=True)
                 ppo.save(path)
+                task = {"n_landmarks": n_landmarks, "sensor": {"fov_shape": fov_shape}}
+                write_manifest(path, model, task)
     return root
 
 

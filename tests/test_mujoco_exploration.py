@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import write_manifest
 
 pytest.importorskip("mujoco")
 
@@ -281,6 +282,7 @@ def save_untrained_joint_policies(root, rhos=(0.2,)):
             path = pretrained_path(rho, seed, root)
             path.parent.mkdir(parents=True)
             model.save(path)
+            write_manifest(path, "ppo-joint", {"rho": rho})
     return root
 
 

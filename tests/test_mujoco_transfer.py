@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from conftest import write_manifest
 from stable_baselines3 import PPO
 
 from policies.episodes import EpisodeSet, episode_seeds
@@ -33,6 +34,7 @@ def tiny_models(tmp_path_factory):
         path = root / "n3" / f"seed{seed}" / "model.zip"
         path.parent.mkdir(parents=True)
         model.save(path)
+        write_manifest(path, "ppo-att", {"n_landmarks": 3, "sensor": {"fov_shape": "square", "fov_size": 2.0}})
     return root
 
 
