@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -248,12 +246,24 @@ def test_paired_rows_set_each_policy_against_each_baseline_at_its_rho():
     assert rows[2]["diff_mean"] == 1.5 and rows[2]["wins"] == 2
 
 
-def test_cli_writes_outputs(tmp_path):
+def test_cli_writes_outputs(tmp_path, capsys):
+    from policies.experiments.exploration_eval import main
+
     out = tmp_path / "eval"
-    cmd = [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--limit", "3"]
-    cmd += ["--methods", "random", "greedy", "--rho", "0.2", "1.0", "--no-pretrained"]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr
+    args = [
+        "--out",
+        str(out),
+        "--limit",
+        "3",
+        "--methods",
+        "random",
+        "greedy",
+        "--rho",
+        "0.2",
+        "1.0",
+        "--no-pretrained",
+    ]
+    assert main(args) == 0
     names = ("results.json", "results.md", "coverage.png", "reward_terms.png", "snapshots_random.png")
     for name in (*names, "snapshots_greedy.png"):
         assert (out / name).is_file()
@@ -264,14 +274,9 @@ def test_cli_writes_outputs(tmp_path):
         assert sum(terms["reward"]) == pytest.approx(row["reward_mean"], abs=1e-3)
     assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "greedy") for r in (0.2, 1.0)}
     assert doc["paired"] == []  # baselines only: nothing to pair
-    bad = subprocess.run(
-        [sys.executable, "scripts/exploration_eval.py", "--out", str(out), "--model", "nonsense"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert bad.returncode == 2 and "NAME:RHO=PATH" in bad.stderr
+    capsys.readouterr()
+    assert main(["--out", str(out), "--model", "nonsense"]) == 2
+    assert "NAME:RHO=PATH" in capsys.readouterr().err
 
 
 def test_seed_models_run_their_shares_of_the_layouts():

@@ -1,6 +1,4 @@
 import json
-import subprocess
-import sys
 import warnings
 from pathlib import Path
 
@@ -287,26 +285,26 @@ def save_untrained_joint_policies(root, rhos=(0.2,)):
 
 
 @pytest.mark.slow
-def test_eval_cli_compares_2d_and_mujoco(tmp_path):
+def test_eval_cli_compares_2d_and_mujoco(tmp_path, capsys):
     root = save_untrained_joint_policies(tmp_path / "pretrained")
     out = tmp_path / "eval"
-    cmd = [sys.executable, "scripts/exploration_eval.py", "--env", "mujoco", "--out", str(out), "--limit", "3"]
-    cmd += ["--pretrained", str(root), "--rho", "0.2", "--video", "--fidelity", "ideal", "harsh"]
-    proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert proc.returncode == 0, proc.stderr
+    from policies.experiments.exploration_eval import main
+
+    args = ["--env", "mujoco", "--out", str(out), "--limit", "3"]
+    args += ["--pretrained", str(root), "--rho", "0.2", "--video", "--fidelity", "ideal", "harsh"]
+    assert main(args) == 0
     doc = json.loads((out / "results.json").read_text())
     res = doc["results"]["0.2"]
     assert [(r["env"], r["fidelity"]) for r in res["rows"]] == [("2d", "-"), ("mujoco", "ideal"), ("mujoco", "harsh")]
     assert all(r["episodes"] == 3 for r in res["rows"]) and res["rows"][2]["tiles_read"] > 0
     assert set(res["map_error_gap_pp"]) == {"ideal", "harsh"} and abs(res["map_error_gap_pp"]["ideal"]) < 5
     assert (out / "episode_harsh_rho0.2.mp4").stat().st_size > 0 and (out / "results.md").is_file()
-    bad = subprocess.run(
-        [*cmd[:6], "--pretrained", str(tmp_path / "none")], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
-    assert bad.returncode == 2 and "committed ppo-joint" in bad.stderr
-    cmd[5] = str(tmp_path / "eval2")
-    bad = subprocess.run([*cmd, "--fidelity", "best"], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "unknown --fidelity" in bad.stderr and not (tmp_path / "eval2").exists()
+    capsys.readouterr()
+    assert main([*args[:6], "--pretrained", str(tmp_path / "none")]) == 2
+    assert "does not exist" in capsys.readouterr().err  # a missing family is an error, not left out
+    args[3] = str(tmp_path / "eval2")
+    assert main([*args, "--fidelity", "best"]) == 2
+    assert "unknown --fidelity" in capsys.readouterr().err and not (tmp_path / "eval2").exists()
 
 
 def test_the_ground_reference_follows_the_navigation_height_error():
