@@ -231,3 +231,10 @@ def test_batched_envs_refuse_strings_and_booleans_as_actions(make):
         venv.step_async(np.zeros(3))
     venv.step(np.zeros((2, 2), dtype=np.float32))
     venv.step([[0.1, 0.2], [0.3, 0.4]])
+
+
+def test_transfer_refuses_a_bound_beyond_the_mujoco_ground_before_running(tmp_path, capsys):
+    path = landmark_file(tmp_path, bound=100)
+    assert transfer.main(["--episodes", str(path), "--out", str(tmp_path / "t")]) == 2
+    err = one_line_error(capsys)
+    assert str(path) in err and "configs['3']" in err and "ground plane" in err

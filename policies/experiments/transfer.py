@@ -340,6 +340,12 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
         check_episodes(es, task)
+        ground = SceneConfig().ground_half_size
+        if es.bound > ground:  # the landmarks lie in ±bound; MuJoCo places them on its ground plane
+            raise ValueError(
+                f"{args.episodes}: configs['{n}'] has bound {es.bound:g} m, but MuJoCo landmarks must lie on "
+                f"the ground plane [-{ground:g}, {ground:g}]²"
+            )
         try:
             load_family(args.models, "", n, args.seeds, observation_space(task))
         except MissingCheckpointError as exc:
