@@ -9,7 +9,7 @@ import pytest
 import torch
 
 import sim  # noqa: F401  (registers the environments)
-from policies.episodes import EPISODES_FILE, load_episode_file
+from policies.episodes import load_episode_file
 from policies.experiments import evaluate, exploration_eval, transfer
 from policies.experiments.exploration import EPISODES_FILE as LAYOUTS_FILE
 from policies.experiments.exploration import PRETRAINED_DIR, load_layouts
@@ -86,19 +86,20 @@ def test_a_seed_folder_without_its_manifest_is_an_error(tmp_path, checkpoints, e
 
 
 def test_shard_results_do_not_depend_on_the_torch_thread_count():
-    sets = load_episode_file(EPISODES_FILE)
-    args = evaluate.build_parser().parse_args(["--models", "ppo-att", "--landmarks", "8", "--seeds", "0"])
+    # Seed model 0's 10 episodes of 8 landmarks differ in the 6th decimal between 1 and 2 threads
+    # when the policy runs with the process's thread count.
+    args = evaluate.build_parser().parse_args(["--models", "ppo-att", "--landmarks", "8"])
     shard = evaluate.plan_shards(evaluate.plan(args))[0]
     threads = torch.get_num_threads()
     try:
         runs = []
-        for count in (1, 3):
+        for count in (1, 2):
             torch.set_num_threads(count)
             runs.append(json.dumps([r.summary() for r in evaluate.run_shard(shard)]))
             assert torch.get_num_threads() == count  # restored after the shard
     finally:
         torch.set_num_threads(threads)
-    assert runs[0] == runs[1] and len(shard.episodes) == len(sets[8].episodes)
+    assert runs[0] == runs[1] and len(shard.episodes) == 10
 
 
 # -- exploration episode files ---------------------------------------------------------------------
