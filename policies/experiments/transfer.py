@@ -43,6 +43,7 @@ from policies.episodes import (
     EPISODES_FILE,
     PRETRAINED_DIR,
     EpisodeSet,
+    check_episodes,
     episode_seeds,
     load_episode_file,
     protocol_chunks,
@@ -51,7 +52,7 @@ from policies.episodes import (
 from policies.experiments import cli
 from policies.experiments.twin_calibration import check_matches
 from policies.planners import make_planner
-from policies.rollouts import Actor, EpisodeResult, model_actor, run_episode
+from policies.rollouts import Actor, EpisodeResult, inference_threads, model_actor, run_episode
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
@@ -470,6 +471,13 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
     for n, episode_set in sets.items():
         es = episode_set.limited(args.limit)
         task = transfer_task(es)
+        check_episodes(es, task)
+        ground = SceneConfig().ground_half_size
+        if es.bound > ground:  # the landmarks lie in ±bound; MuJoCo places them on its ground plane
+            raise ValueError(
+                f"{args.episodes}: configs['{n}'] has bound {es.bound:g} m, but MuJoCo landmarks must lie on "
+                f"the ground plane [-{ground:g}, {ground:g}]²"
+            )
         checkpoints = {}
         for method in learned:
             root = method_folder(method, args)
@@ -560,6 +568,11 @@ def run_shard(shard: EpisodeShard | VideoShard) -> Any:
         (the NEES lists are empty outside MuJoCo); for a :class:`VideoShard`, ``(MP4 bytes, frame count)``.
 
     """
+    with inference_threads():
+        return _run_shard(shard)
+
+
+def _run_shard(shard: EpisodeShard | VideoShard) -> Any:
     if isinstance(shard, VideoShard):
         actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
         return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.depth_noise), shard.episode,
