@@ -457,14 +457,6 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
         ValueError: Naming the first missing or broken input.
 
     """
-    if "twin" in args.envs:
-        if args.depth_noise is not None and "ideal" in args.fidelity:
-            raise ValueError(
-                "--depth-noise changes the ideal preset, whose twin is calibrated at its own noise: "
-                "leave out --depth-noise, or the twin (--envs 2d mujoco)"
-            )
-        for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
-            check_matches(load_calibration(preset), preset)
     sets = select_configurations(load_episode_file(args.episodes), args.landmarks, args.episodes)
     learned = [m for m in dict.fromkeys(args.methods) if m not in PLANNER_METHODS]
     jobs = []
@@ -491,6 +483,14 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
                 ) from None
             checkpoints[method] = tuple(family_paths(root, "", n, args.seeds))
         jobs.append(TransferJob(es, task, checkpoints))
+    if "twin" in args.envs:
+        if args.depth_noise is not None and "ideal" in args.fidelity:
+            raise ValueError(
+                "--depth-noise changes the ideal preset, whose twin is calibrated at its own noise: "
+                "leave out --depth-noise, or the twin (--envs 2d mujoco)"
+            )
+        for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
+            check_matches(load_calibration(preset), preset)
     return jobs
 
 
