@@ -157,7 +157,8 @@ def twin_row(twin: dict, mj: dict) -> dict:
     out = {"method": mj["method"], "fidelity": mj["fidelity"], "landmarks": mj["landmarks"]}
     for name, key in keys.items():
         out[f"{name}_ratio"] = ratio(twin[key], mj[key])
-    out["within_target"] = bool(all(abs(out[f"{k}_ratio"] - 1.0) <= TWIN_TOLERANCE for k in keys))
+    # The ratios are rounded to 4 decimals; so is their distance from 1 (1.1 is within ±10 %).
+    out["within_target"] = bool(all(round(abs(out[f"{k}_ratio"] - 1.0), 4) <= TWIN_TOLERANCE for k in keys))
     return out
 
 
