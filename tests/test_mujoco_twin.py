@@ -70,19 +70,17 @@ def test_twin_detection_rule_against_renderer_samples():
     assert inside_hits / inside == pytest.approx(cal.detect[:, :bins].mean(), abs=0.15)
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("preset", ["ideal", "realistic", "harsh"])
-def test_nees_leaves_its_interval_when_v_is_wrong(preset):
-    """V × 0.25 and V × 4: the posterior that judges the image V (pose bias known) is inconsistent both ways."""
+def image_nees(preset: str, scales: tuple[float, ...], episodes: int = 12) -> dict[float, tuple[float, float, float]]:
+    """Mean image NEES (and its 95 % interval) of ppo-att-square at 3 landmarks with the preset's V scaled."""
     task = transfer.transfer_task(EpisodeSet(3, 8, 8.0, [LAYOUT]))
     actor = model_actor(load_policy(PRETRAINED_DIR / "ppo-att-square" / "n3" / "seed0" / "model.zip"))
     means = {}
-    for scale in (0.25, 4.0):
+    for scale in scales:
         fidelity = FidelityConfig(**{**FidelityConfig.preset(preset).__dict__, "variance_scale": scale})
         env = LandmarkLocalizationMuJoCoEnv(task=task, fidelity=fidelity)
         values = []
         try:
-            for seed in range(12):
+            for seed in range(episodes):
                 obs, _ = env.reset(seed=700 + seed)
                 done = False
                 while not done:
@@ -94,8 +92,23 @@ def test_nees_leaves_its_interval_when_v_is_wrong(preset):
         values = np.concatenate(values)
         low, high = nees_interval(len(values))
         means[scale] = (float(values.mean()), low, high)
+    return means
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["ideal", "realistic", "harsh"])
+def test_nees_leaves_its_interval_when_v_is_wrong(preset):
+    """V × 0.25 and V × 4: the posterior that judges the image V (pose bias known) is inconsistent both ways."""
+    means = image_nees(preset, (0.25, 4.0))
     assert means[0.25][0] > means[0.25][2], means  # V too small: overconfident
     assert means[4.0][0] < means[4.0][1], means  # V too large: underconfident
+
+
+@pytest.mark.slow
+def test_the_paper_presets_v_overstates_its_error():
+    """The paper's σ = 0.5 m against the centres its Unity sensor measures: the NEES says V is far too large."""
+    (mean, low, _high), *_ = image_nees("paper", (1.0,)).values()
+    assert mean < low
 
 
 def test_mujoco_exploration_observes_its_estimated_pose():

@@ -61,27 +61,35 @@ class BiasComponent:
         return 2 if self.kind == "planar" else 1
 
 
-def bias_components(fidelity, altitude: float) -> list[BiasComponent]:
-    """The navigation-error biases of a :class:`~sim.mujoco.fidelity.FidelityConfig`.
+def bias_components(fidelity, altitude: float, navigation: bool = True) -> list[BiasComponent]:
+    """The slowly varying biases of a :class:`~sim.mujoco.fidelity.FidelityConfig`.
 
     Position error (σ_h, τ_pos); for a rigid camera the estimator's roll/pitch
     error over the altitude and its heading error; for a gimbal its pointing
     residual (roll/pitch over the altitude, and yaw) and the estimator's heading
     error (the gimbal levels itself, so the estimator's roll/pitch do not enter;
     perception.pose.estimated_camera_pose).
+
+    Args:
+        fidelity: The preset.
+        altitude: Camera height, metres.
+        navigation: Include the navigation errors. Without them only the gimbal's
+            pointing residual is left: the biases of a posterior that is told the
+            navigation error (the image posterior of docs/METHOD.md §7).
+
     """
     pose, mount = fidelity.pose, fidelity.mount
     out = []
-    if pose.horizontal_std > 0:
+    if navigation and pose.horizontal_std > 0:
         out.append(BiasComponent("planar", pose.horizontal_std, pose.position_tau))
     if mount.mount == "rigid":
-        if pose.tilt_std > 0:
+        if navigation and pose.tilt_std > 0:
             out.append(BiasComponent("planar", altitude * math.radians(pose.tilt_std), pose.attitude_tau))
     elif mount.residual_std > 0:
         res = math.radians(mount.residual_std)
         out.append(BiasComponent("planar", altitude * res, mount.residual_tau))
         out.append(BiasComponent("yaw", res, mount.residual_tau))
-    if pose.yaw_std > 0:
+    if navigation and pose.yaw_std > 0:
         out.append(BiasComponent("yaw", math.radians(pose.yaw_std), pose.attitude_tau))
     return out
 

@@ -241,8 +241,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """Substep times (s), positions, accelerations and body quaternions of the last flight."""
         self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude))
         """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
-        self.image_consistency = ConsistencyFilter([])
-        """The same posterior fed with the detections less their true pose shift: tests the image V alone."""
+        self.image_consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude, navigation=False))
+        """The same posterior fed with the detections less their true navigation shift: tests the image V alone
+        (the gimbal's pointing residual, which the drone does not know, stays a bias state)."""
 
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
