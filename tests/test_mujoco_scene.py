@@ -79,7 +79,10 @@ def test_committed_scene_loads_and_steps_without_warnings():
 def test_committed_assets_are_what_the_generator_writes(tmp_path):
     write_assets(tmp_path)
     written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
-    committed = sorted(p.relative_to(A.ASSETS_DIR) for p in A.ASSETS_DIR.rglob("*") if p.is_file())
+    # The twins' calibrations come from their own command (policies.experiments.twin_calibration).
+    committed = sorted(
+        p.relative_to(A.ASSETS_DIR) for p in A.ASSETS_DIR.rglob("*") if p.is_file() and A.TWIN_DIR not in p.parents
+    )
     assert written == committed
     for rel in written:
         assert (tmp_path / rel).read_bytes() == (A.ASSETS_DIR / rel).read_bytes(), f"assets/{rel} is stale"

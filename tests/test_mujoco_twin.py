@@ -52,6 +52,7 @@ def test_twin_detection_rule_against_renderer_samples():
     cal = load_calibration("realistic")
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=5, fidelity="realistic")
     inside, inside_hits, beyond = 0, 0, 0
+    reported, predicted = [], []
     actor = model_actor(load_policy(PRETRAINED_DIR / "ppo-att-square" / "n5" / "seed0" / "model.zip"))
     try:
         for seed in range(3):
@@ -63,11 +64,17 @@ def test_twin_detection_rule_against_renderer_samples():
                 inside += int(sure.sum())
                 inside_hits += int(info["measured"][sure].sum())
                 beyond += int(info["measured"][d > cal.edges[-1]].sum())
+                b = np.clip(np.searchsorted(cal.edges, d, side="right") - 1, 0, len(cal.edges) - 2)
+                hit = info["measured"] & (d < cal.edges[-1])
+                reported += list(1.0 / env.last_reading.white_variance[hit])
+                predicted += list(1.0 / cal.image_var[np.arange(5)[hit] % len(cal.objects), b[hit]])
     finally:
         env.close()
     bins = np.searchsorted(cal.edges, -0.6, side="right") - 1
     assert inside > 10 and beyond == 0
     assert inside_hits / inside == pytest.approx(cal.detect[:, :bins].mean(), abs=0.15)
+    # The information the chain's V gives a detection, on average, is the twin's for those bins.
+    assert np.mean(predicted) == pytest.approx(np.mean(reported), rel=0.25)
 
 
 def image_nees(preset: str, scales: tuple[float, ...], episodes: int = 12) -> dict[float, tuple[float, float, float]]:

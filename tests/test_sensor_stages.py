@@ -234,13 +234,14 @@ def test_presets_and_their_errors():
     for name in PRESETS:
         cfg = FidelityConfig.preset(name)
         assert cfg.name == name
-    ideal, realistic, harsh = (FidelityConfig.preset(n) for n in PRESETS)
+    ideal, paper, realistic, harsh = (FidelityConfig.preset(n) for n in PRESETS)
     assert ideal.pose.enabled is False and ideal.flight.profile == "linear" and ideal.depth.constant_std == 0.02
+    assert paper.depth.constant_std == 0.5 and paper.depth.max_error == 1.0 and paper.detection.centre == "mean"
     assert realistic.mount.mount == "gimbal" and realistic.pose.horizontal_std < 0.01
     assert harsh.mount.mount == "rigid" and harsh.segmentation == "rgb_detector" and harsh.pose.horizontal_std > 1
     v = [c.measurement_variance(np.array([200]), 6.0, INTR.fx, 1.5)[0] for c in (ideal, realistic, harsh)]
     assert v[0] < v[1] < v[2]
-    with pytest.raises(ValueError, match=r"choose from \['ideal', 'realistic', 'harsh'\]"):
+    with pytest.raises(ValueError, match=r"choose from \['ideal', 'paper', 'realistic', 'harsh'\]"):
         FidelityConfig.preset("perfect")
     with pytest.raises(ValueError, match=r"choose from \['ground_truth', 'rgb_detector'\]"):
         FidelityConfig(segmentation="yolo")

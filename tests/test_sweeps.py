@@ -72,7 +72,8 @@ def test_committed_sweep_files_parse():
         assert load_sweep(path).trials, path
     pretrained = load_sweep(ROOT / "scripts" / "sweeps" / "pretrained.toml")
     names = [t.name for t in pretrained.trials]
-    assert len(names) == 6 * 9 + 3 + 3 + 6 and "ppo-att-mixed/n3-4-5-6-7-8/seed10" in names
+    assert len(names) == 7 * 9 + 3 + 3 + 6 and "ppo-att-mixed/n3-4-5-6-7-8/seed10" in names
+    assert {t.task.get("sensor_model") for t in pretrained.trials if t.family == "ppo-att-twin-harsh"} == {"harsh"}
     square = next(t for t in pretrained.trials if t.family == "ppo-att-square")
     run = square.run("runs")
     assert run.task.sensor.fov_shape == "square" and run.settings.torch_threads == 1 and run.total_steps == 1_000_000
