@@ -195,9 +195,11 @@ class Trial:
         """The trial's :class:`~policies.training.TrainRun` in ``root / name`` (what train.py would build).
 
         Raises:
-            ValueError: For a setting out of its range (naming it).
+            ValueError: For a setting out of its range (naming it), or a name that is
+                not a folder path inside ``root``.
 
         """
+        check_trial_name(self.name)
         out = Path(root) / self.name
         counts = tuple(sorted(set(self.landmarks)))
         wrong = sorted(set(self.task) - set(JOINT_TASK_OPTIONS if self.joint else LANDMARK_TASK_OPTIONS))
@@ -226,6 +228,21 @@ class Trial:
             count_sampling=self.task.get("count_sampling", "episode"),
             advantage_norm=self.task.get("advantage_norm", "batch"),
             count_input=self.task.get("count_input", False),
+        )
+
+
+def check_trial_name(name: str) -> None:
+    """Check that a trial's name is a relative folder path that stays inside the sweep's run folders.
+
+    Raises:
+        ValueError: For an empty or absolute name, a backslash, or a part that is empty, ``.`` or ``..``.
+
+    """
+    parts = name.split("/")
+    if not name or name.startswith("/") or "\\" in name or any(p in ("", ".", "..") for p in parts):
+        raise ValueError(
+            f"trial name {name!r} would write outside the sweep's run folders "
+            "(it must be a relative path without empty, '.' or '..' parts)"
         )
 
 

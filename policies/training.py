@@ -66,13 +66,22 @@ from policies.rollouts import model_actor, run_batch
 from policies.settings import PAPER_SETTINGS, PPOSettings, with_overrides
 from sim import observation as obs_layout
 from sim.config import TaskConfig, check_non_negative_int, check_positive_int
-from sim.io import atomic_write, atomic_write_json, read_json_file, remove_temporaries, save_model
+from sim.io import (
+    LOCK_FILE,
+    atomic_write,
+    atomic_write_json,
+    folder_lock,
+    read_json_file,
+    remove_temporaries,
+    save_model,
+)
 from sim.landmark_env import make_task
 from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv
 
 __all__ = [
     "DEFAULT_STEPS",
     "PAPER_SETTINGS",
+    "FinishedModel",
     "PPOSettings",
     "TASK_KINDS",
     "RunMismatch",
@@ -134,6 +143,21 @@ class RunMismatch(ValueError):
         super().__init__(
             f"{checkpoint} was trained with other settings: {listed}; "
             "rerun with the checkpoint's settings or start over with --fresh"
+        )
+
+
+class FinishedModel(ValueError):
+    """The run folder holds a finished model but no checkpoint to resume from (e.g. a copied pretrained model).
+
+    Training it would start from scratch and delete that model, so a resume refuses;
+    ``--fresh`` (``resume=False``) replaces it.
+    """
+
+    def __init__(self, out: Path) -> None:
+        self.out = out
+        super().__init__(
+            f"run folder {out} holds a finished model (model.zip, manifest.json) but no checkpoint.zip to resume "
+            "from; pass --fresh to train over it, or give another --out"
         )
 
 
@@ -811,8 +835,9 @@ def train(
 
     Args:
         run: The run.
-        resume: Continue from ``run.checkpoint`` if one exists; otherwise (or if
-            there is none) the folder's previous run files are removed first.
+        resume: Continue from ``run.checkpoint`` if one exists (a folder with a
+            finished model but no checkpoint is refused); otherwise (or if there is
+            none) the folder's previous run files are removed first.
         progress_bar: Show SB3's progress bar.
         log_tensorboard: Write TensorBoard logs under ``run.out / "tb"`` (new runs).
         on_validation: Called after each validation of this process (not for the
@@ -825,11 +850,26 @@ def train(
     Raises:
         RunMismatch: If ``run`` asks for other settings than its checkpoint's
             (before anything on disk changes).
+        FinishedModel: If ``resume`` and the folder holds a finished model
+            (``model.zip`` or ``manifest.json``) but no checkpoint: nothing changes.
+        sim.io.FolderBusy: If another process is training in ``run.out`` (its lock,
+            :data:`sim.io.LOCK_FILE`, is held); nothing changes.
         ValueError: If the checkpoint is corrupt (the message names it).
         TrainingInterrupted: On SIGINT or SIGTERM, after a checkpoint.
 
     """
+    run.out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(run.out / LOCK_FILE, run.out, "run folder"):
+        return _train_locked(run, resume, progress_bar, log_tensorboard, on_validation)
+
+
+def _train_locked(
+    run: TrainRun, resume: bool, progress_bar: bool, log_tensorboard: bool, on_validation: ValidationHook | None
+) -> dict:
+    """:func:`train`, with the run folder's lock held."""
     resuming = resume and run.checkpoint.is_file()
+    if resume and not resuming and (run.best_model.is_file() or run.manifest.is_file()):
+        raise FinishedModel(run.out)
     state = read_checkpoint_state(run.checkpoint) if resuming else None
     if state is not None:
         differences = run_differences(state["run"], run.identity())

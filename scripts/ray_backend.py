@@ -9,24 +9,43 @@ under ``sim/``, ``perception/`` or ``policies/`` imports Ray: it is the optional
 Worker processes are started by the raylet (spawned, never forked from the driver),
 so a driver that has imported MuJoCo or torch hands nothing inherited to them, and each
 MuJoCo worker creates its own EGL context.
+
+A local cluster is the driver's own: started without the dashboard, and a reaper
+process (:mod:`policies.experiments.reaper`) kills what is left of it when the driver
+ends, however it ends, so a SIGKILLed sweep leaves no Ray process behind. An
+``--address`` is checked with a TCP connection first, and the whole connection has a
+deadline (:data:`CONNECT_DEADLINE_S`): a port where no Ray head answers is one line
+and exit 2, never Ray's endless retries.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import socket
+import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any, TypeVar
 
-from policies.experiments import cli
+from policies.experiments import cli, reaper
 
 T = TypeVar("T")
 R = TypeVar("R")
 
 OBJECT_STORE_BYTES = 200 * 1024**2
 """Object store of a local cluster: shards and their results are small (episode layouts, trajectories)."""
+
+PROBE_TIMEOUT_S = 5.0
+"""Seconds to wait for a TCP connection to ``--address`` before calling it unreachable."""
+
+CONNECT_DEADLINE_S = 25.0
+"""Seconds ``ray.init`` may take to join an ``--address`` before the command gives up (exit 2)."""
+
+CLIENT_PREFIX = "ray://"
+"""Scheme of a Ray Client address (``ray://host:port``)."""
 
 INSTALL_HINT = "Ray is not installed: pip install -e '.[distributed]' (or make setup)"
 
@@ -43,6 +62,70 @@ def import_ray() -> Any:
 def worker_env() -> dict[str, str]:
     """Environment the workers need whatever node they run on: the headless GL backend."""
     return {"MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "RAY_DEDUP_LOGS": "0"}
+
+
+def probe(address: str) -> None:
+    """Check that something listens at ``address`` (``host:port`` or ``ray://host:port``) before Ray retries it.
+
+    ``auto`` and addresses without a port are left to Ray (and :data:`CONNECT_DEADLINE_S`).
+
+    Raises:
+        BackendError: One line naming ``--address`` if the connection fails.
+
+    """
+    host, sep, port = address.removeprefix(CLIENT_PREFIX).rpartition(":")
+    if not sep or not port.isdigit():
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=PROBE_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise cli.BackendError(
+            f"no Ray cluster answers at --address {address} ({exc.strerror or exc}); "
+            "start one (ray start --head) or leave --address out for a local cluster"
+        ) from None
+
+
+@contextmanager
+def deadline(seconds: float, message: str) -> Iterator[None]:
+    """Exit the process with ``message`` (one line, exit 2) if the block runs longer than ``seconds``.
+
+    For calls that cannot be interrupted from Python (``ray.init``'s retries in C++);
+    nothing is written at that point, so there is nothing to clean up but the lock
+    files, which the next run takes over.
+    """
+
+    def expire() -> None:
+        print(f"error: {message}", file=sys.stderr, flush=True)
+        os._exit(2)
+
+    timer = threading.Timer(seconds, expire)
+    timer.daemon = True
+    timer.start()
+    try:
+        yield
+    finally:
+        timer.cancel()
+
+
+_reapers: list[Any] = []
+"""The reaper of this process's local cluster (its stdin is the pipe that keeps it waiting)."""
+
+
+def stop_reaper() -> None:
+    """Let the reaper of the local cluster go: it kills what ``ray.shutdown`` left and exits."""
+    while _reapers:
+        proc = _reapers.pop()
+        proc.stdin.close()
+        proc.wait()
+
+
+def shutdown(ray: Any) -> None:
+    """``ray.shutdown()``, then the reaper of a local cluster."""
+    try:
+        ray.shutdown()
+    finally:
+        stop_reaper()
 
 
 def init(address: str | None = None, num_cpus: int | None = None) -> Any:
@@ -65,9 +148,13 @@ def init(address: str | None = None, num_cpus: int | None = None) -> Any:
             "include_dashboard": False,
             "object_store_memory": OBJECT_STORE_BYTES,
         }
+    if address is not None:
+        probe(address)
     try:
-        # "local": a new cluster even where `ray start` left one running (None would join it).
-        ray.init(address=address or "local", **options)
+        late = f"no Ray cluster joined at --address {address} within {CONNECT_DEADLINE_S:g} s"
+        with deadline(CONNECT_DEADLINE_S, late) if address is not None else nullcontext():
+            # "local": a new cluster even where `ray start` left one running (None would join it).
+            ray.init(address=address or "local", **options)
     except Exception as exc:  # ConnectionError, RuntimeError, ValueError: all one line for the user
         text = str(exc).strip().splitlines()
         raise cli.BackendError(
@@ -75,8 +162,11 @@ def init(address: str | None = None, num_cpus: int | None = None) -> Any:
         ) from None
     try:
         check_spawned(ray)
+        if address is None and sys.platform.startswith("linux"):
+            # After the probe task: by then the raylet has started its agents too.
+            _reapers.append(reaper.start(reaper.descendants(os.getpid())))
     except BaseException:
-        ray.shutdown()
+        shutdown(ray)
         raise
     return ray
 
@@ -140,7 +230,7 @@ class RayBackend:
         try:
             yield lambda fn, items: ray_map(fn, items, args.workers)
         finally:
-            ray.shutdown()
+            shutdown(ray)
 
 
 # -- sweeps on Ray Tune ----------------------------------------------------------------------
@@ -221,4 +311,4 @@ class TuneBackend:
             if failed:
                 raise TrialsFailed(f"{len(failed)} trial(s) failed: {'; '.join(failed)}")
         finally:
-            ray.shutdown()
+            shutdown(ray)

@@ -10,15 +10,26 @@ write fails.
 An output folder that a command fills with several files is built by
 :func:`staged_dir` in a hidden sibling and renamed into place at the end, so a
 folder never mixes the files of two runs.
+
+One writer per folder: :func:`folder_lock` takes an advisory lock (``flock``) that a
+second process trying the same folder finds held, and is refused at once
+(:class:`FolderBusy`, naming the holder's pid); the kernel drops the lock when its
+process dies, however it dies, so a killed run's lock is taken over by the next. A
+folder updated in place (a training run, a sweep) holds its lock file :data:`LOCK_FILE`
+inside; a staged output folder, which is replaced as a whole, has it beside
+(:func:`output_lock`), so the lock never moves with the folder.
 """
 
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import os
+import re
 import secrets
 import shutil
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -32,10 +43,120 @@ empty one) may be replaced by a later run, so pointing ``--out`` at a folder of 
 files never deletes them."""
 
 
+LOCK_FILE = ".active-perception-lock"
+"""Lock file inside a folder written in place (a run folder, a sweep folder); it holds the
+writer's pid and is removed when the writer lets go."""
+
+OUTPUT_LOCK_PREFIX = ".lock-"
+"""Prefix of the lock file beside a staged output folder (``.lock-<folder name>``)."""
+
+LOCK_PID_WAIT_S = 1.0
+"""Seconds to wait for a lock's new holder to write its pid before the error says "pid unknown"."""
+
+LOCK_PID_POLL_S = 0.05
+"""Seconds between reads of a lock file's pid while waiting for it."""
+
+_held_locks: dict[str, int] = {}
+"""Lock files this process holds (resolved path -> depth), so a nested lock of the same folder is a no-op."""
+
+
+class FolderBusy(ValueError):
+    """Another live process is writing the folder (it holds the folder's lock).
+
+    Attributes:
+        folder: The folder.
+        pid: The holder's process id (None if it could not be read).
+
+    """
+
+    def __init__(self, folder: Path, pid: int | None, what: str = "folder") -> None:
+        self.folder = folder
+        self.pid = pid
+        holder = f"process {pid}" if pid is not None else "another process (pid unknown)"
+        super().__init__(
+            f"{what} {folder} is in use by {holder}; wait for it to finish, stop it, or give another folder"
+        )
+
+
+def _lock_holder(fd: int) -> int | None:
+    deadline = time.monotonic() + LOCK_PID_WAIT_S
+    while True:
+        text = os.pread(fd, 64, 0).decode("ascii", "replace").strip()
+        if text.isdigit():
+            return int(text)
+        if time.monotonic() >= deadline:
+            return None
+        time.sleep(LOCK_PID_POLL_S)
+
+
+@contextlib.contextmanager
+def folder_lock(lock: str | Path, folder: str | Path | None = None, what: str = "folder") -> Iterator[Path]:
+    """Hold the advisory lock file ``lock`` for the block: the one writer of ``folder``.
+
+    The lock is ``flock`` on ``lock`` (created if needed, this process's pid written
+    into it, removed at the end). A lock file left by a process that died is taken
+    over. Taking a lock this process already holds is a no-op (nested blocks).
+
+    Args:
+        lock: The lock file (its folder must exist).
+        folder: The folder it guards, for the error (default: ``lock``'s folder).
+        what: What the folder is, for the error ("run folder", "sweep folder").
+
+    Raises:
+        FolderBusy: If a live process holds it (the message names its pid).
+
+    """
+    lock = Path(lock)
+    key = str(lock.absolute())
+    if key in _held_locks:
+        _held_locks[key] += 1
+        try:
+            yield lock
+        finally:
+            _held_locks[key] -= 1
+        return
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            pid = _lock_holder(fd)
+            os.close(fd)
+            raise FolderBusy(Path(folder) if folder is not None else lock.parent, pid, what) from None
+        # The last holder removes the file as it lets go: a lock on a removed file guards nothing.
+        try:
+            current = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            current = False
+        if current:
+            break
+        os.close(fd)
+    _held_locks[key] = 1
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield lock
+    finally:
+        del _held_locks[key]
+        # Removed before it is unlocked, so no one locks a file that is about to go.
+        lock.unlink(missing_ok=True)
+        os.close(fd)
+
+
+def output_lock(final: str | Path) -> Path:
+    """The lock file of the staged output folder ``final``: beside it, as the folder is replaced whole."""
+    final = Path(final)
+    return final.with_name(f"{OUTPUT_LOCK_PREFIX}{final.name}")
+
+
+TEMP_TOKEN_BYTES = 4
+"""Random bytes in a temporary name (written as hex)."""
+
+
 def temp_sibling(path: str | Path, suffix: str = "") -> Path:
     """A fresh hidden name beside ``path`` (not created)."""
     path = Path(path)
-    return path.with_name(f"{TMP_PREFIX}{path.name}.{secrets.token_hex(4)}{suffix}")
+    return path.with_name(f"{TMP_PREFIX}{path.name}.{secrets.token_hex(TEMP_TOKEN_BYTES)}{suffix}")
 
 
 def _open_new(path: Path) -> int:
@@ -109,6 +230,29 @@ def remove_temporaries(folder: str | Path) -> list[Path]:
     return removed
 
 
+def remove_stale_stages(final: str | Path) -> list[Path]:
+    """Delete what killed runs of :func:`staged_dir` left beside ``final`` (staging and old folders).
+
+    Only for the holder of ``final``'s :func:`output_lock`: no one else builds that folder.
+
+    Returns:
+        The paths removed.
+
+    """
+    final = Path(final)
+    pattern = re.compile(rf"{re.escape(TMP_PREFIX + final.name)}\.[0-9a-f]{{{2 * TEMP_TOKEN_BYTES}}}(\.old)?")
+    removed = []
+    if final.parent.is_dir():
+        for p in final.parent.iterdir():
+            if pattern.fullmatch(p.name):
+                if p.is_dir() and not p.is_symlink():
+                    shutil.rmtree(p, ignore_errors=True)
+                else:
+                    p.unlink(missing_ok=True)
+                removed.append(p)
+    return removed
+
+
 def ensure_writable_dir(path: str | Path) -> Path:
     """Create ``path`` if needed and check it can be written, before any work starts.
 
@@ -174,16 +318,21 @@ def staged_dir(final: str | Path) -> Iterator[Path]:
     final.parent.mkdir(parents=True, exist_ok=True)
     stage = temp_sibling(final)
     stage.mkdir()
-    (stage / OUTPUT_MARKER).write_text("written by active-perception; replaced as a whole by the next run\n")
     try:
+        (stage / OUTPUT_MARKER).write_text("written by active-perception; replaced as a whole by the next run\n")
         yield stage
+        old = temp_sibling(final, ".old") if final.exists() else None
+        if old is not None:
+            os.replace(final, old)
+        try:
+            os.replace(stage, final)
+        except BaseException:
+            if old is not None:
+                os.replace(old, final)
+            raise
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    old = temp_sibling(final, ".old") if final.exists() else None
-    if old is not None:
-        os.replace(final, old)
-    os.replace(stage, final)
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
 

@@ -7,6 +7,13 @@ renamed into place), so a bad flag or a broken input file leaves nothing behind 
 reader never sees a folder that mixes two runs. :func:`fail` reports such an error as
 one line on stderr with exit code 2.
 
+One command writes an output folder at a time: :func:`hold_output` takes the folder's
+lock (:func:`sim.io.output_lock`, beside it) before any work starts, so a second
+command on the same ``--out`` exits 2 at once naming the first one's pid, and removes
+the staging folders a killed earlier run left there. Ctrl-C (SIGINT) and SIGTERM stop
+a command with one line on stderr (exit 130 and 143), its staging folder removed and
+the old output left as it was.
+
 Experiments split their work into independent shards and hand them to an
 :data:`Executor` (a ``map``): :func:`serial_map` runs them in this process, in order; a
 :class:`Backend` (``scripts/ray_backend.py``) adds its flags to a command and maps the
@@ -18,13 +25,15 @@ from __future__ import annotations
 
 import argparse
 import math
+import signal
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import Any, Protocol, TypeVar
 
-from sim.io import check_output_location, staged_dir
+from sim.io import FolderBusy, check_output_location, folder_lock, output_lock, remove_stale_stages, staged_dir
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -113,8 +122,77 @@ class BackendError(ValueError):
     """The executor a backend's flags select cannot start (e.g. no cluster at ``--address``)."""
 
 
-RUN_ERRORS = (OutputError, BackendError)
+RUN_ERRORS = (OutputError, BackendError, FolderBusy)
 """Errors of a run that has passed its checks: reported as one line (exit 2), the old output left as it was."""
+
+INTERRUPTED_EXIT = 128 + signal.SIGINT
+"""Exit code of a command stopped by Ctrl-C (SIGINT), as a shell reports it."""
+
+TERMINATED_EXIT = 128 + signal.SIGTERM
+"""Exit code of a command stopped by SIGTERM."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks and staged folders clean up.
+
+    A ``BaseException`` like ``KeyboardInterrupt``: no ``except Exception`` swallows it.
+    """
+
+
+@contextmanager
+def sigterm_raises() -> Iterator[None]:
+    """While active, SIGTERM raises :class:`Terminated` in the main thread (elsewhere: no change)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise Terminated(signum)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def interrupted(exc: BaseException) -> int:
+    """Report a stop by SIGINT or SIGTERM as one line on stderr; returns the exit code (130 or 143)."""
+    name, code = ("SIGTERM", TERMINATED_EXIT) if isinstance(exc, Terminated) else ("Ctrl-C", INTERRUPTED_EXIT)
+    print(f"interrupted ({name}): stopped; the output folder is left as it was", file=sys.stderr)
+    return code
+
+
+def handle_interrupts(body: Callable[[], int]) -> int:
+    """``body()``'s exit code, or :func:`interrupted`'s if SIGINT or SIGTERM stops it."""
+    try:
+        with sigterm_raises():
+            return body()
+    except (KeyboardInterrupt, Terminated) as exc:
+        return interrupted(exc)
+
+
+@contextmanager
+def hold_output(out: str | Path) -> Iterator[Path]:
+    """Be the one writer of the output folder ``out`` for the block (its lock, beside it).
+
+    Creates ``out``'s parent if needed (the staged folder is built there) and removes
+    what killed earlier runs left beside ``out`` (:func:`sim.io.remove_stale_stages`).
+
+    Raises:
+        FolderBusy: If another process is writing ``out`` (the message names its pid).
+        OutputError: If the lock cannot be created.
+
+    """
+    out = Path(out)
+    with ExitStack() as stack:
+        try:
+            out.absolute().parent.mkdir(parents=True, exist_ok=True)
+            stack.enter_context(folder_lock(output_lock(out), out, "output folder"))
+        except OSError as exc:
+            raise OutputError(f"output folder {out} cannot be written: {exc.strerror or exc}") from None
+        remove_stale_stages(out)
+        yield out
 
 
 class Parser(argparse.ArgumentParser):
@@ -206,13 +284,15 @@ def write_staged(out: str | Path, fill: Callable[[Path], Any]) -> Any:
 
     Raises:
         OutputError: If the folder cannot be built (the old ``out``, if any, is left as it was).
+        FolderBusy: If another process is writing ``out`` (see :func:`hold_output`).
 
     """
-    try:
-        with staged_dir(out) as stage:
-            return fill(stage)
-    except OSError as exc:
-        raise OutputError(f"output folder {out} cannot be written: {exc.strerror or exc}") from None
+    with hold_output(out):
+        try:
+            with staged_dir(out) as stage:
+                return fill(stage)
+        except OSError as exc:
+            raise OutputError(f"output folder {out} cannot be written: {exc.strerror or exc}") from None
 
 
 def run_command(
@@ -229,20 +309,25 @@ def run_command(
 
     Returns:
         ``(exit code, args, what run returned)``: 0 on success, 2 with one line on stderr
-        for a bad flag, input or output (``args`` and the result are then None).
+        for a bad flag, input or output or an output folder another process is writing,
+        130 / 143 with one line for SIGINT / SIGTERM (``args`` and the result are then None).
 
     """
     try:
-        args = parse_args(parser, argv, backend)
-        check_output(args.out)
-        jobs = plan(args)
-    except ValueError as exc:
-        return fail(exc), None, None
-    try:
-        with executor_of(backend, args) as executor:
-            result = write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
-    except RUN_ERRORS as exc:
-        return fail(exc), None, None
+        with sigterm_raises():
+            try:
+                args = parse_args(parser, argv, backend)
+                check_output(args.out)
+                jobs = plan(args)
+            except ValueError as exc:
+                return fail(exc), None, None
+            try:
+                with hold_output(args.out), executor_of(backend, args) as executor:
+                    result = write_staged(args.out, lambda stage: run(jobs, args, stage, executor))
+            except RUN_ERRORS as exc:
+                return fail(exc), None, None
+    except (KeyboardInterrupt, Terminated) as exc:
+        return interrupted(exc), None, None
     return 0, args, result
 
 

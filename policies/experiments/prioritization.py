@@ -348,6 +348,10 @@ def run(p: Plan, args: argparse.Namespace, out: Path) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     """The command line: exit 0, or 2 with one line on stderr for a bad flag or input (nothing written)."""
+    return cli.handle_interrupts(lambda: _main(argv))
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         cli.check_output(args.out)
@@ -356,7 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         return cli.fail(exc)
     try:
         cli.write_staged(args.out, lambda stage: run(p, args, stage))
-    except cli.OutputError as exc:
+    except cli.RUN_ERRORS as exc:
         return cli.fail(exc)
     print(f"wrote {args.out / 'prioritization.json'}, timings.json and prioritization.md")
     return 0

@@ -16,6 +16,12 @@ A bad sweep file (unknown key, wrong type, empty grid, value out of range) is on
 on stderr and exit 2 before any trial starts. Exit 1 if a trial failed (the others
 run on; the results show which).
 
+``OUT`` is the sweep's own folder: it is marked (:data:`SWEEP_MARKER`) when first used,
+and a folder that holds other files is refused (exit 2) rather than written into. One
+sweep writes it at a time (its lock file, :data:`sim.io.LOCK_FILE`): a second command
+on the same ``OUT`` exits 2 at once naming the first one's pid, and each trial holds
+its run folder's lock while it trains.
+
 Examples:
     python scripts/sweep.py scripts/sweeps/example.toml
     python scripts/sweep.py scripts/sweeps/pretrained.toml --runs runs --families ppo-att ppo-mlp --workers 2
@@ -46,7 +52,7 @@ from policies.sweeps import (
     trial_state,
 )
 from policies.training import RunMismatch, TrainingInterrupted, train
-from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir
+from sim.io import LOCK_FILE, atomic_write_json, atomic_write_text, ensure_writable_dir, folder_lock, read_json_file
 
 
 class TrialsFailed(RuntimeError):
@@ -76,6 +82,10 @@ class TrialRunner(Protocol):
         """
 
 
+SWEEP_MARKER = ".active-perception-sweep"
+"""File in every sweep folder: only such a folder (or an empty one) is written into by a sweep,
+so ``--out`` pointed at a folder of other files never mixes the sweep's files with them."""
+
 ATTEMPTS_FILE = "attempts.jsonl"
 """In a trial's run folder: a line per start of its training (process id, step it started from, time)."""
 
@@ -96,11 +106,46 @@ def train_trial(trial: Trial, runs: Path, on_validation: Any = None) -> dict[str
     """
     run = trial.run(runs)
     run.out.mkdir(parents=True, exist_ok=True)
-    state = trial_state(trial, runs)
-    attempt = {"pid": os.getpid(), "from_steps": state["steps"] if state else 0, "time": round(time.time(), 1)}
-    with open(run.out / ATTEMPTS_FILE, "a", encoding="utf-8") as log:
-        log.write(json.dumps(attempt) + "\n")
-    return train(run, resume=True, progress_bar=False, log_tensorboard=True, on_validation=on_validation)
+    # Held from the attempt's line on, so a trial refused for a busy folder writes nothing there.
+    with folder_lock(run.out / LOCK_FILE, run.out, "run folder"):
+        state = trial_state(trial, runs)
+        attempt = {"pid": os.getpid(), "from_steps": state["steps"] if state else 0, "time": round(time.time(), 1)}
+        with open(run.out / ATTEMPTS_FILE, "a", encoding="utf-8") as log:
+            log.write(json.dumps(attempt) + "\n")
+        return train(run, resume=True, progress_bar=False, log_tensorboard=True, on_validation=on_validation)
+
+
+def is_sweep_folder(out: Path) -> bool:
+    """Whether ``out`` may be a sweep's folder: new, empty, marked, or an unmarked one of an older version."""
+    if not out.exists():
+        return True
+    if not out.is_dir():
+        return False
+    names = {p.name for p in out.iterdir()} - {LOCK_FILE}
+    if not names or SWEEP_MARKER in names:
+        return True
+    # Sweep folders from before the marker: their results.json is a sweep's.
+    try:
+        document = read_json_file(out / "results.json", "results")
+    except ValueError:
+        return False
+    return isinstance(document, dict) and {"sweep", "trials", "runs"} <= document.keys()
+
+
+def check_sweep_folder(out: Path) -> None:
+    """Refuse a ``--out`` that holds files no sweep wrote.
+
+    Raises:
+        ValueError: One line naming the folder.
+
+    """
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"sweep folder {out} is a file; give a folder path (--out)")
+    if not is_sweep_folder(out):
+        raise ValueError(
+            f"sweep folder {out} already holds files that no sweep of this project wrote; "
+            "give a new or empty folder, or an earlier sweep's folder (--out)"
+        )
 
 
 def run_serially(sweep: Sweep, trials: Sequence[Trial], runs: Path) -> None:
@@ -181,17 +226,34 @@ def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> in
         runner: Where the trials run (default: one after the other in this process).
 
     """
+    return cli.handle_interrupts(lambda: _main(argv, runner))
+
+
+def _main(argv: list[str] | None, runner: TrialRunner | None) -> int:
     started = time.perf_counter()
     try:
         args = cli.parse_args(build_parser(), argv, runner)
         sweep = select(load_sweep(args.config), args)
         out = args.out or Path("runs") / "sweeps" / sweep.name
         runs = args.runs or out / "runs"
+        check_sweep_folder(out)
         ensure_writable_dir(out)
         ensure_writable_dir(runs)
     except ValueError as exc:
         return cli.fail(exc)
     out, runs = out.absolute(), runs.absolute()
+    try:
+        with folder_lock(out / LOCK_FILE, out, "sweep folder"):
+            (out / SWEEP_MARKER).touch()
+            return run_sweep(sweep, runs, out, args, runner, started)
+    except cli.FolderBusy as exc:
+        return cli.fail(exc)
+
+
+def run_sweep(
+    sweep: Sweep, runs: Path, out: Path, args: argparse.Namespace, runner: TrialRunner | None, started: float
+) -> int:
+    """Train the sweep's trials (unless ``--report-only``) and write its results; returns the exit code."""
     print(f"sweep {sweep.name}: {len(sweep.trials)} trials of {sweep.steps} steps; run folders in {runs}", flush=True)
     code = 0
     try:
@@ -205,9 +267,12 @@ def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> in
         code = 1
     except cli.BackendError as exc:
         return cli.fail(exc)
-    except (KeyboardInterrupt, TrainingInterrupted):
+    except TrainingInterrupted as exc:
         print("interrupted; rerun the same command to resume", file=sys.stderr)
-        code = 130
+        code = 128 + exc.signum
+    except (KeyboardInterrupt, cli.Terminated) as exc:
+        print("interrupted; rerun the same command to resume", file=sys.stderr)
+        code = cli.TERMINATED_EXIT if isinstance(exc, cli.Terminated) else cli.INTERRUPTED_EXIT
     rows = write_results(sweep, runs, out)
     print(results_markdown(sweep, rows))
     done = sum(r["status"] == "complete" for r in rows)

@@ -475,6 +475,10 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
         backend: Where the shards run (default: serially, in this process).
 
     """
+    return cli.handle_interrupts(lambda: _main(argv, backend))
+
+
+def _main(argv: list[str] | None, backend: cli.Backend | None) -> int:
     given = sys.argv[1:] if argv is None else argv
     command = shlex.join(["scripts/reproduce_table1.py", *cli.recorded_argv(given, backend)])
     try:
@@ -486,7 +490,7 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
     for note in plan.skipped:
         print(f"skipped: {note}", file=sys.stderr)
     try:
-        with cli.executor_of(backend, args) as executor:
+        with cli.hold_output(args.out), cli.executor_of(backend, args) as executor:
             runtime = cli.write_staged(args.out, lambda stage: run(plan, args, stage, command, executor))
     except cli.RUN_ERRORS as exc:
         return cli.fail(exc)

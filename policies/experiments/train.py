@@ -19,6 +19,13 @@ process; ``--steps`` may be raised to train further. Rerunning a complete run
 completes whatever a kill left undone and exits 0. A resume with other settings
 than the checkpoint's is refused (exit 2) naming the flags that differ; pass
 ``--fresh`` to start over (the folder's previous run files are removed first).
+A folder that holds a finished model but no ``checkpoint.zip`` (e.g. a copy of
+``policies/pretrained/<model>/n<N>/seed<S>``) has nothing to resume: it is refused
+(exit 2) rather than trained over; pass ``--fresh`` to replace it.
+
+One process trains in a run folder at a time: a second one on the same folder exits
+2 at once naming the first one's pid (the lock file ``.active-perception-lock`` in the
+folder; a killed run's lock is taken over).
 
 """
 
@@ -47,6 +54,9 @@ from sim.config import FOV_SHAPES, SensorConfig, TaskConfig
 from sim.exploration_env import ExplorationConfig, make_config
 from sim.io import ensure_writable_dir
 from sim.vec_env import COUNT_SAMPLINGS
+
+INTERRUPTED_EXIT = 130
+"""Exit code of a run stopped by Ctrl-C outside the training loop (128 + SIGINT)."""
 
 TASK_FLAGS = {
     "model": "--model",
@@ -346,7 +356,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"stopped at step {exc.steps} (checkpointed); rerun the same command to resume", file=sys.stderr)
         return 128 + exc.signum
     except KeyboardInterrupt:
-        return 130
+        print("interrupted; rerun the same command to resume", file=sys.stderr)
+        return INTERRUPTED_EXIT
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
