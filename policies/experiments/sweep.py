@@ -238,15 +238,15 @@ def _main(argv: list[str] | None, runner: TrialRunner | None) -> int:
         runs = args.runs or out / "runs"
         check_sweep_folder(out)
         ensure_writable_dir(out)
-        ensure_writable_dir(runs)
     except ValueError as exc:
         return cli.fail(exc)
     out, runs = out.absolute(), runs.absolute()
     try:
         with folder_lock(out / LOCK_FILE, out, "sweep folder"):
+            ensure_writable_dir(runs)
             (out / SWEEP_MARKER).touch()
             return run_sweep(sweep, runs, out, args, runner, started)
-    except cli.FolderBusy as exc:
+    except ValueError as exc:  # the folder in use (FolderBusy), or RUNS not writable
         return cli.fail(exc)
 
 
