@@ -21,6 +21,7 @@ from stable_baselines3 import PPO
 
 from policies.settings import PPOSettings
 from policies.training import read_checkpoint_state, saved_steps
+from sim.io import LOCK_FILE
 
 ROOT = Path(__file__).resolve().parent.parent
 SETTINGS = PPOSettings(
@@ -51,7 +52,9 @@ def command(out: Path, model: str) -> list[str]:
 
 
 def temporaries(out: Path) -> set[str]:
-    return {p.name for p in out.iterdir() if p.name.startswith(".")} if out.is_dir() else set()
+    """Hidden files a write left (the run's lock file, held while it trains, is not one)."""
+    names = {p.name for p in out.iterdir() if p.name.startswith(".")} if out.is_dir() else set()
+    return names - {LOCK_FILE}
 
 
 def checkpoint_steps(out: Path) -> int | None:
