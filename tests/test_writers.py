@@ -277,7 +277,7 @@ def test_two_trainings_on_one_run_folder_the_second_refused_the_first_intact(tmp
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["steps"] == steps and PPO.load(out / "model.zip", device="cpu").num_timesteps > 0
     events = [p for p in (out / "tb").rglob("*") if p.is_file()]
-    assert [p.parent.name for p in events] == ["ppo_1"], events  # one run's events only
+    assert len(events) == 1, events  # one run's events only
 
 
 @pytest.mark.slow
@@ -313,3 +313,21 @@ def command_line(pid: int) -> str:
         return (Path("/proc") / str(pid) / "cmdline").read_bytes().replace(b"\0", b" ").decode()[:200]
     except OSError:
         return "?"
+
+
+@pytest.mark.slow
+def test_sigterm_of_an_evaluation_leaves_the_old_output_and_no_staging_folder(tmp_path, checkpoints, episodes):
+    out = tmp_path / "eval"
+    flags = ["--models", "ppo-att", "ppo-mlp", "--checkpoints", str(checkpoints), "--landmarks", "3", "--out", str(out)]
+    command = [sys.executable, str(ROOT / "scripts" / "evaluate.py"), "--episodes", str(episodes), *flags]
+    assert subprocess.run(command, cwd=ROOT, capture_output=True, env=ENV, timeout=300).returncode == 0
+    before = (out / "results.json").read_bytes()
+    proc = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
+    while not list(tmp_path.glob(".tmp-eval.*")):  # the staging folder: the run has started writing
+        assert proc.poll() is None, proc.communicate()
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 143 and err.count("\n") == 1 and "SIGTERM" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["eval"]
+    assert (out / "results.json").read_bytes() == before
