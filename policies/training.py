@@ -23,6 +23,10 @@ A run folder holds:
     evaluated at its final step: the mark of a complete run.
 ``tb/``
     TensorBoard logs.
+``.active-perception-lock``
+    While a process trains in the folder: its pid, under an advisory lock
+    (:func:`sim.io.folder_lock`), so a second process on the same folder is
+    refused at once; a killed run's lock is taken over by the next.
 
 Two task kinds train through this loop (:data:`TASK_KINDS`): ``landmark``
 (the landmark task, ``ppo-att`` / ``ppo-mlp``) and ``exploration`` (the joint
