@@ -114,13 +114,15 @@ def check_after_kill(out: Path) -> tuple[bool, int | None]:
         PPO.load(out / "checkpoint.zip", device="cpu")
         steps = state["steps"]
     if (out / "manifest.json").is_file():
-        check_complete(out)
+        check_complete(out, killed=True)
     return bool(temporaries(out)), steps
 
 
-def check_complete(out: Path, model: str | None = None) -> None:
+def check_complete(out: Path, model: str | None = None, killed: bool = False) -> None:
     names = {p.name for p in out.iterdir()}
-    assert names <= RUN_FILES, names - RUN_FILES  # no temporaries of any name
+    # A killed run may leave its lock file (the next run takes it over); a finished one removes it.
+    allowed = RUN_FILES | {LOCK_FILE} if killed else RUN_FILES
+    assert names <= allowed, names - allowed  # no temporaries of any name
     manifest = json.loads((out / "manifest.json").read_text())
     state = read_checkpoint_state(out / "checkpoint.zip")
     assert manifest["steps"] == state["steps"] == saved_steps(out / "checkpoint.zip") == BUDGET
