@@ -21,6 +21,7 @@ from stable_baselines3 import PPO
 
 from policies.settings import PPOSettings
 from policies.training import read_checkpoint_state, saved_steps
+from sim.io import LOCK_FILE
 
 ROOT = Path(__file__).resolve().parent.parent
 SETTINGS = PPOSettings(
@@ -51,7 +52,9 @@ def command(out: Path, model: str) -> list[str]:
 
 
 def temporaries(out: Path) -> set[str]:
-    return {p.name for p in out.iterdir() if p.name.startswith(".")} if out.is_dir() else set()
+    """Hidden files a write left (the run's lock file, held while it trains, is not one)."""
+    names = {p.name for p in out.iterdir() if p.name.startswith(".")} if out.is_dir() else set()
+    return names - {LOCK_FILE}
 
 
 def checkpoint_steps(out: Path) -> int | None:
@@ -111,13 +114,15 @@ def check_after_kill(out: Path) -> tuple[bool, int | None]:
         PPO.load(out / "checkpoint.zip", device="cpu")
         steps = state["steps"]
     if (out / "manifest.json").is_file():
-        check_complete(out)
+        check_complete(out, killed=True)
     return bool(temporaries(out)), steps
 
 
-def check_complete(out: Path, model: str | None = None) -> None:
+def check_complete(out: Path, model: str | None = None, killed: bool = False) -> None:
     names = {p.name for p in out.iterdir()}
-    assert names <= RUN_FILES, names - RUN_FILES  # no temporaries of any name
+    # A killed run may leave its lock file (the next run takes it over); a finished one removes it.
+    allowed = RUN_FILES | {LOCK_FILE} if killed else RUN_FILES
+    assert names <= allowed, names - allowed  # no temporaries of any name
     manifest = json.loads((out / "manifest.json").read_text())
     state = read_checkpoint_state(out / "checkpoint.zip")
     assert manifest["steps"] == state["steps"] == saved_steps(out / "checkpoint.zip") == BUDGET
