@@ -308,14 +308,23 @@ def staged_dir(final: str | Path) -> Iterator[Path]:
     removed after the new one is in place); on any error the staging folder is removed
     and ``final`` is left as it was. So a reader of ``final`` never sees a mix of two runs.
     A folder that holds anything other than an earlier output is never replaced.
+    The block is the one writer of ``final``: it holds :func:`output_lock` (a no-op
+    where the caller holds it already) and removes what killed runs left beside it.
 
     Raises:
         ValueError: See :func:`check_output_location`.
+        FolderBusy: If another process is writing ``final``.
 
     """
     final = Path(final)
     check_output_location(final)
     final.parent.mkdir(parents=True, exist_ok=True)
+    with folder_lock(output_lock(final), final, "output folder"):
+        remove_stale_stages(final)
+        yield from _staged(final)
+
+
+def _staged(final: Path) -> Iterator[Path]:
     stage = temp_sibling(final)
     stage.mkdir()
     try:

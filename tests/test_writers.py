@@ -89,6 +89,21 @@ def test_a_held_lock_names_its_pid_and_a_dead_holders_lock_is_taken_over(tmp_pat
     assert not lock.exists()  # let go: removed
 
 
+def test_every_staged_output_has_one_writer(tmp_path):
+    """staged_dir itself holds the output lock: commands that stage their folder directly are covered too."""
+    out = tmp_path / "render"
+    holder = hold(output_lock(out))
+    try:
+        with pytest.raises(FolderBusy, match=f"in use by process {holder.pid}"), staged_dir(out):
+            pass
+        assert not out.exists()
+    finally:
+        stop(holder)
+    with staged_dir(out) as stage:
+        (stage / "a.txt").write_text("a")
+    assert (out / "a.txt").read_text() == "a" and not output_lock(out).exists()
+
+
 def test_remove_stale_stages_takes_only_the_folders_own(tmp_path):
     final = tmp_path / "out"
     mine = [temp_sibling(final), temp_sibling(final, ".old")]
