@@ -214,16 +214,15 @@ class FidelityConfig:
                 shared_by_object=_SHARED["ideal"],
             )
         if name == "paper":
-            return cls(
+            # The ideal flight and pose; the Unity sensor's depth noise, detection rule and V.
+            return replace(
+                cls.preset("ideal"),
                 name="paper",
-                flight=FlightConfig(profile="linear", step_duration=1.0, max_speed=1e3),
-                mount=CameraMountConfig(mount="gimbal", residual_std=0.0),
-                pose=PERFECT_POSE,
                 depth=UNITY_DEPTH,
-                segmentation="ground_truth",
-                boundary=NO_BOUNDARY_ERRORS,
                 detection=PAPER_DETECTION,
                 measurement=PAPER_MEASUREMENT,
+                shared_variance=0.0,
+                shared_by_object=(),
             )
         if name == "realistic":
             return cls(
