@@ -13,9 +13,8 @@ from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.benchmark import benchmark_mujoco_env
-from sim.mujoco.config import CALIBRATED_MEASUREMENT
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
-from sim.mujoco.fidelity import FidelityConfig, with_depth_noise
+from sim.mujoco.fidelity import IDEAL_MEASUREMENT, FidelityConfig, with_depth_noise
 from sim.mujoco.sensor import SensorChain, SensorReading
 
 
@@ -95,7 +94,7 @@ def test_same_episode_as_2d_and_measurements_near_truth():
     # Landmark 1 shows the barrel (library order): its pixels are those of its 0.28 m lid at 0.88 m.
     assert info["pixel_counts"][1] == pytest.approx(footprint_pixels("barrel", env), rel=0.05)
     assert info["pixel_counts"][0] == 0 and info["pixel_counts"][2] == 0  # out of view now
-    np.testing.assert_allclose(info["meas_var"], CALIBRATED_MEASUREMENT.variance(info["pixel_counts"], 0.0))
+    np.testing.assert_allclose(info["meas_var"], IDEAL_MEASUREMENT.variance(info["pixel_counts"], 0.0))
     # With a calibrated variance far below σ² the estimate jumps to the measurement.
     assert np.abs(info["estimates"][1] - [3.0, 0.0]).max() < 0.05
     env.close()
@@ -151,7 +150,7 @@ def test_every_detection_is_near_its_landmark_over_random_episodes():
                 # seen from inside the footprint: the landmark is within the square plus an object's size
                 assert np.abs(info["landmarks"][j] - env.agent).max() < env.scene_config.camera.footprint_half_side
             detections += int(measured.sum())
-            var = CALIBRATED_MEASUREMENT.variance(info["pixel_counts"], noise_std)
+            var = IDEAL_MEASUREMENT.variance(info["pixel_counts"], noise_std)
             np.testing.assert_allclose(info["meas_var"], var)
     assert detections >= 10
     env.close()
