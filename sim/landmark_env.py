@@ -129,7 +129,15 @@ class LandmarkLocalization2DEnv(gym.Env):
     log-det gain of the step (float array (n,), 0 where not measured),
     ``sensed_reward`` their sum (float), ``sensed_return`` the sum of
     ``sensed_reward`` over the episode so far (float; 0 at reset), i.e.
-    log det Yₛ − log det Y₀.
+    log det Yₛ − log det Y₀. Beside it, ``measured_information`` grows by I / V
+    with each detection's own V (``sensed_info_gain`` per step and landmark,
+    ``sensed_info_return`` so far); ``measured_in_fov`` marks the detections
+    whose true centre lay in the hard FoV of the true position.
+
+    The robot uses its estimated position (:attr:`estimated_agent`, the truth
+    plus the sensor model's navigation error) for the observation, the soft-FoV
+    information update and the reward; ``info["agent"]`` is the truth and
+    ``info["estimated_agent"]`` the estimate.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}

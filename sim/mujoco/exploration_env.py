@@ -31,8 +31,10 @@ One step, for every fidelity preset of the landmark MuJoCo test
    blocks (too few points) are not read.
 
 The readings enter the 2-D task's filters (:func:`sim.exploration_env.joint_update`: the
-same Kalman updates, the same tile noise draws, Ȳ and the reward from the true
-position as in 2-D), so the observation, action space, reward and ``info`` are
+same Kalman updates, the same tile noise draws; the soft FoV, Ȳ, the reward and the
+observation at the drone's *estimated* position, which equals the true one in 2-D
+and at ``ideal``; the truth flies, renders and scores), so the observation, action
+space, reward and ``info`` are
 :class:`sim.exploration_env.JointExploration2DEnv`'s and a 2-D-trained policy
 runs unchanged. Method: docs/METHOD.md §7 (sensor chain), §8 (joint task).
 """
