@@ -62,6 +62,8 @@ class EpisodeResult:
         sensed_info: The same with each detection's own V (I/V a detection;
             ``info["sensed_info_return"]``), where the env reports it.
         measurements_in_fov: The measurements whose true centre lay in the hard FoV.
+        false_associations: Measurements made of another landmark's (or the ground's) pixels,
+            where the env reports them (MuJoCo).
 
     """
 
@@ -76,6 +78,7 @@ class EpisodeResult:
     sensed_reward: float | None = None
     sensed_info: float | None = None
     measurements_in_fov: int | None = None
+    false_associations: int | None = None
 
     def summary(self) -> dict[str, float]:
         """The per-episode record written to results files."""
@@ -181,7 +184,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
     measurements) in its step info.
     """
     obs, _ = env.reset(seed=seed, options={"landmarks": episode["landmarks"], "agent": episode["agent"]})
-    total, measurements, in_fov, spent = 0.0, 0, 0, 0.0
+    total, measurements, in_fov, wrong, spent = 0.0, 0, 0, 0, 0.0
     terminated = truncated = False
     info: dict = {}
     while not (terminated or truncated):
@@ -192,6 +195,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         total += reward
         measurements += int(np.sum(info.get("measured", 0)))
         in_fov += int(np.sum(info.get("measured_in_fov", 0)))
+        wrong += int(np.sum(info.get("false_association", 0)))
     base = env.unwrapped
     return EpisodeResult(
         reward=float(total),
@@ -205,6 +209,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         sensed_reward=float(info["sensed_return"]) if "sensed_return" in info else None,
         sensed_info=float(info["sensed_info_return"]) if "sensed_info_return" in info else None,
         measurements_in_fov=in_fov if "measured_in_fov" in info else None,
+        false_associations=wrong if "false_association" in info else None,
     )
 
 

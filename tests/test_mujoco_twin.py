@@ -132,3 +132,15 @@ def test_mujoco_exploration_observes_its_estimated_pose():
         np.testing.assert_allclose(env.trajectory[-1], info["agent"])
     finally:
         env.close()
+
+
+def test_false_associations_count_detections_made_of_other_pixels():
+    from sim.mujoco.sensor import false_associations
+
+    truth = np.full((4, 4), -1)
+    truth[:2, :2], truth[2:, 2:] = 0, 1
+    seen = truth.copy()
+    seen[2:, 2:] = 2  # landmark 2's detection is landmark 1's pixels
+    seen[0, 3] = 1  # landmark 1's detection is one pixel of ground
+    np.testing.assert_array_equal(false_associations(np.array([True, True, True]), seen, truth), [False, True, True])
+    assert not false_associations(np.array([True, False, False]), truth, truth).any()

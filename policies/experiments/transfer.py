@@ -129,6 +129,7 @@ def summary_row(
         "sensed_reward_std": round(float(sensed.std()), 4),
         "detections_mean": round(float(np.mean([r.measurements for r in results])), 3),
         "detections_in_fov_mean": round(float(np.mean([r.measurements_in_fov for r in results])), 3),
+        "false_association_rate": false_rate(results),
         "mae": round(float(np.mean([r.mae for r in results])), 4),
         "nees_mean": None,
         "nees_image_mean": None,
@@ -144,6 +145,14 @@ def summary_row(
             row[f"{key}_samples"] = len(values)
             row[f"{key}_interval"] = [round(low, 4), round(high, 4)]
     return row
+
+
+def false_rate(results: Sequence[EpisodeResult]) -> float | None:
+    """False associations per detection over the episodes (None where the env does not report them)."""
+    if any(r.false_associations is None for r in results):
+        return None
+    total = sum(r.measurements for r in results)
+    return round(sum(r.false_associations for r in results) / total, 4) if total else 0.0
 
 
 def ratio(a: float, b: float) -> float:
@@ -265,20 +274,21 @@ def markdown(rows: list[dict], twins: list[dict], ranking: list[dict]) -> str:
         "## Filter consistency in MuJoCo (NEES of the evaluation posteriors, measured landmarks at the episode end)",
         "",
         "| fidelity | landmarks | method | samples N | mean NEES | image NEES (pose bias known) | 95 % interval "
-        "| inside |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| inside | false associations per detection |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         if r["env"] != "mujoco":
             continue
+        wrong = fmt(r.get("false_association_rate"), ".3f")
         if r.get("nees_mean") is None:
-            lines.append(f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | 0 | — | — | — | — |")
+            lines.append(f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | 0 | — | — | — | — | {wrong} |")
             continue
         low, high = r["nees_interval"]
         inside = all(nees_inside(r, k) in (True, None) for k in ("nees", "nees_image"))
         lines.append(
             f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | {r['nees_samples']} | {r['nees_mean']:.2f} | "
-            f"{fmt(r['nees_image_mean'])} | [{low:.2f}, {high:.2f}] | {'yes' if inside else 'NO'} |"
+            f"{fmt(r['nees_image_mean'])} | [{low:.2f}, {high:.2f}] | {'yes' if inside else 'NO'} | {wrong} |"
         )
     return "\n".join(lines) + "\n"
 

@@ -295,6 +295,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             truncated=det.truncated.copy(),
             occluded=det.occluded.copy(),
             meas_var=None if reading.variance is None else reading.variance.copy(),
+            false_association=reading.false_association.copy(),
         )
         if terminated or truncated:
             info["nees"] = self.consistency.nees(self._episode.landmarks)

@@ -34,6 +34,9 @@ class SensorReading:
         labels: Landmark id per pixel, −1 for the background, (H, W).
         variance: Per-axis variance of each centre, m², (n,): the V of the filter.
         white_variance: Its image part alone (without the pose biases), m², (n,).
+        false_association: Detections whose pixels are mostly not their landmark's
+            in the true segmentation (a wrong association of the RGB detector, or
+            a boundary error that swapped a mask), bool (n,); evaluation only.
 
     """
 
@@ -42,6 +45,7 @@ class SensorReading:
     labels: np.ndarray
     variance: np.ndarray
     white_variance: np.ndarray
+    false_association: np.ndarray
 
 
 class RenderedSensor:
@@ -91,6 +95,24 @@ class RenderedSensor:
     def pose(self, data: mujoco.MjData) -> CameraPose:
         """The downward camera's pose in ``data``."""
         return CameraPose.from_opengl(data.cam_xpos[self.camera_id], data.cam_xmat[self.camera_id])
+
+
+def false_associations(detected: np.ndarray, seen: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Which detections are mostly made of pixels that truly belong elsewhere, bool (n,).
+
+    Args:
+        detected: Which landmarks were detected, bool (n,).
+        seen: The landmark id per pixel that perception used (H, W), −1 background.
+        truth: The true landmark id per pixel (H, W), −1 background.
+
+    """
+    n = len(detected)
+    wrong = np.zeros(n, dtype=bool)
+    for j in np.flatnonzero(detected):
+        mine = truth[seen == j]
+        counts = np.bincount(mine + 1, minlength=n + 1)  # slot 0: background
+        wrong[j] = int(counts.argmax()) != j + 1
+    return wrong
 
 
 def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tuple[float, float]:
@@ -156,7 +178,8 @@ class SensorChain(RenderedSensor):
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
         det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.white_variance(det)
-        return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white)
+        wrong = false_associations(det.detected, seen, labels)
+        return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white, wrong)
 
     def white_variance(self, det) -> np.ndarray:
         """Per-axis V of the image part of each detection, m²: calibrated fit, plus the truncation terms."""
