@@ -21,7 +21,7 @@ from perception.camera import CameraPose, Intrinsics, backproject_pixels
 BACKGROUND = -1
 """Segmentation value of pixels that show no landmark."""
 
-# The four 4-neighbourhood pixel offsets (row, col) used to find occlusion edges.
+# The four 4-neighbourhood pixel offsets (row, col) where occlusion edges are looked for.
 _NEIGHBOURS = ((0, 1), (0, -1), (1, 0), (-1, 0))
 
 

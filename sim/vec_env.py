@@ -201,7 +201,7 @@ class LandmarkVecEnv(ArrayVecEnv):
         if self.mixed:
             if self._options[i]:
                 raise ValueError("reset options need a fixed landmark count (no landmark_counts)")
-            # "episode" keeps its original uniform draw (the same stream as before the option).
+            # "episode" draws with integers(): the draws the committed mixed-count models trained on.
             if self.count_sampling == "episode":
                 pick = rng.integers(len(self.tasks))
             else:

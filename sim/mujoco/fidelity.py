@@ -362,7 +362,7 @@ def perceive(
         depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
     n = len(np.asarray(means).reshape(-1, 2))
     detection = config.detection
-    # Truncated landmarks need their objects' footprint reach; without it they are dropped as before.
+    # Truncated landmarks need their objects' footprint reach; without it they are dropped.
     use_truncated = config.use_truncated and reach is not None
     if use_truncated:
         detection = replace(detection, reject_truncated=False)
