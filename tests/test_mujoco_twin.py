@@ -124,10 +124,9 @@ def test_mujoco_exploration_observes_its_estimated_pose():
     env = JointExplorationMuJoCoEnv(fidelity="harsh", rho=0.2)
     try:
         obs, info = env.reset(seed=2)
-        error = env._flight.pose_error.position[:2]
-        np.testing.assert_allclose(obs["landmarks"][:2], info["agent"] + error, atol=1e-5)
+        np.testing.assert_allclose(obs["landmarks"][:2], info["agent"] + env.pose_error[:2], atol=1e-5)
         obs, _, _, _, info = env.step(np.array([0.5, -0.5]))
-        np.testing.assert_allclose(info["estimated_agent"], info["agent"] + env._flight.pose_error.position[:2])
+        np.testing.assert_allclose(info["estimated_agent"], info["agent"] + env.pose_error[:2])
         np.testing.assert_allclose(obs["landmarks"][:2], info["estimated_agent"], atol=1e-5)
         np.testing.assert_allclose(env.trajectory[-1], info["agent"])
     finally:

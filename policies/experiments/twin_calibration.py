@@ -39,6 +39,7 @@ from sim.mujoco.assets import REPO_ROOT
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 from sim.mujoco.fidelity import FidelityConfig, own_pose
+from sim.mujoco.scene import library_objects
 from sim.sensor_model import TWIN_PRESETS, TwinCalibration, calibration_path, fingerprint
 
 CALIBRATION_EPISODE_SEED = 500_000
@@ -161,9 +162,7 @@ def calibrate(preset: str, counts: Sequence[int], episodes: int, models: Path, c
     """Collect and fit the twin of ``preset`` (see the module docstring)."""
     scene = SceneConfig()
     fidelity = FidelityConfig.preset(preset)
-    env = LandmarkLocalizationMuJoCoEnv(task=transfer_task(counts[0]), fidelity=preset)
-    objects = tuple(o.name for o in env._objects)
-    env.close()
+    objects = tuple(o.name for o in library_objects())  # the env's assignment: landmark j shows objects[j % K]
     commit = git_commit()  # the code that collects, read before the long run
     samples = collect(preset, counts, episodes, models)
     table = fit(samples, len(objects))

@@ -384,6 +384,12 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         return blocks
 
     @property
+    def pose_error(self) -> np.ndarray:
+        """The drone's navigation error now (6,): position (m), then roll, pitch, yaw (rad)."""
+        e = self._flight.pose_error
+        return np.r_[e.position, e.attitude]
+
+    @property
     def true_agent(self) -> np.ndarray:
         """The quadrotor's true planar position (2,); ``state.agent`` is its estimate."""
         return self.state.agent if self._true is None else self._true
