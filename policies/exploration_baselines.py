@@ -26,12 +26,13 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from policies.planners import planning_objective_torch, soft_visibility_torch
+from policies.planners import planning_objective_torch
 from sim.config import check_non_negative, check_non_negative_int, check_number, check_positive, check_positive_int
 from sim.dynamics import move
 from sim.exploration import estimate_occupancy, map_log_det_gain, tile_visibility
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, JointState, joint_observation, weighted_terms
 from sim.fov import soft_visibility
+from sim.fov_torch import soft_visibility_torch
 from sim.information import information_update, log_det_gain
 
 EnvActor = Callable[[ExplorationVecEnv], np.ndarray]

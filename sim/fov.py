@@ -2,7 +2,7 @@
 
 Pure numpy functions broadcasting over any leading batch dimensions. This is the
 single definition of the FoV used by the 2-D environment, the vectorized
-environment, the MuJoCo environment and the planners (``policies/planners.py``
+environment, the MuJoCo environment and the planners (:mod:`sim.fov_torch`
 mirrors these formulas in torch for autograd and is tested against them).
 """
 

@@ -20,13 +20,12 @@ from policies.planners import (
     make_planner,
     planning_objective,
     planning_objective_torch,
-    probit_torch,
-    soft_visibility_torch,
 )
 from policies.rollouts import run_batch
 from sim import observation as layout
 from sim.config import SensorConfig, TaskConfig
 from sim.fov import probit, soft_visibility
+from sim.fov_torch import probit_torch, soft_visibility_torch
 
 FAST_ICR = ICRConfig(iterations=5, online_iterations=3)
 FAST_CEM = CEMConfig(samples=40, iterations=5, populations=2, polish_iterations=5)
