@@ -143,3 +143,16 @@ def test_false_associations_count_detections_made_of_other_pixels():
     seen[0, 3] = 1  # landmark 1's detection is one pixel of ground
     np.testing.assert_array_equal(false_associations(np.array([True, True, True]), seen, truth), [False, True, True])
     assert not false_associations(np.array([True, False, False]), truth, truth).any()
+
+
+def test_the_mujoco_exploration_env_is_registered():
+    import gymnasium as gym
+
+    env = gym.make("JointExplorationMuJoCo-v0", fidelity="ideal", rho=0.2)
+    try:
+        obs, _ = env.reset(seed=0)
+        assert env.spec.max_episode_steps == env.unwrapped.config.horizon
+        assert set(obs) >= {"landmarks", "map"}
+        env.step(np.zeros(2))
+    finally:
+        env.close()
