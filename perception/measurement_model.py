@@ -9,7 +9,7 @@ where k is the landmark's pixel count and s the depth noise std: a floor for the
 shape and perspective bias, a term that averages out over the pixels for depth
 noise, and one for the pixel quantization of the outline. The coefficients are
 fitted by non-negative least squares to renderer samples
-(``sim.mujoco.variance_calibration``) and the result feeds the Kalman mean update as V.
+(``policies.experiments.variance_calibration``) and the result feeds the Kalman mean update as V.
 """
 
 from __future__ import annotations

@@ -52,6 +52,18 @@ def imported_modules(path: Path) -> set[str]:
     return names
 
 
+def test_layers_point_one_way():
+    """sim and perception never import policies, anywhere in a file (inside functions too)."""
+    offenders = [
+        str(path.relative_to(ROOT))
+        for package in ("sim", "perception")
+        for path in sorted((ROOT / package).rglob("*.py"))
+        if "policies" in imported_modules(path)
+    ]
+    assert offenders == []
+    assert "policies" in imported_modules(ROOT / "policies" / "experiments" / "transfer.py")  # a real import
+
+
 def test_the_core_never_imports_ray():
     offenders = [
         str(path.relative_to(ROOT))

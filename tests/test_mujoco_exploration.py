@@ -11,6 +11,7 @@ pytest.importorskip("mujoco")
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
 from perception.pose import PoseError
+from policies.experiments.exploration_mujoco import check_fidelities
 from sim.exploration import MapConfig, rasterize
 from sim.exploration_env import JointExploration2DEnv
 from sim.mujoco.exploration_env import (
@@ -20,7 +21,6 @@ from sim.mujoco.exploration_env import (
     obstacle_points,
     tile_occupancy,
 )
-from sim.mujoco.exploration_eval import check_fidelities
 from sim.mujoco.fidelity import PRESETS
 from sim.mujoco.obstacle_meshes import (
     OBSTACLE_SHAPES,

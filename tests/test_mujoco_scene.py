@@ -19,9 +19,10 @@ import trimesh
 
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import detect_landmarks
+from policies.experiments import author_scene
 from sim.io import OUTPUT_MARKER
 from sim.mujoco import assets as A
-from sim.mujoco import author_scene, meshes
+from sim.mujoco import meshes
 from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import check_authored_layout, write_scene_files
 from sim.mujoco.config import CameraConfig, SceneConfig
@@ -196,7 +197,7 @@ def test_backend_error_names_system_packages():
         gl_context_class(None)
 
 
-@pytest.mark.parametrize("module", ["sim.mujoco.variance_calibration", "sim.mujoco.env", "sim.mujoco.render"])
+@pytest.mark.parametrize("module", ["policies.experiments.variance_calibration", "sim.mujoco.env", "sim.mujoco.render"])
 def test_importing_a_module_selects_the_backend_before_mujoco_loads(module):
     env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
     code = textwrap.dedent(f"""

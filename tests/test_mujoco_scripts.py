@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from perception.measurement_model import fit_measurement_model
-from sim.mujoco import doctor, render_episode
-from sim.mujoco.variance_calibration import collect_samples
+from policies.experiments import render_episode
+from policies.experiments.variance_calibration import collect_samples
+from sim.mujoco import doctor
 
 ROOT = Path(__file__).resolve().parents[1]
 

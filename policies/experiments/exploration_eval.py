@@ -139,7 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:
         return cli.fail(exc)
     if args.env == "mujoco":
-        from sim.mujoco.exploration_eval import main_mujoco
+        from policies.experiments.exploration_mujoco import main_mujoco
 
         return main_mujoco(args, layouts, models)
     rhos = sorted(set(args.rho) | {rho for _, rho, _ in specs})

@@ -99,7 +99,8 @@ class SceneConfig:
 
 
 CALIBRATED_MEASUREMENT = MeasurementModel(floor=2.65e-5, noise_coef=0.321, pixel_coef=0.0)
-"""Per-axis variance of a detection's centre, m², from ``python -m sim.mujoco.variance_calibration --poses 150``.
+"""Per-axis variance of a detection's centre, m², from
+``python -m policies.experiments.variance_calibration --poses 150``.
 
 Fitted on 5490 detections of the six library objects at the default camera
 (6 m, 100 px, square footprint of half-side 2 m) with depth noise 0-0.1 m:

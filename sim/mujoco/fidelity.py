@@ -57,7 +57,7 @@ _HOVER_JITTER_DEG = 1.0
 
 
 IDEAL_MEASUREMENT = MeasurementModel(floor=3.07e-5)
-"""Image V of the ``ideal`` chain on the views the test flies (``python -m sim.mujoco.variance_calibration
+"""Image V of the ``ideal`` chain on the views the test flies (``python -m policies.experiments.variance_calibration
 --fidelity ideal``: 844 detections, RMSE 5.5 mm); the fit on uniform poses (``CALIBRATED_MEASUREMENT``,
 floor 2.65·10⁻⁵ m²) is overconfident on them by about 15 % (NEES 2.67 against [1.60, 2.44] at 5 landmarks)."""
 PAPER_MEASUREMENT = MeasurementModel(floor=0.25)
@@ -67,7 +67,7 @@ PAPER_DETECTION = DetectionConfig(min_pixels=1, reject_truncated=False, reject_o
 REALISTIC_MEASUREMENT = MeasurementModel(floor=2.11e-4, noise_coef=0.0, pixel_coef=0.0301)
 """Image part of V of the ``realistic`` chain, m² per axis (pixel term at its fixed depth σ).
 
-From ``python -m sim.mujoco.variance_calibration --fidelity realistic``: 1641
+From ``python -m policies.experiments.variance_calibration --fidelity realistic``: 1641
 detections (804 truncated) on 150 held-out random 5-landmark layouts flown by
 ``ppo-att-square`` with a perfect own pose; RMSE per axis 2.0 cm (full), 4.1 cm
 (truncated); truncation term 6.0·10⁻⁴ m², shared part 1.6·10⁻⁴ m² (per object below).
@@ -103,7 +103,7 @@ class FidelityConfig:
         detector: RGB detector settings (``segmentation="rgb_detector"``).
         detection: Pixel threshold and truncation/occlusion rules of back-projection.
         measurement: Pixel-count and depth-noise part of V (calibrated per preset,
-            ``python -m sim.mujoco.variance_calibration --fidelity NAME``).
+            ``python -m policies.experiments.variance_calibration --fidelity NAME``).
         use_truncated: Measure landmarks cut by the image border too, centred from
             the visible outline and the object's known footprint
             (:func:`perception.detection.footprint_centre`) with a larger V; off,

@@ -196,7 +196,7 @@ def main_mujoco(args: argparse.Namespace, layouts: list[dict[str, Any]], models:
     if not rhos:
         print("error: --env mujoco needs the committed ppo-joint policies (policies/pretrained)", file=sys.stderr)
         return 2
-    from sim.mujoco.render_episode import write_video
+    from policies.experiments.render_episode import write_video
 
     doc: dict[str, Any] = {"episodes_file": str(args.episodes), "fidelity": fidelities, "results": {}}
     with staged_dir(args.out) as stage:

@@ -6,12 +6,12 @@ adds depth noise of several strengths, runs the detection, and fits
 The fitted coefficients are committed as ``CALIBRATED_MEASUREMENT`` in
 ``sim/mujoco/config.py``; re-run after changing the camera or the library:
 
-    python -m sim.mujoco.variance_calibration --poses 150 --out outputs/calibration.json
+    python -m policies.experiments.variance_calibration --poses 150 --out outputs/calibration.json
 
 A fidelity preset's chain (docs/METHOD.md §7) is calibrated on the views the
 transfer test flies (:func:`calibrate_preset`):
 
-    python -m sim.mujoco.variance_calibration --fidelity realistic
+    python -m policies.experiments.variance_calibration --fidelity realistic
 """
 
 from __future__ import annotations
