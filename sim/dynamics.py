@@ -1,4 +1,4 @@
-"""Motion, the analytic 2-D sensor, episode sampling and the validation of reset options.
+"""Motion, episode sampling and the validation of reset options (the sensors: :mod:`sim.sensor_model`).
 
 The observation layout lives in :mod:`sim.observation`.
 
@@ -16,8 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.config import SensorConfig, TaskConfig
-from sim.fov import in_fov
+from sim.config import TaskConfig
 
 
 def move(agent: np.ndarray, action: np.ndarray, action_scale: float, noise: np.ndarray) -> np.ndarray:
@@ -31,24 +30,6 @@ def move(agent: np.ndarray, action: np.ndarray, action_scale: float, noise: np.n
 
     """
     return agent + action_scale * np.clip(action, -1.0, 1.0) + noise
-
-
-def sense_analytic(
-    agent: np.ndarray, landmarks: np.ndarray, noise: np.ndarray, sensor: SensorConfig
-) -> tuple[np.ndarray, np.ndarray]:
-    """The 2-D sensor: landmarks inside the hard FoV are measured as y + v.
-
-    Args:
-        agent: Positions (..., 2).
-        landmarks: True landmarks (..., n, 2).
-        noise: Measurement noise in metres, (..., n, 2).
-        sensor: Sensor configuration.
-
-    Returns:
-        ``(measured, z)``: bool (..., n) and measurements (..., n, 2).
-
-    """
-    return in_fov(agent, landmarks, sensor), landmarks + noise
 
 
 @dataclass
