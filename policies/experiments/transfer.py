@@ -311,13 +311,6 @@ def save_transfer_figure(path: Path, flat: Sequence[EpisodeResult], mj: Sequence
     plt.close(fig)
 
 
-def save_video(path: Path, actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> int:
-    """Write one MuJoCo episode as MP4 (composite frames, substeps included); returns the frame count."""
-    data, frames = render_video(actor, env_kwargs, episode, seed)
-    atomic_write_bytes(path, data)
-    return frames
-
-
 def render_video(actor: Actor, env_kwargs: dict, episode: dict, seed: int) -> tuple[bytes, int]:
     """One MuJoCo episode as MP4 bytes (composite frames, substeps included), and its frame count."""
     import cv2

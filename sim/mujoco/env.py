@@ -262,6 +262,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
         # One child generator for the chain, seeded from the episode's: same seed, same episode.
         rng = np.random.default_rng(self.np_random.integers(2**63))
+        # The flight's attitude states; its navigation error is unused here (the task's is self.pose_error,
+        # drawn like the twin's), but its draw keeps the chain's stream of the measured results.
         self._flight = FlightState.initial(self.fidelity, rng)
         mujoco.mj_resetData(self.model, self.data)
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
@@ -310,9 +312,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
     def _sense(self) -> Reading:
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
         f = self._flight
-        f.pose_error = PoseError(self.pose_error[:3].copy(), self.pose_error[3:].copy())
+        error = PoseError(self.pose_error[:3], self.pose_error[3:])  # the task's navigation error, not f's
         mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
-        reading = self.sensor.measure(self.data, f.pose_error, f.commanded, self.mean, mean_std, f.rng)
+        reading = self.sensor.measure(self.data, error, f.commanded, self.mean, mean_std, f.rng)
         self._last_reading = reading
         det = reading.detection
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.

@@ -358,8 +358,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         self._flight = FlightState.initial(self.fidelity, rng)
         # The belief (observation, soft FoV, reward) starts from where the robot believes it is.
         self._true = ep.agent.copy()
-        self.state = initial_state(self._true + self._flight.pose_error.position[:2], ep.mean, self.config,
-                                   self.centres)  # fmt: skip
+        self.state = initial_state(self._true + self.pose_error[:2], ep.mean, self.config, self.centres)
         obs, info = joint_observation(self.state, self.config, self.t), self._info_dict()
         self.blocks = blocks
         self._build(blocks, ep.landmarks, yaws)
@@ -464,7 +463,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         det, tiles = got["detection"], got["tiles"]
         self.state, out = joint_update(
             self.state,
-            self._true + self._flight.pose_error.position[:2],
+            self._true + self.pose_error[:2],
             det.centres,
             got["measured"],
             tiles.occupancy + ep.map_noise[self.t],
