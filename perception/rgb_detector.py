@@ -8,12 +8,10 @@ A classical detector for objects on a ground of one dominant colour (grass):
    the footprint);
 2. blobs: morphological opening removes single-pixel specks, 8-connected
    components (OpenCV) are the candidate objects, kept within an area range;
-3. association: the current landmark estimates are projected into the image
-   with the drone's estimated pose, and blobs are assigned to landmarks by the
-   Hungarian algorithm (``scipy.optimize.linear_sum_assignment``) on the pixel
-   distance between blob centroid and projected estimate, each landmark
-   accepting blobs only within its gate (a few σ of the estimate's
-   uncertainty, in pixels, and at least ``gate_min_px``).
+3. association: each blob centroid's ray is cut with the ground at the drone's
+   estimated pose, and the ground points are assigned to the predicted
+   landmarks by joint compatibility (:mod:`perception.association`), so a
+   navigation bias shared by the whole view does not swap landmarks.
 
 The result is a label image in the segmentation format (landmark id per pixel,
 :data:`~perception.detection.BACKGROUND` elsewhere), so back-projection and the
@@ -26,16 +24,14 @@ the field.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
-from perception.camera import CameraPose, Intrinsics, project
+from perception.association import AssociationConfig, LandmarkPrediction, associate
+from perception.camera import CameraPose, Intrinsics
 from perception.detection import BACKGROUND
-
-_UNGATED = 1e9
 
 
 @dataclass(frozen=True)
@@ -53,8 +49,11 @@ class RGBDetectorConfig:
         min_area_px: Smallest blob kept, pixels.
         max_area_px: Largest blob kept, pixels (larger ones are ground, shadow
             or merged clutter).
-        gate_sigmas: Gate radius in σ of the estimate's uncertainty.
-        gate_min_px: Smallest gate radius, pixels.
+        association: How blobs are assigned to landmarks.
+        rendered_saturation: How far an object's rendered chromaticity lies from
+            grey relative to its material colour's (white ambient and specular
+            light desaturate it: 0.74–0.90 over the library objects rendered at
+            ``harsh``), the detector's model of what each landmark looks like.
         rgb_noise_std: Camera read noise added before detection, 8-bit DN (a
             small-sensor CMOS camera in daylight: 1–3 DN).
 
@@ -65,15 +64,19 @@ class RGBDetectorConfig:
     open_iterations: int = 1
     min_area_px: int = 10
     max_area_px: int = 2500
-    gate_sigmas: float = 3.0
-    gate_min_px: float = 10.0
     rgb_noise_std: float = 2.0
+    association: AssociationConfig = field(default_factory=AssociationConfig)
+    rendered_saturation: float = 0.8
 
     def __post_init__(self) -> None:
-        for name in ("chroma_threshold", "gate_sigmas", "gate_min_px", "rgb_noise_std"):
+        for name in ("chroma_threshold", "rgb_noise_std"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"RGBDetectorConfig.{name} must be a finite number >= 0, got {value!r}")
+        if not (0.0 < self.rendered_saturation <= 1.0):
+            raise ValueError(
+                f"RGBDetectorConfig.rendered_saturation must be in (0, 1], got {self.rendered_saturation!r}"
+            )
         if not (math.isfinite(self.brightness_ratio) and self.brightness_ratio > 1):
             raise ValueError(f"RGBDetectorConfig.brightness_ratio must be > 1, got {self.brightness_ratio!r}")
         for name in ("open_iterations", "min_area_px", "max_area_px"):
@@ -146,57 +149,55 @@ def find_blobs(mask: np.ndarray, config: RGBDetectorConfig) -> Blobs:
     return Blobs(remap[comp], cents[1:][keep] + 0.5, areas[keep].astype(np.int64))
 
 
-def project_estimates(means: np.ndarray, intr: Intrinsics, pose: CameraPose) -> tuple[np.ndarray, np.ndarray]:
-    """Image coordinates (n, 2) of the landmark estimates on the ground, and whether each is in front (n,)."""
-    means = np.asarray(means, dtype=float).reshape(-1, 2)
-    uv, depth = project(np.c_[means, np.zeros(len(means))], intr, pose)
-    return uv, depth > 0
+def ground_points(uv: np.ndarray, intr: Intrinsics, pose: CameraPose) -> np.ndarray:
+    """Where the rays of image points (m, 2) meet the ground plane z = 0, (m, 2); NaN for rays that miss it."""
+    uv = np.asarray(uv, dtype=float).reshape(-1, 2)
+    rays = np.stack([(uv[:, 0] - intr.cx) / intr.fx, (uv[:, 1] - intr.cy) / intr.fy, np.ones(len(uv))], axis=1)
+    world = rays @ pose.rotation.T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -pose.position[2] / world[:, 2]
+    points = pose.position[:2] + t[:, None] * world[:, :2]
+    points[~(t > 0)] = np.nan
+    return points
 
 
-def associate(blob_uv: np.ndarray, predicted_uv: np.ndarray, gate_px: np.ndarray | float) -> np.ndarray:
-    """Gated Hungarian assignment of blobs to landmarks.
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """Chromaticity (r, g) = (R, G) / (R + G + B) of RGB values (..., 3), with the foreground mask's +1 offset."""
+    img = np.asarray(rgb, dtype=float) + 1.0
+    return img[..., :2] / img.sum(axis=-1, keepdims=True)
 
-    Args:
-        blob_uv: Blob centroids (m, 2), pixels.
-        predicted_uv: Projected landmark estimates (n, 2), pixels (NaN: not predictable).
-        gate_px: Gate radius per landmark (n,) or one for all, pixels.
 
-    Returns:
-        Landmark id of each blob (m,), −1 where unassigned; each landmark gets at
-        most one blob, and only within its gate.
+def expected_chromaticity(rgba: np.ndarray, config: RGBDetectorConfig) -> np.ndarray:
+    """The chromaticity objects of material colours ``rgba`` (n, 4 or 3; 0–1) show when rendered, (n, 2)."""
+    rgb = np.asarray(rgba, dtype=float).reshape(len(rgba), -1)[:, :3]
+    material = rgb / rgb.sum(axis=1, keepdims=True)
+    return 1.0 / 3.0 + config.rendered_saturation * (material[:, :2] - 1.0 / 3.0)
 
-    """
-    blob_uv = np.asarray(blob_uv, dtype=float).reshape(-1, 2)
-    predicted_uv = np.asarray(predicted_uv, dtype=float).reshape(-1, 2)
-    out = np.full(len(blob_uv), -1, dtype=np.int64)
-    if len(blob_uv) == 0 or len(predicted_uv) == 0:
-        return out
-    gate = np.broadcast_to(np.asarray(gate_px, dtype=float), (len(predicted_uv),))
-    dist = np.linalg.norm(blob_uv[:, None, :] - predicted_uv[None, :, :], axis=2)
-    allowed = np.isfinite(dist) & (dist <= gate[None, :])
-    cost = np.where(allowed, dist, _UNGATED)
-    rows, cols = linear_sum_assignment(cost)
-    ok = allowed[rows, cols]
-    out[rows[ok]] = cols[ok]
-    return out
+
+def blob_chromaticity(rgb: np.ndarray, blobs: Blobs) -> np.ndarray:
+    """Chromaticity of each blob's mean colour, (m, 2)."""
+    inside = blobs.labels >= 0
+    index = blobs.labels[inside]
+    pixels = np.asarray(rgb, dtype=float)[inside]
+    m = len(blobs.areas)
+    sums = np.stack([np.bincount(index, weights=pixels[:, c], minlength=m) for c in range(3)], axis=1)
+    return chromaticity(sums / np.maximum(blobs.areas, 1)[:, None])
 
 
 def detect_rgb(
     rgb: np.ndarray,
-    means: np.ndarray,
-    mean_std: np.ndarray | float,
+    prediction: LandmarkPrediction,
     intr: Intrinsics,
     pose: CameraPose,
     config: RGBDetectorConfig,
     rng: np.random.Generator,
 ) -> np.ndarray:
-    """Landmark label image from the RGB image and the current estimates.
+    """Landmark label image from the RGB image and the predicted landmarks.
 
     Args:
         rgb: Rendered image (H, W, 3), uint8.
-        means: Current landmark estimates (n, 2), metres.
-        mean_std: σ of each estimate (n,) or one for all, metres (for the gate;
-            add the pose estimate's horizontal σ in quadrature where it matters).
+        prediction: The landmarks' predicted ground points and covariance in the
+            estimated world frame (the bias tracker's, or independent estimates).
         intr: Intrinsics.
         pose: The drone's estimated camera pose.
         config: Detector settings.
@@ -209,15 +210,14 @@ def detect_rgb(
     """
     noisy = add_rgb_noise(rgb, config.rgb_noise_std, rng)
     blobs = find_blobs(foreground_mask(noisy, config), config)
-    means = np.asarray(means, dtype=float).reshape(-1, 2)
     labels = np.full(blobs.labels.shape, BACKGROUND, dtype=np.int32)
-    if len(blobs.areas) == 0 or len(means) == 0:
+    if len(blobs.areas) == 0 or len(prediction.mean) == 0:
         return labels
-    uv, front = project_estimates(means, intr, pose)
-    uv[~front] = np.nan
-    height = max(float(pose.position[2]), 1e-6)  # ground distance at the nadir
-    std = np.broadcast_to(np.asarray(mean_std, dtype=float), (len(means),))
-    gate = np.maximum(config.gate_min_px, config.gate_sigmas * std * intr.fx / height)
-    ids = associate(blobs.centroids, uv, gate)
+    ids = np.full(len(blobs.areas), -1, dtype=np.int64)
+    # The largest blobs first: the search is exponential in the blobs it weighs.
+    kept = np.argsort(-blobs.areas, kind="stable")[: config.association.max_blobs]
+    points = ground_points(blobs.centroids[kept], intr, pose)
+    chroma = blob_chromaticity(noisy, blobs)[kept] if prediction.chroma is not None else None
+    ids[kept] = associate(points, config.association.centroid_std**2, prediction, config.association, chroma)
     lut = np.append(ids, BACKGROUND).astype(np.int32)  # blob −1 -> the last entry, background
     return lut[blobs.labels]

@@ -1,4 +1,4 @@
-"""The RGB detector: foreground, blobs, gated Hungarian association, and a rendered scene."""
+"""The RGB detector: foreground, blobs, association (tests/test_association.py), and a rendered scene."""
 
 import math
 
@@ -6,15 +6,17 @@ import cv2
 import numpy as np
 import pytest
 
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose, intrinsics_from_fovy, project
 from perception.detection import BACKGROUND, detect_landmarks
 from perception.rgb_detector import (
     RGBDetectorConfig,
-    associate,
     detect_rgb,
+    expected_chromaticity,
     find_blobs,
     foreground_mask,
 )
+from sim.mujoco import assets as A
 from sim.mujoco.flight import NADIR_CAMERA
 
 INTR = intrinsics_from_fovy(math.degrees(2 * math.atan(2 / 6)), 100, 100)
@@ -22,6 +24,9 @@ GRASS = ((99, 120, 85), (92, 112, 79))
 LAYOUT = np.array([[-1.1, -1.0], [1.0, -1.1], [1.1, 1.0], [-1.0, 1.1], [0.0, 0.0]])
 """Five landmarks, all fully inside the 4 m × 4 m footprint of a camera at (0.2, −0.1, 6)."""
 CAMERA_XY = (0.2, -0.1)
+OBJECTS = A.LANDMARK_LIBRARY[:5]
+RGBA = [A.LANDMARK_RGBA[name] for name in OBJECTS]
+"""The rendered scene's objects and their material colours."""
 
 
 def _checker():
@@ -30,24 +35,6 @@ def _checker():
     tile = ((rows // 25) + (cols // 25)) % 2
     img[tile == 0], img[tile == 1] = GRASS
     return img
-
-
-def test_associate_is_gated_and_one_to_one():
-    blobs = np.array([[10.0, 10.0], [50.0, 50.0], [90.0, 12.0], [54.0, 46.0]])
-    pred = np.array([[51.0, 49.0], [11.0, 9.0], [30.0, 80.0]])
-    # blob 3 is within landmark 0's gate too, but blob 1 is nearer; blob 2 and landmark 2 are outside every gate
-    assert list(associate(blobs, pred, 5.0)) == [1, 0, -1, -1]
-    assert associate(np.empty((0, 2)), pred, 5.0).shape == (0,)
-    assert list(associate(blobs, np.array([[np.nan, np.nan]]), 5.0)) == [-1] * 4
-    # per-landmark gates
-    ids = associate(np.array([[0.0, 0.0]]), np.array([[20.0, 0.0]]), np.array([25.0]))
-    assert list(ids) == [0]
-
-
-def test_swapped_estimates_are_resolved_by_the_assignment():
-    blobs = np.array([[20.0, 20.0], [30.0, 20.0]])
-    pred = np.array([[28.0, 20.0], [22.0, 20.0]])  # landmark 0 predicted near blob 1
-    assert list(associate(blobs, pred, 50.0)) == [1, 0]
 
 
 def test_foreground_and_blob_limits_on_a_synthetic_image():
@@ -75,7 +62,8 @@ def test_foreground_and_blob_limits_on_a_synthetic_image():
         ({"chroma_threshold": -0.1}, "chroma_threshold"),
         ({"brightness_ratio": 1.0}, "brightness_ratio"),
         ({"min_area_px": 50, "max_area_px": 10}, "max_area_px"),
-        ({"gate_sigmas": float("nan")}, "gate_sigmas"),
+        ({"rgb_noise_std": float("nan")}, "rgb_noise_std"),
+        ({"rendered_saturation": 0.0}, "rendered_saturation"),
         ({"open_iterations": 1.5}, "open_iterations"),
     ],
 )
@@ -89,13 +77,12 @@ def rendered():
     """RGB, depth and ground-truth labels of the library objects at :data:`LAYOUT` (rendered once)."""
     import mujoco
 
-    from sim.mujoco import assets as A
     from sim.mujoco.config import SceneConfig
     from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
     from sim.mujoco.scene import build_scene, compile_spec, library_objects
 
     config = SceneConfig()
-    objects = library_objects(A.LANDMARK_LIBRARY[:5])
+    objects = library_objects(OBJECTS)
     yaws = np.array([0.3, 1.2, 0.0, 2.0, 0.7])
     model = compile_spec(build_scene(objects, LAYOUT, config, yaws=yaws))
     data = mujoco.MjData(model)
@@ -123,7 +110,10 @@ def test_detector_finds_and_associates_rendered_landmarks(rendered):
     assert truth.detected.all()
     for trial in range(5):
         means = LAYOUT + rng.normal(0.0, 0.3, LAYOUT.shape)  # estimates off by σ = 0.3 m
-        out = detect_rgb(rgb, means, 0.3, INTR, pose, cfg, rng)
+        prediction = LandmarkPrediction.independent(means, 0.3)
+        if trial % 2:  # told what the objects look like
+            prediction = prediction._replace(chroma=expected_chromaticity(np.array(RGBA), cfg))
+        out = detect_rgb(rgb, prediction, INTR, pose, cfg, rng)
         # ids: each detected blob carries the id of the landmark it shows (ground truth majority)
         for j in range(len(LAYOUT)):
             mine = out == j
@@ -142,11 +132,35 @@ def test_detector_finds_and_associates_rendered_landmarks(rendered):
 def test_detector_needs_estimates_within_the_gate(rendered):
     rgb, _, _, pose = rendered
     rng = np.random.default_rng(1)
-    cfg = RGBDetectorConfig(gate_min_px=5.0)
-    far = LAYOUT + np.array([1.0, 0.0])  # 1 m = 25 px off, gate 3 σ = 3 · 0.05 m ≈ 4 px
-    out = detect_rgb(rgb, far, 0.05, INTR, pose, cfg, rng)
+    cfg = RGBDetectorConfig()
+    far = LAYOUT + np.array([1.0, 0.0])  # 1 m off; σ 0.05 m and the centroid's 0.2 m put it outside the gate
+    out = detect_rgb(rgb, LandmarkPrediction.independent(far, 0.05), INTR, pose, cfg, rng)
     assert not (out != BACKGROUND).any()
     uv, _ = project(np.c_[LAYOUT, np.zeros(5)], INTR, pose)
     assert np.all((uv > 0) & (uv < 100))
     # no estimates at all: nothing is associated
-    assert (detect_rgb(rgb, np.empty((0, 2)), 0.3, INTR, pose, cfg, rng) == BACKGROUND).all()
+    none = LandmarkPrediction.independent(np.empty((0, 2)), 0.3)
+    assert (detect_rgb(rgb, none, INTR, pose, cfg, rng) == BACKGROUND).all()
+
+
+def test_colour_tells_apart_landmarks_a_shared_bias_swaps(rendered):
+    # Every estimate off by the same 1.6 m (a navigation bias the prediction does not know of): by
+    # position alone blobs land on the wrong landmarks or none; told the colours, each finds its own.
+    rgb, _, labels, pose = rendered
+    cfg = RGBDetectorConfig()
+    shifted = LandmarkPrediction.independent(LAYOUT + [1.6, 0.0], 1.0, bias_std=1.0)
+    blind = detect_rgb(rgb, shifted, INTR, pose, cfg, np.random.default_rng(3))
+    seen = detect_rgb(rgb, shifted._replace(chroma=expected_chromaticity(np.array(RGBA), cfg)), INTR, pose, cfg,
+                      np.random.default_rng(3))  # fmt: skip
+
+    def verdicts(out):
+        """Per landmark: None where nothing was given to it, else whether its pixels are its own."""
+        return [None if not (out == j).any()
+                else bool(np.bincount(labels[(out == j) & (labels >= 0)], minlength=5).argmax() == j)
+                for j in range(len(LAYOUT))]  # fmt: skip
+
+    right = verdicts(seen)
+    assert right[:3] == [True, True, True]  # crate, barrel, cone: colours of their own
+    assert False not in right  # the two greys (rock, tyre) may stay unmeasured, never swapped
+    blind_right = [v is True for v in verdicts(blind)]
+    assert sum(blind_right) < sum(v is True for v in right)

@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose, backproject, backproject_pixels, intrinsics_from_fovy
 from perception.depth import D435_STEREO, INVALID_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
 from perception.detection import BACKGROUND
@@ -258,21 +259,22 @@ def test_chain_on_a_synthetic_frame():
     labels = np.where(inside, 0, BACKGROUND).astype(np.int32)
     frame = SensorFrame(np.full((100, 100), 6.0, np.float32), labels, None, pose, NADIR_CAMERA.copy(), INTR)
     truth = np.array([[0.5, -0.3]])
+    near = LandmarkPrediction.independent(truth, 0.5)
     ideal = FidelityConfig.preset("ideal")
     zero = PoseError(np.zeros(3), np.zeros(3))
-    det, _, _ = perceive(frame, zero, truth, 0.5, ideal, np.random.default_rng(0))
+    det, _, _ = perceive(frame, zero, near, ideal, np.random.default_rng(0))
     assert det.detected[0] and np.linalg.norm(det.centres[0] - truth[0]) < 0.02
     # the pose's position error moves the centre by itself (the gimbal ignores roll/pitch errors)
     shifted = PoseError(np.array([0.4, -0.1, 0.3]), np.radians([1.0, 1.0, 0.0]))
-    det, _, _ = perceive(frame, shifted, truth, 0.5, ideal, np.random.default_rng(0))
+    det, _, _ = perceive(frame, shifted, near, ideal, np.random.default_rng(0))
     assert np.linalg.norm(det.centres[0] - truth[0] - [0.4, -0.1]) < 0.02
     realistic = FidelityConfig.preset("realistic")
-    det, depth, out = perceive(frame, zero, truth, 0.5, realistic, np.random.default_rng(1))
+    det, depth, out = perceive(frame, zero, near, realistic, np.random.default_rng(1))
     assert det.detected[0] and np.linalg.norm(det.centres[0] - truth[0]) < 0.1
     assert np.all(out[depth == INVALID_DEPTH] == BACKGROUND)
     harsh = FidelityConfig.preset("harsh")
     with pytest.raises(ValueError, match="RGB"):
-        perceive(frame, zero, truth, 0.5, harsh, np.random.default_rng(1))
+        perceive(frame, zero, near, harsh, np.random.default_rng(1))
 
 
 def test_depth_noise_only_where_asked():

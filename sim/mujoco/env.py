@@ -27,9 +27,11 @@ import cv2
 import mujoco
 import numpy as np
 
+from perception.association import BiasTracker, LandmarkPrediction
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
 from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step
+from perception.rgb_detector import expected_chromaticity
 from sim.config import TaskConfig
 from sim.dynamics import move
 from sim.fov import in_fov
@@ -280,6 +282,12 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
+        pose = self.fidelity.pose
+        rgba = [self._objects[j % len(self._objects)].rgba for j in range(n)]
+        self._chroma = expected_chromaticity(np.array(rgba), self.fidelity.detector)
+        # μ₀'s own spread (sim.dynamics.sample_episode), as the evaluation posteriors take it.
+        self._tracker = BiasTracker(self._episode.mean, self.task.sensor.sigma**2, pose.horizontal_std,
+                                    pose.position_tau)  # fmt: skip
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -313,10 +321,21 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
         f = self._flight
         error = PoseError(self.pose_error[:3], self.pose_error[3:])  # the task's navigation error, not f's
-        mean_std = 1.0 / np.sqrt(self.info.min(axis=1))
-        reading = self.sensor.measure(self.data, error, f.commanded, self.mean, mean_std, f.rng)
+        tracked = self.fidelity.segmentation == "rgb_detector"  # the only stage that needs to be told the landmarks
+        if tracked:
+            self._tracker.predict(f.duration)
+            prediction = self._tracker.prediction()._replace(chroma=self._chroma)
+        else:
+            prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.info.min(axis=1)))
+        reading = self.sensor.measure(self.data, error, f.commanded, prediction, f.rng)
         self._last_reading = reading
         det = reading.detection
+        if tracked:
+            # The bias state is the horizontal position error; the rest of the pose error adds to w.
+            extra = max(self.fidelity.pose_variance(self.scene_config.camera.altitude)
+                        - self.fidelity.pose.horizontal_std**2, 0.0)  # fmt: skip
+            ids = np.flatnonzero(det.detected)
+            self._tracker.update(ids, det.centres[ids], reading.white_variance[ids] + extra)
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         self.consistency.predict(self._flight.duration)
         white = np.maximum(reading.white_variance - self._shared, 1e-8)  # the shared part is a state

@@ -50,6 +50,7 @@ import cv2
 import mujoco
 import numpy as np
 
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose, Intrinsics, backproject_pixels
 from perception.depth import stereo_depth, valid_depth
 from perception.detection import BACKGROUND
@@ -427,7 +428,9 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         rgb = sensor.rgb(self.data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, sensor.pose(self.data), f.commanded, intr)
         mean_std = 1.0 / np.sqrt(self.state.info.min(axis=1))
-        det, noisy, seen = perceive(frame, f.pose_error, self.state.mean, mean_std, cfg, f.rng, reach=sensor.reach)
+        # The shared navigation bias correlates the landmarks' predicted points (joint association).
+        prediction = LandmarkPrediction.independent(self.state.mean, mean_std, cfg.pose.horizontal_std)
+        det, noisy, seen = perceive(frame, f.pose_error, prediction, cfg, f.rng, reach=sensor.reach)
         # perceive corrupts only the pixels it gave to landmarks; the rest gets the same stereo noise and dropout.
         rest = (seen == BACKGROUND) & valid_depth(noisy)
         noisy = stereo_depth(noisy, cfg.depth, intr.fx, f.rng, where=rest)

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field, replace
 import cv2
 import numpy as np
 
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose, Intrinsics
 from perception.depth import D435_STEREO, IDEAL_DEPTH, UNITY_DEPTH, StereoDepthConfig, stereo_depth, valid_depth
 from perception.detection import BACKGROUND, Detection, DetectionConfig, detect_landmarks, recentre_truncated
@@ -322,8 +323,7 @@ class SensorFrame:
 def perceive(
     frame: SensorFrame,
     pose_error: PoseError,
-    means: np.ndarray,
-    mean_std: np.ndarray | float,
+    prediction: LandmarkPrediction,
     config: FidelityConfig,
     rng: np.random.Generator,
     reach: np.ndarray | None = None,
@@ -333,8 +333,8 @@ def perceive(
     Args:
         frame: The rendered images and the true camera pose.
         pose_error: The current navigation error.
-        means: Current landmark estimates (n, 2), metres (for the RGB detector's association).
-        mean_std: Their σ, metres (the association gate).
+        prediction: Where the n landmarks are expected, in the estimated world
+            frame (the RGB detector's association; only its size is used otherwise).
         config: The stage settings.
         rng: The random generator (segmentation or detector noise, then depth noise).
         reach: Mean footprint extent of each landmark's object (n,), metres;
@@ -353,14 +353,13 @@ def perceive(
     else:
         if frame.rgb is None:
             raise ValueError("the RGB detector needs the frame's RGB image")
-        std = np.hypot(mean_std, config.pose.horizontal_std)
-        labels = detect_rgb(frame.rgb, means, std, intr, estimate, config.detector, rng)
+        labels = detect_rgb(frame.rgb, prediction, intr, estimate, config.detector, rng)
     # Depth noise only where back-projection reads it (landmark pixels); the rest keeps the true depth.
     depth = stereo_depth(frame.depth, config.depth, intr.fx, rng, where=labels != BACKGROUND)
     labels = mask_invalid_depth(labels, valid_depth(depth))
     if config.depth_filter_px:
         depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
-    n = len(np.asarray(means).reshape(-1, 2))
+    n = len(prediction.mean)
     detection = config.detection
     # Truncated landmarks need their objects' footprint reach; without it they are dropped.
     use_truncated = config.use_truncated and reach is not None

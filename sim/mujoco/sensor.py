@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import BACKGROUND, Detection
 from sim.mujoco import assets as A
@@ -165,18 +166,17 @@ class SensorChain(RenderedSensor):
         data: mujoco.MjData,
         pose_error,
         commanded_rotation: np.ndarray | None,
-        means: np.ndarray,
-        mean_std: np.ndarray,
+        prediction: LandmarkPrediction,
         rng: np.random.Generator,
     ) -> SensorReading:
-        """Render and perceive one frame (see the class docstring)."""
+        """Render and perceive one frame (see the class docstring); ``prediction``: where the landmarks are expected."""
         from sim.mujoco.fidelity import SensorFrame, perceive
 
         cfg = self.fidelity
         depth, labels = self.images(data)
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
-        det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
+        det, noisy, seen = perceive(frame, pose_error, prediction, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.white_variance(det)
         wrong = false_associations(det.detected, seen, labels)
         return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white, wrong)
