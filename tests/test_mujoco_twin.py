@@ -105,8 +105,9 @@ def image_nees(preset: str, scales: tuple[float, ...], episodes: int = 12) -> di
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["ideal", "realistic", "harsh"])
 def test_nees_leaves_its_interval_when_v_is_wrong(preset):
-    """V × 0.25 and V × 4: the posterior that judges the image V (pose bias known) is inconsistent both ways."""
-    means = image_nees(preset, (0.25, 4.0))
+    """The posterior that judges the image V (pose bias known): inside with the preset's V, out with V × 0.25 or × 4."""
+    means = image_nees(preset, (0.25, 1.0, 4.0))
+    assert means[1.0][1] <= means[1.0][0] <= means[1.0][2], means
     assert means[0.25][0] > means[0.25][2], means  # V too small: overconfident
     assert means[4.0][0] < means[4.0][1], means  # V too large: underconfident
 
