@@ -1,0 +1,341 @@
+"""The one writer of the result tables in the docs: Markdown blocks generated from committed summaries.
+
+A table in ``docs/*.md`` is a block
+
+    <!-- table: NAME -->
+    | ... generated rows ... |
+    <!-- /table -->
+
+whose lines between the two markers this module writes from the summary file that
+:data:`TABLES` names for ``NAME``, under ``docs/results/``. Nothing else in a document
+is touched, so the prose around a table stays hand-written.
+
+    python -m policies.experiments.tables            # rewrite every block (each file atomically)
+    python -m policies.experiments.tables --check    # exit 1 naming each stale block, 0 when all match
+    python -m policies.experiments.tables --import-transfer outputs/transfer/results.json
+
+``--import-transfer`` turns a transfer evaluation's ``results.json``
+(:mod:`policies.experiments.transfer`) into the committed summary
+``docs/results/transfer.json`` (the per-episode lists dropped) and then rewrites the
+blocks, so a new evaluation reaches the docs with one command. Exit status 2 with one
+line on stderr for a block naming an unknown table, a missing or unreadable summary or
+an unclosed block.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import subprocess
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from sim.io import atomic_write_json, atomic_write_text
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DOCS_DIR = REPO_ROOT / "docs"
+RESULTS_DIR = DOCS_DIR / "results"
+FIX_COMMAND = "python -m policies.experiments.tables"
+
+TRANSFER_COMMAND = (
+    "python scripts/transfer_eval.py --methods ppo-att-square ppo-att-twin-harsh oracle icr greedy random "
+    "--workers 2 --out outputs/transfer"
+)
+
+BLOCK = re.compile(r"^<!-- table: (?P<name>[A-Za-z0-9_.-]+) -->\n(?P<body>.*?)^<!-- /table -->$", re.M | re.S)
+OPENING = re.compile(r"^<!-- table: (?P<name>\S*) -->$", re.M)
+
+
+class TableError(ValueError):
+    """A document or a summary the writer cannot use (unknown table, missing file, unclosed block)."""
+
+
+@dataclass(frozen=True)
+class Table:
+    """A generated table: the summary file it reads and the function that renders it.
+
+    Attributes:
+        source: File name under the results folder.
+        render: Summary document → the block's Markdown (every line ending in a newline).
+
+    """
+
+    source: str
+    render: Callable[[dict[str, Any]], str]
+
+
+def fmt(value: object, spec: str = ".2f") -> str:
+    """A table cell: a number formatted with ``spec``, None as an em dash."""
+    return "—" if value is None else format(value, spec)
+
+
+def _transfer_rows(summary: dict[str, Any]) -> dict[tuple[str, str, str | None, int], dict[str, Any]]:
+    return {(r["env"], r["method"], r["fidelity"], r["landmarks"]): r for r in summary["results"]}
+
+
+def _presets_and_counts(summary: dict[str, Any]) -> list[tuple[str, int]]:
+    counts = sorted({r["landmarks"] for r in summary["results"]})
+    return [(fidelity, n) for fidelity in summary["fidelity"] for n in counts]
+
+
+def transfer_policy_table(summary: dict[str, Any]) -> str:
+    """The first method (the policy under test) in 2-D, in each preset's twin and in MuJoCo, per preset and count.
+
+    Args:
+        summary: The transfer summary (``docs/results/transfer.json``).
+
+    Returns:
+        The Markdown table: sensed info, detections, MAE, the twin's ratios to MuJoCo
+        (detections, sensed info, MAE) and the two NEES with the first one's 95 % interval.
+
+    """
+    method = summary["methods"][0]
+    rows = _transfer_rows(summary)
+    twins = {(t["method"], t["fidelity"], t["landmarks"]): t for t in summary["twin"]}
+    tolerance = f"±{summary['twin_tolerance'] * 100:.0f} %"
+    lines = [
+        "| preset | n | sensed info 2-D / twin / MuJoCo | detections (in FoV) twin / MuJoCo | MAE twin / MuJoCo "
+        f"| twin within {tolerance} | NEES / image NEES [95 % interval] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for fidelity, n in _presets_and_counts(summary):
+        flat = rows[("2d", method, None, n)]
+        mj = rows[("mujoco", method, fidelity, n)]
+        twin = rows.get(("twin", method, fidelity, n))
+        ratio = twins.get((method, fidelity, n))
+
+        def detections(r: dict[str, Any] | None) -> str:
+            return "—" if r is None else f"{r['detections_mean']:.1f} ({r['detections_in_fov_mean']:.1f})"
+
+        within = "—"
+        if ratio is not None:
+            figures = ", ".join(f"{ratio[k]:.2f}" for k in ("detections_ratio", "sensed_info_ratio", "mae_ratio"))
+            within = f"{'yes' if ratio['within_target'] else 'no'} ({figures})"
+        low, high = mj["nees_interval"]
+        lines.append(
+            f"| {fidelity} | {n} | {fmt(flat['sensed_info_mean'])} / {fmt(twin and twin['sensed_info_mean'])} / "
+            f"{fmt(mj['sensed_info_mean'])} | {detections(twin)} / {detections(mj)} | "
+            f"{fmt(twin and twin['mae'], '.3f')} / {fmt(mj['mae'], '.3f')} | {within} | "
+            f"{fmt(mj['nees_mean'])} / {fmt(mj['nees_image_mean'])} [{low:.2f}, {high:.2f}] |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def transfer_methods_table(summary: dict[str, Any]) -> str:
+    """Sensed info / MAE in MuJoCo of every method, per preset and count.
+
+    Args:
+        summary: The transfer summary (``docs/results/transfer.json``).
+
+    Returns:
+        The Markdown table, one column per method in the evaluation's order.
+
+    """
+    methods = summary["methods"]
+    rows = _transfer_rows(summary)
+    lines = [
+        "| preset | n | " + " | ".join(methods) + " |",
+        "| --- | --- |" + " --- |" * len(methods),
+    ]
+    for fidelity, n in _presets_and_counts(summary):
+        cells = []
+        for method in methods:
+            r = rows[("mujoco", method, fidelity, n)]
+            cells.append(f"{fmt(r['sensed_info_mean'])} / {fmt(r['mae'], '.3f')}")
+        lines.append(f"| {fidelity} | {n} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+TABLES: dict[str, Table] = {
+    "transfer-policy": Table("transfer.json", transfer_policy_table),
+    "transfer-methods": Table("transfer.json", transfer_methods_table),
+}
+
+
+def load_summary(results_dir: Path, source: str) -> dict[str, Any]:
+    """Read one summary file; a missing or malformed one is a :class:`TableError` naming it."""
+    path = results_dir / source
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise TableError(f"results file {path} is missing") from None
+    except json.JSONDecodeError as e:
+        raise TableError(f"results file {path} is not JSON: {e}") from None
+
+
+def render_text(text: str, results_dir: Path, where: str = "<text>") -> tuple[str, list[str]]:
+    """Regenerate every table block of a document.
+
+    Args:
+        text: The document.
+        results_dir: Folder of the summary files.
+        where: The document's name, for error messages.
+
+    Returns:
+        The document with every block's body regenerated, and the names of the blocks whose body changed.
+
+    Raises:
+        TableError: A block names an unknown table, its summary is missing, or a block is not closed.
+
+    """
+    closed = {m.start() for m in BLOCK.finditer(text)}
+    for m in OPENING.finditer(text):
+        if m.start() not in closed:
+            line = text.count("\n", 0, m.start()) + 1
+            raise TableError(f"{where}:{line}: table block {m['name']!r} has no closing <!-- /table -->")
+    summaries: dict[str, dict[str, Any]] = {}
+    stale: list[str] = []
+
+    def regenerate(m: re.Match[str]) -> str:
+        name = m["name"]
+        table = TABLES.get(name)
+        if table is None:
+            line = text.count("\n", 0, m.start()) + 1
+            known = ", ".join(sorted(TABLES))
+            raise TableError(f"{where}:{line}: unknown table {name!r} (known: {known})")
+        if table.source not in summaries:
+            summaries[table.source] = load_summary(results_dir, table.source)
+        body = table.render(summaries[table.source])
+        if body != m["body"]:
+            stale.append(name)
+        return f"<!-- table: {name} -->\n{body}<!-- /table -->"
+
+    return BLOCK.sub(regenerate, text), stale
+
+
+def documents(docs_dir: Path) -> list[Path]:
+    """The Markdown documents that may hold table blocks: ``docs_dir/*.md``, sorted."""
+    return sorted(docs_dir.glob("*.md"))
+
+
+def stale_blocks(docs_dir: Path = DOCS_DIR, results_dir: Path = RESULTS_DIR) -> list[str]:
+    """``"FILE: NAME"`` for each block whose committed body differs from what the summaries give."""
+    out = []
+    for path in documents(docs_dir):
+        _, stale = render_text(path.read_text(encoding="utf-8"), results_dir, str(path))
+        out += [f"{path}: {name}" for name in stale]
+    return out
+
+
+def write_tables(docs_dir: Path = DOCS_DIR, results_dir: Path = RESULTS_DIR) -> list[Path]:
+    """Rewrite the stale blocks of every document in place (each file atomically); the files written."""
+    rendered = []
+    for path in documents(docs_dir):
+        text, stale = render_text(path.read_text(encoding="utf-8"), results_dir, str(path))
+        if stale:
+            rendered.append((path, text))
+    # Every document renders before the first is written, so an error leaves all of them as they were.
+    for path, text in rendered:
+        atomic_write_text(path, text)
+    return [path for path, _ in rendered]
+
+
+def _repo_relative(path: str) -> str:
+    """A path recorded by an evaluation, from the checkout's root (the summary must not name a machine)."""
+    parts = Path(path).parts
+    for anchor in ("policies", "outputs", "runs", "assets"):
+        if anchor in parts:
+            return str(Path(*parts[parts.index(anchor) :]))
+    return path
+
+
+def git_commit(root: Path = REPO_ROOT) -> str | None:
+    """The checkout's short commit hash, or None outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True)
+    except OSError:
+        return None
+    return out.stdout.strip() or None
+
+
+def transfer_summary(results: dict[str, Any], command: str, commit: str | None) -> dict[str, Any]:
+    """The committed summary of a transfer evaluation's ``results.json``: its rows without the per-episode lists.
+
+    Args:
+        results: The evaluation's ``results.json`` document.
+        command: The command that produced it.
+        commit: The commit it ran at.
+
+    Returns:
+        ``source`` (command, commit), the evaluation's settings, ``results`` (every row's
+        summary figures), ``twin`` (the twin's ratios) and ``ranking``, as the evaluation wrote them.
+
+    """
+    settings = {k: results[k] for k in ("methods", "fidelity", "envs", "depth_noise_std", "twin_tolerance")}
+    return {
+        "source": {"command": command, "commit": commit},
+        "model": _repo_relative(results["model"]),
+        "episodes_file": _repo_relative(results["episodes_file"]),
+        **settings,
+        "results": [{k: v for k, v in row.items() if k != "episodes"} for row in results["results"]],
+        "twin": results["twin"],
+        "ranking": results["ranking"],
+    }
+
+
+def import_transfer(
+    results_path: Path, results_dir: Path = RESULTS_DIR, command: str = TRANSFER_COMMAND, commit: str | None = None
+) -> Path:
+    """Write ``results_dir/transfer.json`` from a transfer evaluation's ``results.json``; the path written.
+
+    Args:
+        results_path: The evaluation's ``results.json``.
+        results_dir: Folder of the committed summaries.
+        command: The command that produced the results (recorded in the summary).
+        commit: The commit it ran at (default: the checkout's current commit).
+
+    """
+    try:
+        results = json.loads(Path(results_path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise TableError(f"results file {results_path} is missing") from None
+    except json.JSONDecodeError as e:
+        raise TableError(f"results file {results_path} is not JSON: {e}") from None
+    out = Path(results_dir) / "transfer.json"
+    atomic_write_json(out, transfer_summary(results, command, commit or git_commit()))
+    return out
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command-line flags."""
+    p = argparse.ArgumentParser(prog=FIX_COMMAND, description=__doc__.split("\n")[0])
+    p.add_argument("--check", action="store_true", help="write nothing; exit 1 naming each stale block")
+    p.add_argument("--docs", type=Path, default=DOCS_DIR, help="folder of the documents (default: docs/)")
+    p.add_argument("--results", type=Path, default=RESULTS_DIR, help="folder of the summaries (default: docs/results/)")
+    p.add_argument("--import-transfer", type=Path, metavar="RESULTS_JSON",
+                   help="first write transfer.json from a transfer evaluation's results.json")  # fmt: skip
+    p.add_argument("--command", default=TRANSFER_COMMAND, help="the command that made the imported results")
+    p.add_argument("--commit", default=None, help="the commit they ran at (default: the checkout's)")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The command line: 0 when done or all blocks match, 1 when ``--check`` finds a stale block, 2 on an error."""
+    args = build_parser().parse_args(argv)
+    try:
+        if args.import_transfer is not None:
+            if args.check:
+                raise TableError("--import-transfer writes a summary; it does not go with --check")
+            print(f"wrote {import_transfer(args.import_transfer, args.results, args.command, args.commit)}")
+        if args.check:
+            stale = stale_blocks(args.docs, args.results)
+            for block in stale:
+                print(f"stale table {block}", file=sys.stderr)
+            if stale:
+                print(f"regenerate them with: {FIX_COMMAND}", file=sys.stderr)
+                return 1
+            return 0
+        for path in write_tables(args.docs, args.results):
+            print(f"wrote {path}")
+    except TableError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
