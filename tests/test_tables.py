@@ -92,15 +92,29 @@ def test_an_unclosed_block_is_a_clear_error(docs: Path, capsys: pytest.CaptureFi
     assert "NEW.md:1: table block 'transfer-policy' has no closing" in err
 
 
-def test_import_keeps_the_summary_and_drops_the_episodes(tmp_path: Path) -> None:
-    summary = json.loads((ROOT / "docs" / "results" / "transfer.json").read_text(encoding="utf-8"))
+@pytest.mark.parametrize("kind", sorted(tables.IMPORTERS))
+def test_import_keeps_the_summary_and_drops_the_episodes(tmp_path: Path, kind: str) -> None:
+    summary = json.loads((ROOT / "docs" / "results" / f"{kind}.json").read_text(encoding="utf-8"))
     full = {k: v for k, v in summary.items() if k != "source"}
-    full["model"] = "/elsewhere/checkout/" + summary["model"]
-    full["results"] = [{**r, "episodes": [{"reward": 1.0}] * 3} for r in summary["results"]]
+    if kind == "transfer":
+        full["model"] = "/elsewhere/checkout/" + summary["model"]
+        full["results"] = [{**r, "episodes": [{"reward": 1.0}] * 3} for r in summary["results"]]
+    else:
+        full["pretrained"] = {rho: "/elsewhere/checkout/" + path for rho, path in summary["pretrained"].items()}
+        full["per_episode"] = [{"method": "greedy", "rho": 0.2, "reward": [1.0] * 30}]
     (tmp_path / "results.json").write_text(json.dumps(full), encoding="utf-8")
 
-    written = tables.import_transfer(tmp_path / "results.json", tmp_path, summary["source"]["command"], "abc1234")
+    written = tables.import_results(kind, tmp_path / "results.json", tmp_path, "the command", "abc1234")
 
+    assert written == tmp_path / f"{kind}.json"
     imported = json.loads(written.read_text(encoding="utf-8"))
-    assert imported["source"] == {"command": summary["source"]["command"], "commit": "abc1234"}
+    assert imported["source"] == {"command": "the command", "commit": "abc1234"}
     assert {k: v for k, v in imported.items() if k != "source"} == {k: v for k, v in summary.items() if k != "source"}
+
+
+def test_importing_the_wrong_kind_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    shutil.copy(ROOT / "docs" / "results" / "exploration.json", tmp_path / "results.json")
+    code = tables.main(["--import-transfer", str(tmp_path / "results.json"), "--results", str(tmp_path)])
+    assert code == 2
+    assert "is not a transfer evaluation's results.json" in capsys.readouterr().err
+    assert not (tmp_path / "transfer.json").exists()

@@ -13,11 +13,13 @@ is touched, so the prose around a table stays hand-written.
     python -m policies.experiments.tables            # rewrite every block (each file atomically)
     python -m policies.experiments.tables --check    # exit 1 naming each stale block, 0 when all match
     python -m policies.experiments.tables --import-transfer outputs/transfer/results.json
+    python -m policies.experiments.tables --import-exploration outputs/exploration/results.json
 
-``--import-transfer`` turns a transfer evaluation's ``results.json``
-(:mod:`policies.experiments.transfer`) into the committed summary
-``docs/results/transfer.json`` (the per-episode lists dropped) and then rewrites the
-blocks, so a new evaluation reaches the docs with one command. Exit status 2 with one
+An import turns an evaluation's ``results.json`` (:mod:`policies.experiments.transfer`,
+:mod:`policies.experiments.exploration_eval`) into its committed summary
+``docs/results/<kind>.json`` (the per-episode lists dropped, the command and commit
+recorded) and then rewrites the blocks, so a new evaluation reaches the docs with one
+command. Exit status 2 with one
 line on stderr for a block naming an unknown table, a missing or unreadable summary or
 an unclosed block.
 """
@@ -44,6 +46,11 @@ FIX_COMMAND = "python -m policies.experiments.tables"
 TRANSFER_COMMAND = (
     "python scripts/transfer_eval.py --methods ppo-att-square ppo-att-twin-harsh oracle icr greedy random "
     "--workers 2 --out outputs/transfer"
+)
+
+EXPLORATION_COMMAND = (
+    "python scripts/exploration_eval.py --episodes policies/pretrained/exploration_episodes.json "
+    "--out outputs/exploration"
 )
 
 BLOCK = re.compile(r"^<!-- table: (?P<name>[A-Za-z0-9_.-]+) -->\n(?P<body>.*?)^<!-- /table -->$", re.M | re.S)
@@ -150,9 +157,53 @@ def transfer_methods_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def exploration_table(summary: dict[str, Any]) -> str:
+    """The committed joint policies beside the baselines, per ρ.
+
+    The committed policies (methods named ``ppo-*``) come first in each ρ, their names in
+    bold; bold too are the best reward at each ρ, the best coverage at the smallest ρ and
+    the best MAE at the largest, the two ends of the paper's Fig. 5 contrast.
+
+    Args:
+        summary: The exploration summary (``docs/results/exploration.json``).
+
+    Returns:
+        The Markdown table: coverage, map error, MAE, joint reward and its unweighted terms.
+
+    """
+    rows = summary["rows"]
+    rhos = list(dict.fromkeys(r["rho"] for r in rows))
+    lines = [
+        "| method | ρ | coverage | map error | MAE | reward | Σ r_land | Σ r_map |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+
+    def cell(text: str, best: bool) -> str:
+        return f"**{text}**" if best else text
+
+    for rho in rhos:
+        group = [r for r in rows if r["rho"] == rho]
+        group = [r for r in group if r["method"].startswith("ppo")] + [
+            r for r in group if not r["method"].startswith("ppo")
+        ]
+        best_reward = max(r["reward_mean"] for r in group)
+        best_coverage = max(r["coverage"] for r in group) if rho == min(rhos) else None
+        best_mae = min(r["mae"] for r in group) if rho == max(rhos) else None
+        for r in group:
+            coverage = cell(f"{r['coverage']:.3f}", r["coverage"] == best_coverage)
+            mae = cell(f"{r['mae']:.3f}", r["mae"] == best_mae)
+            reward = cell(f"{r['reward_mean']:.2f}", r["reward_mean"] == best_reward)
+            lines.append(
+                f"| {cell(r['method'], r['method'].startswith('ppo'))} | {rho} | {coverage} | {r['map_error']:.3f} | "
+                f"{mae} | {reward} | {r['reward_land']:.2f} | {r['reward_map']:.1f} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
 TABLES: dict[str, Table] = {
     "transfer-policy": Table("transfer.json", transfer_policy_table),
     "transfer-methods": Table("transfer.json", transfer_methods_table),
+    "exploration": Table("exploration.json", exploration_table),
 }
 
 
@@ -252,51 +303,103 @@ def git_commit(root: Path = REPO_ROOT) -> str | None:
     return out.stdout.strip() or None
 
 
-def transfer_summary(results: dict[str, Any], command: str, commit: str | None) -> dict[str, Any]:
+def _without_episodes(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    return [{k: v for k, v in row.items() if k != "episodes"} for row in rows]
+
+
+def transfer_summary(results: dict[str, Any]) -> dict[str, Any]:
     """The committed summary of a transfer evaluation's ``results.json``: its rows without the per-episode lists.
 
     Args:
         results: The evaluation's ``results.json`` document.
-        command: The command that produced it.
-        commit: The commit it ran at.
 
     Returns:
-        ``source`` (command, commit), the evaluation's settings, ``results`` (every row's
-        summary figures), ``twin`` (the twin's ratios) and ``ranking``, as the evaluation wrote them.
+        The evaluation's settings, ``results`` (every row's summary figures), ``twin`` (the
+        twin's ratios) and ``ranking``, as the evaluation wrote them.
 
     """
     settings = {k: results[k] for k in ("methods", "fidelity", "envs", "depth_noise_std", "twin_tolerance")}
     return {
-        "source": {"command": command, "commit": commit},
         "model": _repo_relative(results["model"]),
         "episodes_file": _repo_relative(results["episodes_file"]),
         **settings,
-        "results": [{k: v for k, v in row.items() if k != "episodes"} for row in results["results"]],
+        "results": _without_episodes(results["results"]),
         "twin": results["twin"],
         "ranking": results["ranking"],
     }
 
 
-def import_transfer(
-    results_path: Path, results_dir: Path = RESULTS_DIR, command: str = TRANSFER_COMMAND, commit: str | None = None
-) -> Path:
-    """Write ``results_dir/transfer.json`` from a transfer evaluation's ``results.json``; the path written.
+def exploration_summary(results: dict[str, Any]) -> dict[str, Any]:
+    """The committed summary of an exploration evaluation's ``results.json``: everything but ``per_episode``.
 
     Args:
-        results_path: The evaluation's ``results.json``.
-        results_dir: Folder of the committed summaries.
-        command: The command that produced the results (recorded in the summary).
-        commit: The commit it ran at (default: the checkout's current commit).
+        results: The evaluation's ``results.json`` document.
+
+    Returns:
+        ``rows``, ``paired`` and the mean coverage and reward terms over time, as the
+        evaluation wrote them; paths from the checkout's root.
 
     """
+    out = {k: v for k, v in results.items() if k != "per_episode"}
+    out["episodes_file"] = _repo_relative(results["episodes_file"])
+    for key in ("models", "pretrained"):
+        out[key] = {name: _repo_relative(path) for name, path in results[key].items()}
+    return out
+
+
+@dataclass(frozen=True)
+class Importer:
+    """How an evaluation's ``results.json`` becomes a committed summary.
+
+    Attributes:
+        summary: The evaluation's document → the summary's figures.
+        command: The command that makes the results (recorded unless another is given).
+
+    """
+
+    summary: Callable[[dict[str, Any]], dict[str, Any]]
+    command: str
+
+
+IMPORTERS: dict[str, Importer] = {
+    "transfer": Importer(transfer_summary, TRANSFER_COMMAND),
+    "exploration": Importer(exploration_summary, EXPLORATION_COMMAND),
+}
+
+
+def import_results(
+    kind: str,
+    results_path: Path,
+    results_dir: Path = RESULTS_DIR,
+    command: str | None = None,
+    commit: str | None = None,
+) -> Path:
+    """Write ``results_dir/<kind>.json`` from an evaluation's ``results.json``; the path written.
+
+    Args:
+        kind: A key of :data:`IMPORTERS` (``"transfer"``, ``"exploration"``).
+        results_path: The evaluation's ``results.json``.
+        results_dir: Folder of the committed summaries.
+        command: The command that produced the results (default: the importer's).
+        commit: The commit it ran at (default: the checkout's current commit).
+
+    Raises:
+        TableError: The results file is missing, not JSON or not of this kind.
+
+    """
+    importer = IMPORTERS[kind]
     try:
         results = json.loads(Path(results_path).read_text(encoding="utf-8"))
+        figures = importer.summary(results)
     except FileNotFoundError:
         raise TableError(f"results file {results_path} is missing") from None
     except json.JSONDecodeError as e:
         raise TableError(f"results file {results_path} is not JSON: {e}") from None
-    out = Path(results_dir) / "transfer.json"
-    atomic_write_json(out, transfer_summary(results, command, commit or git_commit()))
+    except (KeyError, TypeError) as e:
+        raise TableError(f"results file {results_path} is not a {kind} evaluation's results.json (no {e})") from None
+    out = Path(results_dir) / f"{kind}.json"
+    source = {"command": command or importer.command, "commit": commit or git_commit()}
+    atomic_write_json(out, {"source": source, **figures})
     return out
 
 
@@ -306,9 +409,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--check", action="store_true", help="write nothing; exit 1 naming each stale block")
     p.add_argument("--docs", type=Path, default=DOCS_DIR, help="folder of the documents (default: docs/)")
     p.add_argument("--results", type=Path, default=RESULTS_DIR, help="folder of the summaries (default: docs/results/)")
-    p.add_argument("--import-transfer", type=Path, metavar="RESULTS_JSON",
-                   help="first write transfer.json from a transfer evaluation's results.json")  # fmt: skip
-    p.add_argument("--command", default=TRANSFER_COMMAND, help="the command that made the imported results")
+    for kind in IMPORTERS:
+        p.add_argument(f"--import-{kind}", type=Path, metavar="RESULTS_JSON", dest=f"import_{kind}",
+                       help=f"first write {kind}.json from a {kind} evaluation's results.json")  # fmt: skip
+    p.add_argument(
+        "--command", default=None, help="the command that made the imported results (default: the usual one)"
+    )
     p.add_argument("--commit", default=None, help="the commit they ran at (default: the checkout's)")
     return p
 
@@ -317,10 +423,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 when done or all blocks match, 1 when ``--check`` finds a stale block, 2 on an error."""
     args = build_parser().parse_args(argv)
     try:
-        if args.import_transfer is not None:
-            if args.check:
-                raise TableError("--import-transfer writes a summary; it does not go with --check")
-            print(f"wrote {import_transfer(args.import_transfer, args.results, args.command, args.commit)}")
+        imports = [(kind, getattr(args, f"import_{kind}")) for kind in IMPORTERS]
+        imports = [(kind, path) for kind, path in imports if path is not None]
+        if imports and args.check:
+            raise TableError("an import writes a summary; it does not go with --check")
+        for kind, path in imports:
+            print(f"wrote {import_results(kind, path, args.results, args.command, args.commit)}")
         if args.check:
             stale = stale_blocks(args.docs, args.results)
             for block in stale:
