@@ -157,6 +157,34 @@ def transfer_methods_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def transfer_reward_table(summary: dict[str, Any]) -> str:
+    """The policy under test in 2-D and in MuJoCo at the ``ideal`` preset: reward, its ratio, MAE and its gap.
+
+    Args:
+        summary: The transfer summary (``docs/results/transfer.json``).
+
+    Returns:
+        The Markdown table, one row per landmark count; the gap is MuJoCo's MAE minus the 2-D one.
+
+    """
+    method = summary["methods"][0]
+    fidelity = "ideal" if "ideal" in summary["fidelity"] else summary["fidelity"][0]
+    rows = _transfer_rows(summary)
+    lines = [
+        "| landmarks | 2-D reward | MuJoCo reward | ratio (≥ 0.90) | 2-D MAE | MuJoCo MAE | MAE gap (≤ 0.05) |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for n in sorted({r["landmarks"] for r in summary["results"]}):
+        flat, mj = rows[("2d", method, None, n)], rows[("mujoco", method, fidelity, n)]
+        gap = f"{mj['mae'] - flat['mae']:+.3f}".replace("-", "−")
+        lines.append(
+            f"| {n} | {flat['reward_mean']:.2f} ± {flat['reward_std']:.2f} | "
+            f"{mj['reward_mean']:.2f} ± {mj['reward_std']:.2f} | {mj['reward_mean'] / flat['reward_mean']:.3f} | "
+            f"{flat['mae']:.3f} | {mj['mae']:.3f} | {gap} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
 def exploration_table(summary: dict[str, Any]) -> str:
     """The committed joint policies beside the baselines, per ρ.
 
@@ -203,6 +231,7 @@ def exploration_table(summary: dict[str, Any]) -> str:
 TABLES: dict[str, Table] = {
     "transfer-policy": Table("transfer.json", transfer_policy_table),
     "transfer-methods": Table("transfer.json", transfer_methods_table),
+    "transfer-reward": Table("transfer.json", transfer_reward_table),
     "exploration": Table("exploration.json", exploration_table),
 }
 
