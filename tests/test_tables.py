@@ -92,7 +92,7 @@ def test_an_unclosed_block_is_a_clear_error(docs: Path, capsys: pytest.CaptureFi
     assert "NEW.md:1: table block 'transfer-policy' has no closing" in err
 
 
-@pytest.mark.parametrize("kind", sorted(tables.IMPORTERS))
+@pytest.mark.parametrize("kind", ["exploration", "transfer"])
 def test_import_keeps_the_summary_and_drops_the_episodes(tmp_path: Path, kind: str) -> None:
     summary = json.loads((ROOT / "docs" / "results" / f"{kind}.json").read_text(encoding="utf-8"))
     full = {k: v for k, v in summary.items() if k != "source"}
@@ -116,5 +116,18 @@ def test_importing_the_wrong_kind_is_a_clear_error(tmp_path: Path, capsys: pytes
     shutil.copy(ROOT / "docs" / "results" / "exploration.json", tmp_path / "results.json")
     code = tables.main(["--import-transfer", str(tmp_path / "results.json"), "--results", str(tmp_path)])
     assert code == 2
-    assert "is not a transfer evaluation's results.json" in capsys.readouterr().err
+    assert "is not a transfer evaluation's output" in capsys.readouterr().err
     assert not (tmp_path / "transfer.json").exists()
+
+
+def test_the_joint_models_summary_is_the_committed_manifests(tmp_path: Path) -> None:
+    committed = json.loads((ROOT / "docs" / "results" / "joint-models.json").read_text(encoding="utf-8"))
+    written = tables.import_results("joint-models", ROOT / "policies" / "pretrained", tmp_path, commit="abc1234")
+    imported = json.loads(written.read_text(encoding="utf-8"))
+    assert imported["models"] == committed["models"]
+    assert len(imported["models"]) == 6
+
+
+def test_a_folder_without_joint_models_is_a_clear_error(tmp_path: Path) -> None:
+    with pytest.raises(tables.TableError, match="is missing"):
+        tables.import_results("joint-models", tmp_path, tmp_path)

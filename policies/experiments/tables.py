@@ -14,6 +14,7 @@ is touched, so the prose around a table stays hand-written.
     python -m policies.experiments.tables --check    # exit 1 naming each stale block, 0 when all match
     python -m policies.experiments.tables --import-transfer outputs/transfer/results.json
     python -m policies.experiments.tables --import-exploration outputs/exploration/results.json
+    python -m policies.experiments.tables --import-joint-models policies/pretrained
 
 An import turns an evaluation's ``results.json`` (:mod:`policies.experiments.transfer`,
 :mod:`policies.experiments.exploration_eval`) into its committed summary
@@ -228,14 +229,6 @@ def exploration_table(summary: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-TABLES: dict[str, Table] = {
-    "transfer-policy": Table("transfer.json", transfer_policy_table),
-    "transfer-methods": Table("transfer.json", transfer_methods_table),
-    "transfer-reward": Table("transfer.json", transfer_reward_table),
-    "exploration": Table("exploration.json", exploration_table),
-}
-
-
 def load_summary(results_dir: Path, source: str) -> dict[str, Any]:
     """Read one summary file; a missing or malformed one is a :class:`TableError` naming it."""
     path = results_dir / source
@@ -376,23 +369,110 @@ def exploration_summary(results: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def read_json(path: Path) -> dict[str, Any]:
+    """An evaluation's ``results.json``."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+def read_joint_models(folder: Path) -> dict[str, Any]:
+    """The manifests and training states of the committed joint policies under ``folder`` (``ppo-joint-rho*/seed*``)."""
+    models = []
+    for run in sorted(Path(folder).glob("ppo-joint-rho*/seed*")):
+        models.append({
+            "manifest": read_json(run / "manifest.json"),
+            "train_state": read_json(run / "train_state.json"),
+        })  # fmt: skip
+    if not models:
+        raise FileNotFoundError(folder)
+    return {"models": models}
+
+
+def joint_models_summary(document: dict[str, Any]) -> dict[str, Any]:
+    """One row per committed joint policy: its training budget and time and its best validation.
+
+    Args:
+        document: :func:`read_joint_models`'s manifests and training states.
+
+    Returns:
+        ``models``: rows of ρ, seed, steps, wall time, the step of the kept model and its
+        validation (mean, and per set: reward, coverage, MAE), sorted by ρ and seed.
+
+    """
+    rows = []
+    for model in document["models"]:
+        manifest, state = model["manifest"], model["train_state"]
+        best = next(e for e in state["evaluations"] if e["steps"] == state["best_steps"])
+        rows.append({
+            "rho": manifest["rho"],
+            "seed": manifest["seed"],
+            "steps": manifest["steps"],
+            "wall_time_s": manifest["wall_time_s"],
+            "best_steps": state["best_steps"],
+            "best_reward_mean": best["reward_mean"],
+            "validation": {
+                name: {k: figures[k] for k in ("reward_mean", "coverage", "mae")}
+                for name, figures in best["per_count"].items()
+            },
+        })  # fmt: skip
+    return {"models": sorted(rows, key=lambda r: (r["rho"], r["seed"]))}
+
+
+def joint_models_table(summary: dict[str, Any]) -> str:
+    """The committed joint policies' training: steps, wall time, the kept model's step and validation.
+
+    Args:
+        summary: The joint models' summary (``docs/results/joint-models.json``).
+
+    Returns:
+        The Markdown table, one row per ρ and seed.
+
+    """
+    lines = [
+        "| ρ | seed | steps | wall (min) | best at step | best val. reward (mean) | train | far | far coverage "
+        "| far MAE |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in summary["models"]:
+        train, far = r["validation"]["train"], r["validation"]["far"]
+        lines.append(
+            f"| {r['rho']} | {r['seed']} | {r['steps']:,} | {r['wall_time_s'] / 60:.1f} | {r['best_steps']:,} | "
+            f"{r['best_reward_mean']:.2f} | {train['reward_mean']:.2f} | {far['reward_mean']:.2f} | "
+            f"{far['coverage']:.3f} | {far['mae']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+TABLES: dict[str, Table] = {
+    "transfer-policy": Table("transfer.json", transfer_policy_table),
+    "transfer-methods": Table("transfer.json", transfer_methods_table),
+    "transfer-reward": Table("transfer.json", transfer_reward_table),
+    "exploration": Table("exploration.json", exploration_table),
+    "joint-models": Table("joint-models.json", joint_models_table),
+}
+
+
 @dataclass(frozen=True)
 class Importer:
-    """How an evaluation's ``results.json`` becomes a committed summary.
+    """How an evaluation's output becomes a committed summary.
 
     Attributes:
-        summary: The evaluation's document → the summary's figures.
-        command: The command that makes the results (recorded unless another is given).
+        summary: The output's document → the summary's figures.
+        command: The command that makes the output (recorded unless another is given).
+        read: The output's path → its document.
 
     """
 
     summary: Callable[[dict[str, Any]], dict[str, Any]]
     command: str
+    read: Callable[[Path], dict[str, Any]] = read_json
 
+
+JOINT_MODELS_COMMAND = "python -m policies.experiments.tables --import-joint-models policies/pretrained"
 
 IMPORTERS: dict[str, Importer] = {
     "transfer": Importer(transfer_summary, TRANSFER_COMMAND),
     "exploration": Importer(exploration_summary, EXPLORATION_COMMAND),
+    "joint-models": Importer(joint_models_summary, JOINT_MODELS_COMMAND, read_joint_models),
 }
 
 
@@ -403,11 +483,12 @@ def import_results(
     command: str | None = None,
     commit: str | None = None,
 ) -> Path:
-    """Write ``results_dir/<kind>.json`` from an evaluation's ``results.json``; the path written.
+    """Write ``results_dir/<kind>.json`` from an evaluation's output; the path written.
 
     Args:
-        kind: A key of :data:`IMPORTERS` (``"transfer"``, ``"exploration"``).
-        results_path: The evaluation's ``results.json``.
+        kind: A key of :data:`IMPORTERS` (``"transfer"``, ``"exploration"``, ``"joint-models"``).
+        results_path: The evaluation's ``results.json`` (for ``"joint-models"``: the folder of the
+            committed policies).
         results_dir: Folder of the committed summaries.
         command: The command that produced the results (default: the importer's).
         commit: The commit it ran at (default: the checkout's current commit).
@@ -418,18 +499,21 @@ def import_results(
     """
     importer = IMPORTERS[kind]
     try:
-        results = json.loads(Path(results_path).read_text(encoding="utf-8"))
-        figures = importer.summary(results)
+        figures = importer.summary(importer.read(Path(results_path)))
     except FileNotFoundError:
         raise TableError(f"results file {results_path} is missing") from None
     except json.JSONDecodeError as e:
         raise TableError(f"results file {results_path} is not JSON: {e}") from None
-    except (KeyError, TypeError) as e:
-        raise TableError(f"results file {results_path} is not a {kind} evaluation's results.json (no {e})") from None
+    except (KeyError, TypeError, StopIteration) as e:
+        raise TableError(f"results file {results_path} is not a {kind} evaluation's output (no {e})") from None
     out = Path(results_dir) / f"{kind}.json"
     source = {"command": command or importer.command, "commit": commit or git_commit()}
     atomic_write_json(out, {"source": source, **figures})
     return out
+
+
+def _dest(kind: str) -> str:
+    return "import_" + kind.replace("-", "_")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -439,8 +523,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--docs", type=Path, default=DOCS_DIR, help="folder of the documents (default: docs/)")
     p.add_argument("--results", type=Path, default=RESULTS_DIR, help="folder of the summaries (default: docs/results/)")
     for kind in IMPORTERS:
-        p.add_argument(f"--import-{kind}", type=Path, metavar="RESULTS_JSON", dest=f"import_{kind}",
-                       help=f"first write {kind}.json from a {kind} evaluation's results.json")  # fmt: skip
+        p.add_argument(f"--import-{kind}", type=Path, metavar="PATH", dest=_dest(kind),
+                       help=f"first write {kind}.json from a {kind} evaluation's output")  # fmt: skip
     p.add_argument(
         "--command", default=None, help="the command that made the imported results (default: the usual one)"
     )
@@ -452,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The command line: 0 when done or all blocks match, 1 when ``--check`` finds a stale block, 2 on an error."""
     args = build_parser().parse_args(argv)
     try:
-        imports = [(kind, getattr(args, f"import_{kind}")) for kind in IMPORTERS]
+        imports = [(kind, getattr(args, _dest(kind))) for kind in IMPORTERS]
         imports = [(kind, path) for kind, path in imports if path is not None]
         if imports and args.check:
             raise TableError("an import writes a summary; it does not go with --check")
