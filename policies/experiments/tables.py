@@ -1,6 +1,6 @@
 """The one writer of the result tables in the docs: Markdown blocks generated from committed summaries.
 
-A table in ``docs/*.md`` is a block
+A table in ``docs/*.md`` or the README is a block
 
     <!-- table: NAME -->
     | ... generated rows ... |
@@ -262,8 +262,9 @@ def render_text(text: str, results_dir: Path, where: str = "<text>") -> tuple[st
 
 
 def documents(docs_dir: Path) -> list[Path]:
-    """The Markdown documents that may hold table blocks: ``docs_dir/*.md``, sorted."""
-    return sorted(docs_dir.glob("*.md"))
+    """The Markdown documents that may hold table blocks: ``docs_dir/*.md``, sorted, and the README beside it."""
+    readme = docs_dir.parent / "README.md"
+    return sorted(docs_dir.glob("*.md")) + ([readme] if readme.is_file() else [])
 
 
 def stale_blocks(docs_dir: Path = DOCS_DIR, results_dir: Path = RESULTS_DIR) -> list[str]:
