@@ -164,6 +164,36 @@ def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
         assert read_manifest(path)["seed"] == seed
 
 
+def test_each_any_count_manifest_names_a_commit_with_the_count_input_it_trained_with():
+    """A manifest whose commit lacks --count-input says so and names the commit that has it."""
+    import re
+    import subprocess
+    from pathlib import Path
+
+    from policies.checkpoints import read_manifest
+
+    root = Path(__file__).resolve().parents[1]
+
+    def has_count_input(sha: str) -> bool | None:
+        shown = subprocess.run(
+            ["git", "show", f"{sha}:policies/experiments/train.py"], cwd=root, capture_output=True, text=True
+        )
+        return None if shown.returncode else "--count-input" in shown.stdout
+
+    for path in family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS):
+        manifest = read_manifest(path, required=True)
+        assert "--count-input" in manifest["command"]
+        commit = manifest["commit"].removesuffix("-dirty")
+        recorded = has_count_input(commit)
+        if recorded is None:
+            pytest.skip("the git history is not available (a shallow or exported copy)")
+        if recorded:
+            continue
+        named = [sha for sha in re.findall(r"\b[0-9a-f]{40}\b", manifest.get("commit_note", "")) if sha != commit]
+        assert named, f"{path}: commit {commit} lacks --count-input and the manifest's commit_note names no other"
+        assert has_count_input(named[-1]), f"{path}: the commit its note names lacks --count-input too"
+
+
 def test_a_mixed_model_acts_the_same_on_padded_and_unpadded_observations(tiny_any_root):
     from policies.checkpoints import load_policy
     from policies.rollouts import pad_observations
