@@ -39,7 +39,7 @@ The file::
 
 A ``ppo-joint`` family trains the joint exploration network (``scripts/train.py --task
 exploration``, docs/METHOD.md §8) from the exploration settings
-(:data:`policies.exploration_training.EXPLORATION_SETTINGS`) under the file's PPO
+(:data:`policies.tasks.exploration.EXPLORATION_SETTINGS`) under the file's PPO
 settings; its task options are ``rho``, ``cluster_prob``, ``cluster_size`` and
 ``tile`` (the landmark task's options are refused there, and these elsewhere), and its
 ``landmarks`` is one count.
@@ -63,14 +63,12 @@ from typing import Any
 
 import numpy as np
 
-from policies.exploration_training import EXPLORATION_SETTINGS
-from policies.exploration_training import MODEL as JOINT_MODEL
-from policies.joint_network import JointNetworkSettings
-from policies.networks import MODELS
+from policies.run import TrainRun, make_run
+from policies.run_folder import read_checkpoint_state
 from policies.settings import PPOSettings, flag_name, with_overrides
-from policies.training import ADVANTAGE_NORMS, TrainRun, read_checkpoint_state, training_task
+from policies.tasks import TASKS, Task, task_of_model
+from policies.tasks.landmark import ADVANTAGE_NORMS
 from sim.config import FOV_SHAPES
-from sim.exploration_env import make_config
 from sim.io import read_json_file
 from sim.vec_env import COUNT_SAMPLINGS
 
@@ -92,40 +90,14 @@ FAMILY_KEYS = ("name", "model", "landmarks", "seeds", "ppo", "task")
 TOP_KEYS = ("sweep", "ppo", "task", "family")
 """Tables of a sweep file."""
 
-LANDMARK_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
-    "horizon": int,
-    "bound": (int, float),
-    "fov_shape": str,
-    "fov_size": (int, float),
-    "motion_noise": (int, float),
-    "high_info_prob": (int, float),
-    "count_sampling": str,
-    "advantage_norm": str,
-    "count_input": bool,
-    "sensor_model": str,
+TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
+    key: kind for task in TASKS.values() for key, kind in task.sweep_options.items()
 }
-"""Task options of the landmark models (``scripts/train.py``'s task flags) and their TOML types;
-``count_sampling`` (one of :data:`sim.vec_env.COUNT_SAMPLINGS`), ``advantage_norm``
-(one of :data:`policies.training.ADVANTAGE_NORMS`) and ``count_input`` (a switch) are
-mixed-count options of :class:`~policies.training.TrainRun`, not ``training_task`` keywords."""
+"""Task options a sweep may set (each task's :attr:`~policies.tasks.Task.sweep_options`, its
+``scripts/train.py`` flags) and their TOML types."""
 
-JOINT_TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {
-    "rho": (int, float),
-    "cluster_prob": (int, float),
-    "cluster_size": (int, float),
-    "tile": (int, float),
-    "time_input": bool,
-}
-"""Task options of ``ppo-joint`` (``scripts/train.py --task exploration``'s flags)."""
-
-TASK_OPTIONS: dict[str, type | tuple[type, ...]] = {**LANDMARK_TASK_OPTIONS, **JOINT_TASK_OPTIONS}
-"""Task options a sweep may set and their TOML types."""
-
-SWEEP_MODELS: tuple[str, ...] = (*MODELS, JOINT_MODEL)
+SWEEP_MODELS: tuple[str, ...] = tuple(m for task in TASKS.values() for m in task.models)
 """Models a family may train."""
-
-RUN_OPTIONS = ("count_sampling", "advantage_norm", "count_input", "sensor_model")
-"""The task options that are :class:`~policies.training.TrainRun` fields."""
 
 PPO_OPTIONS: dict[str, type | tuple[type, ...]] = {
     f.name: (int, float) if typing.get_type_hints(PPOSettings)[f.name] is float else int for f in fields(PPOSettings)
@@ -153,10 +125,9 @@ class Trial:
         landmarks: Landmark counts (several: one mixed-count model).
         seed: Training seed.
         steps: Environment steps to train for.
-        ppo: PPO settings over :class:`PPOSettings`'s defaults (``ppo-joint``: over
-            :data:`~policies.exploration_training.EXPLORATION_SETTINGS`).
-        task: Task options (``training_task`` or ``sim.exploration_env.make_config`` keywords, and ``count_sampling``,
-            ``advantage_norm``).
+        ppo: PPO settings over the task's defaults (:class:`PPOSettings`'s; ``ppo-joint``:
+            :data:`~policies.tasks.exploration.EXPLORATION_SETTINGS`).
+        task: Task options (the task's :attr:`~policies.tasks.Task.sweep_options`).
 
     """
 
@@ -170,16 +141,17 @@ class Trial:
     task: dict[str, Any] = field(default_factory=dict)
 
     @property
-    def joint(self) -> bool:
-        """True for the joint exploration network (``scripts/train.py --task exploration``)."""
-        return self.model == JOINT_MODEL
+    def task_kind(self) -> Task:
+        """The task that trains the trial's model."""
+        return task_of_model(self.model)
 
     def settings(self) -> PPOSettings:
-        return with_overrides(EXPLORATION_SETTINGS if self.joint else PPOSettings(), **self.ppo)
+        return with_overrides(self.task_kind.default_settings, **self.ppo)
 
     def train_args(self, out: str | Path) -> list[str]:
         """The ``scripts/train.py`` arguments of this trial with run folder ``out``."""
-        head = ["--task", "exploration"] if self.joint else ["--model", self.model]
+        kind = self.task_kind
+        head = ["--model", self.model] if kind.name == "landmark" else ["--task", kind.name]
         args = [*head, "--landmarks", *map(str, self.landmarks), "--seed", str(self.seed)]
         args += ["--steps", str(self.steps)]
         for key, value in self.task.items():
@@ -193,7 +165,7 @@ class Trial:
         return [*args, "--out", str(out), "--no-progress"]
 
     def run(self, root: str | Path) -> TrainRun:
-        """The trial's :class:`~policies.training.TrainRun` in ``root / name`` (what train.py would build).
+        """The trial's :class:`~policies.run.TrainRun` in ``root / name`` (what train.py would build).
 
         Raises:
             ValueError: For a setting out of its range (naming it), or a name that is
@@ -202,34 +174,20 @@ class Trial:
         """
         check_trial_name(self.name)
         out = Path(root) / self.name
-        counts = tuple(sorted(set(self.landmarks)))
-        wrong = sorted(set(self.task) - set(JOINT_TASK_OPTIONS if self.joint else LANDMARK_TASK_OPTIONS))
+        kind = self.task_kind
+        wrong = sorted(set(self.task) - set(kind.sweep_options))
         if wrong:
-            task = "the exploration task (ppo-joint)" if self.joint else f"the landmark task ({self.model})"
-            raise ValueError(f"task option(s) {', '.join(wrong)} are not options of {task}")
-        command = shlex.join(["python", "scripts/train.py", *self.train_args(out)])
-        if self.joint:
-            if len(counts) > 1:
-                raise ValueError("ppo-joint trains on one landmark count, not a mix")
-            config = make_config(n_landmarks=counts[0], **self.task)
-            return TrainRun(
-                out, self.model, config, self.seed, self.steps, self.settings(), command,
-                kind="exploration", network=JointNetworkSettings(),
-            )  # fmt: skip
-        options = {k: v for k, v in self.task.items() if k not in RUN_OPTIONS}
-        return TrainRun(
-            out,
-            self.model,
-            training_task(counts, **options),
-            self.seed,
-            self.steps,
-            self.settings(),
-            command,
-            landmark_counts=counts if len(counts) > 1 else None,
-            count_sampling=self.task.get("count_sampling", "episode"),
-            advantage_norm=self.task.get("advantage_norm", "batch"),
-            count_input=self.task.get("count_input", False),
-            sensor_model=self.task.get("sensor_model", "paper"),
+            raise ValueError(
+                f"task option(s) {', '.join(wrong)} are not options of the {kind.name} task ({self.model})"
+            )
+        return make_run(
+            kind.name,
+            {"model": self.model, "landmarks": list(self.landmarks), **self.task},
+            seed=self.seed,
+            steps=self.steps,
+            settings=self.ppo,
+            out=out,
+            command=shlex.join(["python", "scripts/train.py", *self.train_args(out)]),
         )
 
 

@@ -76,14 +76,19 @@ def test_any_count_family_has_no_count_folder(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_any_root(tmp_path_factory):
     """A tiny mixed-count PPO-att (2 and 3 landmarks, a few steps) saved as every seed of ppo-att-any."""
+    from policies.run import TrainRun
+    from policies.run_folder import export_run
     from policies.settings import PPOSettings
-    from policies.training import TrainRun, export_run, train
+    from policies.tasks.landmark import LandmarkOptions
+    from policies.training import train
 
     base = tmp_path_factory.mktemp("any")
     settings = PPOSettings(
         n_envs=4, n_steps=16, batch_size=64, n_epochs=1, eval_every=128, eval_episodes=2, checkpoint_every=128
     )
-    run = TrainRun(base / "run", "ppo-att", TaskConfig.preset(3), 0, 128, settings, landmark_counts=(2, 3))
+    run = TrainRun(
+        base / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3)), 0, 128, settings
+    )
     train(run, resume=False, progress_bar=False, log_tensorboard=False)
     root = base / "ckpt"
     for seed in SEEDS:
@@ -149,7 +154,7 @@ def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
     from pathlib import Path
 
     from policies.checkpoints import read_manifest
-    from policies.experiments.train import landmark_run, parse_args
+    from policies.experiments.train import parse_args, run_from_args
     from policies.sweeps import load_sweep
 
     sweep = load_sweep(Path(__file__).resolve().parents[1] / "scripts" / "sweeps" / "pretrained.toml")
@@ -157,7 +162,7 @@ def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
     assert sorted(trials) == sorted(SEEDS)
     for seed, path in zip(SEEDS, family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS), strict=True):
         manifest = read_manifest(path)
-        recorded = landmark_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
+        recorded = run_from_args(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
         mine = trials[seed].run("runs")
         assert mine.identity() == recorded.identity()
         assert manifest["count_input"] is True and manifest["count_sampling"] == "step"

@@ -6,9 +6,11 @@ import pytest
 from gymnasium.utils import seeding
 
 from policies.experiments import train as train_cli
+from policies.run import RunMismatch, TrainRun
 from policies.settings import PPOSettings
 from policies.sweeps import SweepError, load_sweep, parse_sweep
-from policies.training import PerCountAdvantages, RunMismatch, TrainRun, normalize_per_group, train
+from policies.tasks.landmark import LandmarkOptions, PerCountAdvantages, normalize_per_group
+from policies.training import train
 from sim import observation as layout
 from sim.config import TaskConfig, preset_horizon_bound
 from sim.vec_env import COUNT_SAMPLINGS, LandmarkVecEnv, count_probabilities
@@ -69,9 +71,11 @@ def test_default_keeps_the_original_uniform_draw():
 
 def test_run_identity_manifest_and_refused_resume(tmp_path):
     task = TaskConfig.preset(3)
-    old = TrainRun(tmp_path / "run", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3))
+    old = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", task, landmark_counts=(2, 3)), 0, 128, TINY)
     assert "count_sampling" not in old.identity()  # runs from before the option resume unchanged
-    step = TrainRun(tmp_path / "run", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3), count_sampling="step")
+    step = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", task, landmark_counts=(2, 3), count_sampling="step"), 0, 128, TINY
+    )
     assert step.identity()["count_sampling"] == "step"
     manifest = train(old, resume=False, progress_bar=False, log_tensorboard=False)
     assert manifest["count_sampling"] == "episode"
@@ -79,16 +83,21 @@ def test_run_identity_manifest_and_refused_resume(tmp_path):
         train(step, progress_bar=False, log_tensorboard=False)
     assert [k for k, _, _ in info.value.differences] == ["count_sampling"]
     with pytest.raises(ValueError, match="several landmark counts"):
-        TrainRun(tmp_path / "one", "ppo-att", task, 0, 128, TINY, count_sampling="step")
+        TrainRun(tmp_path / "one", LandmarkOptions("ppo-att", task, count_sampling="step"), 0, 128, TINY)
     with pytest.raises(ValueError, match="count sampling must be one of"):
-        TrainRun(tmp_path / "bad", "ppo-att", task, 0, 128, TINY, landmark_counts=(2, 3), count_sampling="x")
+        TrainRun(
+            tmp_path / "bad", LandmarkOptions("ppo-att", task, landmark_counts=(2, 3), count_sampling="x"), 0, 128, TINY
+        )
 
 
 def test_cli_flag_reaches_the_run_and_is_refused_where_it_does_not_apply(tmp_path, capsys):
     args = train_cli.parse_args(["--landmarks", "2", "3", "--count-sampling", "step", "--out", str(tmp_path / "r")])
-    run = train_cli.landmark_run(args, "cmd")
-    assert run.count_sampling == "step" and run.landmark_counts == (2, 3)
-    assert train_cli.landmark_run(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").count_sampling == "episode"
+    run = train_cli.run_from_args(args, "cmd")
+    assert run.options.count_sampling == "step" and run.options.landmark_counts == (2, 3)
+    assert (
+        train_cli.run_from_args(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").options.count_sampling
+        == "episode"
+    )
     assert set(COUNT_SAMPLINGS) == {"episode", "step"}
     for argv in (
         ["--landmarks", "3", "--count-sampling", "step"],
@@ -107,7 +116,7 @@ def test_sweep_task_option():
     }
     (trial,) = parse_sweep(data).trials
     run = trial.run("runs")
-    assert run.count_sampling == "step" and "--count-sampling step" in run.command
+    assert run.options.count_sampling == "step" and "--count-sampling step" in run.command
     data["family"][0]["task"]["count_sampling"] = "often"
     with pytest.raises(SweepError, match="count_sampling"):
         parse_sweep(data)
@@ -144,7 +153,11 @@ def test_per_count_advantages_reach_the_update(tmp_path, monkeypatch):
 
     monkeypatch.setattr(PerCountAdvantages, "_on_rollout_end", spy)
     run = TrainRun(
-        tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3), advantage_norm="count"
+        tmp_path / "run",
+        LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3), advantage_norm="count"),
+        0,
+        128,
+        TINY,
     )
     assert run.identity()["advantage_norm"] == "count"
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
@@ -152,36 +165,46 @@ def test_per_count_advantages_reach_the_update(tmp_path, monkeypatch):
     for stats in seen:
         for mean, std in stats.values():
             assert abs(mean) < 1e-5 and abs(std - 1.0) < 1e-4
-    plain = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3))
+    plain = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3)), 0, 128, TINY
+    )
     assert "advantage_norm" not in plain.identity()
     with pytest.raises(RunMismatch) as info:
         train(plain, progress_bar=False, log_tensorboard=False)
     assert [k for k, _, _ in info.value.differences] == ["advantage_norm"]
     with pytest.raises(ValueError, match="several landmark counts"):
-        TrainRun(tmp_path / "one", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, advantage_norm="count")
+        TrainRun(
+            tmp_path / "one", LandmarkOptions("ppo-att", TaskConfig.preset(3), advantage_norm="count"), 0, 128, TINY
+        )
     args = train_cli.parse_args(["--landmarks", "2", "3", "--advantage-norm", "count"])
-    assert train_cli.landmark_run(args, "cmd").advantage_norm == "count"
+    assert train_cli.run_from_args(args, "cmd").options.advantage_norm == "count"
 
 
 def test_count_input_is_a_mixed_count_run_option(tmp_path):
     run = TrainRun(
-        tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3), count_input=True
+        tmp_path / "run",
+        LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3), count_input=True),
+        0,
+        128,
+        TINY,
     )
     assert run.identity()["count_input"] is True
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
     assert manifest["count_input"] is True
-    plain = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, landmark_counts=(2, 3))
+    plain = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3)), 0, 128, TINY
+    )
     assert "count_input" not in plain.identity()  # runs from before the option resume unchanged
     with pytest.raises(RunMismatch) as info:
         train(plain, progress_bar=False, log_tensorboard=False)
     assert [k for k, _, _ in info.value.differences] == ["count_input"]
     with pytest.raises(ValueError, match="several landmark counts"):
-        TrainRun(tmp_path / "one", "ppo-att", TaskConfig.preset(3), 0, 128, TINY, count_input=True)
+        TrainRun(tmp_path / "one", LandmarkOptions("ppo-att", TaskConfig.preset(3), count_input=True), 0, 128, TINY)
     args = train_cli.parse_args(["--landmarks", "2", "3", "--count-input"])
-    assert train_cli.landmark_run(args, "cmd").count_input
-    assert not train_cli.landmark_run(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").count_input
-    with pytest.raises(ValueError, match="landmark task only"):
-        train_cli.exploration_run(train_cli.parse_args(["--task", "exploration", "--count-input"]), "cmd")
+    assert train_cli.run_from_args(args, "cmd").options.count_input
+    assert not train_cli.run_from_args(train_cli.parse_args(["--landmarks", "2", "3"]), "cmd").options.count_input
+    with pytest.raises(ValueError, match="for --task landmark only"):
+        train_cli.run_from_args(train_cli.parse_args(["--task", "exploration", "--count-input"]), "cmd")
 
 
 def test_count_input_in_a_sweep_file(tmp_path):
@@ -192,7 +215,7 @@ def test_count_input_in_a_sweep_file(tmp_path):
     )
     path.write_text(body + "task = { count_input = true }\n")
     (trial,) = load_sweep(path).trials
-    assert trial.run("runs").count_input and "--count-input" in trial.train_args("out")
+    assert trial.run("runs").options.count_input and "--count-input" in trial.train_args("out")
     path.write_text(body + 'task = { count_input = "yes" }\n')
     with pytest.raises(SweepError, match="count_input"):
         load_sweep(path)

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -7,7 +8,6 @@ from gymnasium import spaces
 from stable_baselines3 import PPO
 
 from policies.experiments import train as train_script
-from policies.exploration_training import validate
 from policies.joint_network import (
     OUTSIDE_TILE,
     POLICY,
@@ -17,7 +17,11 @@ from policies.joint_network import (
     joint_policy_kwargs,
     map_side,
 )
-from policies.training import PPOSettings, RunMismatch, TrainRun, read_checkpoint_state, train
+from policies.run import RunMismatch, TrainRun
+from policies.run_folder import read_checkpoint_state
+from policies.settings import PPOSettings
+from policies.tasks.exploration import ExplorationOptions, validate
+from policies.training import train
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv, observation_space
 
 
@@ -129,21 +133,21 @@ SMALL = PPOSettings(n_envs=2, n_steps=8, batch_size=16, n_epochs=1, eval_every=1
 
 
 def test_library_loop_trains_the_exploration_kind_and_resumes(tmp_path):
-    run = TrainRun(tmp_path / "run", "ppo-joint", ExplorationConfig(rho=0.2), 0, 32, SMALL, kind="exploration")
+    run = TrainRun(tmp_path / "run", ExplorationOptions(ExplorationConfig(rho=0.2)), 0, 32, SMALL)
     manifest = train(run, progress_bar=False, log_tensorboard=False)
     assert manifest["steps"] == 32 and manifest["rho"] == 0.2 and manifest["kind"] == "exploration"
     assert manifest["network"]["pool"] == 2 and json.loads(run.manifest.read_text())["commit"]
     state = read_checkpoint_state(run.checkpoint)
     assert state["run"]["kind"] == "exploration" and [e["steps"] for e in state["evaluations"]] == [16, 32]
-    run.total_steps = 48
+    run = dataclasses.replace(run, total_steps=48)
     assert train(run, progress_bar=False)["steps"] == 48
-    score = validate(PPO.load(run.best_model, device="cpu"), run.task, 2)
+    score = validate(PPO.load(run.best_model, device="cpu"), run.options.task, 2)
     assert set(score) == {"reward_mean", "reward_std", "reward_land", "reward_map", "coverage", "mae"}
-    other = TrainRun(run.out, "ppo-joint", ExplorationConfig(rho=1.0), 0, 64, SMALL, kind="exploration")
+    other = TrainRun(run.out, ExplorationOptions(ExplorationConfig(rho=1.0)), 0, 64, SMALL)
     with pytest.raises(RunMismatch, match="task.rho"):
         train(other, progress_bar=False)
     with pytest.raises(ValueError, match="ppo-joint"):
-        TrainRun(run.out, "ppo-att", ExplorationConfig(), 0, 64, SMALL, kind="exploration")
+        TrainRun(run.out, ExplorationOptions(ExplorationConfig(), model="ppo-att"), 0, 64, SMALL)
 
 
 FLAGS = ["--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", "1", "--eval-every", "16"]
@@ -178,8 +182,8 @@ def test_train_script_records_the_agent_centred_map(tmp_path, capsys):
         (["--rho", "-0.1"], "rho must be a number in \\[0, 1\\]"),
         (["--tile", "0"], "tile size must be a finite number > 0"),
         (["--tile", "7"], "whole number of tiles"),
-        (["--horizon", "5"], "landmark task only"),
-        (["--model", "ppo-att"], "trains ppo-joint"),
+        (["--horizon", "5"], "for --task landmark only"),
+        (["--model", "ppo-att"], "is a model of --task landmark"),
         (["--map-pool", "0"], "pool"),
     ],
 )
@@ -246,20 +250,17 @@ def test_train_script_records_the_time_input(tmp_path, capsys):
 
 def test_runs_from_before_the_later_switches_resume(tmp_path):
     """An exploration run whose identity predates time_input and centre_on_agent still matches when both are off."""
-    from policies.training import LATER_OPTIONS, run_differences
+    from policies.run import LATER_OPTIONS, run_differences
 
-    run = TrainRun(tmp_path, "ppo-joint", ExplorationConfig(), 0, 16, kind="exploration")
+    run = TrainRun(tmp_path, ExplorationOptions(ExplorationConfig()), 0, 16)
     identity = run.identity()
     assert "time_input" not in identity["task"] and "centre_on_agent" not in identity["network"]
     assert run_differences(identity, run.identity()) == []
     on = TrainRun(
         tmp_path,
-        "ppo-joint",
-        ExplorationConfig(time_input=True),
+        ExplorationOptions(ExplorationConfig(time_input=True), network=JointNetworkSettings(centre_on_agent=True)),
         0,
         16,
-        kind="exploration",
-        network=JointNetworkSettings(centre_on_agent=True),
     )
     assert LATER_OPTIONS["task.time_input"] is False and LATER_OPTIONS["network.centre_on_agent"] is False
     assert sorted(k for k, _, _ in run_differences(identity, on.identity())) == [

@@ -89,12 +89,17 @@ def test_attention_ignores_padding_slots():
 
 
 def test_short_mixed_training_and_validation(tmp_path):
-    from policies.training import PPOSettings, TrainRun, train
+    from policies.run import TrainRun
+    from policies.settings import PPOSettings
+    from policies.tasks.landmark import LandmarkOptions
+    from policies.training import train
 
     settings = PPOSettings(
         n_envs=8, n_steps=32, batch_size=256, n_epochs=1, eval_every=512, eval_episodes=4, checkpoint_every=512
     )
-    run = TrainRun(tmp_path / "mixed", "ppo-att", TaskConfig.preset(8), 0, 1024, settings, landmark_counts=(3, 8))
+    run = TrainRun(
+        tmp_path / "mixed", LandmarkOptions("ppo-att", TaskConfig.preset(8), landmark_counts=(3, 8)), 0, 1024, settings
+    )
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
     assert manifest["landmark_counts"] == [3, 8]
     assert set(manifest["final_validation"]["per_count"]) == {"3", "8"}

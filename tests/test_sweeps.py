@@ -17,8 +17,10 @@ import pytest
 
 from policies import sweeps
 from policies.experiments import sweep as sweep_cli
+from policies.run import TrainRun
 from policies.sweeps import SweepError, load_sweep, parse_sweep
-from policies.training import TrainRun, train, training_task
+from policies.tasks.landmark import LandmarkOptions, training_task
+from policies.training import train
 
 ROOT = Path(__file__).resolve().parent.parent
 ENV = {**os.environ, "RAY_DEDUP_LOGS": "0", "RAY_AUTH_MODE": "disabled", "PYTHONWARNINGS": "ignore"}
@@ -76,7 +78,11 @@ def test_committed_sweep_files_parse():
     assert {t.task.get("sensor_model") for t in pretrained.trials if t.family == "ppo-att-twin-harsh"} == {"harsh"}
     square = next(t for t in pretrained.trials if t.family == "ppo-att-square")
     run = square.run("runs")
-    assert run.task.sensor.fov_shape == "square" and run.settings.torch_threads == 1 and run.total_steps == 1_000_000
+    assert (
+        run.options.task.sensor.fov_shape == "square"
+        and run.settings.torch_threads == 1
+        and run.total_steps == 1_000_000
+    )
     assert run.command.startswith("python scripts/train.py --model ppo-att --landmarks 3 --seed 0")
 
 
@@ -85,7 +91,7 @@ def test_joint_families_rebuild_the_committed_joint_runs():
     import dataclasses
     import shlex
 
-    from policies.experiments.train import exploration_run, parse_args
+    from policies.experiments.train import parse_args, run_from_args
     from policies.experiments.train_pretrained import destination
 
     pretrained = load_sweep(ROOT / "scripts" / "sweeps" / "pretrained.toml")
@@ -96,12 +102,12 @@ def test_joint_families_rebuild_the_committed_joint_runs():
         assert dest.parent.name == f"seed{trial.seed}" and dest.parent.parent.name == trial.family
         manifest = json.loads(dest.with_name("manifest.json").read_text())
         mine = trial.run("runs")
-        recorded = exploration_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
+        recorded = run_from_args(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
         assert mine.kind == recorded.kind == "exploration" and mine.model == "ppo-joint"
-        assert dataclasses.asdict(mine.task) == dataclasses.asdict(recorded.task)
+        assert dataclasses.asdict(mine.options.task) == dataclasses.asdict(recorded.options.task)
         assert mine.identity()["task"] == manifest["task"]  # later switches, when off, are not in it
         assert mine.settings == recorded.settings and dataclasses.asdict(mine.settings) == manifest["settings"]
-        assert mine.network == recorded.network
+        assert mine.options.network == recorded.options.network
         assert mine.command.startswith("python scripts/train.py --task exploration --landmarks 5 --seed")
 
 
@@ -141,7 +147,11 @@ def test_grid_expands_every_combination_with_names_of_what_varies():
     assert trials[-1].name == "f/n3-5/seed10/learning_rate=0.002" and trials[-1].landmarks == (3, 5)
     assert all(t.task == {"motion_noise": 0.2} for t in trials)
     run = trials[-1].run("runs")
-    assert run.landmark_counts == (3, 5) and run.settings.learning_rate == 2e-3 and run.task.motion_noise == 0.2
+    assert (
+        run.options.landmark_counts == (3, 5)
+        and run.settings.learning_rate == 2e-3
+        and run.options.task.motion_noise == 0.2
+    )
 
 
 def test_random_search_is_seeded_and_within_bounds():
@@ -202,7 +212,7 @@ def test_on_validation_hook_sees_every_validation(tmp_path):
         checkpoint_every=128, torch_threads=1,
     )  # fmt: skip
     seen = []
-    run = TrainRun(tmp_path / "run", "ppo-att", training_task([3]), 0, 512, settings)
+    run = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", training_task([3])), 0, 512, settings)
     manifest = train(run, progress_bar=False, log_tensorboard=False, on_validation=lambda s, score: seen.append(s))
     assert seen == [256, 512] and manifest["final_validation"]["steps"] == 512
 

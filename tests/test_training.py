@@ -22,15 +22,11 @@ from policies.checkpoints import load_policy
 from policies.experiments import train as train_cli
 from policies.experiments import train_pretrained as pretrained_cli
 from policies.rollouts import model_actor, run_batch
+from policies.run import RunMismatch, TrainRun
+from policies.run_folder import read_checkpoint_state, saved_steps
 from policies.settings import CHECKS, PPOSettings, field_docs
-from policies.training import (
-    RunMismatch,
-    TrainRun,
-    read_checkpoint_state,
-    saved_steps,
-    train,
-    validation_set,
-)
+from policies.tasks.landmark import LandmarkOptions, validation_set
+from policies.training import train
 from sim.config import TaskConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -97,7 +93,7 @@ def random_actor(seed):
 
 def test_short_training_beats_random(tmp_path):
     task = TaskConfig.preset(3)
-    run = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=24_576, settings=SMALL)
+    run = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", task), seed=0, total_steps=24_576, settings=SMALL)
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
     episodes = validation_set(task, 64).episodes
     seeds = list(range(64))
@@ -157,7 +153,9 @@ def test_every_setting_is_documented_checked_and_a_flag():
 
 def test_settings_reach_the_model(tmp_path):
     settings = replace(SMALL, log_std_init=-0.5, lr_final_fraction=0.0)
-    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=settings)
+    run = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3)), seed=0, total_steps=512, settings=settings
+    )
     train(run, resume=False, progress_bar=False, log_tensorboard=False)
     model = load_policy(run.checkpoint)
     np.testing.assert_allclose(model.policy.log_std.detach().numpy(), -0.5, atol=0.05)
@@ -171,11 +169,11 @@ def test_resume_carries_the_step_count_on_and_leaves_no_temporaries(tmp_path):
     # What killed writes leave behind, of this version and of older ones.
     for name in (".tmp-checkpoint.zip.1a2b3c4d.zip", ".train_state.json.k2j3h4", ".checkpoint.tmp.zip"):
         (out / name).write_bytes(b"partial")
-    first = TrainRun(out, "ppo-mlp", task, seed=1, total_steps=4096, settings=SMALL)
+    first = TrainRun(out, LandmarkOptions("ppo-mlp", task), seed=1, total_steps=4096, settings=SMALL)
     train(first, resume=True, progress_bar=False, log_tensorboard=False)
     assert read_checkpoint_state(first.checkpoint)["steps"] == 4096
     assert_only_run_files(out)
-    second = TrainRun(out, "ppo-mlp", task, seed=1, total_steps=8192, settings=SMALL)
+    second = TrainRun(out, LandmarkOptions("ppo-mlp", task), seed=1, total_steps=8192, settings=SMALL)
     manifest = train(second, resume=True, progress_bar=False, log_tensorboard=False)
     assert manifest["steps"] == 8192
     evals = read_checkpoint_state(second.checkpoint)["evaluations"]
@@ -184,7 +182,9 @@ def test_resume_carries_the_step_count_on_and_leaves_no_temporaries(tmp_path):
 
 
 def test_checkpoint_holds_its_training_state(tmp_path):
-    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=1024, settings=SMALL)
+    run = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3)), seed=0, total_steps=1024, settings=SMALL
+    )
     manifest = train(run, resume=False, progress_bar=False, log_tensorboard=False)
     state = read_checkpoint_state(run.checkpoint)
     assert state["steps"] == saved_steps(run.checkpoint) == manifest["steps"] == 1024
@@ -296,7 +296,9 @@ def test_resume_with_other_settings_is_refused_and_changes_nothing(tmp_path):
 
 
 def test_library_raises_a_mismatch_naming_the_settings(tmp_path):
-    run = TrainRun(tmp_path / "run", "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=SMALL)
+    run = TrainRun(
+        tmp_path / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3)), seed=0, total_steps=512, settings=SMALL
+    )
     train(run, resume=False, progress_bar=False, log_tensorboard=False)
     other = replace(run, settings=replace(SMALL, learning_rate=1e-3), seed=3)
     with pytest.raises(RunMismatch) as info:
@@ -306,7 +308,7 @@ def test_library_raises_a_mismatch_naming_the_settings(tmp_path):
 
 def test_fresh_run_killed_before_its_first_evaluation_keeps_no_old_run_files(tmp_path, monkeypatch):
     out = tmp_path / "run"
-    old = TrainRun(out, "ppo-att", TaskConfig.preset(3), seed=0, total_steps=512, settings=SMALL)
+    old = TrainRun(out, LandmarkOptions("ppo-att", TaskConfig.preset(3)), seed=0, total_steps=512, settings=SMALL)
     train(old, resume=False, progress_bar=False, log_tensorboard=False)
     assert (out / "manifest.json").is_file() and (out / "model.zip").is_file()
 
@@ -322,7 +324,9 @@ def test_fresh_run_killed_before_its_first_evaluation_keeps_no_old_run_files(tmp
 
     monkeypatch.setattr(sim.io.os, "replace", replace_then_die)
     settings = replace(SMALL, eval_every=100_000, checkpoint_every=512)
-    new = TrainRun(out, "ppo-mlp", TaskConfig.preset(3), seed=5, total_steps=100_000, settings=settings)
+    new = TrainRun(
+        out, LandmarkOptions("ppo-mlp", TaskConfig.preset(3)), seed=5, total_steps=100_000, settings=settings
+    )
     with pytest.raises(Killed):
         train(new, resume=False, progress_bar=False, log_tensorboard=False)
     assert not (out / "manifest.json").exists() and not (out / "model.zip").exists()
@@ -349,7 +353,7 @@ def test_corrupt_checkpoint_is_named_in_one_line(tmp_path):
 
 def test_fresh_process_loads_and_gives_same_actions(tmp_path):
     task = TaskConfig.preset(5)
-    run = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=2048, settings=SMALL)
+    run = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", task), seed=0, total_steps=2048, settings=SMALL)
     train(run, resume=False, progress_bar=False, log_tensorboard=False)
     obs = np.random.default_rng(0).uniform(0.5, 5, (4, 22)).astype(np.float32)
     here = load_policy(run.best_model).predict(obs, deterministic=True)[0]
@@ -366,10 +370,10 @@ def test_fresh_process_loads_and_gives_same_actions(tmp_path):
 
 def test_wall_time_is_recorded_and_carried_over_resumes(tmp_path):
     task = TaskConfig.preset(3)
-    run = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=2048, settings=SMALL)
+    run = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", task), seed=0, total_steps=2048, settings=SMALL)
     first = train(run, resume=False, progress_bar=False, log_tensorboard=False)["wall_time_s"]
     assert first > 0
-    more = TrainRun(tmp_path / "run", "ppo-att", task, seed=0, total_steps=4096, settings=SMALL)
+    more = TrainRun(tmp_path / "run", LandmarkOptions("ppo-att", task), seed=0, total_steps=4096, settings=SMALL)
     assert train(more, resume=True, progress_bar=False, log_tensorboard=False)["wall_time_s"] > first
 
 

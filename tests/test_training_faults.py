@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 from stable_baselines3 import PPO
 
+from policies.run_folder import read_checkpoint_state, saved_steps
 from policies.settings import PPOSettings
-from policies.training import read_checkpoint_state, saved_steps
 from sim.io import LOCK_FILE
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -42,7 +42,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from policies.experiments.time_to_quality import PAPER_REWARD, QualityTarget, measure, summary
-from policies.training import PAPER_SETTINGS, PPOSettings, make_env, new_model
+from policies.settings import PAPER_SETTINGS, PPOSettings
+from policies.tasks.landmark import make_env, new_model
 from sim.config import TaskConfig
 from sim.io import atomic_write_json, ensure_writable_dir
 from sim.landmark_env import LandmarkLocalization2DEnv
@@ -150,25 +151,25 @@ def exploration_train_figures(steps: int, threads: int, repeats: int = 2) -> dic
     """Joint exploration training vs landmark training, alternated in this process (docs/EXPLORATION.md).
 
     Both use the same PPO settings, the joint task's
-    (:data:`policies.exploration_training.EXPLORATION_SETTINGS`, default joint network), with
+    (:data:`policies.tasks.exploration.EXPLORATION_SETTINGS`, default joint network), with
     ``threads`` torch threads, validation and checkpoints left out, so the ratio compares the
     tasks' environments and networks. They alternate
     ``repeats`` times so that a change of the machine's load hits both alike; the
     figures are total steps over total time.
     """
-    from policies.exploration_training import EXPLORATION_KIND, EXPLORATION_SETTINGS, MODEL
-    from policies.training import TrainRun
+    from policies.tasks.exploration import EXPLORATION_SETTINGS, EXPLORATION_TASK, ExplorationOptions
     from sim.exploration_env import ExplorationConfig
 
     torch.set_num_threads(threads)
     land_settings = replace(EXPLORATION_SETTINGS, torch_threads=threads)
     joint_settings = replace(EXPLORATION_SETTINGS, torch_threads=threads)
-    run = TrainRun(Path("."), MODEL, ExplorationConfig(rho=0.2), 0, steps, joint_settings, kind="exploration")
+    joint_options = ExplorationOptions(ExplorationConfig(rho=0.2))
     times = {"landmark": [0.0, 0.0], "exploration": [0.0, 0.0]}
     load_before = os.getloadavg()
     for _ in range(repeats):
         land = new_model("ppo-att", make_env(TaskConfig.preset(5), land_settings, seed=0), land_settings, seed=0)
-        joint = EXPLORATION_KIND.new_model(run, EXPLORATION_KIND.make_env(run), None)
+        joint_env = EXPLORATION_TASK.make_env(joint_options, joint_settings, 0)
+        joint = EXPLORATION_TASK.new_model(joint_options, joint_env, joint_settings, 0, None)
         for name, model in (("landmark", land), ("exploration", joint)):
             wall, cpu = _timed_learn(model, steps)
             times[name][0] += wall

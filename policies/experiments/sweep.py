@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from policies.experiments import cli
+from policies.run import RunMismatch
 from policies.sweeps import (
     Sweep,
     SweepError,
@@ -51,7 +52,7 @@ from policies.sweeps import (
     save_curves,
     trial_state,
 )
-from policies.training import RunMismatch, TrainingInterrupted, train
+from policies.training import TrainingInterrupted, train
 from sim.io import LOCK_FILE, atomic_write_json, atomic_write_text, ensure_writable_dir, folder_lock, read_json_file
 
 

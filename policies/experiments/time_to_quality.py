@@ -42,9 +42,11 @@ from typing import Any
 from policies.experiments import cli
 from policies.experiments.sweep import select
 from policies.reporting import PAPER_TABLE
+from policies.run import TrainRun
 from policies.settings import PPOSettings
 from policies.sweeps import Sweep, SweepError, Trial, load_sweep
-from policies.training import TrainRun, train, training_task
+from policies.tasks.landmark import LandmarkOptions, training_task
+from policies.training import train
 from sim.config import TaskConfig, check_finite, check_positive_int
 from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir, read_json_file
 
@@ -163,7 +165,7 @@ def measure(
     recorder = _Recorder(target)
     load_before, uptime_before = os.getloadavg(), uptime()
     with tempfile.TemporaryDirectory(prefix="ttq-", dir=workdir) as tmp:
-        run = TrainRun(Path(tmp) / "run", model, task, seed, target.max_steps, settings)
+        run = TrainRun(Path(tmp) / "run", LandmarkOptions(model, task), seed, target.max_steps, settings)
         recorder.wall0, recorder.cpu0 = time.perf_counter(), time.process_time()
         try:
             train(run, resume=False, progress_bar=False, log_tensorboard=False, on_validation=recorder)

@@ -24,9 +24,11 @@ from policies.checkpoints import checkpoint_path
 from policies.episodes import PRETRAINED_DIR
 from policies.experiments import cli
 from policies.experiments.sweep import TrialRunner, TrialsFailed, run_serially
+from policies.run_folder import export_run
 from policies.settings import PPOSettings
 from policies.sweeps import Sweep, SweepError, Trial, load_sweep
-from policies.training import TrainingInterrupted, export_run
+from policies.tasks.exploration import EXPLORATION_TASK
+from policies.training import TrainingInterrupted
 
 SWEEP_FILE = Path(__file__).resolve().parents[2] / "scripts" / "sweeps" / "pretrained.toml"
 """The committed families (in a source checkout)."""
@@ -38,7 +40,7 @@ def destination(trial: Trial, dest: Path) -> Path:
     A joint exploration family has no count folder, ``dest/<family>/seed<S>/model.zip``,
     where ``scripts/exploration_eval.py`` looks for ``ppo-joint-rho<RHO>``.
     """
-    if trial.joint:
+    if trial.task_kind is EXPLORATION_TASK:
         return dest / trial.family / f"seed{trial.seed}" / "model.zip"
     return checkpoint_path(trial.family, "-".join(map(str, trial.landmarks)), trial.seed, dest)
 

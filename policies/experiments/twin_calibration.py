@@ -31,7 +31,7 @@ from policies.checkpoints import SEEDS, family_paths, load_policy
 from policies.episodes import PRETRAINED_DIR
 from policies.experiments import cli
 from policies.rollouts import model_actor
-from policies.training import git_commit
+from policies.run import git_commit
 from sim.fov import body_frame, sdf_square
 from sim.io import atomic_write_json
 from sim.landmark_env import make_task, observation_space
