@@ -72,6 +72,22 @@ from sim.config import FOV_SHAPES
 from sim.io import read_json_file
 from sim.vec_env import COUNT_SAMPLINGS
 
+SWEEPS_PACKAGE = "sweep_files"
+"""Name of the sweep-file folder inside ``policies/`` of an installed wheel (``pyproject.toml`` maps
+``scripts/sweeps/`` there)."""
+
+
+def find_sweeps_dir() -> Path:
+    """The committed sweep files: shipped inside the installed package, else ``scripts/sweeps/`` of the checkout."""
+    installed = Path(__file__).resolve().parent / SWEEPS_PACKAGE
+    if (installed / "pretrained.toml").is_file():
+        return installed
+    return Path(__file__).resolve().parents[1] / "scripts" / "sweeps"
+
+
+SWEEPS_DIR = find_sweeps_dir()
+"""The folder of the committed sweep files (``pretrained.toml``, ...)."""
+
 SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
     "name": str,
     "steps": int,

@@ -1,10 +1,13 @@
 """A wheel of the project works outside the checkout: packages, assets and pretrained policies."""
 
+import ast
 import os
 import shutil
+import site
 import subprocess
 import sys
 import textwrap
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -35,6 +38,13 @@ STEP = textwrap.dedent("""
         "checkpoint": str(checkpoint_path("ppo-att-square", 5, 0)),
     }))
 """)
+
+
+COMMANDS: dict[str, str] = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+"""The console commands the wheel installs, and their ``module:function``."""
+
+CHECKOUT_ONLY = ("ray_backend", "benchmark_ray")
+"""Files of scripts/ without a command: the Ray glue (the core never imports Ray) and its benchmark."""
 
 
 def repo_packages():
@@ -86,3 +96,54 @@ def test_installed_wheel_runs_a_mujoco_step_from_another_directory(installed, tm
         assert Path(out[key]).resolve().is_relative_to(target.resolve()), (key, out[key])
     assert Path(out["scene"]).is_file() and Path(out["checkpoint"]).is_file()
     assert out["measured"] == [True, False]
+
+
+def test_every_script_is_a_command_of_the_same_main():
+    """Each script in scripts/ is ``ap-<name>`` (``_`` as ``-``) and imports the main() its command runs."""
+    scripts = sorted(p for p in (ROOT / "scripts").glob("*.py") if p.stem not in CHECKOUT_ONLY)
+    assert sorted(COMMANDS) == sorted(f"ap-{p.stem.replace('_', '-')}" for p in scripts)
+    for path in scripts:
+        module, function = COMMANDS[f"ap-{path.stem.replace('_', '-')}"].split(":")
+        imports = {
+            (node.module, alias.name)
+            for node in ast.walk(ast.parse(path.read_text()))
+            if isinstance(node, ast.ImportFrom)
+            for alias in node.names
+        }
+        assert (module, function) in imports, f"{path.name} is not a shell over {module}:{function}"
+
+
+@pytest.mark.slow
+def test_installed_commands_answer_help_from_a_scratch_venv(installed, tmp_path):
+    """The wheel in a venv outside the checkout installs every command, each one answering --help."""
+    wheel, _ = installed
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", venv], check=True)
+    python = venv / "bin" / "python"
+    purelib = subprocess.run(
+        [python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout.strip()
+    # The dependencies come from this environment's site-packages (a path line: its .pth files, among them
+    # an editable install of the checkout, are not read); the project itself only from the wheel.
+    Path(purelib, "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    pip = [sys.executable, "-m", "pip", "--disable-pip-version-check", "-q", "--python", python]
+    subprocess.run([*pip, "install", "--no-deps", "--no-index", wheel], check=True)
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "MUJOCO_GL")}
+    where = subprocess.run(
+        [python, "-c", "import policies, sim; print(policies.__file__); print(sim.__file__)"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split()
+    assert all(Path(p).resolve().is_relative_to(venv.resolve()) for p in where), where
+    for command in COMMANDS:
+        res = subprocess.run(
+            [venv / "bin" / command, "--help"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
+        )
+        assert res.returncode == 0, f"{command}: {res.stderr[-2000:]}"
+        assert res.stdout.startswith("usage:"), f"{command}: {res.stdout[:200]}"

@@ -5,11 +5,14 @@
 * :mod:`~policies.experiments.prioritization` non-uniform initial information, paper Fig. 4 (``prioritization.py``)
 * :mod:`~policies.experiments.transfer`       the same policy in 2-D and in MuJoCo (``transfer_eval.py``)
 * :mod:`~policies.experiments.sweep`          a sweep file's trainings, resumable, and its results (``sweep.py``)
+* :mod:`~policies.experiments.make_episodes`, :mod:`~policies.experiments.make_exploration_episodes`,
+  :mod:`~policies.experiments.make_assets`   the committed episode files and assets, redrawn
 * :mod:`~policies.experiments.cli`            what their command lines share: flag ranges, one-line errors,
   staged output folders, executors
 
-Each module has ``build_parser()`` and ``main(argv)`` (the command line, called by the
-script and by the tests) beside its plan / run functions. The evaluations split their
+Each command's module has ``main(argv)`` (the command line, called by the script, by
+its installed command ``ap-<script name>`` (``pyproject.toml``) and by the tests) beside
+its plan / run functions. The evaluations split their
 work into picklable shards (``plan_shards``, ``run_shard``, ``merge``) run by an
 executor: in this process by default, on Ray when the script passes its backend
 (``scripts/ray_backend.py``; nothing here imports Ray).

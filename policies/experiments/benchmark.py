@@ -214,7 +214,7 @@ def committed_settings() -> PPOSettings:
     """The settings the committed models were trained with: ``scripts/sweeps/pretrained.toml``'s PPO-att family's.
 
     Raises:
-        ValueError: If the sweep file cannot be read (not a source checkout).
+        ValueError: If the sweep file cannot be read.
 
     """
     from policies.experiments.train_pretrained import SWEEP_FILE

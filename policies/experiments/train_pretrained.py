@@ -26,12 +26,12 @@ from policies.experiments import cli
 from policies.experiments.sweep import TrialRunner, TrialsFailed, run_serially
 from policies.run_folder import export_run
 from policies.settings import PPOSettings
-from policies.sweeps import Sweep, SweepError, Trial, load_sweep
+from policies.sweeps import SWEEPS_DIR, Sweep, SweepError, Trial, load_sweep
 from policies.tasks.exploration import EXPLORATION_TASK
 from policies.training import TrainingInterrupted
 
-SWEEP_FILE = Path(__file__).resolve().parents[2] / "scripts" / "sweeps" / "pretrained.toml"
-"""The committed families (in a source checkout)."""
+SWEEP_FILE = SWEEPS_DIR / "pretrained.toml"
+"""The committed families (shipped with the package as well)."""
 
 
 def destination(trial: Trial, dest: Path) -> Path:
