@@ -136,7 +136,10 @@ def test_receding_horizon_planner_starts_from_greedy_and_plans():
     for _ in range(venv.config.horizon - 1):
         venv.step(np.zeros((2, 2)))
     assert planner(venv).shape == (2, 2)
-    assert isinstance(make_baseline("cem"), RecedingHorizonCEM)
+    # The factory's planner is the seeded default one: it plans the same first action.
+    np.testing.assert_allclose(
+        make_baseline("cem", seed=5)(_venv(rho=0.2)), RecedingHorizonCEM(RecedingHorizonConfig(seed=5))(_venv(rho=0.2))
+    )
 
 
 def test_torch_plan_objective_is_the_chained_prediction():
@@ -162,7 +165,9 @@ def test_gradient_planner_starts_from_greedy_and_flies_its_plan():
     venv.t[1] = 5  # environments out of step: refused, not planned wrongly
     with pytest.raises(ValueError, match="start together"):
         planner(venv)
-    assert isinstance(make_baseline("icr"), GradientPlanner)
+    np.testing.assert_allclose(
+        make_baseline("icr", seed=5)(_venv(rho=0.2)), GradientPlanner(GradientPlanConfig(seed=5))(_venv(rho=0.2))
+    )
     with pytest.raises(ValueError, match="starts"):
         GradientPlanConfig(starts=0)
 

@@ -125,7 +125,9 @@ def test_single_env_rollout_matches_the_batched_one(tiny_models, episodes_file):
     single = [run_episode(actor, env, ep, s) for ep, s in zip(es.episodes, seeds, strict=True)]
     for a, b in zip(batched, single, strict=True):
         assert a.reward == pytest.approx(b.reward, rel=1e-6) and a.mae == pytest.approx(b.mae, rel=1e-5)
-        assert a.trajectory == pytest.approx(b.trajectory, abs=1e-5) and b.measurements >= 0
+        assert a.trajectory == pytest.approx(b.trajectory, abs=1e-5)
+        assert 0 <= b.measurements <= task.n_landmarks * task.horizon  # one per landmark and step at most
+    assert sum(b.measurements for b in single) > 0  # the sensor did measure
 
 
 @pytest.mark.parametrize(

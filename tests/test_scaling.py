@@ -1,5 +1,7 @@
 """Shard timing and the makespan of a split (the Ray-free half of scripts/benchmark_ray.py)."""
 
+import time
+
 from policies.experiments import evaluate
 from policies.experiments.scaling import TimingBackend, makespan, timed_runs
 
@@ -13,8 +15,9 @@ def test_makespan_of_known_shards():
 def test_timing_backend_times_each_shard_and_keeps_order():
     backend = TimingBackend()
     with backend.executor(None) as run:
-        assert run(lambda x: 2 * x, [1, 2, 3]) == [2, 4, 6]
-    assert len(backend.seconds) == 3 and all(s >= 0 for s in backend.seconds)
+        assert run(lambda x: time.sleep(x) or 2 * x, [0.0, 0.05, 0.0]) == [0.0, 0.1, 0.0]
+    assert len(backend.seconds) == 3 and backend.seconds[1] >= 0.05  # each shard's own time, in order
+    assert backend.seconds[1] > 5 * max(backend.seconds[0], backend.seconds[2])
 
 
 def test_timed_runs_compare_each_backend_with_the_serial_run(tmp_path):

@@ -38,7 +38,7 @@ def _lag_corr(x, lag):
 def test_pose_error_stationary_std_and_correlation_time(config):
     rng = np.random.default_rng(0)
     dt, n, chains = 1.0, 4000, 256
-    # pose_error_step is gauss_markov_step on the six components; run many chains at once
+    # many chains of the six components at once
     state = config.stds * rng.standard_normal((chains, 6))
     samples = np.empty((n, chains, 6))
     for k in range(n):
@@ -52,17 +52,19 @@ def test_pose_error_stationary_std_and_correlation_time(config):
         assert corr == pytest.approx(math.exp(-1.0), abs=0.05)  # correlation e^-1 at one τ
 
 
-def test_pose_error_step_is_the_gauss_markov_step():
-    err = pose_error_init(STANDARD_GNSS_POSE, np.random.default_rng(9))
-    nxt = pose_error_step(err, 2.0, STANDARD_GNSS_POSE, np.random.default_rng(10))
-    ref = gauss_markov_step(
-        np.r_[err.position, err.attitude],
-        2.0,
-        STANDARD_GNSS_POSE.taus,
-        STANDARD_GNSS_POSE.stds,
-        np.random.default_rng(10),
-    )
-    assert np.allclose(np.r_[nxt.position, nxt.attitude], ref)
+@pytest.mark.parametrize("config", [RTK_POSE, STANDARD_GNSS_POSE], ids=["rtk", "gnss"])
+def test_pose_error_step_keeps_the_stationary_std_and_correlation_time(config):
+    """A chain of pose_error_step itself: every component keeps its σ, correlation e^-1 one τ apart."""
+    rng = np.random.default_rng(9)
+    dt, n = min(config.position_tau, config.attitude_tau) / 4, 60_000
+    err = pose_error_init(config, rng)
+    samples = np.empty((n, 6))
+    for k in range(n):
+        err = pose_error_step(err, dt, config, rng)
+        samples[k] = np.r_[err.position, err.attitude]
+    assert np.allclose(samples.std(axis=0), config.stds, rtol=0.05)
+    for comp, tau in ((0, config.position_tau), (2, config.position_tau), (3, config.attitude_tau)):
+        assert _lag_corr(samples[:, comp], int(round(tau / dt))) == pytest.approx(math.exp(-1.0), abs=0.05)
 
 
 def test_gauss_markov_is_exact_for_any_step():
@@ -235,12 +237,13 @@ def test_presets_and_their_errors():
         cfg = FidelityConfig.preset(name)
         assert cfg.name == name
     ideal, paper, realistic, harsh = (FidelityConfig.preset(n) for n in PRESETS)
-    assert ideal.pose.enabled is False and ideal.flight.profile == "linear" and ideal.depth.constant_std == 0.02
-    assert paper.depth.constant_std == 0.5 and paper.depth.max_error == 1.0 and paper.detection.centre == "mean"
-    assert realistic.mount.mount == "gimbal" and realistic.pose.horizontal_std < 0.01
-    assert harsh.mount.mount == "rigid" and harsh.segmentation == "rgb_detector" and harsh.pose.horizontal_std > 1
+    # Each preset errs more than the one before it: in the variance it reports and in the pose error it draws.
     v = [c.measurement_variance(np.array([200]), 6.0, INTR.fx, 1.5)[0] for c in (ideal, realistic, harsh)]
     assert v[0] < v[1] < v[2]
+    assert not ideal.pose.enabled and realistic.pose.enabled and harsh.pose.enabled
+    rng = np.random.default_rng(4)
+    drift = [np.std([pose_error_init(c.pose, rng).position[:2] for _ in range(500)]) for c in (realistic, harsh)]
+    assert drift[0] < drift[1]
     with pytest.raises(ValueError, match=r"choose from \['ideal', 'paper', 'realistic', 'harsh'\]"):
         FidelityConfig.preset("perfect")
     with pytest.raises(ValueError, match=r"choose from \['ground_truth', 'rgb_detector'\]"):
