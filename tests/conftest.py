@@ -1,10 +1,98 @@
+import ast
+import functools
 import json
 import os
+import signal
+import threading
+from pathlib import Path
 
 import pytest
 
 # Headless rendering everywhere in the tests; users may override.
 os.environ.setdefault("MUJOCO_GL", "egl")
+
+TIME_LIMIT_S = {"fast": 300.0, "slow": 1800.0}
+"""Wall seconds a test's setup and its call may each take, by tier (``@pytest.mark.time_limit(s)`` overrides)."""
+
+TRAINING_CALLS = frozenset({"train"})
+"""Names whose use in a test body means it trains PPO (the loop's ``train``); tests that train through a
+command instead carry ``@pytest.mark.training`` themselves."""
+
+
+@functools.cache
+def _imports_mujoco(path: Path) -> bool:
+    """Whether the test module imports MuJoCo or the MuJoCo side of ``sim`` anywhere."""
+    for node in ast.walk(ast.parse(path.read_text())):
+        names = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        if any(n == "mujoco" or n.startswith(("mujoco.", "sim.mujoco")) for n in names):
+            return True
+    return False
+
+
+def _trains(item: pytest.Item) -> bool:
+    """Whether the test is marked ``training`` or calls the training loop itself."""
+    code = getattr(getattr(item, "function", None), "__code__", None)
+    return item.get_closest_marker("training") is not None or bool(code and TRAINING_CALLS & set(code.co_names))
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Mark each test by what it needs: ``mujoco``, ``training`` and ``packaging``; training and wheels are slow."""
+    for item in items:
+        path = Path(item.fspath)
+        if _imports_mujoco(path):
+            item.add_marker(pytest.mark.mujoco)
+        if _trains(item):
+            item.add_marker(pytest.mark.training)
+            item.add_marker(pytest.mark.slow)
+        if path.name == "test_packaging.py":
+            item.add_marker(pytest.mark.packaging)
+            if "installed" in getattr(item, "fixturenames", ()):
+                item.add_marker(pytest.mark.slow)  # builds a wheel
+
+
+def _time_limit(item: pytest.Item) -> float:
+    marker = item.get_closest_marker("time_limit")
+    if marker is not None:
+        return float(marker.args[0])
+    return TIME_LIMIT_S["slow" if item.get_closest_marker("slow") else "fast"]
+
+
+class TimeLimitExceeded(Exception):
+    """A test's setup or call ran past its time limit."""
+
+
+def _limited(item: pytest.Item, phase: str):
+    """Run a test phase under its time limit (SIGALRM; where there is none, unlimited)."""
+    if not hasattr(signal, "setitimer") or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    limit = _time_limit(item)
+
+    def expired(signum, frame):
+        raise TimeLimitExceeded(f"{item.nodeid}: {phase} ran past its time limit of {limit:.0f} s")
+
+    previous = signal.signal(signal.SIGALRM, expired)
+    signal.setitimer(signal.ITIMER_REAL, limit)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_setup(item):
+    yield from _limited(item, "setup")
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_call(item):
+    yield from _limited(item, "the test")
 
 
 def write_manifest(checkpoint, model, task=None):

@@ -154,6 +154,7 @@ FLAGS = ["--n-envs", "2", "--n-steps", "8", "--batch-size", "16", "--n-epochs", 
 FLAGS += ["--eval-episodes", "2", "--checkpoint-every", "16", "--no-progress", "--torch-threads", "1"]
 
 
+@pytest.mark.training
 def test_train_script_trains_exploration_and_refuses_changed_settings(tmp_path, capsys):
     out = str(tmp_path / "run")
     assert train_script.main(["--task", "exploration", "--rho", "1.0", "--steps", "16", "--out", out, *FLAGS]) == 0
@@ -164,6 +165,7 @@ def test_train_script_trains_exploration_and_refuses_changed_settings(tmp_path, 
     assert manifest["network"]["centre_on_agent"] is False
 
 
+@pytest.mark.training
 def test_train_script_records_the_agent_centred_map(tmp_path, capsys):
     out = str(tmp_path / "run")
     assert train_script.main(["--task", "exploration", "--steps", "16", "--out", out, "--centre-on-agent", *FLAGS]) == 0
@@ -237,6 +239,7 @@ def test_extractor_reads_the_time_input(tmp_path):
         JointFeaturesExtractor(spaces.Dict({"landmarks": observation_space(config)["landmarks"]}))
 
 
+@pytest.mark.training
 def test_train_script_records_the_time_input(tmp_path, capsys):
     out = str(tmp_path / "run")
     assert train_script.main(["--task", "exploration", "--steps", "16", "--out", out, "--time-input", *FLAGS]) == 0

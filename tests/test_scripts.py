@@ -154,6 +154,7 @@ def test_evaluate_missing_checkpoint_and_unwritable_output(tmp_path, checkpoints
     assert blocker.read_text() == ""
 
 
+@pytest.mark.training
 def test_train_script_tiny_budget_and_bad_input(tmp_path):
     out = tmp_path / "run"
     res = run(

@@ -355,6 +355,7 @@ def test_a_restarted_sweep_resumes_its_trials(tmp_path, cluster):
 
 
 @pytest.mark.slow
+@pytest.mark.training
 def test_train_pretrained_runs_its_sweep_file_on_tune_and_exports(tmp_path, cluster):
     runs, dest = tmp_path / "runs", tmp_path / "pretrained"
     argv = ["--groups", "ppo-mlp", "--landmarks", "3", "--seeds", "0", "--steps", "2048", "--torch-threads", "1"]

@@ -193,6 +193,7 @@ def test_checkpoint_holds_its_training_state(tmp_path):
     assert not (run.out / "train_state.json").exists()  # no second file to fall behind
 
 
+@pytest.mark.training
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_signal_checkpoints_and_rerun_resumes(tmp_path, sig):
     out = tmp_path / "run"
@@ -242,6 +243,7 @@ def test_signal_checkpoints_and_rerun_resumes(tmp_path, sig):
     assert_only_run_files(out)
 
 
+@pytest.mark.training
 def test_rerun_of_a_finished_run_completes_what_a_kill_left(tmp_path):
     train_script = train_cli
     out = tmp_path / "run"
@@ -272,6 +274,7 @@ def test_rerun_of_a_finished_run_completes_what_a_kill_left(tmp_path):
     assert_only_run_files(out)
 
 
+@pytest.mark.training
 def test_resume_with_other_settings_is_refused_and_changes_nothing(tmp_path):
     train_script = train_cli
     out = tmp_path / "run"
@@ -333,6 +336,7 @@ def test_fresh_run_killed_before_its_first_evaluation_keeps_no_old_run_files(tmp
     assert read_checkpoint_state(out / "checkpoint.zip")["run"]["model"] == "ppo-mlp"
 
 
+@pytest.mark.training
 def test_corrupt_checkpoint_is_named_in_one_line(tmp_path):
     train_script = train_cli
     out = tmp_path / "run"
@@ -377,6 +381,7 @@ def test_wall_time_is_recorded_and_carried_over_resumes(tmp_path):
     assert train(more, resume=True, progress_bar=False, log_tensorboard=False)["wall_time_s"] > first
 
 
+@pytest.mark.training
 def test_train_pretrained_trains_with_its_torch_threads_and_exports(tmp_path):
     pretrained = pretrained_cli
     runs, dest = tmp_path / "runs", tmp_path / "pretrained"

@@ -273,6 +273,7 @@ def test_the_reaper_kills_what_it_was_given_once_its_pipe_closes():
 
 # -- slow: real processes end to end --------------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.training
 def test_two_trainings_on_one_run_folder_the_second_refused_the_first_intact(tmp_path):
     out = tmp_path / "run"
     steps = 2048
