@@ -31,6 +31,9 @@ Open-loop planners plan on the first call of an episode and replay the plan; the
 count their calls, so one planner object serves consecutive episodes of the same
 horizon (or call :meth:`OpenLoopPlanner.reset`). Every planner draws its randomness
 from a generator seeded at construction, so a seeded run is reproducible.
+
+Why one module: the planners share the planning objective (numpy and torch) and the
+optimizers (iCR, CEM) above them; each planner class is short, and a reader compares them side by side.
 """
 
 from __future__ import annotations

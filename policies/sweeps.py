@@ -47,6 +47,9 @@ settings; its task options are ``rho``, ``cluster_prob``, ``cluster_size`` and
 A trial's name is ``<family>/n<counts>/seed<S>``, with ``/<key>=<value>,...`` for the
 settings that vary within its family, so the committed families' runs lie where
 ``scripts/train.py`` puts them.
+
+Why one module: the file format's checks, its expansion into trials and the results'
+tables are one format's reader and writer; the scheduler is elsewhere (``policies.experiments.sweep``).
 """
 
 from __future__ import annotations

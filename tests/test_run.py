@@ -157,3 +157,14 @@ def test_the_tasks_import_neither_the_loop_nor_the_run():
     code = f"import sys, policies.tasks; print(sorted(m for m in sys.modules if m in {loop!r}))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     assert out.stdout.strip() == "[]"
+
+
+def test_long_modules_of_policies_say_why_they_are_one():
+    """A module of policies/ over 500 lines says in its docstring why it is one module."""
+    long = []
+    for path in sorted((ROOT / "policies").rglob("*.py")):
+        if len(path.read_text().splitlines()) > 500:
+            doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+            long.append(path.name)
+            assert "Why one module:" in doc, f"{path.relative_to(ROOT)}: over 500 lines, no why in its docstring"
+    assert "training.py" not in long and len((ROOT / "policies" / "training.py").read_text().splitlines()) <= 300

@@ -4,6 +4,9 @@ Every method runs the same fixed test layouts (landmarks in [20, 25]², agent st
 obstacles) at each ρ; episode i always uses the noise seed ``EVAL_SEED + i``. Per method
 and ρ: coverage over time, final map error, landmark MAE, the joint reward and both of
 its (unweighted) terms. Method: docs/METHOD.md §8; choices: docs/EXPLORATION.md.
+
+Why one module: the test layouts, the evaluation and the figures are one experiment's
+steps over the same records, which the exploration command (``exploration_eval``) reads from here.
 """
 
 from __future__ import annotations

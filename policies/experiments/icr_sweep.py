@@ -34,6 +34,9 @@ first ``--timing-episodes`` episodes, the plan's time spread over the horizon, a
 ``decision_ms_batched``), ``DIR/results.md`` (the tables) and ``DIR/sensitivity.png``
 (reward against each factor, the others at the paper's setting).
 
+Why one module: the sweep's grid, its shards, its timing and its tables and figure
+read the same records; they are one experiment's parts, used nowhere else.
+
 Examples:
     python scripts/icr_sweep.py --out outputs/icr_sweep
     python scripts/icr_sweep.py --out /tmp/s --landmarks 3 --episodes 4 --restarts 1 4 --no-joint --noise without

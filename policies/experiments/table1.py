@@ -37,6 +37,9 @@ split without changing its numbers). :func:`plan_shards`, :func:`run_shard` and
 :func:`merge` are the whole run, serial or (``--workers N``) on Ray, with the same
 ``results.json``.
 
+Why one module: every method of Table I runs through the same plan, shard and merge
+functions and the same table writer, so splitting them would split one protocol.
+
 Examples:
     python scripts/reproduce_table1.py --episodes policies/pretrained/episodes.json --out outputs/table1
     python scripts/reproduce_table1.py --out /tmp/t1 --landmarks 3 --methods random greedy icr --episodes-limit 3

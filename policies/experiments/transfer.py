@@ -23,6 +23,9 @@ model, each with its own 2-D and MuJoCo env (and so its own GL context), and one
 :func:`plan_shards`, :func:`run_shard` and :func:`merge` are the whole run, serial or
 (``--workers N``) on Ray, with the same ``results.json``; the process that plans and
 merges renders nothing.
+
+Why one module: the 2-D, twin and MuJoCo columns of one episode run in one shard, and
+its plan, run, merge and report steps share the shard types and result records.
 """
 
 from __future__ import annotations
