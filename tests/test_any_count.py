@@ -76,14 +76,19 @@ def test_any_count_family_has_no_count_folder(tmp_path):
 @pytest.fixture(scope="module")
 def tiny_any_root(tmp_path_factory):
     """A tiny mixed-count PPO-att (2 and 3 landmarks, a few steps) saved as every seed of ppo-att-any."""
+    from policies.run import TrainRun
+    from policies.run_folder import export_run
     from policies.settings import PPOSettings
-    from policies.training import TrainRun, export_run, train
+    from policies.tasks.landmark import LandmarkOptions
+    from policies.training import train
 
     base = tmp_path_factory.mktemp("any")
     settings = PPOSettings(
         n_envs=4, n_steps=16, batch_size=64, n_epochs=1, eval_every=128, eval_episodes=2, checkpoint_every=128
     )
-    run = TrainRun(base / "run", "ppo-att", TaskConfig.preset(3), 0, 128, settings, landmark_counts=(2, 3))
+    run = TrainRun(
+        base / "run", LandmarkOptions("ppo-att", TaskConfig.preset(3), landmark_counts=(2, 3)), 0, 128, settings
+    )
     train(run, resume=False, progress_bar=False, log_tensorboard=False)
     root = base / "ckpt"
     for seed in SEEDS:
@@ -149,7 +154,7 @@ def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
     from pathlib import Path
 
     from policies.checkpoints import read_manifest
-    from policies.experiments.train import landmark_run, parse_args
+    from policies.experiments.train import parse_args, run_from_args
     from policies.sweeps import load_sweep
 
     sweep = load_sweep(Path(__file__).resolve().parents[1] / "scripts" / "sweeps" / "pretrained.toml")
@@ -157,11 +162,41 @@ def test_pretrained_sweep_rebuilds_the_committed_any_count_runs():
     assert sorted(trials) == sorted(SEEDS)
     for seed, path in zip(SEEDS, family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS), strict=True):
         manifest = read_manifest(path)
-        recorded = landmark_run(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
+        recorded = run_from_args(parse_args(shlex.split(manifest["command"])[2:]), manifest["command"])
         mine = trials[seed].run("runs")
         assert mine.identity() == recorded.identity()
         assert manifest["count_input"] is True and manifest["count_sampling"] == "step"
         assert read_manifest(path)["seed"] == seed
+
+
+def test_each_any_count_manifest_names_a_commit_with_the_count_input_it_trained_with():
+    """A manifest whose commit lacks --count-input says so and names the commit that has it."""
+    import re
+    import subprocess
+    from pathlib import Path
+
+    from policies.checkpoints import read_manifest
+
+    root = Path(__file__).resolve().parents[1]
+
+    def has_count_input(sha: str) -> bool | None:
+        shown = subprocess.run(
+            ["git", "show", f"{sha}:policies/experiments/train.py"], cwd=root, capture_output=True, text=True
+        )
+        return None if shown.returncode else "--count-input" in shown.stdout
+
+    for path in family_paths(PRETRAINED_DIR, "ppo-att-any", 16, SEEDS):
+        manifest = read_manifest(path, required=True)
+        assert "--count-input" in manifest["command"]
+        commit = manifest["commit"].removesuffix("-dirty")
+        recorded = has_count_input(commit)
+        if recorded is None:
+            pytest.skip("the git history is not available (a shallow or exported copy)")
+        if recorded:
+            continue
+        named = [sha for sha in re.findall(r"\b[0-9a-f]{40}\b", manifest.get("commit_note", "")) if sha != commit]
+        assert named, f"{path}: commit {commit} lacks --count-input and the manifest's commit_note names no other"
+        assert has_count_input(named[-1]), f"{path}: the commit its note names lacks --count-input too"
 
 
 def test_a_mixed_model_acts_the_same_on_padded_and_unpadded_observations(tiny_any_root):
