@@ -35,6 +35,7 @@ from sim.dynamics import move
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
+from sim.mujoco.catalog import CatalogEntry, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
 from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
@@ -49,7 +50,7 @@ from sim.mujoco.flight import (
     yaw_rotation,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
+from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec
 from sim.mujoco.sensor import SensorChain, SensorReading
 from sim.sensor_model import Reading, SensorModel
 
@@ -136,7 +137,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
     Same spaces, reward and ``info`` as the 2-D environment with a square FoV of
     the camera footprint; ``info`` of ``step`` adds ``pixel_counts``,
     ``truncated``, ``occluded`` and ``meas_var`` per landmark. Landmark j shows
-    library object ``objects[j % len(objects)]`` with a random heading.
+    catalog object ``objects[j % len(objects)]`` with a random heading.
     ``render_mode="rgb_array"`` gives a composite frame: chase view with the
     trajectory, estimates and footprint, and the downward RGB, depth and
     segmentation images.
@@ -156,9 +157,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         render_mode: str | None = None,
         task: TaskConfig | None = None,
         scene: SceneConfig | None = None,
-        objects: Sequence[str] = A.LANDMARK_LIBRARY,
+        objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
         capture_substeps: bool = False,
         fidelity: str | FidelityConfig | None = None,
+        object_footprint: float | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -174,16 +176,19 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             render_mode: ``None`` or ``"rgb_array"``.
             task: A full task; its FoV must be the camera footprint (square).
             scene: Scene and camera settings.
-            objects: Library object names, assigned to landmarks in turn.
+            objects: The object catalog, assigned to landmarks in turn: library
+                names, mesh files or folders of them (:mod:`sim.mujoco.catalog`).
             capture_substeps: Keep a composite frame per physics substep for
                 smooth videos (see :meth:`pop_substep_frames`).
             fidelity: The sensor chain: a preset name of
                 :data:`~sim.mujoco.fidelity.PRESETS` or a
                 :class:`~sim.mujoco.fidelity.FidelityConfig` (None: ``"realistic"``).
+            object_footprint: Scale the catalog's mesh files to this largest planar
+                extent, metres (None: their own sizes, in metres).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
-                landmark area larger than the ground, unknown objects, or bad settings.
+                landmark area larger than the ground, unknown or bad objects, or bad settings.
 
         """
         self.scene_config = scene or SceneConfig()
@@ -213,7 +218,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 f"landmark area half-width {task.bound} m exceeds the ground plane: MuJoCo landmarks must lie "
                 f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
             )
-        self._objects = library_objects(objects)
+        self._objects = resolve_objects(objects, object_footprint, self.scene_config)
         super().__init__(task=task, render_mode=render_mode, sensor_model=RenderedModel(self.fidelity, cam.altitude))
         n = task.n_landmarks
         spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config)
@@ -276,7 +281,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_reading = None
         self.flight_log = {}
         scale = self.fidelity.variance_scale
-        self._shared = scale * np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
+        objects = self._objects
+        self._shared = scale * np.array([self.fidelity.shared_variance_of(objects[j % len(objects)].calibration)
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)

@@ -68,6 +68,7 @@ from sim.exploration_env import (
 )
 from sim.fov import in_fov
 from sim.mujoco import assets as A
+from sim.mujoco.catalog import CatalogEntry, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import SEG_COLOURS, FlightState, flight_path
 from sim.mujoco.fidelity import FidelityConfig, SensorFrame, perceive, resolve_fidelity
@@ -83,7 +84,7 @@ from sim.mujoco.obstacle_meshes import (
     sample_blocks,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, compile_spec, library_objects, new_spec
+from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, compile_spec, new_spec
 from sim.mujoco.sensor import SensorChain
 
 GROUND_REFERENCES = ("auto", "image", "pose")
@@ -229,16 +230,18 @@ def build_exploration_scene(
     blocks: Sequence[ObstacleBlock],
     landmarks: np.ndarray,
     yaws: np.ndarray,
-    objects: Sequence[str] = A.LANDMARK_LIBRARY,
+    objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
     config: SceneConfig | None = None,
     obstacle_config: ObstacleMeshConfig | None = None,
 ) -> mujoco.MjSpec:
-    """The landmark scene's world, quadrotor and landmarks, plus the obstacle meshes."""
+    """The landmark scene's world, quadrotor and landmarks (any catalog), plus the obstacle meshes."""
     config = config or SceneConfig()
     spec = new_spec(config, "exploration_scene")
     add_world(spec, config)
     add_quadrotor(spec, config, str(A.library_mesh_path(A.QUADROTOR_MESH)))
-    add_landmarks(spec, library_objects(objects), np.asarray(landmarks, dtype=float), np.asarray(yaws, dtype=float))
+    add_landmarks(
+        spec, resolve_objects(objects, scene=config), np.asarray(landmarks, dtype=float), np.asarray(yaws, dtype=float)
+    )
     add_obstacles(spec, list(blocks), obstacle_config)
     return spec
 
@@ -252,7 +255,10 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         scene_config: The scene (camera altitude and resolution, ground size).
         obstacles: Height range and roof shapes of the obstacle meshes.
         reading: Height threshold and vote of the tile reading.
-        objects: Library objects the landmarks show (landmark j: ``objects[j % len]``).
+        objects: The object catalog the landmarks show (landmark j: ``objects[j % len]``): library
+            names, mesh files or folders of them (:mod:`sim.mujoco.catalog`).
+        object_footprint: Scale the catalog's mesh files to this largest planar extent, metres
+            (None: their own sizes).
         render_mode: None or ``"rgb_array"`` (chase view, depth with the
             segmentation, estimated map side by side).
         **kwargs: The 2-D environment's task arguments (``rho``, ``config``, ...).
@@ -278,8 +284,9 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         scene_config: SceneConfig | None = None,
         obstacles: ObstacleMeshConfig | None = None,
         reading: ObstacleReadingConfig | None = None,
-        objects: Sequence[str] = A.LANDMARK_LIBRARY,
+        objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
         render_mode: str | None = None,
+        object_footprint: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(render_mode=render_mode, **kwargs)
@@ -299,8 +306,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         p_lo, p_hi = self.config.position_range
         if max(abs(p_lo), abs(p_hi)) + cam.footprint_half_side > half:
             raise ValueError(f"the ground plane [-{half}, {half}]² does not cover the reachable positions")
-        self._objects = list(library_objects(objects))
-        self._object_names = [o.name for o in self._objects]
+        self._objects = resolve_objects(objects, object_footprint, sc)
         points_per_tile = (self.config.map.tile / cam.ground_sample_distance) ** 2
         self.min_points = max(1, math.ceil(self.reading_config.min_points_fraction * points_per_tile))
         """Fewest points a tile must hold to be read."""
@@ -324,9 +330,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
     # -- the scene -------------------------------------------------------------------------
     def _build(self, blocks: list[ObstacleBlock], landmarks: np.ndarray, yaws: np.ndarray) -> None:
         """Compile the scene of this episode and (re)create the renderer and the sensor."""
-        spec = build_exploration_scene(
-            blocks, landmarks, yaws, self._object_names, self.scene_config, self.obstacle_config
-        )
+        spec = build_exploration_scene(blocks, landmarks, yaws, self._objects, self.scene_config, self.obstacle_config)
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         if self.renderer is not None:

@@ -261,8 +261,8 @@ class FidelityConfig:
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
 
-    def shared_variance_of(self, name: str) -> float:
-        """The shared part of V for library object ``name``, m²."""
+    def shared_variance_of(self, name: str | None) -> float:
+        """The shared part of V for library object ``name``, m² (None or an uncalibrated name: the default)."""
         return float(dict(self.shared_by_object).get(name, self.shared_variance))
 
     def depth_std(self, altitude: float, focal_px: float) -> float:

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+import trimesh
 
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
@@ -42,6 +43,11 @@ class LandmarkObject:
         file: Mesh file, absolute or relative to the scene's mesh folder.
         rgba: Colour.
         watertight: Closed mesh (solid inertia) or not (shell inertia).
+        calibration: The library object whose per-object calibration terms apply
+            (the same shape); None for an object with no calibration of its own,
+            which takes the preset's defaults (:mod:`sim.mujoco.catalog`).
+        mesh: The normalized mesh, given to MuJoCo in memory instead of ``file``
+            (a user mesh that normalizing changed, or a format MuJoCo cannot read).
 
     """
 
@@ -49,6 +55,8 @@ class LandmarkObject:
     file: str
     rgba: tuple[float, float, float, float]
     watertight: bool = True
+    calibration: str | None = None
+    mesh: trimesh.Trimesh | None = field(default=None, compare=False, repr=False)
 
 
 def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkObject]:
@@ -72,7 +80,7 @@ def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkO
         path = A.library_mesh_path(name)
         if not path.is_file():
             raise ValueError(f"library mesh {path} is missing; run `python scripts/make_assets.py`")
-        objects.append(LandmarkObject(name, str(path), A.LANDMARK_RGBA[name]))
+        objects.append(LandmarkObject(name, str(path), A.LANDMARK_RGBA[name], calibration=name))
     return objects
 
 
@@ -215,6 +223,16 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
     return body
 
 
+def add_object_mesh(spec: mujoco.MjSpec, obj: LandmarkObject, inertia: mujoco.mjtMeshInertia) -> mujoco.MjsMesh:
+    """The mesh asset of ``obj``: its file, or its in-memory vertices and faces."""
+    if obj.mesh is None:
+        return spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
+    mesh = spec.add_mesh(name=obj.name, inertia=inertia)
+    mesh.uservert = np.asarray(obj.mesh.vertices, dtype=float).ravel().tolist()
+    mesh.userface = np.asarray(obj.mesh.faces, dtype=int).ravel().tolist()
+    return mesh
+
+
 def add_landmarks(
     spec: mujoco.MjSpec,
     objects: Sequence[LandmarkObject],
@@ -246,7 +264,7 @@ def add_landmarks(
         inertia = (
             mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
         )
-        spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
+        add_object_mesh(spec, obj, inertia)
         spec.add_material(name=obj.name, rgba=list(obj.rgba))
     for j, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[j % len(objects)]

@@ -1,0 +1,207 @@
+"""Object catalogs: the meshes landmarks (and distractors) show, by library name or by file.
+
+A catalog entry is a library name (:data:`~sim.mujoco.assets.LANDMARK_LIBRARY`),
+a mesh file (any of :data:`~sim.mujoco.meshes.MESH_SUFFIXES`) or a folder of them
+(an authored scene's ``meshes/``: its files in name order, the quadrotor's left
+out). Every file goes through the checks and the normalization of
+``scripts/author_scene.py`` (:func:`~sim.mujoco.meshes.load_mesh`,
+:func:`~sim.mujoco.meshes.normalize_mesh`): base at z = 0, planar centre at the
+origin, sizes in metres as given (or scaled to ``footprint``).
+
+What the sensor chain knows per object comes from the object itself:
+
+- the truncated-landmark footprint reach is measured on each object's mesh in
+  the compiled model (:func:`sim.mujoco.sensor.footprint_reach`), library or not;
+- the per-object calibration terms (the shared part of V,
+  ``FidelityConfig.shared_by_object``) are keyed by library object: a mesh with
+  the library object's shape (same vertices and faces within
+  :data:`SAME_SHAPE_TOL`, whatever its file is called) takes that object's terms;
+  any other mesh has no calibration of its own and takes the preset's pooled
+  default, ``FidelityConfig.shared_variance`` (the value the library's bucket,
+  never seen by the calibration, takes too).
+
+A file that is already normalized (within :data:`SAME_SHAPE_TOL`) and that MuJoCo
+reads itself (STL) is handed to MuJoCo as it is, so the library's own files given
+as paths build the very model the library names build; any other mesh goes to
+MuJoCo in memory, normalized.
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from sim.mujoco import assets as A
+from sim.mujoco.config import SceneConfig
+from sim.mujoco.meshes import MESH_SUFFIXES, MeshInfo, load_mesh, mesh_info, mesh_name, normalize_mesh
+from sim.mujoco.scene import LandmarkObject, library_objects
+
+SAME_SHAPE_TOL = 1e-6
+"""Largest vertex difference for two meshes to count as the same shape, metres (1 µm)."""
+
+DIRECT_SUFFIXES: tuple[str, ...] = (".stl",)
+"""Mesh files MuJoCo reads as they are when they are already normalized."""
+
+CatalogEntry = str | Path | LandmarkObject
+"""A library name, a mesh file, a folder of mesh files, or an object already resolved."""
+
+
+def expand_catalog(entries: Sequence[CatalogEntry] | str | Path) -> list[CatalogEntry]:
+    """Entries with every folder replaced by its mesh files (name order, the quadrotor's left out).
+
+    Raises:
+        ValueError: For no entries, or a folder that holds no mesh file.
+
+    """
+    if isinstance(entries, str | Path | LandmarkObject):
+        entries = [entries]
+    entries = list(entries)
+    if not entries:
+        raise ValueError(
+            f"give at least one landmark object: a library name {list(A.LANDMARK_LIBRARY)}, a mesh file or a folder"
+        )
+    out: list[CatalogEntry] = []
+    for entry in entries:
+        if isinstance(entry, LandmarkObject) or (isinstance(entry, str) and entry in A.LANDMARK_LIBRARY):
+            out.append(entry)
+            continue
+        path = Path(entry)
+        if path.is_dir():
+            files = sorted(
+                p
+                for p in path.iterdir()
+                if p.is_file()
+                and p.suffix.lower() in MESH_SUFFIXES
+                and not p.name.startswith(".")
+                and p.stem != A.QUADROTOR_MESH
+            )
+            if not files:
+                raise ValueError(
+                    f"object folder {path} holds no mesh file ({', '.join(MESH_SUFFIXES)}); "
+                    "give mesh files or a folder of them"
+                )
+            out.extend(files)
+        elif isinstance(entry, str) and not path.exists() and path.suffix.lower() not in MESH_SUFFIXES:
+            raise ValueError(
+                f"unknown library object {entry!r} (and no such file); choose from {list(A.LANDMARK_LIBRARY)} "
+                f"or give a mesh file ({', '.join(MESH_SUFFIXES)})"
+            )
+        else:
+            out.append(path)
+    return out
+
+
+@functools.cache
+def _library_shapes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Vertices and faces of each committed library mesh, as trimesh reads the file."""
+    shapes = {}
+    for name in A.LANDMARK_LIBRARY:
+        mesh = trimesh.load(str(A.library_mesh_path(name)), force="mesh")
+        shapes[name] = (np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces))
+    return shapes
+
+
+def same_shape(a: trimesh.Trimesh, vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether ``a`` has these faces and vertices (within :data:`SAME_SHAPE_TOL`)."""
+    return (
+        a.vertices.shape == vertices.shape
+        and a.faces.shape == faces.shape
+        and np.array_equal(a.faces, faces)
+        and float(np.abs(a.vertices - vertices).max()) <= SAME_SHAPE_TOL
+    )
+
+
+def library_match(mesh: trimesh.Trimesh) -> str | None:
+    """The library object with this (normalized) mesh's shape, or None."""
+    for name, (vertices, faces) in _library_shapes().items():
+        if same_shape(mesh, vertices, faces):
+            return name
+    return None
+
+
+def check_object_size(info: MeshInfo, scene: SceneConfig, what: str) -> None:
+    """An object must fit in the camera's view and stay below the camera.
+
+    Raises:
+        ValueError: For an object wider than the footprint of the downward camera
+            or as tall as the flight altitude (a mesh in millimetres, say).
+
+    """
+    cam = scene.camera
+    view = 2.0 * cam.footprint_half_side
+    if info.footprint > view:
+        raise ValueError(
+            f"{what} is {info.footprint:.3g} m wide, wider than the camera's {view:g} m view: "
+            "give meshes in metres or scale them (object_footprint / --object-footprint)"
+        )
+    if info.height >= cam.altitude - scene.znear:
+        raise ValueError(
+            f"{what} is {info.height:.3g} m tall, as tall as the camera's {cam.altitude:g} m altitude: "
+            "give meshes in metres or scale them (object_footprint / --object-footprint)"
+        )
+
+
+def load_object(
+    path: Path, index: int, footprint: float | None = None, scene: SceneConfig | None = None
+) -> LandmarkObject:
+    """One mesh file as a catalog object (validated, normalized, size-checked).
+
+    Args:
+        path: Mesh file.
+        index: Its place in the catalog (picks the colour of an uncalibrated object).
+        footprint: Scale it to this largest planar extent, metres (None: keep its size).
+        scene: The scene it must fit (default: the environment's).
+
+    Raises:
+        ValueError: For a bad mesh (see :func:`~sim.mujoco.meshes.load_mesh`) or a bad size.
+
+    """
+    name = mesh_name(path)
+    loaded = load_mesh(path)
+    info = mesh_info(name, normalize_mesh(loaded, footprint))
+    check_object_size(info, scene or SceneConfig(), f"object {path}")
+    calibration = library_match(info.mesh)
+    rgba = A.LANDMARK_RGBA[calibration] if calibration else A.USER_RGBA[index % len(A.USER_RGBA)]
+    direct = path.suffix.lower() in DIRECT_SUFFIXES and same_shape(
+        trimesh.load(str(path), force="mesh"), info.mesh.vertices, info.mesh.faces
+    )
+    if direct:
+        return LandmarkObject(name, str(path.resolve()), rgba, info.watertight, calibration)
+    return LandmarkObject(name, str(path), rgba, info.watertight, calibration, mesh=info.mesh)
+
+
+def resolve_objects(
+    objects: Sequence[CatalogEntry] | str | Path = A.LANDMARK_LIBRARY,
+    footprint: float | None = None,
+    scene: SceneConfig | None = None,
+) -> list[LandmarkObject]:
+    """A catalog as the scene builder's objects (see the module docstring).
+
+    Args:
+        objects: Library names, mesh files, folders of mesh files (or resolved objects), in order.
+        footprint: Scale every mesh file to this largest planar extent, metres
+            (None: the files' own sizes, in metres; library objects are never scaled).
+        scene: The scene the objects must fit (camera view and altitude).
+
+    Raises:
+        ValueError: For an unknown name, a missing, unreadable or degenerate mesh, an
+            empty folder, an object too large for the camera, or two objects of one name.
+
+    """
+    objects_out: list[LandmarkObject] = []
+    for i, entry in enumerate(expand_catalog(objects)):
+        if isinstance(entry, LandmarkObject):
+            objects_out.append(entry)
+        elif isinstance(entry, str):
+            objects_out.append(library_objects([entry])[0])
+        else:
+            objects_out.append(load_object(entry, i, footprint, scene))
+    names = [o.name for o in objects_out]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"duplicate object names {dupes} in the catalog: rename the files so every stem is unique")
+    return objects_out
