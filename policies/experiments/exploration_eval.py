@@ -34,6 +34,7 @@ from policies.experiments.exploration import (
     load_pretrained,
     write_outputs,
 )
+from policies.experiments.world import add_world_flags, world_kwargs
 from policies.exploration_baselines import BASELINES, REFERENCES
 from sim.io import check_output_location, staged_dir
 
@@ -98,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PRESET",
         help="with --env mujoco: sensor presets ideal / realistic / harsh (default realistic)",
     )
+    add_world_flags(p)
     return p
 
 
@@ -119,6 +121,9 @@ def plan(argv: list[str] | None) -> tuple[argparse.Namespace, list, list, dict]:
         raise ValueError("--rho values must lie in [0, 1]")
     if args.fidelity is not None and args.env != "mujoco":
         raise ValueError("--fidelity needs --env mujoco")
+    args.world = world_kwargs(args)
+    if args.world and args.env != "mujoco":
+        raise ValueError("--objects (the MuJoCo world) needs --env mujoco")
     specs = [parse_model(s) for s in args.model]
     check_output_location(args.out)
     models: dict[str, dict[float, object]] = {}

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from policies.episodes import EVAL_SEED, protocol_owner
+from policies.experiments.world import world_record
 from sim.exploration_env import ExplorationConfig, JointExploration2DEnv
 from sim.io import atomic_write_json, atomic_write_text, staged_dir
 
@@ -72,17 +73,19 @@ def compare(
     fidelities: Sequence[str] = (DEFAULT_FIDELITY,),
     video_episode: int | None = None,
     progress: Any = None,
+    world: dict[str, Any] | None = None,
 ) -> tuple[dict[str, Any], dict[str, list[np.ndarray]]]:
     """The seed models ``family`` on ``layouts`` in 2-D and in MuJoCo at each preset; ``(results, frames)``.
 
-    ``frames[preset]`` is the video of layout ``video_episode`` (empty when None). The
+    ``frames[preset]`` is the video of layout ``video_episode`` (empty when None); ``world``
+    holds the MuJoCo env's world keywords (:mod:`policies.experiments.world`). The
     policies run with :data:`policies.rollouts.INFERENCE_THREADS` torch threads, so the
     results do not depend on the machine's core count.
     """
     from policies.rollouts import inference_threads
 
     with inference_threads():
-        return _compare(family, layouts, rho, fidelities, video_episode, progress)
+        return _compare(family, layouts, rho, fidelities, video_episode, progress, world or {})
 
 
 def _compare(
@@ -92,6 +95,7 @@ def _compare(
     fidelities: Sequence[str],
     video_episode: int | None,
     progress: Any,
+    world: dict[str, Any],
 ) -> tuple[dict[str, Any], dict[str, list[np.ndarray]]]:
     from sim.mujoco.exploration_env import JointExplorationMuJoCoEnv
 
@@ -102,7 +106,7 @@ def _compare(
                                          for i, lay in enumerate(layouts)]}  # fmt: skip
     frames: dict[str, list[np.ndarray]] = {}
     for preset in fidelities:
-        scene = JointExplorationMuJoCoEnv(fidelity=preset, config=config, render_mode="rgb_array")
+        scene = JointExplorationMuJoCoEnv(fidelity=preset, config=config, render_mode="rgb_array", **world)
         per[preset], frames[preset] = [], []
         try:
             for i, layout in enumerate(layouts):
@@ -199,11 +203,13 @@ def main_mujoco(args: argparse.Namespace, layouts: list[dict[str, Any]], models:
     from policies.experiments.render_episode import write_video
 
     doc: dict[str, Any] = {"episodes_file": str(args.episodes), "fidelity": fidelities, "results": {}}
+    if args.world:
+        doc["world"] = world_record(args.world)
     with staged_dir(args.out) as stage:
         text = []
         for rho in rhos:
             video = args.figure_episode if args.video else None
-            results, frames = compare(family_by_rho[rho], layouts, rho, fidelities, video, progress=print)
+            results, frames = compare(family_by_rho[rho], layouts, rho, fidelities, video, print, args.world)
             doc["results"][str(rho)] = results
             text.append(markdown(results))
             for preset, episode_frames in frames.items():

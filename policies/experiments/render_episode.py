@@ -12,6 +12,7 @@ The agent follows a policy checkpoint (``--policy``), a scripted trajectory
 
     python scripts/render_episode.py --landmarks 5 --seed 0 --out outputs/render
     python scripts/render_episode.py --policy policies/pretrained/ppo-att-square/n5/seed0/model.zip --out outputs/r
+    python scripts/render_episode.py --objects my_scene/meshes --out outputs/render_mine
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from policies.experiments.world import add_world_flags, world_kwargs, world_record
 from sim.io import atomic_write, atomic_write_json, check_output_location, staged_dir
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # its package selects the OpenGL backend first
 from sim.mujoco.fidelity import PRESETS
@@ -65,13 +67,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--actions", action="store_true", help="--trajectory holds actions in [-1, 1]² instead")
     p.add_argument("--no-frames", action="store_true", help="only the video and episode.json")
     p.add_argument("--out", type=Path, required=True)
+    add_world_flags(p)
     args = p.parse_args(argv)
     try:
         check_output_location(args.out)
         if args.landmarks < 1:
             raise ValueError("--landmarks must be >= 1")
+        world = world_kwargs(args)
         env = LandmarkLocalizationMuJoCoEnv(
-            n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True, fidelity=args.fidelity
+            n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True, fidelity=args.fidelity, **world
         )
         model = None
         if args.policy is not None:
@@ -125,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         for name, image in images.items():
             atomic_write(stage / "frames" / name, lambda tmp, image=image: write_png(tmp, image))
         write_video(stage / "episode.mp4", video)
-        atomic_write_json(stage / "episode.json", {"seed": args.seed, "steps": log})
+        record = {"seed": args.seed, "steps": log} | ({"world": world_record(world)} if world else {})
+        atomic_write_json(stage / "episode.json", record)
     print(f"wrote {len(video)} video frames to {args.out / 'episode.mp4'} and {len(log)} steps to {args.out}")
     return 0
 

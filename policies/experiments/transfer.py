@@ -10,6 +10,8 @@ seeds runs its share of the episodes (docs/METHOD.md §6); both sides run throug
 
     results.json          {"results": [{"env": "2d" | "mujoco", "landmarks", "reward_mean", ...}], "gap": [...]}
     transfer.md           table with the gap and whether the transfer criteria are met
+    world.json            the world flags (--objects ...) where any is given (results.json is the same file
+                          as without them when they describe the library world)
     trajectories_n{N}[_<preset>].png  2-D (top) and MuJoCo (bottom) trajectories of the first episodes
     episode_n{N}.mp4      composite video of the first MuJoCo episode (realistic where it runs: the chase
                           view shows the body's tilt)
@@ -51,6 +53,7 @@ from policies.episodes import (
 )
 from policies.experiments import cli
 from policies.experiments.twin_calibration import check_matches
+from policies.experiments.world import add_world_flags, world_kwargs, world_record
 from policies.planners import make_planner
 from policies.rollouts import Actor, EpisodeResult, inference_threads, model_actor, run_episode
 from sim.config import TaskConfig
@@ -380,6 +383,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"episodes per shard (default {CHUNK_EPISODES}; the results do not depend on it)",
     )
     p.add_argument("--out", type=Path, default=Path("outputs/transfer"), help="output folder (replaced as a whole)")
+    add_world_flags(p)
     return p
 
 
@@ -413,6 +417,7 @@ class EpisodeShard:
         checkpoint: The seed model that runs these episodes (docs/METHOD.md §6); None for a planner.
         indices: The episodes' indices in the configuration.
         episodes: Their layouts.
+        world: The MuJoCo env's world keywords (:mod:`policies.experiments.world`), as pairs.
 
     """
 
@@ -425,6 +430,7 @@ class EpisodeShard:
     checkpoint: Path | None
     indices: range
     episodes: tuple[dict[str, Any], ...]
+    world: tuple[tuple[str, Any], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -438,6 +444,7 @@ class VideoShard:
         fidelity: The preset it renders.
         checkpoint: The first seed model.
         episode: The first episode's layout.
+        world: The MuJoCo env's world keywords, as pairs.
 
     """
 
@@ -447,6 +454,7 @@ class VideoShard:
     fidelity: str
     checkpoint: Path
     episode: dict[str, Any]
+    world: tuple[tuple[str, Any], ...] = ()
 
 
 def method_folder(method: str, args: argparse.Namespace) -> Path:
@@ -495,6 +503,7 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
             )
         for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
             check_matches(load_calibration(preset), preset)
+    args.world = world_kwargs(args)
     return jobs
 
 
@@ -503,11 +512,13 @@ def main_preset(presets: Sequence[str]) -> str:
     return "realistic" if "realistic" in presets else presets[0]
 
 
-def env_kwargs(task: TaskConfig, fidelity: str, depth_noise: float | None = None) -> dict:
-    """MuJoCo env keywords of a preset (``depth_noise`` replaces the ``ideal`` preset's depth σ)."""
+def env_kwargs(
+    task: TaskConfig, fidelity: str, depth_noise: float | None = None, world: tuple[tuple[str, Any], ...] = ()
+) -> dict:
+    """MuJoCo env keywords of a preset (``depth_noise`` replaces the ``ideal`` preset's depth σ) in a world."""
     if fidelity == "ideal" and depth_noise is not None:
-        return {"task": task, "fidelity": with_depth_noise(FidelityConfig.preset("ideal"), depth_noise)}
-    return {"task": task, "fidelity": fidelity}
+        return {"task": task, "fidelity": with_depth_noise(FidelityConfig.preset("ideal"), depth_noise), **dict(world)}
+    return {"task": task, "fidelity": fidelity, **dict(world)}
 
 
 def sides(envs: Sequence[str], presets: Sequence[str]) -> list[tuple[str, str | None]]:
@@ -525,6 +536,7 @@ def plan_shards(
     video: bool,
     methods: Sequence[str] = (DEFAULT_MODEL,),
     envs: Sequence[str] = ENVS,
+    world: dict[str, Any] | None = None,
 ) -> list[EpisodeShard | VideoShard]:
     """Split every configuration into episode shards (per method, env and preset; within a seed model's share).
 
@@ -533,12 +545,13 @@ def plan_shards(
     """
     shards: list[EpisodeShard | VideoShard] = []
     methods = list(dict.fromkeys(methods))
+    pairs = tuple((world or {}).items())
     for j, job in enumerate(jobs):
         episodes = job.episode_set.episodes
         learned = [m for m in methods if m in job.checkpoints]
         if video and learned and "mujoco" in envs and presets:
             first = job.checkpoints[learned[0]][0]
-            shards.append(VideoShard(j, job.task, depth_noise, main_preset(presets), first, episodes[0]))
+            shards.append(VideoShard(j, job.task, depth_noise, main_preset(presets), first, episodes[0], pairs))
         for method in methods:
             paths = job.checkpoints.get(method, (None,) * len(SEEDS))
             for env, fidelity in sides(envs, presets):
@@ -546,7 +559,8 @@ def plan_shards(
                     for start in range(share.start, share.stop, chunk_episodes):
                         chunk = range(start, min(start + chunk_episodes, share.stop))
                         part = tuple(episodes[i] for i in chunk)
-                        shards.append(EpisodeShard(j, job.task, depth_noise, method, env, fidelity, path, chunk, part))
+                        shards.append(EpisodeShard(j, job.task, depth_noise, method, env, fidelity, path, chunk, part,
+                                                   pairs if env == "mujoco" else ()))  # fmt: skip
     # Videos, then MuJoCo, the oracle's plans and the largest configurations (longest episodes) first: short tail.
     return sorted(
         shards,
@@ -579,12 +593,12 @@ def run_shard(shard: EpisodeShard | VideoShard) -> Any:
 def _run_shard(shard: EpisodeShard | VideoShard) -> Any:
     if isinstance(shard, VideoShard):
         actor = model_actor(load_policy(shard.checkpoint, observation_space(shard.task)))
-        return render_video(actor, env_kwargs(shard.task, shard.fidelity, shard.depth_noise), shard.episode,
-                            episode_seeds([0])[0])  # fmt: skip
+        kwargs = env_kwargs(shard.task, shard.fidelity, shard.depth_noise, shard.world)
+        return render_video(actor, kwargs, shard.episode, episode_seeds([0])[0])
     seeds = episode_seeds(shard.indices)
     actors = shard_actors(shard, seeds)
     if shard.env == "mujoco":
-        env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.depth_noise))
+        env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.depth_noise, shard.world))
     else:
         env = LandmarkLocalization2DEnv(task=shard.task, sensor_model=shard.fidelity if shard.env == "twin" else None)
     results, nees, nees_image = [], [], []
@@ -642,7 +656,8 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
     """Run every configuration's shards with ``executor``; write results, tables, figures and videos into ``out``."""
     methods = list(dict.fromkeys(args.methods))
     video = not args.no_video
-    shards = plan_shards(jobs, args.depth_noise, args.fidelity, args.chunk_episodes, video, methods, args.envs)
+    world = getattr(args, "world", {})
+    shards = plan_shards(jobs, args.depth_noise, args.fidelity, args.chunk_episodes, video, methods, args.envs, world)
     rows: list[dict] = []
     main = main_preset(args.fidelity)
     for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
@@ -688,6 +703,8 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
     }
     table = markdown(rows, twins, ranking)
     atomic_write_json(out / "results.json", document)
+    if world:
+        atomic_write_json(out / "world.json", world_record(world))
     atomic_write_text(out / "transfer.md", table)
     print(table)
 
