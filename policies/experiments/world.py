@@ -1,8 +1,10 @@
-"""The world flags the MuJoCo commands share: which objects the landmarks show.
+"""The world flags the MuJoCo commands share: which objects the landmarks show, and what else is there.
 
 ``--objects`` takes library names, mesh files or folders of them (an authored
 scene's ``meshes/``), see :mod:`sim.mujoco.catalog`; ``--object-footprint`` scales
-the mesh files. :func:`world_kwargs` turns the flags into the keywords of the MuJoCo
+the mesh files. ``--distractors N`` adds N objects that are no landmarks
+(:mod:`sim.mujoco.distractors`), from ``--distractor-objects`` (default: the
+landmarks' catalog), drawn anew at every reset. :func:`world_kwargs` turns the flags into the keywords of the MuJoCo
 environments (plain strings and numbers, so shards carry them to any worker), after
 checking the catalog once, so a bad mesh fails before anything runs. Without any of
 these flags the keywords are empty and the environments are exactly today's.
@@ -11,6 +13,7 @@ these flags the keywords are empty and the environments are exactly today's.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 from typing import Any
 
 from policies.experiments import cli
@@ -36,6 +39,20 @@ def add_world_flags(parser: argparse.ArgumentParser) -> None:
         metavar="M",
         help="scale every mesh file to this largest planar extent, metres (default: their own sizes)",
     )
+    group.add_argument(
+        "--distractors",
+        type=cli.non_negative_int,
+        default=0,
+        metavar="N",
+        help="objects that are no landmarks, placed anew at every reset clear of the landmarks (default 0)",
+    )
+    group.add_argument(
+        "--distractor-objects",
+        nargs="+",
+        default=None,
+        metavar="PATH",
+        help="the distractors' catalog, as --objects (default: the landmarks' catalog)",
+    )
 
 
 def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> dict[str, Any]:
@@ -46,6 +63,7 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
 
     """
     from sim.mujoco.catalog import expand_catalog, resolve_objects  # mujoco only where a world is given
+    from sim.mujoco.distractors import DistractorConfig
 
     kwargs: dict[str, Any] = {}
     objects = getattr(args, "objects", None)
@@ -58,9 +76,27 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
         kwargs["objects"] = tuple(entries)
         if footprint is not None:
             kwargs["object_footprint"] = float(footprint)
+    count = getattr(args, "distractors", 0) or 0
+    distractor_objects = getattr(args, "distractor_objects", None)
+    if distractor_objects is not None and not count:
+        raise ValueError("--distractor-objects is the catalog of --distractors N: give --distractors too")
+    if count:
+        entries = None
+        if distractor_objects is not None:
+            entries = tuple(str(e) for e in expand_catalog(distractor_objects))
+            resolve_objects(entries, footprint, scene)
+        kwargs["distractors"] = DistractorConfig(count=count, objects=entries, footprint=footprint)
     return kwargs
 
 
 def world_record(kwargs: dict[str, Any]) -> dict[str, Any]:
     """What a results file records of the world (JSON types; empty for the library world)."""
-    return {k: list(v) if isinstance(v, tuple) else v for k, v in kwargs.items()}
+
+    def plain(value: Any) -> Any:
+        if dataclasses.is_dataclass(value):
+            return {k: plain(v) for k, v in dataclasses.asdict(value).items()}
+        if isinstance(value, tuple | list):
+            return [plain(v) for v in value]
+        return value
+
+    return {k: plain(v) for k, v in kwargs.items()}

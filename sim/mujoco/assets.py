@@ -109,6 +109,23 @@ def landmark_collision_geom(j: int) -> str:
     return f"landmark_{j}_collision"
 
 
+def distractor_body(k: int) -> str:
+    """Body name of distractor ``k`` (an object that is no landmark)."""
+    return f"distractor_{k}"
+
+
+def distractor_geom(k: int) -> str:
+    """Visual geom name of distractor ``k`` (rendered by the downward camera, no landmark label)."""
+    return f"distractor_{k}_visual"
+
+
+DISTRACTOR_CLASS = "distractor"
+"""Default class of the distractors' visual geoms."""
+
+SCENE_MANIFEST = "world.json"
+"""What ``scripts/author_scene.py`` writes beside ``scene.xml``: the scene's objects, layout,
+distractors and ground, read back by ``--scene`` (:func:`sim.mujoco.authoring.read_scene`)."""
+
 OBSTACLE_MATERIAL = "obstacle"
 """Material of the exploration scene's obstacle meshes."""
 

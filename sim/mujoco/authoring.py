@@ -72,6 +72,49 @@ def random_layout(
     return np.array(placed)
 
 
+def place_distractors(
+    rng: np.random.Generator,
+    k: int,
+    bound: float,
+    landmarks: np.ndarray,
+    landmark_radii: Sequence[float],
+    radii: Sequence[float],
+    max_tries: int = 10000,
+) -> np.ndarray:
+    """Draw k distractor positions uniform in [−bound, bound]², clear of the landmarks and of each other.
+
+    Args:
+        rng: The generator to draw from.
+        k: Number of distractors.
+        bound: Half-width of the area, metres.
+        landmarks: Landmark positions (n, 2), metres.
+        landmark_radii: Planar radius of each landmark's object (n,), metres.
+        radii: Planar radius of each distractor's object (k,), metres.
+        max_tries: Draws before giving up.
+
+    Raises:
+        ValueError: If the area cannot hold them ``MIN_CLEARANCE`` apart in ``max_tries`` draws.
+
+    """
+    others = [np.asarray(p, dtype=float) for p in np.asarray(landmarks, dtype=float).reshape(-1, 2)]
+    other_r = [float(r) for r in landmark_radii]
+    placed: list[np.ndarray] = []
+    for _ in range(max_tries):
+        if len(placed) == k:
+            break
+        p = rng.uniform(-bound, bound, 2)
+        r = float(radii[len(placed)])
+        if all(np.linalg.norm(p - q) - r - s >= MIN_CLEARANCE for q, s in zip(others, other_r, strict=True)):
+            placed.append(p)
+            others.append(p)
+            other_r.append(r)
+    if len(placed) < k:
+        raise ValueError(
+            f"cannot place {k} distractors clear of {len(landmarks)} landmarks in [-{bound}, {bound}]²: use fewer"
+        )
+    return np.array(placed).reshape(-1, 2)
+
+
 def _with_include(xml: str, include: str) -> str:
     head, sep, rest = xml.partition(">")
     if not head.lstrip().startswith("<mujoco"):

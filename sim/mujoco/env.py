@@ -38,6 +38,7 @@ from sim.mujoco import assets as A
 from sim.mujoco.catalog import CatalogEntry, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
+from sim.mujoco.distractors import DistractorConfig, DistractorSet, as_distractor_config
 from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
 from sim.mujoco.flight import (
     _GL_TO_CV,
@@ -161,6 +162,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         capture_substeps: bool = False,
         fidelity: str | FidelityConfig | None = None,
         object_footprint: float | None = None,
+        distractors: int | DistractorConfig = 0,
+        landmark_yaws: Sequence[float] | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -185,6 +188,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 :class:`~sim.mujoco.fidelity.FidelityConfig` (None: ``"realistic"``).
             object_footprint: Scale the catalog's mesh files to this largest planar
                 extent, metres (None: their own sizes, in metres).
+            distractors: Objects that are no landmarks (:mod:`sim.mujoco.distractors`):
+                a number (drawn from the landmarks' catalog at every reset) or a
+                :class:`~sim.mujoco.distractors.DistractorConfig`.
+            landmark_yaws: Fixed landmark headings, radians, one per landmark (an
+                authored scene's); None: drawn at every reset.
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -219,10 +227,18 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
             )
         self._objects = resolve_objects(objects, object_footprint, self.scene_config)
+        self.distractors = DistractorSet(as_distractor_config(distractors), self._objects, self.scene_config)
+        """The scene's objects that are no landmarks."""
+        self._landmark_yaws = None if landmark_yaws is None else np.asarray(landmark_yaws, dtype=float)
         super().__init__(task=task, render_mode=render_mode, sensor_model=RenderedModel(self.fidelity, cam.altitude))
         n = task.n_landmarks
-        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config)
+        if self._landmark_yaws is not None and self._landmark_yaws.shape != (n,):
+            raise ValueError(f"landmark_yaws must hold {n} headings (one per landmark), got {landmark_yaws!r}")
+        ds = self.distractors
+        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config, distractor_objects=ds.objects,
+                           distractor_positions=ds.initial_positions())  # fmt: skip
         self.model = compile_spec(spec)
+        ds.bind(self.model, n)
         self.data = mujoco.MjData(self.model)
         self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
         self._quad_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
@@ -265,12 +281,16 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             raise ValueError(f"{exc}: MuJoCo landmarks must lie in [-{ground}, {ground}]² (the ground plane)") from None
         # Drawn after the parent's episode, so the 2-D part of the episode is the same as in 2-D.
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
+        yaws = yaws if self._landmark_yaws is None else self._landmark_yaws
         # One child generator for the chain, seeded from the episode's: same seed, same episode.
         rng = np.random.default_rng(self.np_random.integers(2**63))
         # The flight's attitude states; its navigation error is unused here (the task's is self.pose_error,
         # drawn like the twin's), but its draw keeps the chain's stream of the measured results.
         self._flight = FlightState.initial(self.fidelity, rng)
         mujoco.mj_resetData(self.model, self.data)
+        # A spawned generator: the chain's stream is the same with and without distractors.
+        self.distractor_positions = self.distractors.place(self.data, rng.spawn(1)[0], self._episode.landmarks,
+                                                           self.task.bound)  # fmt: skip
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
             self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], 0.0]
             self.data.mocap_quat[self._landmark_mocap[j]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]

@@ -275,6 +275,59 @@ def add_landmarks(
         body.add_geom(default=collision, name=A.landmark_collision_geom(j), **common)
 
 
+def add_distractors(
+    spec: mujoco.MjSpec,
+    objects: Sequence[LandmarkObject],
+    positions: np.ndarray,
+    yaws: np.ndarray | None = None,
+    known: Sequence[LandmarkObject] = (),
+) -> None:
+    """Distractor k: a mocap body at ``positions[k]`` showing ``objects[k % len(objects)]``.
+
+    A distractor is rendered like a landmark (the downward camera sees it and it fills
+    the depth image) but its geom carries no landmark label. Objects of ``known`` (the
+    landmarks') already have their mesh and material in ``spec`` and share them.
+
+    Raises:
+        ValueError: For no objects, or a distractor object with a landmark object's
+            name but another mesh or colour.
+
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    if len(positions) == 0:
+        return
+    if not objects:
+        raise ValueError("distractors need at least one object")
+    yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
+    by_name = {o.name: o for o in known}
+    visual = spec.add_default(A.DISTRACTOR_CLASS, spec.default)
+    visual.geom.group = A.GROUP_LANDMARK_VISUAL
+    visual.geom.contype = 0
+    visual.geom.conaffinity = 0
+    for obj in dict.fromkeys(objects):
+        if obj.name in by_name:
+            if by_name[obj.name] != obj:
+                raise ValueError(f"distractor object {obj.name!r} has a landmark object's name but another mesh")
+            continue
+        by_name[obj.name] = obj
+        inertia = (
+            mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+        )
+        add_object_mesh(spec, obj, inertia)
+        spec.add_material(name=obj.name, rgba=list(obj.rgba))
+    for k, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
+        obj = objects[k % len(objects)]
+        quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+        body = spec.worldbody.add_body(name=A.distractor_body(k), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
+        body.add_geom(
+            default=visual,
+            name=A.distractor_geom(k),
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=obj.name,
+            material=obj.name,
+        )
+
+
 def build_scene(
     objects: Sequence[LandmarkObject],
     positions: np.ndarray,
@@ -282,8 +335,11 @@ def build_scene(
     yaws: np.ndarray | None = None,
     quadrotor_mesh: str | None = None,
     meshdir: str | None = None,
+    distractor_objects: Sequence[LandmarkObject] = (),
+    distractor_positions: np.ndarray | None = None,
+    distractor_yaws: np.ndarray | None = None,
 ) -> mujoco.MjSpec:
-    """The full scene (world, quadrotor, landmarks) as one spec.
+    """The full scene (world, quadrotor, landmarks, distractors) as one spec.
 
     Args:
         objects: Landmark objects (landmark j shows ``objects[j % len]``).
@@ -292,6 +348,9 @@ def build_scene(
         yaws: Landmark headings (n,), radians.
         quadrotor_mesh: Quadrotor mesh file (default: the committed one).
         meshdir: Mesh folder the relative file names refer to.
+        distractor_objects: Objects of the distractors (distractor k shows ``[k % len]``).
+        distractor_positions: Distractor positions (k, 2), metres (None: no distractors).
+        distractor_yaws: Distractor headings (k,), radians.
 
     """
     config = config or SceneConfig()
@@ -300,7 +359,21 @@ def build_scene(
     add_world(spec, config)
     add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
+    if distractor_positions is not None and len(distractor_positions):
+        check_layout(distractor_positions, None, config.ground_half_size)
+        add_distractors(spec, distractor_objects, distractor_positions, distractor_yaws, known=objects)
     return spec
+
+
+def planar_radius(model: mujoco.MjModel, geom: int) -> float:
+    """Largest planar distance of a mesh geom's vertices from its body origin, metres."""
+    mesh = int(model.geom_dataid[geom])
+    start, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+    verts = np.asarray(model.mesh_vert[start : start + count], dtype=float)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
+    body = verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
+    return float(np.linalg.norm(body[:, :2], axis=1).max())
 
 
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
