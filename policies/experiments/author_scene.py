@@ -4,8 +4,11 @@ Meshes are validated (missing, empty, degenerate, unreadable files and duplicate
 names are refused with a clear error), normalized (base at z = 0, planar centre
 at the origin, largest footprint ``--footprint`` metres unless ``--keep-scale``)
 and placed at random non-overlapping positions or at a layout from an episode
-file (the format of ``policies/pretrained/episodes.json``). The output folder holds ``scene.xml`` (which includes
-``quadrotor.xml``) and ``meshes/``; open it with
+file (the format of ``policies/pretrained/episodes.json``); ``--distractors N`` adds N
+objects that are no landmarks (from ``--distractor-meshes``, default the landmark
+meshes) at random positions clear of the landmarks. The output folder holds
+``scene.xml`` (which includes ``quadrotor.xml``), ``meshes/`` and ``world.json`` (what
+``--scene DIR`` of the evaluations reads, :func:`sim.mujoco.authoring.read_scene`); open it with
 ``python -m mujoco.viewer --mjcf OUT/scene.xml``. Every input is checked before
 anything is written, and the folder is built beside ``OUT`` and moved into place
 at the end, so an error leaves no partial folder. Errors are one line on stderr,
@@ -13,6 +16,7 @@ exit status 2.
 
     python scripts/author_scene.py --meshes a.obj b.stl --landmarks 5 --bound 10 --seed 0 --out my_scene
     python scripts/author_scene.py --meshes a.obj --layout policies/pretrained/episodes.json --landmarks 5 --out s
+    python scripts/author_scene.py --meshes a.obj b.stl --landmarks 5 --distractors 5 --distractor-meshes c.glb --out s
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import numpy as np
 from sim.dynamics import as_points
 from sim.io import check_output_location, read_json_file, staged_dir
 from sim.mujoco import assets as A
-from sim.mujoco.authoring import check_authored_layout, random_layout, write_scene_files
+from sim.mujoco.authoring import check_authored_layout, place_distractors, random_layout, write_scene_files
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import load_user_meshes
 from sim.mujoco.scene import check_layout
@@ -73,6 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--episode", type=int, default=0, help="episode index in --layout")
     parser.add_argument("--footprint", type=float, default=DEFAULT_FOOTPRINT, help="scale meshes to this size (m)")
     parser.add_argument("--keep-scale", action="store_true", help="keep the meshes' own scale (metres)")
+    parser.add_argument("--distractors", type=int, default=0, help="objects that are no landmarks (default 0)")
+    parser.add_argument(
+        "--distractor-meshes", nargs="+", type=Path, default=None, help="their meshes (default: --meshes)"
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     args = parser.parse_args(argv)
     try:
@@ -81,7 +89,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--landmarks must be >= 1, got {args.landmarks}")
         if not (np.isfinite(args.bound) and args.bound > 0):
             raise ValueError(f"--bound must be > 0, got {args.bound}")
-        meshes = load_user_meshes(args.meshes, None if args.keep_scale else args.footprint)
+        if args.distractors < 0:
+            raise ValueError(f"--distractors must be >= 0, got {args.distractors}")
+        if args.distractor_meshes is not None and not args.distractors:
+            raise ValueError("--distractor-meshes are the meshes of --distractors N: give --distractors too")
+        scale = None if args.keep_scale else args.footprint
+        meshes = load_user_meshes(args.meshes, scale)
+        distractor_meshes = (
+            meshes if args.distractor_meshes is None else load_user_meshes(args.distractor_meshes, scale)
+        )
         rng = np.random.default_rng(args.seed)
         if args.layout is not None:
             positions = layout_from_file(args.layout, args.landmarks, args.episode)
@@ -92,8 +108,13 @@ def main(argv: list[str] | None = None) -> int:
         yaws = rng.uniform(0, 2 * np.pi, len(positions))
         footprints = [meshes[j % len(meshes)].footprint for j in range(len(positions))]
         check_authored_layout(positions, footprints, SceneConfig().ground_half_size)
+        k = args.distractors
+        radii = [0.5 * distractor_meshes[i % len(distractor_meshes)].footprint for i in range(k)]
+        distractors = place_distractors(rng, k, args.bound, positions, [0.5 * f for f in footprints], radii)
+        distractor_yaws = rng.uniform(0, 2 * np.pi, k)
         with staged_dir(args.out) as stage:
-            write_scene_files(stage, meshes, positions, yaws)
+            write_scene_files(stage, meshes, positions, yaws, distractor_meshes=distractor_meshes[:k] if k else (),
+                              distractor_positions=distractors, distractor_yaws=distractor_yaws)  # fmt: skip
         scene = args.out / A.SCENE_FILE
     except (ValueError, OSError) as exc:
         message = " ".join(str(exc).split())  # one line, whatever the cause (MuJoCo's errors span lines)
@@ -102,5 +123,6 @@ def main(argv: list[str] | None = None) -> int:
     for info in meshes:
         note = "" if info.watertight else "  (not watertight: shell inertia)"
         print(f"  {info.name}: footprint {info.footprint:.2f} m, height {info.height:.2f} m{note}")
-    print(f"wrote {scene} with {len(positions)} landmarks; view: python -m mujoco.viewer --mjcf {scene}")
+    extra = f" and {args.distractors} distractors" if args.distractors else ""
+    print(f"wrote {scene} with {len(positions)} landmarks{extra}; view: python -m mujoco.viewer --mjcf {scene}")
     return 0

@@ -99,7 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PRESET",
         help="with --env mujoco: sensor presets ideal / realistic / harsh (default realistic)",
     )
-    add_world_flags(p)
+    add_world_flags(p, scene=False, distractors=False)
     return p
 
 
@@ -123,7 +123,7 @@ def plan(argv: list[str] | None) -> tuple[argparse.Namespace, list, list, dict]:
         raise ValueError("--fidelity needs --env mujoco")
     args.world = world_kwargs(args)
     if args.world and args.env != "mujoco":
-        raise ValueError("--objects (the MuJoCo world) needs --env mujoco")
+        raise ValueError("--objects / --scene (the MuJoCo world) need --env mujoco")
     specs = [parse_model(s) for s in args.model]
     check_output_location(args.out)
     models: dict[str, dict[float, object]] = {}

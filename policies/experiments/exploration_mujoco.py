@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 
 from policies.episodes import EVAL_SEED, protocol_owner
-from policies.experiments.world import world_record
 from sim.exploration_env import ExplorationConfig, JointExploration2DEnv
 from sim.io import atomic_write_json, atomic_write_text, staged_dir
 
@@ -204,7 +203,7 @@ def main_mujoco(args: argparse.Namespace, layouts: list[dict[str, Any]], models:
 
     doc: dict[str, Any] = {"episodes_file": str(args.episodes), "fidelity": fidelities, "results": {}}
     if args.world:
-        doc["world"] = world_record(args.world)
+        doc["world"] = args.world_record
     with staged_dir(args.out) as stage:
         text = []
         for rho in rhos:

@@ -25,7 +25,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from policies.experiments.world import add_world_flags, world_kwargs, world_record
+from policies.experiments.world import add_world_flags, scene_counts, world_kwargs
 from sim.io import atomic_write, atomic_write_json, check_output_location, staged_dir
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv  # its package selects the OpenGL backend first
 from sim.mujoco.fidelity import PRESETS
@@ -58,7 +58,7 @@ def load_waypoints(path: Path, as_actions: bool) -> np.ndarray:
 def main(argv: list[str] | None = None) -> int:
     """Render one episode to ``--out``; returns the exit code (2 for bad input)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--landmarks", type=int, default=5)
+    p.add_argument("--landmarks", type=int, default=None, help="number of landmarks (default 5, or the --scene's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--fidelity", choices=PRESETS, default="realistic", help="sensor preset (docs/METHOD.md §7)")
     source = p.add_mutually_exclusive_group()
@@ -71,9 +71,10 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         check_output_location(args.out)
-        if args.landmarks < 1:
+        if args.landmarks is not None and args.landmarks < 1:
             raise ValueError("--landmarks must be >= 1")
         world = world_kwargs(args)
+        args.landmarks = (scene_counts(args, [args.landmarks] if args.landmarks else None) or [5])[0]
         env = LandmarkLocalizationMuJoCoEnv(
             n_landmarks=args.landmarks, render_mode="rgb_array", capture_substeps=True, fidelity=args.fidelity, **world
         )
@@ -87,7 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     rng = np.random.default_rng(args.seed)
-    obs, _ = env.reset(seed=args.seed)
+    layout = {"landmarks": [list(p) for p in args.authored.landmarks]} if args.authored else None
+    obs, _ = env.reset(seed=args.seed, options=layout)
     video = [env.render()]
     images: dict[str, np.ndarray] = {}
     log = []
@@ -129,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, image in images.items():
             atomic_write(stage / "frames" / name, lambda tmp, image=image: write_png(tmp, image))
         write_video(stage / "episode.mp4", video)
-        record = {"seed": args.seed, "steps": log} | ({"world": world_record(world)} if world else {})
+        record = {"seed": args.seed, "steps": log} | ({"world": args.world_record} if world else {})
         atomic_write_json(stage / "episode.json", record)
     print(f"wrote {len(video)} video frames to {args.out / 'episode.mp4'} and {len(log)} steps to {args.out}")
     return 0

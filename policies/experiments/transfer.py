@@ -10,8 +10,8 @@ seeds runs its share of the episodes (docs/METHOD.md §6); both sides run throug
 
     results.json          {"results": [{"env": "2d" | "mujoco", "landmarks", "reward_mean", ...}], "gap": [...]}
     transfer.md           table with the gap and whether the transfer criteria are met
-    world.json            the world flags (--objects ...) where any is given (results.json is the same file
-                          as without them when they describe the library world)
+    world.json            the world flags (--objects, --distractors, --scene ...) where any is given
+                          (results.json is the same file as without them when they describe the library world)
     trajectories_n{N}[_<preset>].png  2-D (top) and MuJoCo (bottom) trajectories of the first episodes
     episode_n{N}.mp4      composite video of the first MuJoCo episode (realistic where it runs: the chase
                           view shows the body's tilt)
@@ -53,7 +53,7 @@ from policies.episodes import (
 )
 from policies.experiments import cli
 from policies.experiments.twin_calibration import check_matches
-from policies.experiments.world import add_world_flags, world_kwargs, world_record
+from policies.experiments.world import add_world_flags, scene_counts, scene_episodes, world_kwargs
 from policies.planners import make_planner
 from policies.rollouts import Actor, EpisodeResult, inference_threads, model_actor, run_episode
 from sim.config import TaskConfig
@@ -469,11 +469,13 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
         ValueError: Naming the first missing or broken input.
 
     """
-    sets = select_configurations(load_episode_file(args.episodes), args.landmarks, args.episodes)
+    args.world = world_kwargs(args)
+    counts = scene_counts(args, args.landmarks)
+    sets = select_configurations(load_episode_file(args.episodes), counts, args.episodes)
     learned = [m for m in dict.fromkeys(args.methods) if m not in PLANNER_METHODS]
     jobs = []
     for n, episode_set in sets.items():
-        es = episode_set.limited(args.limit)
+        es = scene_episodes(episode_set.limited(args.limit), args)
         task = transfer_task(es)
         check_episodes(es, task)
         ground = SceneConfig().ground_half_size
@@ -503,7 +505,6 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
             )
         for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
             check_matches(load_calibration(preset), preset)
-    args.world = world_kwargs(args)
     return jobs
 
 
@@ -704,7 +705,7 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
     table = markdown(rows, twins, ranking)
     atomic_write_json(out / "results.json", document)
     if world:
-        atomic_write_json(out / "world.json", world_record(world))
+        atomic_write_json(out / "world.json", args.world_record)
     atomic_write_text(out / "transfer.md", table)
     print(table)
 

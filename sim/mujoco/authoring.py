@@ -1,23 +1,51 @@
 """Writing scenes to disk, Menagerie style: ``scene.xml`` includes ``quadrotor.xml``.
 
 The files load with plain ``mujoco.MjModel.from_xml_path`` and in MuJoCo's
-viewer; meshes sit in ``meshes/`` beside the XML.
+viewer; meshes sit in ``meshes/`` beside the XML. Beside them, ``world.json``
+(:data:`~sim.mujoco.assets.SCENE_MANIFEST`) describes the scene for the
+evaluations (``--scene DIR``, :func:`read_scene`)::
+
+    {"format": "author_scene", "version": 1,
+     "objects": ["meshes/a.stl", ...],          the landmark catalog, in order (landmark j: [j % K])
+     "landmarks": [[x, y], ...], "yaws": [rad, ...],
+     "distractor_objects": ["meshes/b.stl"],    the distractors' catalog (distractor k: [k % K'])
+     "distractors": [[x, y], ...], "distractor_yaws": [rad, ...],
+     "ground": "checker"}
+
+Paths are relative to the scene folder, positions in metres.
 """
 
 from __future__ import annotations
 
 import shutil
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from sim.io import atomic_write, atomic_write_text
+from sim.io import atomic_write, atomic_write_json, atomic_write_text, read_json_file
 from sim.mujoco import assets as A
+from sim.mujoco.catalog import library_match
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MeshInfo
-from sim.mujoco.scene import LandmarkObject, add_landmarks, add_quadrotor, add_world, check_layout, new_spec
+from sim.mujoco.scene import (
+    LandmarkObject,
+    add_distractors,
+    add_landmarks,
+    add_quadrotor,
+    add_world,
+    check_layout,
+    new_spec,
+)
+
+MANIFEST_FORMAT = "author_scene"
+"""``format`` of a scene manifest."""
+MANIFEST_VERSION = 1
+"""``version`` of the scene manifest this code writes and reads."""
+GROUNDS: tuple[str, ...] = ("checker",)
+"""Ground kinds a scene manifest may name."""
 
 MIN_CLEARANCE = 0.05
 """Smallest gap between the footprint circles of two landmarks in an authored layout, metres."""
@@ -125,6 +153,15 @@ def _with_include(xml: str, include: str) -> str:
     return head + sep + f'\n  <include file="{include}"/>' + rest
 
 
+def default_rgba(meshes: Sequence[MeshInfo]) -> list[tuple[float, float, float, float]]:
+    """The colours the environments give these meshes (:mod:`sim.mujoco.catalog`): a library shape's, else cycled."""
+    out = []
+    for i, info in enumerate(meshes):
+        match = library_match(info.mesh)
+        out.append(A.LANDMARK_RGBA[match] if match else A.USER_RGBA[i % len(A.USER_RGBA)])
+    return out
+
+
 def write_scene_files(
     out_dir: str | Path,
     meshes: Sequence[MeshInfo],
@@ -133,8 +170,11 @@ def write_scene_files(
     config: SceneConfig | None = None,
     quadrotor_mesh: str | Path | None = None,
     rgba: Sequence[tuple[float, float, float, float]] | None = None,
+    distractor_meshes: Sequence[MeshInfo] = (),
+    distractor_positions: np.ndarray | None = None,
+    distractor_yaws: np.ndarray | None = None,
 ) -> Path:
-    """Write ``scene.xml``, ``quadrotor.xml`` and ``meshes/`` to ``out_dir``.
+    """Write ``scene.xml``, ``quadrotor.xml``, ``world.json`` and ``meshes/`` to ``out_dir``.
 
     Everything is validated before anything is written, so a bad layout leaves no
     folder behind; callers that want a whole-folder replacement write into
@@ -147,13 +187,17 @@ def write_scene_files(
         yaws: Landmark headings (n,), radians.
         config: Scene settings.
         quadrotor_mesh: Quadrotor mesh file to copy (default: the committed one).
-        rgba: Colour per mesh (default: the library colours, cycled).
+        rgba: Colour per mesh (default: :func:`default_rgba`, the environments' colours).
+        distractor_meshes: Meshes of the distractors (distractor k shows ``[k % len]``).
+        distractor_positions: Distractor positions (k, 2), metres (None: none).
+        distractor_yaws: Distractor headings (k,), radians.
 
     Returns:
         Path of ``scene.xml``.
 
     Raises:
-        ValueError: For a bad layout or if the written scene fails to compile.
+        ValueError: For a bad layout, overlapping objects, a distractor mesh with a
+            landmark mesh's name but another shape, or if the written scene fails to compile.
 
     """
     config = config or SceneConfig()
@@ -164,7 +208,20 @@ def write_scene_files(
     check_layout(positions, len(meshes), config.ground_half_size)
     footprints = [meshes[j % len(meshes)].footprint for j in range(len(positions))]
     check_authored_layout(positions, footprints, config.ground_half_size)
-    colours = list(rgba) if rgba is not None else [A.USER_RGBA[i % len(A.USER_RGBA)] for i in range(len(meshes))]
+    distractors = np.zeros((0, 2)) if distractor_positions is None else np.asarray(distractor_positions, dtype=float)
+    positions = np.asarray(positions, dtype=float)
+    if len(distractors):
+        if not distractor_meshes:
+            raise ValueError("distractors need at least one mesh")
+        check_layout(distractors, None, config.ground_half_size)
+        every = np.concatenate([positions, distractors.reshape(-1, 2)])
+        sizes = footprints + [distractor_meshes[k % len(distractor_meshes)].footprint for k in range(len(distractors))]
+        check_authored_layout(every, sizes, config.ground_half_size)
+    names = {m.name: m for m in meshes}
+    for info in distractor_meshes:
+        if info.name in names and not np.array_equal(names[info.name].mesh.vertices, info.mesh.vertices):
+            raise ValueError(f"distractor mesh {info.name!r} has a landmark mesh's name but another shape: rename it")
+    colours = list(rgba) if rgba is not None else default_rgba(meshes)
     if len(colours) != len(meshes):
         raise ValueError(f"got {len(colours)} colours for {len(meshes)} meshes")
     quad_src = Path(quadrotor_mesh) if quadrotor_mesh else A.library_mesh_path(A.QUADROTOR_MESH)
@@ -176,6 +233,14 @@ def write_scene_files(
         file = f"{info.name}{A.MESH_EXT}"
         atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))
         objects.append(LandmarkObject(info.name, file, colour, info.watertight))
+    by_name = {o.name: o for o in objects}
+    distractor_objects = []
+    for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes), strict=True):
+        if info.name not in by_name:
+            file = f"{info.name}{A.MESH_EXT}"
+            atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))
+            by_name[info.name] = LandmarkObject(info.name, file, colour, info.watertight)
+        distractor_objects.append(by_name[info.name])
     quad_file = f"{A.QUADROTOR_MESH}{A.MESH_EXT}"
     if quad_src.resolve() != (mesh_dir / quad_file).resolve():
         atomic_write(mesh_dir / quad_file, lambda tmp: shutil.copyfile(quad_src, tmp))
@@ -190,6 +255,21 @@ def write_scene_files(
     world.modelfiledir = str(out)
     add_world(world, config)
     add_landmarks(world, objects, positions, yaws)
+    d_yaws = np.zeros(len(distractors)) if distractor_yaws is None else np.asarray(distractor_yaws, dtype=float)
+    add_distractors(world, distractor_objects, distractors, d_yaws, known=objects)
+    yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
+    manifest = {
+        "format": MANIFEST_FORMAT,
+        "version": MANIFEST_VERSION,
+        "objects": [f"{A.MESH_SUBDIR}/{o.file}" for o in objects],
+        "landmarks": positions.tolist(),
+        "yaws": yaws.tolist(),
+        "distractor_objects": [f"{A.MESH_SUBDIR}/{o.file}" for o in distractor_objects],
+        "distractors": distractors.reshape(-1, 2).tolist(),
+        "distractor_yaws": d_yaws.tolist(),
+        "ground": "checker",
+    }
+    atomic_write_json(out / A.SCENE_MANIFEST, manifest)
     scene_path = out / A.SCENE_FILE
     atomic_write_text(scene_path, _with_include(world.to_xml(), A.ROBOT_FILE))
     try:
@@ -197,3 +277,122 @@ def write_scene_files(
     except Exception as exc:  # mujoco's compile errors are plain exceptions
         raise ValueError(f"written scene {scene_path} does not compile: {exc}") from None
     return scene_path
+
+
+@dataclass(frozen=True)
+class AuthoredScene:
+    """A scene folder written by ``scripts/author_scene.py``, as its ``world.json`` describes it.
+
+    Attributes:
+        root: The scene folder.
+        objects: The landmark catalog, absolute mesh paths in order.
+        landmarks: Landmark positions ``((x, y), ...)``, metres.
+        yaws: Landmark headings, radians.
+        distractor_objects: The distractors' catalog, absolute mesh paths.
+        distractors: Distractor positions, metres.
+        distractor_yaws: Distractor headings, radians.
+        ground: The ground kind (one of :data:`GROUNDS`).
+
+    """
+
+    root: Path
+    objects: tuple[str, ...]
+    landmarks: tuple[tuple[float, float], ...]
+    yaws: tuple[float, ...]
+    distractor_objects: tuple[str, ...] = ()
+    distractors: tuple[tuple[float, float], ...] = ()
+    distractor_yaws: tuple[float, ...] = ()
+    ground: str = "checker"
+
+    @property
+    def n_landmarks(self) -> int:
+        """Number of landmarks."""
+        return len(self.landmarks)
+
+
+def read_scene(folder: str | Path) -> AuthoredScene:
+    """Read the scene folder ``folder`` that ``scripts/author_scene.py`` wrote.
+
+    Raises:
+        ValueError: For a missing folder, a folder another tool wrote (no
+            ``world.json``), a manifest of another format or version or with bad
+            fields, or a mesh it names that is missing.
+
+    """
+    root = Path(folder)
+    if not root.is_dir():
+        raise ValueError(f"scene folder {root} does not exist (give the folder scripts/author_scene.py wrote)")
+    manifest = root / A.SCENE_MANIFEST
+    if not manifest.is_file():
+        if (root / A.SCENE_FILE).is_file():
+            raise ValueError(
+                f"{root} was not written by scripts/author_scene.py (no {A.SCENE_MANIFEST} beside {A.SCENE_FILE}): "
+                f"author it with `python scripts/author_scene.py --meshes ... --out DIR`, or give its meshes "
+                f"with --objects {root / A.MESH_SUBDIR}"
+            )
+        raise ValueError(
+            f"{root} is not a scene folder: it has no {A.SCENE_MANIFEST} (scripts/author_scene.py writes one)"
+        )
+    data = read_json_file(manifest, "scene manifest")
+
+    def bad(what: str) -> ValueError:
+        return ValueError(f"scene manifest {manifest}: {what}; re-author the scene with scripts/author_scene.py")
+
+    if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+        raise bad(f"'format' must be {MANIFEST_FORMAT!r}")
+    if data.get("version") != MANIFEST_VERSION:
+        raise bad(f"version {data.get('version')!r} is not {MANIFEST_VERSION}, the version this code reads")
+
+    def files(key: str, required: bool) -> tuple[str, ...]:
+        names = data.get(key, [] if not required else None)
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names) or (required and not names):
+            raise bad(f"'{key}' must be a {'non-empty ' if required else ''}list of mesh paths")
+        out = []
+        for name in names:
+            path = (root / name).resolve()
+            if root.resolve() not in path.parents:
+                raise bad(f"mesh {name!r} lies outside the scene folder")
+            if not path.is_file():
+                raise ValueError(f"scene {root}: mesh {name} is missing")
+            out.append(str(path))
+        return tuple(out)
+
+    def points(key: str, required: bool) -> tuple[tuple[float, float], ...]:
+        value = data.get(key, [])
+        arr = np.asarray(value, dtype=float) if isinstance(value, list) else np.zeros(0)
+        if isinstance(value, list) and not value and not required:
+            return ()
+        if arr.ndim != 2 or arr.shape[1] != 2 or not len(arr) or not np.all(np.isfinite(arr)):
+            raise bad(f"'{key}' must be a list of finite [x, y] pairs")
+        return tuple((float(x), float(y)) for x, y in arr)
+
+    def angles(key: str, n: int) -> tuple[float, ...]:
+        value = data.get(key, [0.0] * n)
+        arr = np.asarray(value, dtype=float) if isinstance(value, list) else np.zeros(0)
+        if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+            raise bad(f"'{key}' must hold {n} finite headings (radians)")
+        return tuple(float(a) for a in arr)
+
+    try:
+        landmarks = points("landmarks", True)
+        distractors = points("distractors", False)
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ValueError) and str(exc).startswith("scene manifest"):
+            raise
+        raise bad("positions must be numbers") from None
+    ground = data.get("ground", "checker")
+    if ground not in GROUNDS:
+        raise bad(f"unknown ground {ground!r}; choose from {list(GROUNDS)}")
+    distractor_objects = files("distractor_objects", False)
+    if distractors and not distractor_objects:
+        raise bad("'distractors' need 'distractor_objects'")
+    return AuthoredScene(
+        root=root,
+        objects=files("objects", True),
+        landmarks=landmarks,
+        yaws=angles("yaws", len(landmarks)),
+        distractor_objects=distractor_objects,
+        distractors=distractors,
+        distractor_yaws=angles("distractor_yaws", len(distractors)),
+        ground=ground,
+    )
