@@ -13,7 +13,10 @@ A classical detector for objects on a ground of one dominant colour (grass):
    Hungarian algorithm (``scipy.optimize.linear_sum_assignment``) on the pixel
    distance between blob centroid and projected estimate, each landmark
    accepting blobs only within its gate (a few σ of the estimate's
-   uncertainty, in pixels, and at least ``gate_min_px``).
+   uncertainty, in pixels, and at least ``gate_min_px``); with an appearance
+   gate, also only blobs whose mean chromaticity lies near the landmark's known
+   colour (a detector that knows which object each landmark is, so a distractor
+   of another colour, or a neighbour of another object, is never taken for it).
 
 The result is a label image in the segmentation format (landmark id per pixel,
 :data:`~perception.detection.BACKGROUND` elsewhere), so back-projection and the
@@ -57,6 +60,11 @@ class RGBDetectorConfig:
         gate_min_px: Smallest gate radius, pixels.
         rgb_noise_std: Camera read noise added before detection, 8-bit DN (a
             small-sensor CMOS camera in daylight: 1–3 DN).
+        appearance_gate: Largest chromaticity distance between a blob's mean
+            colour and a landmark's known colour (its signature) for the blob to
+            be associated to it; 0 (default): off, position only. Left out of the
+            ``repr`` at its default, so the fingerprints of the presets that
+            predate it (sim.sensor_model.fingerprint) stay what they were.
 
     """
 
@@ -68,9 +76,16 @@ class RGBDetectorConfig:
     gate_sigmas: float = 3.0
     gate_min_px: float = 10.0
     rgb_noise_std: float = 2.0
+    appearance_gate: float = 0.0
+
+    def __repr__(self) -> str:
+        shown = [f"{f}={getattr(self, f)!r}" for f in self.__dataclass_fields__ if f != "appearance_gate"]
+        if self.appearance_gate != 0.0:
+            shown.append(f"appearance_gate={self.appearance_gate!r}")
+        return f"{type(self).__name__}({', '.join(shown)})"
 
     def __post_init__(self) -> None:
-        for name in ("chroma_threshold", "gate_sigmas", "gate_min_px", "rgb_noise_std"):
+        for name in ("chroma_threshold", "gate_sigmas", "gate_min_px", "rgb_noise_std", "appearance_gate"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"RGBDetectorConfig.{name} must be a finite number >= 0, got {value!r}")
@@ -153,13 +168,41 @@ def project_estimates(means: np.ndarray, intr: Intrinsics, pose: CameraPose) -> 
     return uv, depth > 0
 
 
-def associate(blob_uv: np.ndarray, predicted_uv: np.ndarray, gate_px: np.ndarray | float) -> np.ndarray:
+def chromaticity(rgb: np.ndarray) -> np.ndarray:
+    """(r, g) = (R, G) / (R + G + B) per pixel of an 8-bit image (offset by 1: black has one too), (..., 2)."""
+    img = np.asarray(rgb, dtype=np.float32) + 1.0
+    return img[..., :2] / img.sum(axis=-1, keepdims=True)
+
+
+def signature_of(rgba: np.ndarray) -> np.ndarray:
+    """The chromaticity (r, g) of material colours (..., 3 or 4) in [0, 1], as rendered in white light."""
+    return chromaticity(np.clip(np.asarray(rgba, dtype=float)[..., :3], 0.0, 1.0) * 255.0)
+
+
+def blob_chromaticity(rgb: np.ndarray, blobs: Blobs) -> np.ndarray:
+    """Mean chromaticity of each blob's pixels, (m, 2)."""
+    m = len(blobs.areas)
+    inside = blobs.labels >= 0
+    chroma = chromaticity(rgb)[inside]
+    ids = blobs.labels[inside]
+    count = np.maximum(np.bincount(ids, minlength=m), 1)
+    return np.stack([np.bincount(ids, weights=chroma[:, k], minlength=m) / count for k in range(2)], axis=1)
+
+
+def associate(
+    blob_uv: np.ndarray,
+    predicted_uv: np.ndarray,
+    gate_px: np.ndarray | float,
+    compatible: np.ndarray | None = None,
+) -> np.ndarray:
     """Gated Hungarian assignment of blobs to landmarks.
 
     Args:
         blob_uv: Blob centroids (m, 2), pixels.
         predicted_uv: Projected landmark estimates (n, 2), pixels (NaN: not predictable).
         gate_px: Gate radius per landmark (n,) or one for all, pixels.
+        compatible: Which blob may be which landmark (m, n), bool (the appearance
+            gate); None: every pair.
 
     Returns:
         Landmark id of each blob (m,), −1 where unassigned; each landmark gets at
@@ -174,6 +217,8 @@ def associate(blob_uv: np.ndarray, predicted_uv: np.ndarray, gate_px: np.ndarray
     gate = np.broadcast_to(np.asarray(gate_px, dtype=float), (len(predicted_uv),))
     dist = np.linalg.norm(blob_uv[:, None, :] - predicted_uv[None, :, :], axis=2)
     allowed = np.isfinite(dist) & (dist <= gate[None, :])
+    if compatible is not None:
+        allowed &= np.asarray(compatible, dtype=bool)
     cost = np.where(allowed, dist, _UNGATED)
     rows, cols = linear_sum_assignment(cost)
     ok = allowed[rows, cols]
@@ -189,6 +234,7 @@ def detect_rgb(
     pose: CameraPose,
     config: RGBDetectorConfig,
     rng: np.random.Generator,
+    signatures: np.ndarray | None = None,
 ) -> np.ndarray:
     """Landmark label image from the RGB image and the current estimates.
 
@@ -201,6 +247,8 @@ def detect_rgb(
         pose: The drone's estimated camera pose.
         config: Detector settings.
         rng: The random generator (camera noise).
+        signatures: Each landmark's known chromaticity (n, 2) (:func:`signature_of`),
+            for ``config.appearance_gate``; None: no appearance gate.
 
     Returns:
         Labels (H, W), int32: landmark id of the blob a pixel belongs to,
@@ -218,6 +266,11 @@ def detect_rgb(
     height = max(float(pose.position[2]), 1e-6)  # ground distance at the nadir
     std = np.broadcast_to(np.asarray(mean_std, dtype=float), (len(means),))
     gate = np.maximum(config.gate_min_px, config.gate_sigmas * std * intr.fx / height)
-    ids = associate(blobs.centroids, uv, gate)
+    compatible = None
+    if config.appearance_gate > 0 and signatures is not None:
+        sig = np.asarray(signatures, dtype=float).reshape(-1, 2)
+        dist = np.linalg.norm(blob_chromaticity(noisy, blobs)[:, None, :] - sig[None, :, :], axis=2)
+        compatible = dist <= config.appearance_gate
+    ids = associate(blobs.centroids, uv, gate, compatible)
     lut = np.append(ids, BACKGROUND).astype(np.int32)  # blob −1 -> the last entry, background
     return lut[blobs.labels]

@@ -67,3 +67,27 @@ def test_too_many_distractors_and_bad_configs_are_refused():
         DistractorConfig(count=2, positions=((0.0, 0.0),))
     with pytest.raises(ValueError, match="unknown library object 'ghost'"):
         LandmarkLocalizationMuJoCoEnv(n_landmarks=1, distractors=DistractorConfig(count=1, objects=("ghost",)))
+
+
+def test_the_appearance_gate_keeps_a_blob_of_another_colour_off_a_landmark():
+    import math
+
+    from perception.camera import CameraPose, intrinsics_from_fovy
+    from perception.rgb_detector import RGBDetectorConfig, detect_rgb, signature_of
+    from sim.mujoco.flight import NADIR_CAMERA
+
+    intr = intrinsics_from_fovy(math.degrees(2 * math.atan(2 / 6)), 100, 100)
+    pose = CameraPose(np.array([0.0, 0.0, 6.0]), NADIR_CAMERA)
+    img = np.zeros((100, 100, 3), np.uint8)
+    img[:] = (99, 120, 85)  # grass
+    img[44:56, 44:56] = (140, 35, 165)  # a purple distractor right at the estimate
+    img[10:22, 10:22] = (158, 107, 56)  # the crate-brown landmark, further off
+    signature = signature_of(np.array([[0.62, 0.42, 0.22]]))
+    means, std = np.array([[0.0, 0.0]]), 1.5  # the estimate, 1.5 m uncertain: the whole view is in its gate
+    rng = np.random.default_rng(0)
+    plain = detect_rgb(img, means, std, intr, pose, RGBDetectorConfig(rgb_noise_std=0.0), rng, signature)
+    assert plain[50, 50] == 0 and plain[15, 15] == BACKGROUND  # position alone takes the distractor
+    gated = RGBDetectorConfig(rgb_noise_std=0.0, appearance_gate=0.12)
+    labels = detect_rgb(img, means, std, intr, pose, gated, rng, signature)
+    assert labels[50, 50] == BACKGROUND and labels[15, 15] == 0
+    assert "appearance_gate" not in repr(RGBDetectorConfig()) and "appearance_gate=0.12" in repr(gated)

@@ -72,6 +72,15 @@ def add_world_flags(parser: argparse.ArgumentParser, scene: bool = True, distrac
             metavar="PATH",
             help="the distractors' catalog, as --objects (default: the landmarks' catalog)",
         )
+    if distractors:
+        group.add_argument(
+            "--appearance-gate",
+            type=cli.non_negative_float,
+            default=None,
+            metavar="D",
+            help="the RGB detector associates a blob to a landmark only within this chromaticity distance of "
+            "the landmark's object colour (0: off; default: the preset's, off)",
+        )
     group.add_argument(
         "--scene",
         type=Path,
@@ -112,6 +121,9 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
     distractor_objects = getattr(args, "distractor_objects", None)
     folder = getattr(args, "scene", None)
     args.authored = None
+    gate = getattr(args, "appearance_gate", None)
+    if gate is not None:
+        kwargs["appearance_gate"] = float(gate)
     if folder is not None:
         if objects is not None or footprint is not None or count or distractor_objects is not None:
             raise ValueError("--scene brings its own objects and distractors: leave out --objects and --distractors")

@@ -65,6 +65,15 @@ LANDMARK_RGBA: dict[str, tuple[float, float, float, float]] = {
 USER_RGBA: tuple[tuple[float, float, float, float], ...] = tuple(LANDMARK_RGBA.values())
 """Colours user meshes cycle through."""
 
+DISTRACTOR_RGBA: tuple[tuple[float, float, float, float], ...] = (
+    (0.55, 0.25, 0.65, 1.0),
+    (0.90, 0.30, 0.60, 1.0),
+    (0.10, 0.75, 0.80, 1.0),
+    (0.85, 0.80, 0.10, 1.0),
+)
+"""Colours the meshes of a distractor catalog of its own cycle through (purple, pink, cyan, yellow: apart
+from the library's and the grass's chromaticities); library shapes keep their library colour."""
+
 # -- element names ---------------------------------------------------------------------
 FLOOR_GEOM = "floor"
 QUADROTOR_BODY = "quadrotor"

@@ -153,12 +153,14 @@ def _with_include(xml: str, include: str) -> str:
     return head + sep + f'\n  <include file="{include}"/>' + rest
 
 
-def default_rgba(meshes: Sequence[MeshInfo]) -> list[tuple[float, float, float, float]]:
+def default_rgba(
+    meshes: Sequence[MeshInfo], palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA
+) -> list[tuple[float, float, float, float]]:
     """The colours the environments give these meshes (:mod:`sim.mujoco.catalog`): a library shape's, else cycled."""
     out = []
     for i, info in enumerate(meshes):
         match = library_match(info.mesh)
-        out.append(A.LANDMARK_RGBA[match] if match else A.USER_RGBA[i % len(A.USER_RGBA)])
+        out.append(A.LANDMARK_RGBA[match] if match else palette[i % len(palette)])
     return out
 
 
@@ -235,7 +237,7 @@ def write_scene_files(
         objects.append(LandmarkObject(info.name, file, colour, info.watertight))
     by_name = {o.name: o for o in objects}
     distractor_objects = []
-    for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes), strict=True):
+    for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes, A.DISTRACTOR_RGBA), strict=True):
         if info.name not in by_name:
             file = f"{info.name}{A.MESH_EXT}"
             atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))

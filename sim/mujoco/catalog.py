@@ -146,7 +146,11 @@ def check_object_size(info: MeshInfo, scene: SceneConfig, what: str) -> None:
 
 
 def load_object(
-    path: Path, index: int, footprint: float | None = None, scene: SceneConfig | None = None
+    path: Path,
+    index: int,
+    footprint: float | None = None,
+    scene: SceneConfig | None = None,
+    palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA,
 ) -> LandmarkObject:
     """One mesh file as a catalog object (validated, normalized, size-checked).
 
@@ -155,6 +159,7 @@ def load_object(
         index: Its place in the catalog (picks the colour of an uncalibrated object).
         footprint: Scale it to this largest planar extent, metres (None: keep its size).
         scene: The scene it must fit (default: the environment's).
+        palette: Colours an object that is no library shape cycles through.
 
     Raises:
         ValueError: For a bad mesh (see :func:`~sim.mujoco.meshes.load_mesh`) or a bad size.
@@ -165,7 +170,7 @@ def load_object(
     info = mesh_info(name, normalize_mesh(loaded, footprint))
     check_object_size(info, scene or SceneConfig(), f"object {path}")
     calibration = library_match(info.mesh)
-    rgba = A.LANDMARK_RGBA[calibration] if calibration else A.USER_RGBA[index % len(A.USER_RGBA)]
+    rgba = A.LANDMARK_RGBA[calibration] if calibration else palette[index % len(palette)]
     direct = path.suffix.lower() in DIRECT_SUFFIXES and same_shape(
         trimesh.load(str(path), force="mesh"), info.mesh.vertices, info.mesh.faces
     )
@@ -178,6 +183,7 @@ def resolve_objects(
     objects: Sequence[CatalogEntry] | str | Path = A.LANDMARK_LIBRARY,
     footprint: float | None = None,
     scene: SceneConfig | None = None,
+    palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA,
 ) -> list[LandmarkObject]:
     """A catalog as the scene builder's objects (see the module docstring).
 
@@ -186,6 +192,9 @@ def resolve_objects(
         footprint: Scale every mesh file to this largest planar extent, metres
             (None: the files' own sizes, in metres; library objects are never scaled).
         scene: The scene the objects must fit (camera view and altitude).
+        palette: Colours the objects that are no library shapes cycle through (the
+            landmarks' :data:`~sim.mujoco.assets.USER_RGBA`; a distractor catalog's
+            :data:`~sim.mujoco.assets.DISTRACTOR_RGBA`).
 
     Raises:
         ValueError: For an unknown name, a missing, unreadable or degenerate mesh, an
@@ -199,7 +208,7 @@ def resolve_objects(
         elif isinstance(entry, str):
             objects_out.append(library_objects([entry])[0])
         else:
-            objects_out.append(load_object(entry, i, footprint, scene))
+            objects_out.append(load_object(entry, i, footprint, scene, palette))
     names = [o.name for o in objects_out]
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:

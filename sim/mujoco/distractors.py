@@ -33,7 +33,9 @@ class DistractorConfig:
     Attributes:
         count: Number of distractors (0: none).
         objects: Their catalog (library names, mesh files, folders; distractor k
-            shows ``objects[k % len]``); None: the landmarks' catalog.
+            shows ``objects[k % len]``; its meshes that are no library shapes take
+            :data:`~sim.mujoco.assets.DISTRACTOR_RGBA`); None: the landmarks' catalog
+            (the very objects, so only their positions tell them apart).
         positions: Fixed positions ``((x, y), ...)``, metres, one per distractor
             (an authored scene's); None: drawn at every reset.
         yaws: Fixed headings, radians (with ``positions``; None: drawn at every reset).
@@ -90,7 +92,10 @@ class DistractorSet:
         if config.objects is None:
             self.objects = list(landmark_objects)
         else:
-            self.objects = resolve_objects(config.objects, config.footprint, scene)
+            own = {(o.name, o.file): o for o in landmark_objects}
+            resolved = resolve_objects(config.objects, config.footprint, scene, A.DISTRACTOR_RGBA)
+            # A landmark object's own file among them is that very object (its colour too).
+            self.objects = [own.get((o.name, o.file), o) for o in resolved]
         self._mocap = np.zeros(0, dtype=int)
         self._radii = np.zeros(0)
         self._landmark_radii = np.zeros(0)

@@ -21,6 +21,7 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any, NamedTuple
 
 import cv2
@@ -164,6 +165,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         object_footprint: float | None = None,
         distractors: int | DistractorConfig = 0,
         landmark_yaws: Sequence[float] | None = None,
+        appearance_gate: float | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -193,6 +195,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 :class:`~sim.mujoco.distractors.DistractorConfig`.
             landmark_yaws: Fixed landmark headings, radians, one per landmark (an
                 authored scene's); None: drawn at every reset.
+            appearance_gate: Replaces the RGB detector's appearance gate
+                (:class:`~perception.rgb_detector.RGBDetectorConfig`; the landmarks'
+                colours are their objects' materials); None: the preset's.
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -201,6 +206,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """
         self.scene_config = scene or SceneConfig()
         self.fidelity = resolve_fidelity(fidelity)
+        if appearance_gate is not None:
+            detector = replace(self.fidelity.detector, appearance_gate=float(appearance_gate))
+            self.fidelity = replace(self.fidelity, detector=detector)
         cam = self.scene_config.camera
         half = cam.footprint_half_side
         if task is None:

@@ -308,6 +308,8 @@ class SensorFrame:
         camera: The camera's true pose.
         commanded_rotation: For a gimbal, the rotation it was commanded to; None for a rigid mount.
         intrinsics: Intrinsics.
+        signatures: Each landmark's known chromaticity (n, 2), for the RGB detector's
+            appearance gate; None: none known.
 
     """
 
@@ -317,6 +319,7 @@ class SensorFrame:
     camera: CameraPose
     commanded_rotation: np.ndarray | None
     intrinsics: Intrinsics
+    signatures: np.ndarray | None = None
 
 
 def perceive(
@@ -354,7 +357,7 @@ def perceive(
         if frame.rgb is None:
             raise ValueError("the RGB detector needs the frame's RGB image")
         std = np.hypot(mean_std, config.pose.horizontal_std)
-        labels = detect_rgb(frame.rgb, means, std, intr, estimate, config.detector, rng)
+        labels = detect_rgb(frame.rgb, means, std, intr, estimate, config.detector, rng, frame.signatures)
     # Depth noise only where back-projection reads it (landmark pixels); the rest keeps the true depth.
     depth = stereo_depth(frame.depth, config.depth, intr.fx, rng, where=labels != BACKGROUND)
     labels = mask_invalid_depth(labels, valid_depth(depth))

@@ -19,6 +19,7 @@ import numpy as np
 
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import BACKGROUND, Detection
+from perception.rgb_detector import signature_of
 from sim.mujoco import assets as A
 from sim.mujoco.config import CameraConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
@@ -136,6 +137,16 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
     return float(extent.mean()), float(extent.var())
 
 
+def landmark_signatures(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
+    """The chromaticity of each landmark geom's material colour (n, 2), as the RGB detector measures colours."""
+    rgba = []
+    for j in range(n_landmarks):
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))
+        mat = int(model.geom_matid[geom])
+        rgba.append(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom])
+    return signature_of(np.array(rgba).reshape(-1, 4))
+
+
 class SensorChain(RenderedSensor):
     """The full sensor chain of a :class:`~sim.mujoco.fidelity.FidelityConfig` (docs/METHOD.md §7).
 
@@ -159,6 +170,8 @@ class SensorChain(RenderedSensor):
                  for j in range(n_landmarks)]  # fmt: skip
         self.reach = np.array([r[0] for r in reach])
         self.reach_var = np.array([r[1] for r in reach])
+        self.signatures = landmark_signatures(model, n_landmarks)
+        """Each landmark's material chromaticity (n, 2), for the RGB detector's appearance gate."""
 
     def measure(
         self,
@@ -175,7 +188,7 @@ class SensorChain(RenderedSensor):
         cfg = self.fidelity
         depth, labels = self.images(data)
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
-        frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
+        frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics, self.signatures)
         det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.white_variance(det)
         wrong = false_associations(det.detected, seen, labels)
