@@ -135,6 +135,12 @@ SCENE_MANIFEST = "world.json"
 """What ``scripts/author_scene.py`` writes beside ``scene.xml``: the scene's objects, layout,
 distractors and ground, read back by ``--scene`` (:func:`sim.mujoco.authoring.read_scene`)."""
 
+
+def object_texture(name: str) -> str:
+    """Texture asset name of catalog object ``name`` (its mesh's image)."""
+    return f"{name}_texture"
+
+
 OBSTACLE_MATERIAL = "obstacle"
 """Material of the exploration scene's obstacle meshes."""
 

@@ -32,6 +32,7 @@ import functools
 from collections.abc import Sequence
 from pathlib import Path
 
+import cv2
 import numpy as np
 import trimesh
 
@@ -39,6 +40,13 @@ from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MESH_SUFFIXES, MeshInfo, load_mesh, mesh_info, mesh_name, normalize_mesh
 from sim.mujoco.scene import LandmarkObject, library_objects
+
+MAX_TEXTURE_PX = 1024
+"""Largest side of a texture image handed to MuJoCo, pixels (larger ones are downscaled: the
+downward camera sees an object over a few dozen pixels)."""
+
+WHITE: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
+"""Material colour of a textured object (MuJoCo multiplies the texture by it)."""
 
 SAME_SHAPE_TOL = 1e-6
 """Largest vertex difference for two meshes to count as the same shape, metres (1 µm)."""
@@ -123,6 +131,48 @@ def library_match(mesh: trimesh.Trimesh) -> str | None:
     return None
 
 
+def mesh_texture(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray] | None:
+    """The texture image (H, W, 3) uint8 and per-vertex texture coordinates (MuJoCo's v) of a mesh, or None.
+
+    trimesh reads an OBJ's ``map_Kd`` image (``SimpleMaterial.image``) and a glTF's base
+    colour texture (``PBRMaterial.baseColorTexture``), with v = 0 at the image's bottom
+    row; MuJoCo's v = 0 is its top row, hence 1 − v.
+    """
+    visual = mesh.visual
+    if getattr(visual, "kind", None) != "texture" or visual.uv is None or len(visual.uv) != len(mesh.vertices):
+        return None
+    material = visual.material
+    image = getattr(material, "image", None) or getattr(material, "baseColorTexture", None)
+    if image is None:
+        return None
+    rgb = np.asarray(image.convert("RGB"), dtype=np.uint8)
+    side = max(rgb.shape[:2])
+    if side > MAX_TEXTURE_PX:
+        scale = MAX_TEXTURE_PX / side
+        size = (max(1, round(rgb.shape[1] * scale)), max(1, round(rgb.shape[0] * scale)))
+        rgb = cv2.resize(rgb, size, interpolation=cv2.INTER_AREA)
+    uv = np.asarray(visual.uv, dtype=float)
+    return np.ascontiguousarray(rgb), np.c_[uv[:, 0], 1.0 - uv[:, 1]]
+
+
+def mesh_colour(mesh: trimesh.Trimesh) -> tuple[float, float, float, float] | None:
+    """The main colour a mesh file gives itself (face or vertex colours, a material's diffuse colour), or None."""
+    visual = mesh.visual
+    colour = None
+    if getattr(visual, "kind", None) in ("face", "vertex"):
+        colour = visual.main_color
+    elif getattr(visual, "kind", None) == "texture":
+        material = visual.material
+        colour = getattr(material, "baseColorFactor", None)
+        if colour is None:
+            colour = getattr(material, "diffuse", None)
+    if colour is None:
+        return None
+    rgba = np.asarray(colour, dtype=float).ravel()[:4]
+    rgba = rgba / 255.0 if rgba.max() > 1.0 else rgba
+    return (float(rgba[0]), float(rgba[1]), float(rgba[2]), 1.0)
+
+
 def check_object_size(info: MeshInfo, scene: SceneConfig, what: str) -> None:
     """An object must fit in the camera's view and stay below the camera.
 
@@ -170,13 +220,23 @@ def load_object(
     info = mesh_info(name, normalize_mesh(loaded, footprint))
     check_object_size(info, scene or SceneConfig(), f"object {path}")
     calibration = library_match(info.mesh)
-    rgba = A.LANDMARK_RGBA[calibration] if calibration else palette[index % len(palette)]
-    direct = path.suffix.lower() in DIRECT_SUFFIXES and same_shape(
-        trimesh.load(str(path), force="mesh"), info.mesh.vertices, info.mesh.faces
+    texture = None if calibration else mesh_texture(info.mesh)
+    own = None if calibration or texture else mesh_colour(info.mesh)
+    if calibration:
+        rgba = A.LANDMARK_RGBA[calibration]
+    elif texture is not None:
+        rgba = WHITE
+    else:
+        rgba = own or palette[index % len(palette)]
+    direct = (
+        texture is None
+        and path.suffix.lower() in DIRECT_SUFFIXES
+        and same_shape(trimesh.load(str(path), force="mesh"), info.mesh.vertices, info.mesh.faces)
     )
     if direct:
         return LandmarkObject(name, str(path.resolve()), rgba, info.watertight, calibration)
-    return LandmarkObject(name, str(path), rgba, info.watertight, calibration, mesh=info.mesh)
+    image, texcoords = texture if texture is not None else (None, None)
+    return LandmarkObject(name, str(path), rgba, info.watertight, calibration, info.mesh, image, texcoords)
 
 
 def resolve_objects(

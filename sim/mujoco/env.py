@@ -52,7 +52,7 @@ from sim.mujoco.flight import (
     yaw_rotation,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec
+from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_ground, check_layout, compile_spec
 from sim.mujoco.sensor import SensorChain, SensorReading
 from sim.sensor_model import Reading, SensorModel
 
@@ -166,6 +166,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         distractors: int | DistractorConfig = 0,
         landmark_yaws: Sequence[float] | None = None,
         appearance_gate: float | None = None,
+        ground: str = "checker",
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -198,6 +199,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             appearance_gate: Replaces the RGB detector's appearance gate
                 (:class:`~perception.rgb_detector.RGBDetectorConfig`; the landmarks'
                 colours are their objects' materials); None: the preset's.
+            ground: The ground's texture: ``"checker"`` (default), ``"flat"``,
+                ``"noise"`` or an image file (:func:`sim.mujoco.scene.check_ground`).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -205,6 +208,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
         """
         self.scene_config = scene or SceneConfig()
+        self.ground = check_ground(ground)
+        """The ground's texture."""
         self.fidelity = resolve_fidelity(fidelity)
         if appearance_gate is not None:
             detector = replace(self.fidelity.detector, appearance_gate=float(appearance_gate))
@@ -243,8 +248,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if self._landmark_yaws is not None and self._landmark_yaws.shape != (n,):
             raise ValueError(f"landmark_yaws must hold {n} headings (one per landmark), got {landmark_yaws!r}")
         ds = self.distractors
-        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config, distractor_objects=ds.objects,
-                           distractor_positions=ds.initial_positions())  # fmt: skip
+        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config, ground=self.ground,
+                           distractor_objects=ds.objects, distractor_positions=ds.initial_positions())  # fmt: skip
         self.model = compile_spec(spec)
         ds.bind(self.model, n)
         self.data = mujoco.MjData(self.model)

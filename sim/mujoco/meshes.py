@@ -94,6 +94,8 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
         raise ValueError(f"mesh file {path} has an unsupported type {path.suffix!r}; use one of {list(MESH_SUFFIXES)}")
     if path.stat().st_size == 0:
         raise ValueError(f"mesh file {path} is empty")
+    if path.suffix.lower() == ".obj":
+        check_obj_materials(path)
     try:
         loaded = _read_mesh(path)
     except Exception as exc:  # trimesh raises many types for unreadable files
@@ -106,6 +108,35 @@ def load_mesh(path: str | Path) -> trimesh.Trimesh:
             "decimate it below the limit (e.g. trimesh's simplify_quadric_decimation or Blender's Decimate)"
         )
     return check_mesh(loaded, str(path))
+
+
+def check_obj_materials(path: Path) -> None:
+    """An OBJ's material libraries and their texture images must exist (trimesh would drop them silently).
+
+    Raises:
+        ValueError: Naming the missing ``.mtl`` or image and the file that names it.
+
+    """
+    text = path.read_bytes().decode("latin-1")
+    for line in text.splitlines():
+        words = line.strip().split(maxsplit=1)
+        if len(words) < 2 or words[0] != "mtllib":
+            continue
+        mtl = path.parent / words[1].strip()
+        if not mtl.is_file():
+            raise ValueError(
+                f"material file {mtl} named by {path} is missing: put it beside the mesh, or delete the "
+                "'mtllib' line to use the mesh untextured"
+            )
+        for entry in mtl.read_bytes().decode("latin-1").splitlines():
+            parts = entry.strip().split()
+            if parts and parts[0] in ("map_Kd", "map_Ka") and len(parts) > 1:
+                image = mtl.parent / parts[-1]
+                if not image.is_file():
+                    raise ValueError(
+                        f"texture file {image} named by {mtl} is missing: put it beside the material file, "
+                        f"or delete its '{parts[0]}' line to use the mesh untextured"
+                    )
 
 
 def _read_mesh(path: Path) -> object:

@@ -12,7 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
 import trimesh
@@ -32,6 +34,17 @@ PLANE_THICKNESS = 0.1
 """Third size of the ground plane geom (the grid spacing of MuJoCo's plane rendering), metres."""
 TRAIL_RGBA = (1.0, 0.85, 0.1, 1.0)
 """Colour of the trajectory drawn in the chase view."""
+GROUNDS: tuple[str, ...] = ("checker", "flat", "noise")
+"""Built-in grounds: the grass checker (default), one grass tone, grass speckled at random
+(MuJoCo's random marks); ``ground=`` may also be an image file (PNG, JPEG)."""
+GROUND_NOISE = 0.08
+"""Share of the ``noise`` ground's texels that are speckles."""
+GROUND_MARK_RGB = (0.30, 0.34, 0.24)
+"""Colour of the ``noise`` ground's speckles (dry, darker grass)."""
+GROUND_IMAGE_TILE = 8.0
+"""Ground width one copy of a ground image covers, metres (tiled over the plane)."""
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
+"""Ground image formats."""
 
 
 @dataclass(frozen=True)
@@ -48,6 +61,10 @@ class LandmarkObject:
             which takes the preset's defaults (:mod:`sim.mujoco.catalog`).
         mesh: The normalized mesh, given to MuJoCo in memory instead of ``file``
             (a user mesh that normalizing changed, or a format MuJoCo cannot read).
+        texture: The mesh's texture image (H, W, 3) uint8, row 0 at the top (with
+            ``mesh``; ``rgba`` is then white so the image shows as it is).
+        texcoords: Its texture coordinate per vertex of ``mesh`` (n, 2), MuJoCo's
+            convention (v = 0 at the image's top row).
 
     """
 
@@ -57,6 +74,8 @@ class LandmarkObject:
     watertight: bool = True
     calibration: str | None = None
     mesh: trimesh.Trimesh | None = field(default=None, compare=False, repr=False)
+    texture: np.ndarray | None = field(default=None, compare=False, repr=False)
+    texcoords: np.ndarray | None = field(default=None, compare=False, repr=False)
 
 
 def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkObject]:
@@ -144,18 +163,62 @@ def new_spec(config: SceneConfig, model_name: str, meshdir: str | None = None) -
     return spec
 
 
-def add_world(spec: mujoco.MjSpec, config: SceneConfig) -> None:
-    """Ground plane with a checker texture and a sun light."""
-    tex = spec.add_texture(
-        name="ground",
-        type=mujoco.mjtTexture.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-        width=GROUND_TEXTURE_PX,
-        height=GROUND_TEXTURE_PX,
-        rgb1=list(GROUND_RGB[0]),
-        rgb2=list(GROUND_RGB[1]),
-    )
-    mat = spec.add_material(name="ground", texrepeat=[1.0 / GROUND_TILE, 1.0 / GROUND_TILE], texuniform=True)
+def check_ground(ground: str) -> str:
+    """A ``ground=`` value: one of :data:`GROUNDS` or an existing image file.
+
+    Raises:
+        ValueError: For an unknown name, a missing image or another file type.
+
+    """
+    if not isinstance(ground, str) or not ground:
+        raise ValueError(f"ground must be one of {list(GROUNDS)} or an image file, got {ground!r}")
+    if ground in GROUNDS:
+        return ground
+    path = Path(ground)
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise ValueError(f"unknown ground {ground!r}: choose from {list(GROUNDS)} or give an image ({IMAGE_SUFFIXES})")
+    if not path.is_file():
+        raise ValueError(f"ground image {path} does not exist")
+    return ground
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB, row 0 at the top.
+
+    Raises:
+        ValueError: For a file OpenCV cannot read as an image.
+
+    """
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"image file {path} is not a readable PNG or JPEG")
+    return np.ascontiguousarray(bgr[..., ::-1])
+
+
+def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker") -> None:
+    """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light."""
+    ground = check_ground(ground)
+    tile = GROUND_TILE
+    common = {"name": "ground", "type": mujoco.mjtTexture.mjTEXTURE_2D}
+    if ground in GROUNDS:
+        tex = spec.add_texture(
+            **common,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT if ground != "checker" else mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            width=GROUND_TEXTURE_PX,
+            height=GROUND_TEXTURE_PX,
+            rgb1=list(GROUND_RGB[0]),
+            rgb2=list(GROUND_RGB[1]),
+        )
+        if ground == "noise":
+            tex.mark = mujoco.mjtMark.mjMARK_RANDOM
+            tex.random = GROUND_NOISE
+            tex.markrgb = list(GROUND_MARK_RGB)
+    else:
+        image = read_image(ground)
+        tex = spec.add_texture(**common, width=image.shape[1], height=image.shape[0], nchannel=3)
+        tex.data = image.tobytes()
+        tile = GROUND_IMAGE_TILE
+    mat = spec.add_material(name="ground", texrepeat=[1.0 / tile, 1.0 / tile], texuniform=True)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     half = config.ground_half_size
     spec.worldbody.add_geom(
@@ -223,14 +286,34 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
     return body
 
 
-def add_object_mesh(spec: mujoco.MjSpec, obj: LandmarkObject, inertia: mujoco.mjtMeshInertia) -> mujoco.MjsMesh:
-    """The mesh asset of ``obj``: its file, or its in-memory vertices and faces."""
+def add_object_assets(spec: mujoco.MjSpec, obj: LandmarkObject) -> None:
+    """The mesh (its file, or in memory with its texture coordinates), texture and material of ``obj``."""
+    inertia = (
+        mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    )
+    textured = obj.mesh is not None and obj.texture is not None and obj.texcoords is not None
     if obj.mesh is None:
-        return spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
-    mesh = spec.add_mesh(name=obj.name, inertia=inertia)
-    mesh.uservert = np.asarray(obj.mesh.vertices, dtype=float).ravel().tolist()
-    mesh.userface = np.asarray(obj.mesh.faces, dtype=int).ravel().tolist()
-    return mesh
+        spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
+    else:
+        mesh = spec.add_mesh(name=obj.name, inertia=inertia)
+        mesh.uservert = np.asarray(obj.mesh.vertices, dtype=float).ravel().tolist()
+        faces = np.asarray(obj.mesh.faces, dtype=int).ravel().tolist()
+        mesh.userface = faces
+        if textured:
+            mesh.usertexcoord = np.asarray(obj.texcoords, dtype=float).ravel().tolist()
+            mesh.userfacetexcoord = faces
+    material = spec.add_material(name=obj.name, rgba=list(obj.rgba))
+    if textured:
+        image = np.ascontiguousarray(obj.texture, dtype=np.uint8)
+        tex = spec.add_texture(
+            name=A.object_texture(obj.name),
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=image.shape[1],
+            height=image.shape[0],
+            nchannel=3,
+        )
+        tex.data = image.tobytes()
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
 
 
 def add_landmarks(
@@ -261,11 +344,7 @@ def add_landmarks(
     collision = spec.add_default(f"{A.LANDMARK_CLASS}_{A.COLLISION_CLASS}", base)
     collision.geom.group = A.GROUP_COLLISION
     for obj in objects:
-        inertia = (
-            mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-        )
-        add_object_mesh(spec, obj, inertia)
-        spec.add_material(name=obj.name, rgba=list(obj.rgba))
+        add_object_assets(spec, obj)
     for j, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[j % len(objects)]
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
@@ -310,11 +389,7 @@ def add_distractors(
                 raise ValueError(f"distractor object {obj.name!r} has a landmark object's name but another mesh")
             continue
         by_name[obj.name] = obj
-        inertia = (
-            mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-        )
-        add_object_mesh(spec, obj, inertia)
-        spec.add_material(name=obj.name, rgba=list(obj.rgba))
+        add_object_assets(spec, obj)
     for k, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[k % len(objects)]
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
@@ -335,6 +410,7 @@ def build_scene(
     yaws: np.ndarray | None = None,
     quadrotor_mesh: str | None = None,
     meshdir: str | None = None,
+    ground: str = "checker",
     distractor_objects: Sequence[LandmarkObject] = (),
     distractor_positions: np.ndarray | None = None,
     distractor_yaws: np.ndarray | None = None,
@@ -348,6 +424,7 @@ def build_scene(
         yaws: Landmark headings (n,), radians.
         quadrotor_mesh: Quadrotor mesh file (default: the committed one).
         meshdir: Mesh folder the relative file names refer to.
+        ground: The ground's texture (:func:`check_ground`).
         distractor_objects: Objects of the distractors (distractor k shows ``[k % len]``).
         distractor_positions: Distractor positions (k, 2), metres (None: no distractors).
         distractor_yaws: Distractor headings (k,), radians.
@@ -356,7 +433,7 @@ def build_scene(
     config = config or SceneConfig()
     check_layout(positions, len(objects), config.ground_half_size)
     spec = new_spec(config, "landmark_scene", meshdir)
-    add_world(spec, config)
+    add_world(spec, config, ground)
     add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
     if distractor_positions is not None and len(distractor_positions):

@@ -140,10 +140,18 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
 def landmark_signatures(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
     """The chromaticity of each landmark geom's material colour (n, 2), as the RGB detector measures colours."""
     rgba = []
+    role = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
     for j in range(n_landmarks):
         geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))
         mat = int(model.geom_matid[geom])
-        rgba.append(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom])
+        colour = np.array(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom], dtype=float)
+        tex = int(model.mat_texid[mat, role]) if mat >= 0 else -1
+        if tex >= 0:  # a textured object looks like its image's mean colour
+            start, size = int(model.tex_adr[tex]), int(model.tex_height[tex] * model.tex_width[tex])
+            channels = int(model.tex_nchannel[tex])
+            pixels = np.asarray(model.tex_data[start : start + size * channels], dtype=float).reshape(size, channels)
+            colour[:3] *= pixels[:, :3].mean(axis=0) / 255.0
+        rgba.append(colour)
     return signature_of(np.array(rgba).reshape(-1, 4))
 
 

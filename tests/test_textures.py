@@ -1,0 +1,98 @@
+"""Textured meshes keep their appearance; the ground is a checker, flat, noise or an image."""
+
+import numpy as np
+import pytest
+import trimesh
+from PIL import Image
+
+from sim.mujoco.catalog import resolve_objects
+from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.scene import step_warnings
+
+RED, BLUE = (220, 30, 30), (30, 30, 220)
+
+
+def textured_slab(folder, suffix):
+    """A 1.2 m × 1.2 m × 0.3 m slab whose top shows a red left (−x) half and a blue right half."""
+    slab = trimesh.creation.box(extents=(1.2, 1.2, 0.3))
+    v = slab.vertices
+    uv = np.c_[(v[:, 0] + 0.6) / 1.2, (v[:, 1] + 0.6) / 1.2]  # a top-down projection
+    image = np.zeros((64, 64, 3), np.uint8)
+    image[:, :32], image[:, 32:] = RED, BLUE
+    image[:8] = (30, 200, 30)  # the image's top rows: v near 1, the slab's +y edge
+    slab.visual = trimesh.visual.TextureVisuals(uv=uv, material=trimesh.visual.material.SimpleMaterial(
+        image=Image.fromarray(image)))  # fmt: skip
+    path = folder / f"slab{suffix}"
+    slab.export(str(path))
+    return path
+
+
+def nadir_rgb(objects, ground="checker"):
+    """The downward RGB image of one landmark at the origin, heading 0, under the camera."""
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=1, fidelity="ideal", objects=objects, landmark_yaws=[0.0],
+                                        ground=ground)  # fmt: skip
+    try:
+        assert step_warnings(env.model) == {}
+        env.reset(seed=0, options={"landmarks": [[0.0, 0.0]], "agent": [0.0, 0.0]})
+        return env.downward_rgb(), env.sensor.signatures
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("suffix", [".glb", ".obj"])
+def test_a_textured_mesh_shows_its_texture_colours_at_its_pixels(tmp_path, suffix):
+    path = textured_slab(tmp_path, suffix)
+    if suffix == ".obj":
+        assert (tmp_path / "material.mtl").is_file()  # OBJ + MTL + PNG, as trimesh writes them
+    (obj,) = resolve_objects([path])
+    assert obj.texture is not None and obj.rgba == (1.0, 1.0, 1.0, 1.0)
+    rgb, signatures = nadir_rgb([path])
+    # 4 cm a pixel: the top spans pixels 35..64; image right = world +x, image up = world +y.
+    assert np.abs(rgb[50, 42].astype(int) - RED).max() <= 8
+    assert np.abs(rgb[50, 58].astype(int) - BLUE).max() <= 8
+    assert rgb[37, 50, 1] > 150 and rgb[62, 50, 1] < 60  # the green band at the +y edge, not at −y
+    mean = (np.array(RED) * 28 + np.array(BLUE) * 28 + np.array([30, 200, 30]) * 8) / 64  # the columns' halves
+    assert np.allclose(signatures[0], (mean[:2] + 1) / (mean + 1).sum(), atol=0.03)
+
+
+def test_an_untextured_mesh_gets_its_own_colour_or_the_palette(tmp_path):
+    coloured = trimesh.creation.box(extents=(0.5, 0.5, 0.5))
+    coloured.visual.face_colors = [200, 200, 40, 255]
+    coloured.export(str(tmp_path / "yellow.ply"))
+    trimesh.creation.box(extents=(0.5, 0.5, 0.5)).export(str(tmp_path / "plain.stl"))
+    yellow, plain = resolve_objects([tmp_path / "yellow.ply", tmp_path / "plain.stl"])
+    assert np.allclose(yellow.rgba, (200 / 255, 200 / 255, 40 / 255, 1.0))
+    assert plain.rgba[:3] != (1.0, 1.0, 1.0) and plain.texture is None
+    rgb, _ = nadir_rgb([tmp_path / "yellow.ply"])
+    r, g, b = rgb[50, 50].astype(int)
+    assert r > 1.5 * b and g > 1.5 * b
+
+
+def test_missing_texture_and_material_files_are_named(tmp_path):
+    path = textured_slab(tmp_path, ".obj")
+    (tmp_path / "material_0.png").unlink()
+    with pytest.raises(ValueError, match=r"texture file .*material_0.png named by .*material.mtl is missing"):
+        resolve_objects([path])
+    (tmp_path / "material.mtl").unlink()
+    with pytest.raises(ValueError, match=r"material file .*material.mtl named by .*slab.obj is missing"):
+        resolve_objects([path])
+
+
+def test_grounds(tmp_path):
+    checker, _ = nadir_rgb(["crate"], "checker")
+    flat, _ = nadir_rgb(["crate"], "flat")
+    corner = (slice(0, 20), slice(None))  # a band 1.2-2 m north of the crate, across a checker edge at x = 0
+    assert checker[corner].reshape(-1, 3).std(axis=0).max() > 2.0
+    assert flat[corner].reshape(-1, 3).std(axis=0).max() == 0.0
+    noise, _ = nadir_rgb(["crate"], "noise")
+    assert noise[corner].reshape(-1, 3).std(axis=0).max() > 0.0
+    image = np.zeros((32, 32, 3), np.uint8)
+    image[:] = (150, 110, 60)  # dry earth
+    Image.fromarray(image).save(tmp_path / "earth.png")
+    earth, _ = nadir_rgb(["crate"], str(tmp_path / "earth.png"))
+    r, g, b = earth[corner].reshape(-1, 3).mean(axis=0)
+    assert r > g > b  # the image's colour, not the grass
+    with pytest.raises(ValueError, match="ground image .*missing.png does not exist"):
+        nadir_rgb(["crate"], str(tmp_path / "missing.png"))
+    with pytest.raises(ValueError, match="unknown ground 'lava'"):
+        nadir_rgb(["crate"], "lava")
