@@ -96,3 +96,42 @@ def test_grounds(tmp_path):
         nadir_rgb(["crate"], str(tmp_path / "missing.png"))
     with pytest.raises(ValueError, match="unknown ground 'lava'"):
         nadir_rgb(["crate"], "lava")
+
+
+def test_an_authored_scene_keeps_textures_and_its_ground(tmp_path):
+    import mujoco
+
+    from policies.experiments import author_scene
+    from sim.mujoco import assets as A
+    from sim.mujoco.authoring import read_scene
+    from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+
+    path = textured_slab(tmp_path, ".glb")
+    earth = np.zeros((32, 32, 3), np.uint8)
+    earth[:] = (150, 110, 60)
+    Image.fromarray(earth).save(tmp_path / "earth.png")
+    out = tmp_path / "scene"
+    argv = ["--meshes", str(path), "--layout", str(tmp_path / "layout.json"), "--keep-scale", "--ground",
+            str(tmp_path / "earth.png"), "--out", str(out)]  # fmt: skip
+    (tmp_path / "layout.json").write_text('{"landmarks": [[0.0, 0.0]]}')
+    assert author_scene.main(argv) == 0
+    assert {"slab.obj", "slab.mtl", "slab.png"} <= {p.name for p in (out / "meshes").iterdir()}
+    scene = read_scene(out)
+    assert scene.ground == str((out / "ground.png").resolve())
+    # The written scene.xml (MuJoCo reads the OBJ and the PNG) and the env built from world.json look the same.
+    model = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))
+    data = mujoco.MjData(model)
+    body = model.body(A.landmark_body(0))
+    data.mocap_quat[model.body_mocapid[body.id]] = [1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(model, data)
+    renderer = OffscreenRenderer(model, 100, 100)
+    try:
+        written = renderer.rgb(data, camera_id(model, A.DOWN_CAMERA), 100, 100, groups_option(A.DOWN_CAMERA_GROUPS))
+    finally:
+        renderer.close()
+    env_rgb, _ = nadir_rgb(list(scene.objects), scene.ground)
+    for pixel in ((50, 42), (50, 58), (10, 10)):
+        assert np.abs(written[pixel].astype(int) - env_rgb[pixel].astype(int)).max() <= 8, pixel
+    assert np.abs(env_rgb[50, 42].astype(int) - RED).max() <= 8
+    r, g, b = env_rgb[10, 10].astype(int)
+    assert r > g > b  # the earth image, not the grass

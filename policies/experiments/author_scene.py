@@ -33,7 +33,7 @@ from sim.mujoco import assets as A
 from sim.mujoco.authoring import check_authored_layout, place_distractors, random_layout, write_scene_files
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import load_user_meshes
-from sim.mujoco.scene import check_layout
+from sim.mujoco.scene import check_ground, check_layout
 
 DEFAULT_FOOTPRINT = 0.6
 """Largest planar extent user meshes are scaled to, metres (the library's size)."""
@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--distractor-meshes", nargs="+", type=Path, default=None, help="their meshes (default: --meshes)"
     )
+    parser.add_argument(
+        "--ground", default="checker", help="ground texture: checker (default), flat, noise or an image file"
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     args = parser.parse_args(argv)
     try:
@@ -114,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
         distractor_yaws = rng.uniform(0, 2 * np.pi, k)
         with staged_dir(args.out) as stage:
             write_scene_files(stage, meshes, positions, yaws, distractor_meshes=distractor_meshes[:k] if k else (),
-                              distractor_positions=distractors, distractor_yaws=distractor_yaws)  # fmt: skip
+                              distractor_positions=distractors, distractor_yaws=distractor_yaws,
+                              ground=check_ground(args.ground))  # fmt: skip
         scene = args.out / A.SCENE_FILE
     except (ValueError, OSError) as exc:
         message = " ".join(str(exc).split())  # one line, whatever the cause (MuJoCo's errors span lines)

@@ -74,6 +74,11 @@ def add_world_flags(parser: argparse.ArgumentParser, scene: bool = True, distrac
         )
     if distractors:
         group.add_argument(
+            "--ground",
+            default=None,
+            help="ground texture: checker (default), flat, noise or an image file (PNG, JPEG)",
+        )
+        group.add_argument(
             "--appearance-gate",
             type=cli.non_negative_float,
             default=None,
@@ -124,12 +129,17 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
     gate = getattr(args, "appearance_gate", None)
     if gate is not None:
         kwargs["appearance_gate"] = float(gate)
+    ground = getattr(args, "ground", None)
     if folder is not None:
-        if objects is not None or footprint is not None or count or distractor_objects is not None:
-            raise ValueError("--scene brings its own objects and distractors: leave out --objects and --distractors")
+        given = (objects, footprint, distractor_objects, ground)
+        if count or any(v is not None for v in given):
+            raise ValueError("--scene brings its own objects, distractors and ground: leave out --objects, --ground, "
+                             "--distractors and --distractor-objects")  # fmt: skip
         authored = read_scene(folder)
         resolve_objects(list(authored.objects), None, scene)
         kwargs["objects"] = authored.objects
+        if authored.ground != "checker" and getattr(args, "scene_layout", None) is not None:
+            kwargs["ground"] = authored.ground
         layout = getattr(args, "scene_layout", None)
         if authored.distractors and layout is not None:
             resolve_objects(list(authored.distractor_objects), None, scene)
@@ -153,6 +163,10 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
         kwargs["objects"] = tuple(entries)
         if footprint is not None:
             kwargs["object_footprint"] = float(footprint)
+    if ground is not None:
+        from sim.mujoco.scene import check_ground
+
+        kwargs["ground"] = check_ground(ground)
     if distractor_objects is not None and not count:
         raise ValueError("--distractor-objects is the catalog of --distractors N: give --distractors too")
     if count:

@@ -10,7 +10,7 @@ evaluations (``--scene DIR``, :func:`read_scene`)::
      "landmarks": [[x, y], ...], "yaws": [rad, ...],
      "distractor_objects": ["meshes/b.stl"],    the distractors' catalog (distractor k: [k % K'])
      "distractors": [[x, y], ...], "distractor_yaws": [rad, ...],
-     "ground": "checker"}
+     "ground": "checker"}                       or "flat", "noise", or an image file in the folder
 
 Paths are relative to the scene folder, positions in metres.
 """
@@ -22,30 +22,35 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
+from trimesh.exchange.obj import export_obj
 
 from sim.io import atomic_write, atomic_write_json, atomic_write_text, read_json_file
 from sim.mujoco import assets as A
-from sim.mujoco.catalog import library_match
+from sim.mujoco.catalog import appearance, mesh_texture
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MeshInfo
+from sim.mujoco.scene import GROUNDS as BUILTIN_GROUNDS
 from sim.mujoco.scene import (
     LandmarkObject,
     add_distractors,
     add_landmarks,
     add_quadrotor,
     add_world,
+    check_ground,
     check_layout,
     new_spec,
 )
+
+GROUND_IMAGE = "ground"
+"""Stem of an image ground's copy in a scene folder (its suffix kept)."""
 
 MANIFEST_FORMAT = "author_scene"
 """``format`` of a scene manifest."""
 MANIFEST_VERSION = 1
 """``version`` of the scene manifest this code writes and reads."""
-GROUNDS: tuple[str, ...] = ("checker",)
-"""Ground kinds a scene manifest may name."""
 
 MIN_CLEARANCE = 0.05
 """Smallest gap between the footprint circles of two landmarks in an authored layout, metres."""
@@ -156,12 +161,34 @@ def _with_include(xml: str, include: str) -> str:
 def default_rgba(
     meshes: Sequence[MeshInfo], palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA
 ) -> list[tuple[float, float, float, float]]:
-    """The colours the environments give these meshes (:mod:`sim.mujoco.catalog`): a library shape's, else cycled."""
-    out = []
-    for i, info in enumerate(meshes):
-        match = library_match(info.mesh)
-        out.append(A.LANDMARK_RGBA[match] if match else palette[i % len(palette)])
-    return out
+    """The colours the environments give these meshes (:func:`sim.mujoco.catalog.appearance`)."""
+    return [appearance(info.mesh, i, palette)[0] for i, info in enumerate(meshes)]
+
+
+def write_object_files(mesh_dir: Path, info: MeshInfo, colour: tuple[float, float, float, float]) -> LandmarkObject:
+    """Write one object's mesh into ``mesh_dir``: binary STL, or OBJ + MTL + PNG where it has a texture.
+
+    Returns:
+        The object as the written ``scene.xml`` refers to it (file names relative to the mesh folder).
+
+    """
+    texture = mesh_texture(info.mesh)
+    if texture is None:
+        file = f"{info.name}{A.MESH_EXT}"
+        atomic_write(mesh_dir / file, lambda tmp: info.mesh.export(str(tmp), file_type="stl"))
+        return LandmarkObject(info.name, file, colour, info.watertight)
+    image = f"{info.name}.png"
+    mtl = f"{info.name}.mtl"
+    text, files = export_obj(info.mesh, include_texture=True, return_texture=True, mtl_name=mtl)
+    # One image per object under its own name (trimesh names every image material_0.png).
+    lines = [f"map_Kd {image}" if ln.startswith("map_Kd") else ln for ln in files[mtl].decode().splitlines()]
+    rgb = np.ascontiguousarray(texture[0][..., ::-1])
+    atomic_write(mesh_dir / image, lambda tmp: cv2.imwrite(str(tmp), rgb), suffix=".png")
+    atomic_write_text(mesh_dir / mtl, "\n".join(lines) + "\n")
+    atomic_write_text(mesh_dir / f"{info.name}.obj", text)
+    return LandmarkObject(
+        info.name, f"{info.name}.obj", colour, info.watertight, texture_file=f"{A.MESH_SUBDIR}/{image}"
+    )
 
 
 def write_scene_files(
@@ -175,6 +202,7 @@ def write_scene_files(
     distractor_meshes: Sequence[MeshInfo] = (),
     distractor_positions: np.ndarray | None = None,
     distractor_yaws: np.ndarray | None = None,
+    ground: str = "checker",
 ) -> Path:
     """Write ``scene.xml``, ``quadrotor.xml``, ``world.json`` and ``meshes/`` to ``out_dir``.
 
@@ -193,6 +221,8 @@ def write_scene_files(
         distractor_meshes: Meshes of the distractors (distractor k shows ``[k % len]``).
         distractor_positions: Distractor positions (k, 2), metres (None: none).
         distractor_yaws: Distractor headings (k,), radians.
+        ground: The ground's texture (:func:`sim.mujoco.scene.check_ground`); an image
+            is copied into the folder.
 
     Returns:
         Path of ``scene.xml``.
@@ -207,6 +237,7 @@ def write_scene_files(
     mesh_dir = out / A.MESH_SUBDIR
     if not meshes:
         raise ValueError("a scene needs at least one landmark mesh")
+    ground = check_ground(ground)
     check_layout(positions, len(meshes), config.ground_half_size)
     footprints = [meshes[j % len(meshes)].footprint for j in range(len(positions))]
     check_authored_layout(positions, footprints, config.ground_half_size)
@@ -232,16 +263,12 @@ def write_scene_files(
     mesh_dir.mkdir(parents=True, exist_ok=True)
     objects = []
     for info, colour in zip(meshes, colours, strict=True):
-        file = f"{info.name}{A.MESH_EXT}"
-        atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))
-        objects.append(LandmarkObject(info.name, file, colour, info.watertight))
+        objects.append(write_object_files(mesh_dir, info, colour))
     by_name = {o.name: o for o in objects}
     distractor_objects = []
     for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes, A.DISTRACTOR_RGBA), strict=True):
         if info.name not in by_name:
-            file = f"{info.name}{A.MESH_EXT}"
-            atomic_write(mesh_dir / file, lambda tmp, mesh=info.mesh: mesh.export(str(tmp)))
-            by_name[info.name] = LandmarkObject(info.name, file, colour, info.watertight)
+            by_name[info.name] = write_object_files(mesh_dir, info, colour)
         distractor_objects.append(by_name[info.name])
     quad_file = f"{A.QUADROTOR_MESH}{A.MESH_EXT}"
     if quad_src.resolve() != (mesh_dir / quad_file).resolve():
@@ -255,7 +282,12 @@ def write_scene_files(
 
     world = new_spec(config, "landmark_scene", A.MESH_SUBDIR)
     world.modelfiledir = str(out)
-    add_world(world, config)
+    ground_entry = ground
+    if ground not in BUILTIN_GROUNDS:
+        ground_entry = f"{GROUND_IMAGE}{Path(ground).suffix.lower()}"
+        if Path(ground).resolve() != (out / ground_entry).resolve():
+            atomic_write(out / ground_entry, lambda tmp: shutil.copyfile(ground, tmp))
+    add_world(world, config, ground, image_file=None if ground in BUILTIN_GROUNDS else ground_entry)
     add_landmarks(world, objects, positions, yaws)
     d_yaws = np.zeros(len(distractors)) if distractor_yaws is None else np.asarray(distractor_yaws, dtype=float)
     add_distractors(world, distractor_objects, distractors, d_yaws, known=objects)
@@ -269,7 +301,7 @@ def write_scene_files(
         "distractor_objects": [f"{A.MESH_SUBDIR}/{o.file}" for o in distractor_objects],
         "distractors": distractors.reshape(-1, 2).tolist(),
         "distractor_yaws": d_yaws.tolist(),
-        "ground": "checker",
+        "ground": ground_entry,
     }
     atomic_write_json(out / A.SCENE_MANIFEST, manifest)
     scene_path = out / A.SCENE_FILE
@@ -293,7 +325,7 @@ class AuthoredScene:
         distractor_objects: The distractors' catalog, absolute mesh paths.
         distractors: Distractor positions, metres.
         distractor_yaws: Distractor headings, radians.
-        ground: The ground kind (one of :data:`GROUNDS`).
+        ground: The ground: a built-in name or the absolute path of its image.
 
     """
 
@@ -383,8 +415,19 @@ def read_scene(folder: str | Path) -> AuthoredScene:
             raise
         raise bad("positions must be numbers") from None
     ground = data.get("ground", "checker")
-    if ground not in GROUNDS:
-        raise bad(f"unknown ground {ground!r}; choose from {list(GROUNDS)}")
+    if not isinstance(ground, str) or not ground:
+        raise bad("'ground' must be a ground name or an image file in the folder")
+    if ground not in BUILTIN_GROUNDS:
+        image = (root / ground).resolve()
+        if root.resolve() not in image.parents:
+            raise bad(f"ground image {ground!r} lies outside the scene folder")
+        if not image.is_file():
+            raise ValueError(f"scene {root}: ground image {ground} is missing")
+        ground = str(image)
+    try:
+        check_ground(ground)
+    except ValueError as exc:
+        raise bad(str(exc)) from None
     distractor_objects = files("distractor_objects", False)
     if distractors and not distractor_objects:
         raise bad("'distractors' need 'distractor_objects'")

@@ -173,6 +173,23 @@ def mesh_colour(mesh: trimesh.Trimesh) -> tuple[float, float, float, float] | No
     return (float(rgba[0]), float(rgba[1]), float(rgba[2]), 1.0)
 
 
+def appearance(
+    mesh: trimesh.Trimesh, index: int, palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA
+) -> tuple[tuple[float, float, float, float], str | None, tuple[np.ndarray, np.ndarray] | None]:
+    """``(rgba, calibration, texture)`` of a normalized mesh, the ``index``-th of its catalog.
+
+    A library shape takes its library colour and calibration; else a texture shows
+    as it is (white material); else the mesh's own colour; else the palette's, cycled.
+    """
+    calibration = library_match(mesh)
+    if calibration:
+        return A.LANDMARK_RGBA[calibration], calibration, None
+    texture = mesh_texture(mesh)
+    if texture is not None:
+        return WHITE, None, texture
+    return mesh_colour(mesh) or palette[index % len(palette)], None, None
+
+
 def check_object_size(info: MeshInfo, scene: SceneConfig, what: str) -> None:
     """An object must fit in the camera's view and stay below the camera.
 
@@ -219,15 +236,7 @@ def load_object(
     loaded = load_mesh(path)
     info = mesh_info(name, normalize_mesh(loaded, footprint))
     check_object_size(info, scene or SceneConfig(), f"object {path}")
-    calibration = library_match(info.mesh)
-    texture = None if calibration else mesh_texture(info.mesh)
-    own = None if calibration or texture else mesh_colour(info.mesh)
-    if calibration:
-        rgba = A.LANDMARK_RGBA[calibration]
-    elif texture is not None:
-        rgba = WHITE
-    else:
-        rgba = own or palette[index % len(palette)]
+    rgba, calibration, texture = appearance(info.mesh, index, palette)
     direct = (
         texture is None
         and path.suffix.lower() in DIRECT_SUFFIXES

@@ -65,6 +65,8 @@ class LandmarkObject:
             ``mesh``; ``rgba`` is then white so the image shows as it is).
         texcoords: Its texture coordinate per vertex of ``mesh`` (n, 2), MuJoCo's
             convention (v = 0 at the image's top row).
+        texture_file: The texture image file of a ``file`` mesh with texture
+            coordinates of its own (an authored scene's OBJ), relative to the model's folder.
 
     """
 
@@ -76,6 +78,7 @@ class LandmarkObject:
     mesh: trimesh.Trimesh | None = field(default=None, compare=False, repr=False)
     texture: np.ndarray | None = field(default=None, compare=False, repr=False)
     texcoords: np.ndarray | None = field(default=None, compare=False, repr=False)
+    texture_file: str | None = None
 
 
 def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkObject]:
@@ -195,8 +198,17 @@ def read_image(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(bgr[..., ::-1])
 
 
-def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker") -> None:
-    """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light."""
+def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker", image_file: str | None = None) -> None:
+    """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light.
+
+    Args:
+        spec: Spec to add to.
+        config: Scene settings (ground size, light).
+        ground: The ground's texture.
+        image_file: For an image ground, the file name the MJCF refers to (relative to the
+            model's folder, for a scene written to disk); None: the image goes in memory.
+
+    """
     ground = check_ground(ground)
     tile = GROUND_TILE
     common = {"name": "ground", "type": mujoco.mjtTexture.mjTEXTURE_2D}
@@ -214,9 +226,12 @@ def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker")
             tex.random = GROUND_NOISE
             tex.markrgb = list(GROUND_MARK_RGB)
     else:
-        image = read_image(ground)
-        tex = spec.add_texture(**common, width=image.shape[1], height=image.shape[0], nchannel=3)
-        tex.data = image.tobytes()
+        if image_file is not None:
+            tex = spec.add_texture(**common, file=image_file)
+        else:
+            image = read_image(ground)
+            tex = spec.add_texture(**common, width=image.shape[1], height=image.shape[0], nchannel=3)
+            tex.data = image.tobytes()
         tile = GROUND_IMAGE_TILE
     mat = spec.add_material(name="ground", texrepeat=[1.0 / tile, 1.0 / tile], texuniform=True)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
@@ -303,6 +318,11 @@ def add_object_assets(spec: mujoco.MjSpec, obj: LandmarkObject) -> None:
             mesh.usertexcoord = np.asarray(obj.texcoords, dtype=float).ravel().tolist()
             mesh.userfacetexcoord = faces
     material = spec.add_material(name=obj.name, rgba=list(obj.rgba))
+    if obj.mesh is None and obj.texture_file is not None:
+        tex = spec.add_texture(
+            name=A.object_texture(obj.name), type=mujoco.mjtTexture.mjTEXTURE_2D, file=obj.texture_file
+        )
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     if textured:
         image = np.ascontiguousarray(obj.texture, dtype=np.uint8)
         tex = spec.add_texture(
