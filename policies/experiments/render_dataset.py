@@ -1,0 +1,399 @@
+"""Render a labelled RGB-D dataset of an authored scene (``scripts/render_dataset.py``).
+
+Frame i looks down from the flight altitude at a position drawn uniformly over the
+scene's objects (their bounding square, 1 m beyond) with a uniform heading, from a
+generator seeded with ``(--seed, i)``, so every frame is the same whoever renders it
+and in whatever order. The frames go in chunks of ``--chunk`` (BOP's scene folders)::
+
+    dataset.json                      what the frames are of: scene, size, seed, preset, formats
+    CHUNK/rgb/FRAME.png               RGB, 8 bit (FRAME: the frame's index, 6 digits)
+    CHUNK/depth/FRAME.png             depth along the optical axis, 16-bit millimetres (0: no depth)
+    CHUNK/mask/FRAME.png              instance ids, 16 bit: 0 background, k the object of mask_id k
+    CHUNK/scene_camera.json           per frame: cam_K, depth_scale, cam_R_w2c, cam_t_w2c, size
+    CHUNK/scene_gt.json               per frame, per object: obj_name, kind, mask_id, cam_R_m2c, cam_t_m2c
+    CHUNK/scene_gt_info.json          per frame, per object: mask_id, px_count_visib
+
+The conventions are the BOP format's: ``cam_K`` 3×3 row-major in pixels,
+``depth_scale`` (a depth PNG value × scale = millimetres), rotations row-major,
+translations in millimetres, OpenCV camera axes (x right, y down, z forward),
+``*_m2c`` model to camera, ``*_w2c`` world to camera. Where it differs: objects are
+named by their mesh stem (``obj_name``; the meshes are the scene's ``meshes/``, in
+metres, base at z = 0) instead of integer ids, with ``kind`` landmark | distractor;
+one instance-id PNG per frame instead of one mask per object; and the world pose
+(``world_t`` m, ``world_yaw`` rad, ``camera_world``, ``camera_yaw``) is added.
+
+``--fidelity`` adds the preset's stereo depth noise and invalid pixels and its camera
+read noise (default ``ideal``: exact images). Each chunk is built aside and moved into
+place whole (:func:`sim.io.staged_dir`) under the folder's lock (one writer), so a
+killed run loses at most the chunk it was in, and the same command resumes it.
+``--bench`` measures frames per second (render, encode, write; one process) at
+100 × 100 and 640 × 480 and merges them into ``outputs/bench.json``.
+
+    python scripts/render_dataset.py --scene my_scene --frames 1000 --out outputs/dataset
+    python scripts/render_dataset.py --scene my_scene --frames 1000 --size 640 480 --fidelity realistic --out d
+    python scripts/render_dataset.py --bench
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import mujoco
+import numpy as np
+from tqdm import tqdm
+
+import sim.mujoco  # noqa: F401  (selects the OpenGL backend before anything imports mujoco)
+from perception.camera import CameraPose, Intrinsics, intrinsics_from_fovy
+from perception.depth import stereo_depth, valid_depth
+from perception.rgb_detector import add_rgb_noise
+from policies.experiments import cli
+from sim.io import atomic_write_json, folder_lock, read_json_file, staged_dir
+from sim.mujoco import assets as A
+from sim.mujoco.asset_library import write_assets
+from sim.mujoco.authoring import AuthoredScene, read_scene
+from sim.mujoco.catalog import resolve_objects
+from sim.mujoco.config import CameraConfig, SceneConfig
+from sim.mujoco.fidelity import PRESETS, FidelityConfig
+from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+from sim.mujoco.scene import build_scene, compile_spec
+
+FORMAT_VERSION = 1
+"""``version`` of ``dataset.json``."""
+MM_PER_M = 1000.0
+"""Depth PNGs and translations are in millimetres (BOP)."""
+DEPTH_SCALE = 1.0
+"""BOP's ``depth_scale``: a depth PNG value times it is millimetres."""
+VIEW_MARGIN = 1.0
+"""How far beyond the objects' bounding square the camera positions reach, metres."""
+LOCK_FILE = ".render_dataset.lock"
+"""The folder's lock file (one writer)."""
+BENCH_SIZES: tuple[tuple[int, int], ...] = ((100, 100), (640, 480))
+"""Image sizes ``--bench`` measures."""
+BENCH_FRAMES = 200
+"""Frames per size ``--bench`` renders."""
+IMAGE_FOLDERS = ("rgb", "depth", "mask")
+"""The image folders of a chunk."""
+CHUNK = 100
+"""Frames per chunk folder (a BOP scene folder; the unit a killed run loses at most)."""
+
+
+class DatasetRenderer:
+    """The scene of a folder ``author_scene`` wrote, ready to render frames of it.
+
+    Args:
+        scene: The authored scene.
+        width: Image width, pixels.
+        height: Image height, pixels.
+        fidelity: Preset whose depth and RGB noise the images get (``ideal``: none).
+        scene_config: Camera altitude and field of view (default: the environment's).
+
+    """
+
+    def __init__(
+        self,
+        scene: AuthoredScene,
+        width: int,
+        height: int,
+        fidelity: str = "ideal",
+        scene_config: SceneConfig | None = None,
+    ) -> None:
+        base = scene_config or SceneConfig()
+        # The offscreen buffer is sized from the camera resolution: the larger side.
+        size = max(width, height, base.camera.resolution)
+        camera = CameraConfig(base.camera.altitude, base.camera.footprint_half_side, size)
+        self.scene_config = replace(base, camera=camera)
+        self.scene = scene
+        self.width, self.height = width, height
+        self.fidelity = FidelityConfig.preset(fidelity)
+        landmarks = resolve_objects(list(scene.objects), scene=self.scene_config)
+        own = {(o.name, o.file): o for o in landmarks}
+        distractors = []
+        if scene.distractor_objects:
+            found = resolve_objects(list(scene.distractor_objects), scene=self.scene_config, palette=A.DISTRACTOR_RGBA)
+            distractors = [own.get((o.name, o.file), o) for o in found]
+        positions = np.asarray(scene.landmarks, dtype=float)
+        spec = build_scene(
+            landmarks,
+            positions,
+            self.scene_config,
+            np.asarray(scene.yaws, dtype=float),
+            ground=scene.ground,
+            distractor_objects=distractors,
+            distractor_positions=np.asarray(scene.distractors, dtype=float).reshape(-1, 2),
+            distractor_yaws=np.asarray(scene.distractor_yaws, dtype=float),
+        )
+        self.model = compile_spec(spec)
+        self.data = mujoco.MjData(self.model)
+        self.renderer = OffscreenRenderer(self.model, width, height)
+        self.camera = camera_id(self.model, A.DOWN_CAMERA)
+        self.option = groups_option(A.DOWN_CAMERA_GROUPS)
+        self.intrinsics: Intrinsics = intrinsics_from_fovy(camera.fovy_deg, width, height)
+        self.objects = self._instances(landmarks, distractors)
+        self.labels = np.full(self.model.ngeom, -1, dtype=np.int32)
+        for k, obj in enumerate(self.objects):
+            self.labels[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, obj["geom"])] = k
+        self._quad = int(self.model.body_mocapid[self.model.body(A.QUADROTOR_BODY).id])
+        everything = np.concatenate([positions, np.asarray(scene.distractors, dtype=float).reshape(-1, 2)])
+        self.centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
+        self.half = 0.5 * float((everything.max(axis=0) - everything.min(axis=0)).max()) + VIEW_MARGIN
+        mujoco.mj_forward(self.model, self.data)
+
+    def _instances(self, landmarks: list, distractors: list) -> list[dict[str, Any]]:
+        scene = self.scene
+        out = []
+        for j, (xy, yaw) in enumerate(zip(scene.landmarks, scene.yaws, strict=True)):
+            obj = landmarks[j % len(landmarks)]
+            out.append({"name": obj.name, "kind": "landmark", "geom": A.landmark_geom(j), "xy": xy, "yaw": yaw})
+        for k, (xy, yaw) in enumerate(zip(scene.distractors, scene.distractor_yaws, strict=True)):
+            obj = distractors[k % len(distractors)]
+            out.append({"name": obj.name, "kind": "distractor", "geom": A.distractor_geom(k), "xy": xy, "yaw": yaw})
+        return out
+
+    def view(self, seed: int, index: int) -> tuple[np.ndarray, float]:
+        """Camera position (3,) and heading (rad) of frame ``index``."""
+        rng = np.random.default_rng([seed, index])
+        xy = self.centre + rng.uniform(-self.half, self.half, 2)
+        return np.array([xy[0], xy[1], self.scene_config.camera.altitude]), float(rng.uniform(0.0, 2.0 * np.pi))
+
+    def render(self, seed: int, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Frame ``index``: ``(rgb (H, W, 3) uint8, depth (H, W) m, instance ids (H, W) uint16, JSON record)``."""
+        position, yaw = self.view(seed, index)
+        self.data.mocap_pos[self._quad] = position
+        self.data.mocap_quat[self._quad] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
+        mujoco.mj_forward(self.model, self.data)
+        w, h = self.width, self.height
+        rgb = self.renderer.rgb(self.data, self.camera, w, h, self.option)
+        depth, ids = self.renderer.depth_and_segmentation(self.data, self.camera, w, h, self.option, self.labels)
+        if self.fidelity.name != "ideal":
+            rng = np.random.default_rng([seed, index, 1])
+            rgb = add_rgb_noise(rgb, self.fidelity.detector.rgb_noise_std, rng)
+            depth = stereo_depth(depth, self.fidelity.depth, self.intrinsics.fx, rng)
+        mask = (ids + 1).astype(np.uint16)
+        pose = CameraPose.from_opengl(self.data.cam_xpos[self.camera], self.data.cam_xmat[self.camera])
+        return rgb, depth, mask, self.record(pose, ids, position, yaw)
+
+    def record(self, pose: CameraPose, ids: np.ndarray, position: np.ndarray, yaw: float) -> dict[str, Any]:
+        """The frame's BOP-like JSON (see the module docstring)."""
+        intr = self.intrinsics
+        r_w2c = pose.rotation.T
+        t_w2c = -r_w2c @ pose.position
+        counts = np.bincount(ids[ids >= 0].ravel(), minlength=len(self.objects))
+        objects = []
+        for k, obj in enumerate(self.objects):
+            c, s = np.cos(obj["yaw"]), np.sin(obj["yaw"])
+            r_m2w = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            t_m2w = np.array([obj["xy"][0], obj["xy"][1], 0.0])
+            objects.append(
+                {
+                    "obj_name": obj["name"],
+                    "kind": obj["kind"],
+                    "mask_id": k + 1,
+                    "cam_R_m2c": (r_w2c @ r_m2w).ravel().tolist(),
+                    "cam_t_m2c": (MM_PER_M * (r_w2c @ t_m2w + t_w2c)).tolist(),
+                    "world_t": t_m2w.tolist(),
+                    "world_yaw": float(obj["yaw"]),
+                    "px_count_visib": int(counts[k]),
+                }
+            )
+        return {
+            "cam_K": [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0],
+            "width": self.width,
+            "height": self.height,
+            "depth_scale": DEPTH_SCALE,
+            "cam_R_w2c": r_w2c.ravel().tolist(),
+            "cam_t_w2c": (MM_PER_M * t_w2c).tolist(),
+            "camera_world": position.tolist(),
+            "camera_yaw": yaw,
+            "objects": objects,
+        }
+
+    def close(self) -> None:
+        """Free the GL context."""
+        self.renderer.close()
+
+
+def depth_png(depth: np.ndarray) -> np.ndarray:
+    """Depth in metres as 16-bit millimetres (0 where invalid or beyond 65.535 m)."""
+    mm = np.where(valid_depth(depth), np.rint(np.asarray(depth, dtype=float) * MM_PER_M / DEPTH_SCALE), 0.0)
+    return np.where(mm <= np.iinfo(np.uint16).max, mm, 0).astype(np.uint16)
+
+
+def write_png(path: Path, image: np.ndarray) -> None:
+    """An RGB (H, W, 3) uint8 or single-channel uint16 image as a PNG (inside a staged chunk folder).
+
+    Raises:
+        OSError: If OpenCV cannot write it.
+
+    """
+    pixels = image[..., ::-1] if image.ndim == 3 else image
+    if not cv2.imwrite(str(path), np.ascontiguousarray(pixels)):
+        raise OSError(f"cannot write {path}")
+
+
+def chunk_name(chunk: int) -> str:
+    """Folder name of chunk ``chunk`` (a BOP scene folder)."""
+    return f"{chunk:06d}"
+
+
+def render_chunk(out: Path, name: str, renderer: DatasetRenderer, seed: int, frames: range, bar: Any = None) -> None:
+    """Render ``frames`` into the chunk folder ``out/name``, built aside and moved into place whole.
+
+    Its files are plain writes inside the staging folder (one rename makes the chunk
+    appear, complete), so a killed run leaves no partial chunk.
+    """
+    camera, gt, info = {}, {}, {}
+    with staged_dir(out / name) as stage:
+        for sub in IMAGE_FOLDERS:
+            (stage / sub).mkdir()
+        for i in frames:
+            rgb, depth, mask, record = renderer.render(seed, i)
+            key = f"{i:06d}"
+            write_png(stage / "rgb" / f"{key}.png", rgb)
+            write_png(stage / "depth" / f"{key}.png", depth_png(depth))
+            write_png(stage / "mask" / f"{key}.png", mask)
+            objects = record.pop("objects")
+            camera[str(i)] = record
+            gt[str(i)] = [{k: v for k, v in o.items() if k != "px_count_visib"} for o in objects]
+            info[str(i)] = [{"mask_id": o["mask_id"], "px_count_visib": o["px_count_visib"]} for o in objects]
+            if bar is not None:
+                bar.update(1)
+        for file, doc in (("scene_camera.json", camera), ("scene_gt.json", gt), ("scene_gt_info.json", info)):
+            (stage / file).write_text(json.dumps(doc))  # compact: the C encoder
+
+
+def describe(args: argparse.Namespace, scene: AuthoredScene) -> dict[str, Any]:
+    """``dataset.json``: what the frames are of (a resumed run must match it)."""
+    return {
+        "version": FORMAT_VERSION,
+        "scene": str(Path(args.scene).resolve()),
+        "size": list(args.size),
+        "seed": args.seed,
+        "fidelity": args.fidelity,
+        "chunk": args.chunk,
+        "objects": [Path(p).name for p in scene.objects],
+        "distractors": len(scene.distractors),
+        "layout": "CHUNK/{rgb,depth,mask}/FRAME.png, CHUNK/scene_camera.json, scene_gt.json, scene_gt_info.json",
+        "depth": "16-bit PNG, millimetres along the optical axis (x depth_scale), 0 = no depth",
+        "mask": "16-bit PNG, 0 = background, k = the object of mask_id k in scene_gt.json",
+    }
+
+
+def render_dataset(args: argparse.Namespace, progress: bool = True) -> int:
+    """Render the missing chunks of ``args.out`` (see the module docstring); returns the frames rendered.
+
+    Raises:
+        ValueError: For a bad scene folder or a folder that holds another dataset.
+        FolderBusy: If another process is writing the folder.
+
+    """
+    scene = read_scene(args.scene)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file; give a folder")
+    meta = describe(args, scene)
+    manifest = out / "dataset.json"
+    if manifest.is_file():
+        old = read_json_file(manifest, "dataset manifest")
+        if old != meta:
+            differs = sorted(k for k in meta if old.get(k) != meta[k]) if isinstance(old, dict) else ["everything"]
+            raise ValueError(
+                f"{out} holds another dataset (differs in {', '.join(differs)}): give another --out, "
+                "or the same flags to resume it"
+            )
+    elif out.is_dir() and any(out.iterdir()):
+        raise ValueError(f"--out {out} holds other files and no dataset.json: give an empty or new folder")
+    chunks = [range(s, min(s + args.chunk, args.frames)) for s in range(0, args.frames, args.chunk)]
+    todo = []
+    for c, frames in enumerate(chunks):
+        camera = out / chunk_name(c) / "scene_camera.json"
+        # A chunk of a run with fewer frames is shorter than it should be: rendered again, whole.
+        if not (camera.is_file() and len(read_json_file(camera, "chunk file")) == len(frames)):
+            todo.append((chunk_name(c), frames))
+    if not todo:
+        return 0
+    out.mkdir(parents=True, exist_ok=True)
+    w, h = args.size
+    renderer = DatasetRenderer(scene, w, h, args.fidelity)
+    total = sum(len(r) for _, r in todo)
+    try:
+        with folder_lock(out / LOCK_FILE, out, "dataset folder"):
+            atomic_write_json(manifest, meta)
+            with tqdm(total=total, desc="frames", unit="frame", disable=not progress) as bar:
+                for name, frames in todo:
+                    render_chunk(out, name, renderer, args.seed, frames, bar)
+    finally:
+        renderer.close()
+    return total
+
+
+def bench(sizes: Sequence[tuple[int, int]] = BENCH_SIZES, frames: int = BENCH_FRAMES) -> dict[str, float]:
+    """Frames per second of the export (render RGB + depth + segmentation, encode, write) on the example scene."""
+    figures = {}
+    with tempfile.TemporaryDirectory() as folder:
+        assets = Path(folder) / "scene"
+        write_assets(assets)
+        scene = read_scene(assets)
+        for w, h in sizes:
+            renderer = DatasetRenderer(scene, w, h)
+            try:
+                render_chunk(Path(folder), f"warm_{w}x{h}", renderer, 0, range(2))  # contexts, buffers, caches
+                start = time.perf_counter()
+                render_chunk(Path(folder), f"out_{w}x{h}", renderer, 0, range(frames))
+                figures[f"{w}x{h}"] = round(frames / (time.perf_counter() - start), 1)
+            finally:
+                renderer.close()
+    return figures
+
+
+def merge_bench(path: Path, figures: dict[str, float]) -> None:
+    """Put the dataset figures under ``dataset_frames_per_s`` of the benchmark file ``path`` (created if missing)."""
+    doc = read_json_file(path, "benchmark file") if path.is_file() else {}
+    if not isinstance(doc, dict):
+        raise ValueError(f"benchmark file {path} is not a JSON object")
+    doc["dataset_frames_per_s"] = figures
+    path.parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(path, doc)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command's flags."""
+    p = cli.Parser(prog="render_dataset.py", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--scene", type=Path, help="the scene folder scripts/author_scene.py wrote")
+    p.add_argument("--frames", type=cli.positive_int, default=100, help="frames in the dataset (default 100)")
+    p.add_argument("--size", type=cli.positive_int, nargs=2, default=[100, 100], metavar=("W", "H"),
+                   help="image size, pixels (default 100 100, the environment's camera)")  # fmt: skip
+    p.add_argument("--seed", type=cli.non_negative_int, default=0, help="seed of the views")
+    p.add_argument("--chunk", type=cli.positive_int, default=CHUNK, help=f"frames per chunk folder (default {CHUNK})")
+    p.add_argument("--fidelity", choices=PRESETS, default="ideal", help="noise of this preset (default ideal: none)")
+    p.add_argument("--out", type=Path, help="dataset folder (filled in place; the same command resumes it)")
+    p.add_argument("--bench", action="store_true", help="measure frames/s, merge them into --bench-file")
+    p.add_argument("--bench-file", type=Path, default=Path("outputs/bench.json"), help="(default outputs/bench.json)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr naming the bad flag or input."""
+    try:
+        args = build_parser().parse_args(argv)
+        if args.bench:
+            figures = bench()
+            merge_bench(args.bench_file, figures)
+            print(f"dataset export frames/s (one process): {json.dumps(figures)} -> {args.bench_file}")
+            return 0
+        if args.scene is None or args.out is None:
+            raise ValueError("give --scene DIR and --out DIR (or --bench)")
+        done = render_dataset(args, progress=not args.no_progress)
+    except (ValueError, OSError) as exc:
+        return cli.fail(exc)
+    print(f"rendered {done} frames into {args.out} ({args.frames} in all)", file=sys.stdout)
+    return 0
