@@ -79,6 +79,14 @@ def add_world_flags(parser: argparse.ArgumentParser, scene: bool = True, distrac
             help="ground texture: checker (default), flat, noise or an image file (PNG, JPEG)",
         )
         group.add_argument(
+            "--terrain",
+            type=cli.non_negative_float,
+            default=None,
+            metavar="M",
+            help="a procedural height-field ground of this amplitude, metres, the objects resting on it "
+            "(default: the flat plane)",
+        )
+        group.add_argument(
             "--appearance-gate",
             type=cli.non_negative_float,
             default=None,
@@ -130,6 +138,11 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
     if gate is not None:
         kwargs["appearance_gate"] = float(gate)
     ground = getattr(args, "ground", None)
+    terrain = getattr(args, "terrain", None)
+    if terrain:
+        from sim.mujoco.terrain import TerrainConfig
+
+        kwargs["terrain"] = TerrainConfig(amplitude=float(terrain))
     if folder is not None:
         given = (objects, footprint, distractor_objects, ground)
         if count or any(v is not None for v in given):

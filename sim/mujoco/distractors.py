@@ -13,7 +13,7 @@ distractors), or at the fixed positions of an authored scene.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -125,8 +125,17 @@ class DistractorSet:
         self._radii = np.array([planar_radius(model, geom(A.distractor_geom(k))) for k in range(self.count)])
         self._landmark_radii = np.array([planar_radius(model, geom(A.landmark_geom(j))) for j in range(n_landmarks)])
 
-    def place(self, data: mujoco.MjData, rng: np.random.Generator, landmarks: np.ndarray, bound: float) -> np.ndarray:
+    def place(
+        self,
+        data: mujoco.MjData,
+        rng: np.random.Generator,
+        landmarks: np.ndarray,
+        bound: float,
+        height: Callable[[np.ndarray], np.ndarray] | None = None,
+    ) -> np.ndarray:
         """Set the distractors' mocap poses for an episode; returns their positions (k, 2), metres.
+
+        ``height(xy)`` gives the ground's height under positions (k, 2) (terrain; None: 0).
 
         Raises:
             ValueError: If the landmark area cannot hold them clear of the landmarks.
@@ -140,7 +149,8 @@ class DistractorSet:
         else:
             positions = place_distractors(rng, self.count, bound, landmarks, self._landmark_radii, self._radii)
         yaws = np.asarray(cfg.yaws, dtype=float) if cfg.yaws is not None else rng.uniform(0.0, 2.0 * np.pi, self.count)
+        z = np.zeros(self.count) if height is None else height(positions)
         for k, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
-            data.mocap_pos[self._mocap[k]] = [xy[0], xy[1], 0.0]
+            data.mocap_pos[self._mocap[k]] = [xy[0], xy[1], z[k]]
             data.mocap_quat[self._mocap[k]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         return positions

@@ -54,6 +54,7 @@ from sim.mujoco.flight import (
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_ground, check_layout, compile_spec
 from sim.mujoco.sensor import SensorChain, SensorReading
+from sim.mujoco.terrain import TerrainConfig, as_terrain, surface_height
 from sim.sensor_model import Reading, SensorModel
 
 PANEL_PX = 160
@@ -167,6 +168,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         landmark_yaws: Sequence[float] | None = None,
         appearance_gate: float | None = None,
         ground: str = "checker",
+        terrain: float | TerrainConfig | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -201,6 +203,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 colours are their objects' materials); None: the preset's.
             ground: The ground's texture: ``"checker"`` (default), ``"flat"``,
                 ``"noise"`` or an image file (:func:`sim.mujoco.scene.check_ground`).
+            terrain: A height-field ground (:mod:`sim.mujoco.terrain`): an amplitude
+                in metres (procedural) or a :class:`~sim.mujoco.terrain.TerrainConfig`;
+                None: the flat plane. Landmarks and distractors rest on it; the
+                altitude is over the take-off point (the origin, at z = 0).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -210,6 +216,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.scene_config = scene or SceneConfig()
         self.ground = check_ground(ground)
         """The ground's texture."""
+        self.terrain = as_terrain(terrain)
+        """The ground's height field (flat: the plane)."""
         self.fidelity = resolve_fidelity(fidelity)
         if appearance_gate is not None:
             detector = replace(self.fidelity.detector, appearance_gate=float(appearance_gate))
@@ -249,8 +257,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             raise ValueError(f"landmark_yaws must hold {n} headings (one per landmark), got {landmark_yaws!r}")
         ds = self.distractors
         spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config, ground=self.ground,
-                           distractor_objects=ds.objects, distractor_positions=ds.initial_positions())  # fmt: skip
+                           terrain=self.terrain, distractor_objects=ds.objects,
+                           distractor_positions=ds.initial_positions())  # fmt: skip
         self.model = compile_spec(spec)
+        self._ground_data = mujoco.MjData(self.model)  # the static ground's pose, for placing objects on it
+        mujoco.mj_forward(self.model, self._ground_data)
         ds.bind(self.model, n)
         self.data = mujoco.MjData(self.model)
         self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
@@ -279,6 +290,13 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """The same posterior fed with the detections less their true navigation shift: tests the image V alone
         (the gimbal's pointing residual, which the drone does not know, stays a bias state)."""
 
+    def ground_height(self, xy: np.ndarray) -> np.ndarray:
+        """Height of the ground under positions (k, 2), metres (0 on the flat plane)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if self.terrain.flat:
+            return np.zeros(len(xy))
+        return surface_height(self.model, self._ground_data, xy)
+
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
 
@@ -303,9 +321,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         mujoco.mj_resetData(self.model, self.data)
         # A spawned generator: the chain's stream is the same with and without distractors.
         self.distractor_positions = self.distractors.place(self.data, rng.spawn(1)[0], self._episode.landmarks,
-                                                           self.task.bound)  # fmt: skip
+                                                           self.task.bound, self.ground_height)  # fmt: skip
+        base = self.ground_height(self._episode.landmarks)
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
-            self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], 0.0]
+            self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], base[j]]
             self.data.mocap_quat[self._landmark_mocap[j]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         self.data.mocap_pos[self._quad_mocap] = [self.agent[0], self.agent[1], cam.altitude]
         self.model.cam_quat[self._down_cam] = [1.0, 0.0, 0.0, 0.0]

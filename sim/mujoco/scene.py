@@ -198,7 +198,13 @@ def read_image(path: str | Path) -> np.ndarray:
     return np.ascontiguousarray(bgr[..., ::-1])
 
 
-def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker", image_file: str | None = None) -> None:
+def add_world(
+    spec: mujoco.MjSpec,
+    config: SceneConfig,
+    ground: str = "checker",
+    image_file: str | None = None,
+    terrain: object = None,
+) -> None:
     """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light.
 
     Args:
@@ -207,6 +213,8 @@ def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker",
         ground: The ground's texture.
         image_file: For an image ground, the file name the MJCF refers to (relative to the
             model's folder, for a scene written to disk); None: the image goes in memory.
+        terrain: A :class:`~sim.mujoco.terrain.TerrainConfig`: the ground is its height
+            field instead of the plane (None or a flat one: the plane).
 
     """
     ground = check_ground(ground)
@@ -236,13 +244,18 @@ def add_world(spec: mujoco.MjSpec, config: SceneConfig, ground: str = "checker",
     mat = spec.add_material(name="ground", texrepeat=[1.0 / tile, 1.0 / tile], texuniform=True)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     half = config.ground_half_size
-    spec.worldbody.add_geom(
-        name=A.FLOOR_GEOM,
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[half, half, PLANE_THICKNESS],
-        material="ground",
-        group=A.GROUP_WORLD,
-    )
+    if terrain is not None and not terrain.flat:
+        from sim.mujoco.terrain import add_terrain
+
+        add_terrain(spec, terrain, half, "ground")
+    else:
+        spec.worldbody.add_geom(
+            name=A.FLOOR_GEOM,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[half, half, PLANE_THICKNESS],
+            material="ground",
+            group=A.GROUP_WORLD,
+        )
     spec.worldbody.add_light(
         name=A.SUN_LIGHT,
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
@@ -431,6 +444,7 @@ def build_scene(
     quadrotor_mesh: str | None = None,
     meshdir: str | None = None,
     ground: str = "checker",
+    terrain: object = None,
     distractor_objects: Sequence[LandmarkObject] = (),
     distractor_positions: np.ndarray | None = None,
     distractor_yaws: np.ndarray | None = None,
@@ -445,6 +459,7 @@ def build_scene(
         quadrotor_mesh: Quadrotor mesh file (default: the committed one).
         meshdir: Mesh folder the relative file names refer to.
         ground: The ground's texture (:func:`check_ground`).
+        terrain: A :class:`~sim.mujoco.terrain.TerrainConfig` (None: the flat plane).
         distractor_objects: Objects of the distractors (distractor k shows ``[k % len]``).
         distractor_positions: Distractor positions (k, 2), metres (None: no distractors).
         distractor_yaws: Distractor headings (k,), radians.
@@ -453,7 +468,7 @@ def build_scene(
     config = config or SceneConfig()
     check_layout(positions, len(objects), config.ground_half_size)
     spec = new_spec(config, "landmark_scene", meshdir)
-    add_world(spec, config, ground)
+    add_world(spec, config, ground, terrain=terrain)
     add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
     if distractor_positions is not None and len(distractor_positions):
