@@ -140,3 +140,28 @@ def test_exploration_env_takes_a_catalog(tmp_path):
         assert "slab" in names and "crate" not in names
     finally:
         env.close()
+
+
+def test_a_catalog_calibrates_and_the_env_applies_it(tmp_path):
+    import json
+
+    from policies.experiments import variance_calibration
+
+    slab = box(tmp_path, "slab", (0.6, 0.4, 0.3), ".stl")
+    out = tmp_path / "cal.json"
+    argv = ["--fidelity", "realistic", "--objects", str(slab), "crate", "--episodes", "2", "--out", str(out)]
+    assert variance_calibration.main(argv) == 0
+    doc = json.loads(out.read_text())
+    assert doc["preset"] == "realistic" and doc["objects"] == [str(slab), "crate"]
+    doc["shared_by_object"] = {"slab": 1.25e-4}
+    doc["shared_variance"] = 3.5e-4
+    out.write_text(json.dumps(doc))
+    _, env = episode(n=3, horizon=1, fidelity="realistic", objects=[slab, "crate", "cone"], calibration=str(out))
+    preset = FidelityConfig.preset("realistic")
+    # slab: the file's own; crate: the library's (not in the file); cone: the library's too.
+    assert env._shared.tolist() == pytest.approx([1.25e-4, preset.shared_variance_of("crate"),
+                                                  preset.shared_variance_of("cone")])  # fmt: skip
+    doc["preset"] = "harsh"
+    out.write_text(json.dumps(doc))
+    with pytest.raises(ValueError, match="is of preset 'harsh', not 'realistic'"):
+        LandmarkLocalizationMuJoCoEnv(n_landmarks=1, objects=[slab], calibration=str(out))

@@ -12,6 +12,13 @@ A fidelity preset's chain (docs/METHOD.md §7) is calibrated on the views the
 transfer test flies (:func:`calibrate_preset`):
 
     python -m policies.experiments.variance_calibration --fidelity realistic
+
+and so is a catalog of your own (``--objects``, as the MuJoCo commands take it): the
+result's ``shared_by_object`` holds each object's shared part under its name, and
+``LandmarkLocalizationMuJoCoEnv(objects=..., calibration=FILE)`` applies it
+(:func:`sim.mujoco.catalog.apply_calibration`):
+
+    python -m policies.experiments.variance_calibration --fidelity realistic --objects DIR --out cal.json
 """
 
 from __future__ import annotations
@@ -110,9 +117,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--fidelity", default=None, help="calibrate a fidelity preset's chain instead (ideal, realistic, harsh)"
     )
+    parser.add_argument(
+        "--objects", nargs="+", default=None, help="with --fidelity: the catalog to calibrate (default: the library)"
+    )
+    parser.add_argument("--episodes", type=int, default=CALIBRATION_EPISODES, help="with --fidelity: held-out episodes")
     args = parser.parse_args(argv)
+    if args.objects is not None and not args.fidelity:
+        parser.error("--objects calibrates a preset's chain: give --fidelity too")
     if args.fidelity:
-        doc = calibrate_preset(args.fidelity)
+        objects = None
+        if args.objects is not None:
+            from sim.mujoco.catalog import expand_catalog, resolve_objects
+
+            try:
+                objects = [str(e) for e in expand_catalog(args.objects)]
+                resolve_objects(objects)
+            except ValueError as exc:
+                parser.error(str(exc))
+        doc = calibrate_preset(args.fidelity, args.episodes, objects)
     else:
         fit, summary = calibrate(args.poses)
         doc = {"model": asdict(fit), **summary}
@@ -123,10 +145,6 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
-
-
 GROSS_ERROR = 0.25
 """Centre error beyond which a calibration sample is a gross error, metres (6× the truncated RMSE)."""
 CALIBRATION_EPISODES = 150
@@ -134,7 +152,7 @@ CALIBRATION_EPISODES = 150
 
 
 def collect_preset_samples(
-    fidelity, n_landmarks: int = 5, episodes: int = CALIBRATION_EPISODES
+    fidelity, n_landmarks: int = 5, episodes: int = CALIBRATION_EPISODES, objects: Sequence[str] | None = None
 ) -> dict[str, np.ndarray]:
     """Detections of a preset's chain with a perfect own pose, on the committed 5-landmark test episodes.
 
@@ -144,7 +162,7 @@ def collect_preset_samples(
     the pose is perfect and the gimbal exact, so the errors are
     the image part of V alone (the pose part is analytic). Returns per detection
     ``pixels``, ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark)
-    and ``reach_var``.
+    and ``reach_var``. ``objects`` is the catalog the landmarks show (default: the library).
     """
     from dataclasses import replace
 
@@ -160,7 +178,7 @@ def collect_preset_samples(
     task = make_task(n_landmarks, horizon=es.horizon, bound=es.bound, fov_shape="square", fov_size=2.0)
     models = load_family(PRETRAINED_DIR / "ppo-att-square", "", n_landmarks, list(SEEDS), observation_space(task))
     actor = model_actor(models[0])
-    env = LandmarkLocalizationMuJoCoEnv(task=task, fidelity=cfg)
+    env = LandmarkLocalizationMuJoCoEnv(task=task, fidelity=cfg, **({"objects": list(objects)} if objects else {}))
     out: dict[str, list] = {"pixels": [], "truncated": [], "error": [], "group": [], "reach_var": [], "object": []}
     try:
         for i in range(episodes):
@@ -182,7 +200,7 @@ def collect_preset_samples(
     return {key: np.asarray(v) for key, v in out.items()}
 
 
-def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES) -> dict:
+def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES, objects: Sequence[str] | None = None) -> dict:
     """Fit a preset's image V: floor + c/k on full detections, the truncation term, the shared part.
 
     The shared part is, per landmark seen at least twice in an episode, its
@@ -194,7 +212,7 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES) -> dict:
     from sim.mujoco.fidelity import FidelityConfig
 
     fidelity = FidelityConfig.preset(name)
-    s = collect_preset_samples(fidelity, episodes=episodes)
+    s = collect_preset_samples(fidelity, episodes=episodes, objects=objects)
     sq = np.mean(s["error"] ** 2, axis=1)
     ok = np.sqrt(2 * sq) < GROSS_ERROR
     full = ok & ~s["truncated"]
@@ -212,6 +230,7 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES) -> dict:
     shared = float(np.mean([x for v in products.values() for x in v])) if products else 0.0
     return {
         "preset": name,
+        "objects": list(objects) if objects else list(A.LANDMARK_LIBRARY),
         "floor": fit.floor,
         "pixel_coef": fit.pixel_coef,
         "truncated_variance": max(extra, 0.0),
@@ -223,3 +242,7 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES) -> dict:
         "rmse_full": float(np.sqrt(sq[full].mean())) if full.any() else None,
         "rmse_truncated": float(np.sqrt(sq[trunc].mean())) if trunc.any() else None,
     }
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -79,6 +79,14 @@ def add_world_flags(parser: argparse.ArgumentParser, scene: bool = True, distrac
             help="ground texture: checker (default), flat, noise or an image file (PNG, JPEG)",
         )
         group.add_argument(
+            "--calibration",
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help="the catalog's own calibration (python -m policies.experiments.variance_calibration "
+            "--fidelity P --objects ...; default: the preset's)",
+        )
+        group.add_argument(
             "--terrain",
             type=cli.non_negative_float,
             default=None,
@@ -138,6 +146,11 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
     if gate is not None:
         kwargs["appearance_gate"] = float(gate)
     ground = getattr(args, "ground", None)
+    calibration = getattr(args, "calibration", None)
+    if calibration is not None:
+        if not Path(calibration).is_file():
+            raise ValueError(f"--calibration {calibration} does not exist")
+        kwargs["calibration"] = str(calibration)
     terrain = getattr(args, "terrain", None)
     if terrain:
         from sim.mujoco.terrain import TerrainConfig

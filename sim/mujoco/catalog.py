@@ -30,14 +30,17 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import numpy as np
 import trimesh
 
+from sim.io import read_json_file
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
+from sim.mujoco.fidelity import FidelityConfig
 from sim.mujoco.meshes import MESH_SUFFIXES, MeshInfo, load_mesh, mesh_info, mesh_name, normalize_mesh
 from sim.mujoco.scene import LandmarkObject, library_objects
 
@@ -246,6 +249,35 @@ def load_object(
         return LandmarkObject(name, str(path.resolve()), rgba, info.watertight, calibration)
     image, texcoords = texture if texture is not None else (None, None)
     return LandmarkObject(name, str(path), rgba, info.watertight, calibration, info.mesh, image, texcoords)
+
+
+def apply_calibration(
+    fidelity: FidelityConfig, objects: Sequence[LandmarkObject], path: str | Path
+) -> tuple[FidelityConfig, list[LandmarkObject]]:
+    """A catalog's own calibration (``variance_calibration --fidelity P --objects ...``) on a preset.
+
+    Its per-object shared parts join the preset's (an object of the file takes its own,
+    by name) and its pooled value becomes the default of the rest.
+
+    Raises:
+        ValueError: For a missing or malformed file, or one made for another preset.
+
+    """
+    data = read_json_file(path, "catalog calibration")
+    shared = data.get("shared_by_object") if isinstance(data, dict) else None
+    pooled = data.get("shared_variance") if isinstance(data, dict) else None
+    if not isinstance(shared, dict) or not isinstance(pooled, int | float) or isinstance(pooled, bool):
+        raise ValueError(
+            f"catalog calibration {path} needs 'shared_by_object' and 'shared_variance' "
+            "(write it with `python -m policies.experiments.variance_calibration --fidelity P --objects ...`)"
+        )
+    if data.get("preset") != fidelity.name:
+        raise ValueError(f"catalog calibration {path} is of preset {data.get('preset')!r}, not {fidelity.name!r}")
+    pairs = dict(fidelity.shared_by_object)
+    pairs.update({str(k): float(v) for k, v in shared.items()})
+    fidelity = replace(fidelity, shared_by_object=tuple(sorted(pairs.items())), shared_variance=float(pooled))
+    out = [replace(o, calibration=o.name) if o.name in shared else o for o in objects]
+    return fidelity, out
 
 
 def resolve_objects(

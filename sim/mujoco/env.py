@@ -36,7 +36,7 @@ from sim.dynamics import move
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
-from sim.mujoco.catalog import CatalogEntry, resolve_objects
+from sim.mujoco.catalog import CatalogEntry, apply_calibration, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
 from sim.mujoco.distractors import DistractorConfig, DistractorSet, as_distractor_config
@@ -169,6 +169,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         appearance_gate: float | None = None,
         ground: str = "checker",
         terrain: float | TerrainConfig | None = None,
+        calibration: str | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -207,6 +208,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 in metres (procedural) or a :class:`~sim.mujoco.terrain.TerrainConfig`;
                 None: the flat plane. Landmarks and distractors rest on it; the
                 altitude is over the take-off point (the origin, at z = 0).
+            calibration: A catalog's own calibration file (the shared part of V per
+                object, :func:`sim.mujoco.catalog.apply_calibration`); None: the
+                preset's (library shapes their own, other objects the default).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
@@ -248,6 +252,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
             )
         self._objects = resolve_objects(objects, object_footprint, self.scene_config)
+        if calibration is not None:
+            self.fidelity, self._objects = apply_calibration(self.fidelity, self._objects, calibration)
         self.distractors = DistractorSet(as_distractor_config(distractors), self._objects, self.scene_config)
         """The scene's objects that are no landmarks."""
         self._landmark_yaws = None if landmark_yaws is None else np.asarray(landmark_yaws, dtype=float)
