@@ -222,8 +222,9 @@ def test_landmarks_must_lie_on_the_ground_plane():
     env.close()
 
 
-@pytest.mark.parametrize("objects", [["quadrotor"], ["crate", "teapot"], [], "crate"])
+@pytest.mark.parametrize("objects", [["quadrotor"], ["crate", "teapot"], [], "teapot"])
 def test_unknown_objects_name_the_library(objects):
+    # One string is one catalog entry (a name, a file or a folder), never its characters.
     with pytest.raises(ValueError, match="crate"):
         LandmarkLocalizationMuJoCoEnv(n_landmarks=2, objects=objects)
 
