@@ -101,3 +101,21 @@ def test_bench_merges_into_the_benchmark_file(tmp_path):
     render_dataset.merge_bench(path, figures)
     doc = json.loads(path.read_text())
     assert doc["other"] == 1 and doc["dataset_frames_per_s"]["32x24"] > 0
+
+
+def test_views_along_a_policy_and_float_depth(scene, tmp_path):
+    from conftest import save_untrained_checkpoints
+
+    from policies.checkpoints import checkpoint_path
+
+    root = save_untrained_checkpoints(tmp_path / "models", {"ppo-att": "ppo-att"}, n_landmarks=2, fov_shape="square")
+    model = checkpoint_path("ppo-att", 2, 0, root)
+    out = tmp_path / "data"
+    assert run(scene, out, "--frames", 4, "--along-policy", model, "--float-depth") == 0
+    cameras = json.loads((out / "000000" / "scene_camera.json").read_text())
+    assert [c["camera_yaw"] for c in cameras.values()] == [0.0] * 4
+    starts = [c["camera_world"][:2] for c in cameras.values()]
+    assert len({tuple(s) for s in starts}) > 1  # the drone moved
+    metres = np.load(out / "000000" / "depth_m" / "000002.npy")
+    mm = cv2.imread(str(out / "000000" / "depth" / "000002.png"), cv2.IMREAD_UNCHANGED)
+    assert metres.dtype == np.float32 and np.allclose(metres * 1000.0, mm, atol=0.51)

@@ -23,7 +23,9 @@ one instance-id PNG per frame instead of one mask per object; and the world pose
 (``world_t`` m, ``world_yaw`` rad, ``camera_world``, ``camera_yaw``) is added.
 
 ``--fidelity`` adds the preset's stereo depth noise and invalid pixels and its camera
-read noise (default ``ideal``: exact images). Each chunk is built aside and moved into
+read noise (default ``ideal``: exact images). ``--along-policy MODEL`` takes the views
+along a policy's flights in the scene instead (:func:`policy_views`, nadir, heading 0);
+``--float-depth`` adds ``CHUNK/depth_m/FRAME.npy``, float32 metres. Each chunk is built aside and moved into
 place whole (:func:`sim.io.staged_dir`) under the folder's lock (one writer), so a
 killed run loses at most the chunk it was in, and the same command resumes it.
 ``--bench`` measures frames per second (render, encode, write; one process) at
@@ -158,8 +160,14 @@ class DatasetRenderer:
             out.append({"name": obj.name, "kind": "distractor", "geom": A.distractor_geom(k), "xy": xy, "yaw": yaw})
         return out
 
+    views: np.ndarray | None = None
+    """Fixed camera positions (frames, 2), metres, with heading 0 (``--along-policy``); None: drawn."""
+
     def view(self, seed: int, index: int) -> tuple[np.ndarray, float]:
         """Camera position (3,) and heading (rad) of frame ``index``."""
+        if self.views is not None:
+            xy = self.views[index]
+            return np.array([xy[0], xy[1], self.scene_config.camera.altitude]), 0.0
         rng = np.random.default_rng([seed, index])
         xy = self.centre + rng.uniform(-self.half, self.half, 2)
         return np.array([xy[0], xy[1], self.scene_config.camera.altitude]), float(rng.uniform(0.0, 2.0 * np.pi))
@@ -239,26 +247,81 @@ def write_png(path: Path, image: np.ndarray) -> None:
         raise OSError(f"cannot write {path}")
 
 
+def policy_views(scene: AuthoredScene, model: Path, frames: int, seed: int) -> np.ndarray:
+    """Camera positions (frames, 2) along a policy's flights in the scene, episode after episode.
+
+    Episode e is the scene's layout (its objects, headings and distractors) from the
+    start and initial estimates of seed ``seed + e``, sensed at ``ideal``; the positions
+    are where the policy took the drone, its start included.
+
+    Raises:
+        ValueError: For a checkpoint that does not load for the scene's landmark count.
+
+    """
+    from policies.checkpoints import load_policy
+    from sim.config import TaskConfig
+    from sim.mujoco.distractors import DistractorConfig
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    landmarks = np.asarray(scene.landmarks, dtype=float)
+    # The task's area must hold the scene's landmarks; the preset's where it does.
+    bound = max(float(np.ceil(np.abs(landmarks).max())), TaskConfig.preset(scene.n_landmarks).bound)
+    distractors = DistractorConfig(len(scene.distractors), scene.distractor_objects or None,
+                                   scene.distractors or None, scene.distractor_yaws or None)  # fmt: skip
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=scene.n_landmarks, bound=bound, objects=list(scene.objects),
+                                        landmark_yaws=scene.yaws, distractors=distractors, ground=scene.ground,
+                                        fidelity="ideal")  # fmt: skip
+    try:
+        policy = load_policy(model, env.observation_space)
+        views: list[np.ndarray] = []
+        episode = 0
+        while len(views) < frames:
+            obs, _ = env.reset(seed=seed + episode, options={"landmarks": landmarks.tolist()})
+            views.append(env.agent.copy())
+            done = False
+            while not done and len(views) < frames:
+                obs, _, terminated, truncated, _ = env.step(policy.predict(obs, deterministic=True)[0])
+                views.append(env.agent.copy())
+                done = terminated or truncated
+            episode += 1
+    finally:
+        env.close()
+    return np.array(views[:frames])
+
+
 def chunk_name(chunk: int) -> str:
     """Folder name of chunk ``chunk`` (a BOP scene folder)."""
     return f"{chunk:06d}"
 
 
-def render_chunk(out: Path, name: str, renderer: DatasetRenderer, seed: int, frames: range, bar: Any = None) -> None:
+def render_chunk(
+    out: Path,
+    name: str,
+    renderer: DatasetRenderer,
+    seed: int,
+    frames: range,
+    bar: Any = None,
+    float_depth: bool = False,
+) -> None:
     """Render ``frames`` into the chunk folder ``out/name``, built aside and moved into place whole.
+
+    ``float_depth`` adds ``depth_m/FRAME.npy``, the depth in metres as float32 (NaN or
+    inf where there is none).
 
     Its files are plain writes inside the staging folder (one rename makes the chunk
     appear, complete), so a killed run leaves no partial chunk.
     """
     camera, gt, info = {}, {}, {}
     with staged_dir(out / name) as stage:
-        for sub in IMAGE_FOLDERS:
+        for sub in IMAGE_FOLDERS + (("depth_m",) if float_depth else ()):
             (stage / sub).mkdir()
         for i in frames:
             rgb, depth, mask, record = renderer.render(seed, i)
             key = f"{i:06d}"
             write_png(stage / "rgb" / f"{key}.png", rgb)
             write_png(stage / "depth" / f"{key}.png", depth_png(depth))
+            if float_depth:
+                np.save(stage / "depth_m" / f"{key}.npy", np.asarray(depth, dtype=np.float32))
             write_png(stage / "mask" / f"{key}.png", mask)
             objects = record.pop("objects")
             camera[str(i)] = record
@@ -279,6 +342,8 @@ def describe(args: argparse.Namespace, scene: AuthoredScene) -> dict[str, Any]:
         "seed": args.seed,
         "fidelity": args.fidelity,
         "chunk": args.chunk,
+        "along_policy": None if args.along_policy is None else str(Path(args.along_policy).resolve()),
+        "float_depth": bool(args.float_depth),
         "objects": [Path(p).name for p in scene.objects],
         "distractors": len(scene.distractors),
         "layout": "CHUNK/{rgb,depth,mask}/FRAME.png, CHUNK/scene_camera.json, scene_gt.json, scene_gt_info.json",
@@ -323,13 +388,15 @@ def render_dataset(args: argparse.Namespace, progress: bool = True) -> int:
     out.mkdir(parents=True, exist_ok=True)
     w, h = args.size
     renderer = DatasetRenderer(scene, w, h, args.fidelity)
+    if args.along_policy is not None:
+        renderer.views = policy_views(scene, Path(args.along_policy), args.frames, args.seed)
     total = sum(len(r) for _, r in todo)
     try:
         with folder_lock(out / LOCK_FILE, out, "dataset folder"):
             atomic_write_json(manifest, meta)
             with tqdm(total=total, desc="frames", unit="frame", disable=not progress) as bar:
                 for name, frames in todo:
-                    render_chunk(out, name, renderer, args.seed, frames, bar)
+                    render_chunk(out, name, renderer, args.seed, frames, bar, args.float_depth)
     finally:
         renderer.close()
     return total
@@ -374,6 +441,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=cli.non_negative_int, default=0, help="seed of the views")
     p.add_argument("--chunk", type=cli.positive_int, default=CHUNK, help=f"frames per chunk folder (default {CHUNK})")
     p.add_argument("--fidelity", choices=PRESETS, default="ideal", help="noise of this preset (default ideal: none)")
+    p.add_argument(
+        "--along-policy",
+        type=Path,
+        default=None,
+        metavar="MODEL",
+        help="views along the flights of this SB3 checkpoint in the scene (default: drawn over it)",
+    )
+    p.add_argument("--float-depth", action="store_true", help="also write depth_m/FRAME.npy (float32 metres)")
     p.add_argument("--out", type=Path, help="dataset folder (filled in place; the same command resumes it)")
     p.add_argument("--bench", action="store_true", help="measure frames/s, merge them into --bench-file")
     p.add_argument("--bench-file", type=Path, default=Path("outputs/bench.json"), help="(default outputs/bench.json)")
