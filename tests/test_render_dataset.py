@@ -119,3 +119,25 @@ def test_views_along_a_policy_and_float_depth(scene, tmp_path):
     metres = np.load(out / "000000" / "depth_m" / "000002.npy")
     mm = cv2.imread(str(out / "000000" / "depth" / "000002.png"), cv2.IMREAD_UNCHANGED)
     assert metres.dtype == np.float32 and np.allclose(metres * 1000.0, mm, atol=0.51)
+
+
+def test_chunks_are_shards_any_executor_renders_alike(scene, tmp_path):
+    import pickle
+
+    args = render_dataset.build_parser().parse_args(["--scene", str(scene), "--frames", "5", "--chunk", "2"])
+    serial = tmp_path / "serial"
+    args.out = serial
+    render_dataset.render_dataset(args, progress=False)
+    args.out = tmp_path / "mapped"
+    seen = []
+
+    def backwards(fn, items):
+        seen.extend(pickle.loads(pickle.dumps(item)) == item for item in items)
+        out = [fn(item) for item in reversed(items)]
+        render_dataset.close_renderers()  # as if each ran in a fresh worker
+        return out[::-1]
+
+    assert render_dataset.render_dataset(args, progress=False, executor=backwards) == 5
+    assert seen == [True] * 3
+    for path in sorted(serial.rglob("*.png")):
+        assert path.read_bytes() == (tmp_path / "mapped" / path.relative_to(serial)).read_bytes()

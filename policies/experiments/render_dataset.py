@@ -44,7 +44,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -352,8 +352,11 @@ def describe(args: argparse.Namespace, scene: AuthoredScene) -> dict[str, Any]:
     }
 
 
-def render_dataset(args: argparse.Namespace, progress: bool = True) -> int:
+def render_dataset(args: argparse.Namespace, progress: bool = True, executor: cli.Executor = cli.serial_map) -> int:
     """Render the missing chunks of ``args.out`` (see the module docstring); returns the frames rendered.
+
+    The chunks are :class:`ChunkShard` s mapped with ``executor`` (in this process by
+    default; ``--workers N`` on Ray), each written by whichever process renders it.
 
     Raises:
         ValueError: For a bad scene folder or a folder that holds another dataset.
@@ -386,20 +389,85 @@ def render_dataset(args: argparse.Namespace, progress: bool = True) -> int:
     if not todo:
         return 0
     out.mkdir(parents=True, exist_ok=True)
-    w, h = args.size
-    renderer = DatasetRenderer(scene, w, h, args.fidelity)
+    views = None
     if args.along_policy is not None:
-        renderer.views = policy_views(scene, Path(args.along_policy), args.frames, args.seed)
+        views = policy_views(scene, Path(args.along_policy), args.frames, args.seed)
+
+    def own_views(frames: range) -> tuple | None:
+        return None if views is None else tuple(map(tuple, views[frames.start : frames.stop].tolist()))
+
+    shards = [
+        ChunkShard(str(args.scene), str(out), name, frames, args.seed, tuple(args.size), args.fidelity,
+                   bool(args.float_depth), own_views(frames))
+        for name, frames in todo
+    ]  # fmt: skip
     total = sum(len(r) for _, r in todo)
     try:
         with folder_lock(out / LOCK_FILE, out, "dataset folder"):
             atomic_write_json(manifest, meta)
             with tqdm(total=total, desc="frames", unit="frame", disable=not progress) as bar:
-                for name, frames in todo:
-                    render_chunk(out, name, renderer, args.seed, frames, bar, args.float_depth)
+                if executor is cli.serial_map:
+                    for shard in shards:  # the bar moves with every frame
+                        render_shard(shard, bar)
+                else:
+                    for count in executor(render_shard, shards):
+                        bar.update(count)
     finally:
-        renderer.close()
+        close_renderers()
     return total
+
+
+@dataclass(frozen=True)
+class ChunkShard:
+    """One chunk of a dataset, self-contained for a worker process.
+
+    Attributes:
+        scene: The scene folder.
+        out: The dataset folder.
+        name: The chunk's folder name.
+        frames: Its frame indices.
+        seed: The views' seed.
+        size: Image (width, height), pixels.
+        fidelity: The noise preset.
+        float_depth: Whether to write float32 depth too.
+        views: Fixed camera positions of its frames ((x, y), ...), metres; None: drawn.
+
+    """
+
+    scene: str
+    out: str
+    name: str
+    frames: range
+    seed: int
+    size: tuple[int, int]
+    fidelity: str
+    float_depth: bool = False
+    views: tuple[tuple[float, float], ...] | None = None
+
+
+_RENDERERS: dict[tuple, DatasetRenderer] = {}
+"""This process's renderers, by (scene, size, fidelity): a worker builds each scene once."""
+
+
+def render_shard(shard: ChunkShard, bar: Any = None) -> int:
+    """Render one chunk in this process (its renderer built once per process); returns its frame count."""
+    key = (shard.scene, shard.size, shard.fidelity)
+    if key not in _RENDERERS:
+        _RENDERERS[key] = DatasetRenderer(read_scene(shard.scene), *shard.size, shard.fidelity)
+    renderer = _RENDERERS[key]
+    renderer.views = None
+    if shard.views is not None:
+        # Frame i of the chunk is seen from its own position: views indexed by frame.
+        renderer.views = np.zeros((shard.frames.stop, 2))
+        renderer.views[shard.frames.start : shard.frames.stop] = np.asarray(shard.views, dtype=float)
+    render_chunk(Path(shard.out), shard.name, renderer, shard.seed, shard.frames, bar, shard.float_depth)
+    return len(shard.frames)
+
+
+def close_renderers() -> None:
+    """Free this process's renderers (their GL contexts)."""
+    while _RENDERERS:
+        _RENDERERS.popitem()[1].close()
 
 
 def bench(sizes: Sequence[tuple[int, int]] = BENCH_SIZES, frames: int = BENCH_FRAMES) -> dict[str, float]:
@@ -456,10 +524,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    """The command line: exit 0, or 2 with one line on stderr naming the bad flag or input."""
+def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:
+    """The command line: exit 0, or 2 with one line on stderr naming the bad flag or input.
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        backend: Where the chunks render (default: in this process; ``scripts/render_dataset.py``
+            passes Ray's, for ``--workers N``).
+
+    """
     try:
-        args = build_parser().parse_args(argv)
+        args = cli.parse_args(build_parser(), argv, backend)
         if args.bench:
             figures = bench()
             merge_bench(args.bench_file, figures)
@@ -467,7 +542,8 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.scene is None or args.out is None:
             raise ValueError("give --scene DIR and --out DIR (or --bench)")
-        done = render_dataset(args, progress=not args.no_progress)
+        with cli.executor_of(backend, args) as executor:
+            done = render_dataset(args, progress=not args.no_progress, executor=executor)
     except (ValueError, OSError) as exc:
         return cli.fail(exc)
     print(f"rendered {done} frames into {args.out} ({args.frames} in all)", file=sys.stdout)
