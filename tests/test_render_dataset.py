@@ -12,25 +12,36 @@ from policies.experiments import author_scene, render_dataset
 from sim.mujoco import assets as A
 
 
-@pytest.fixture(scope="module")
-def scene(tmp_path_factory):
+def authored_scene(folder, *extra):
     """Two landmarks (the library crate and a user slab) and one distractor ball, at fixed places."""
-    folder = tmp_path_factory.mktemp("scene")
     trimesh.creation.box(extents=(0.7, 0.4, 0.3)).export(str(folder / "slab.stl"))
     trimesh.creation.icosphere(radius=0.25).export(str(folder / "ball.ply"))
     (folder / "layout.json").write_text('{"landmarks": [[0.0, 0.0], [1.0, 0.5]]}')
     argv = ["--meshes", str(A.library_mesh_path("crate")), str(folder / "slab.stl"), "--layout",
             str(folder / "layout.json"), "--keep-scale", "--distractors", "1", "--bound", "2",
-            "--distractor-meshes", str(folder / "ball.ply"), "--out", str(folder / "scene")]  # fmt: skip
+            "--distractor-meshes", str(folder / "ball.ply"), "--out", str(folder / "scene"), *extra]  # fmt: skip
     assert author_scene.main(argv) == 0
     return folder / "scene"
+
+
+@pytest.fixture(scope="module")
+def scene(tmp_path_factory):
+    return authored_scene(tmp_path_factory.mktemp("scene"))
+
+
+@pytest.fixture(scope="module", params=["flat", "hilly"])
+def any_scene(request, tmp_path_factory):
+    """The scene on the plane, and on a 1 m terrain."""
+    extra = ("--terrain", "1.0", "--seed", "3") if request.param == "hilly" else ()
+    return authored_scene(tmp_path_factory.mktemp("scene"), *extra)
 
 
 def run(scene, out, *extra):
     return render_dataset.main(["--scene", str(scene), "--out", str(out), "--no-progress", *map(str, extra)])
 
 
-def test_a_frame_round_trips_onto_the_object_meshes(scene, tmp_path):
+def test_a_frame_round_trips_onto_the_object_meshes(any_scene, tmp_path):
+    scene = any_scene
     out = tmp_path / "data"
     assert run(scene, out, "--frames", 6, "--chunk", 4, "--size", 96, 72) == 0
     assert sorted(p.name for p in out.iterdir()) == ["000000", "000001", "dataset.json"]

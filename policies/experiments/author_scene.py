@@ -34,6 +34,7 @@ from sim.mujoco.authoring import check_authored_layout, place_distractors, rando
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import load_user_meshes
 from sim.mujoco.scene import check_ground, check_layout
+from sim.mujoco.terrain import TerrainConfig
 
 DEFAULT_FOOTPRINT = 0.6
 """Largest planar extent user meshes are scaled to, metres (the library's size)."""
@@ -84,6 +85,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--ground", default="checker", help="ground texture: checker (default), flat, noise or an image file"
     )
+    parser.add_argument(
+        "--terrain", type=float, default=0.0, help="procedural height-field ground of this amplitude, m (seed: --seed)"
+    )
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     args = parser.parse_args(argv)
     try:
@@ -96,6 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             raise ValueError(f"--distractors must be >= 0, got {args.distractors}")
         if args.distractor_meshes is not None and not args.distractors:
             raise ValueError("--distractor-meshes are the meshes of --distractors N: give --distractors too")
+        terrain = TerrainConfig(amplitude=args.terrain, seed=args.seed)
         scale = None if args.keep_scale else args.footprint
         meshes = load_user_meshes(args.meshes, scale)
         distractor_meshes = (
@@ -118,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         with staged_dir(args.out) as stage:
             write_scene_files(stage, meshes, positions, yaws, distractor_meshes=distractor_meshes[:k] if k else (),
                               distractor_positions=distractors, distractor_yaws=distractor_yaws,
-                              ground=check_ground(args.ground))  # fmt: skip
+                              ground=check_ground(args.ground), terrain=terrain)  # fmt: skip
         scene = args.out / A.SCENE_FILE
     except (ValueError, OSError) as exc:
         message = " ".join(str(exc).split())  # one line, whatever the cause (MuJoCo's errors span lines)

@@ -67,6 +67,7 @@ from sim.mujoco.config import CameraConfig, SceneConfig
 from sim.mujoco.fidelity import PRESETS, FidelityConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import build_scene, compile_spec
+from sim.mujoco.terrain import terrain_heights
 
 FORMAT_VERSION = 1
 """``version`` of ``dataset.json``."""
@@ -129,6 +130,7 @@ class DatasetRenderer:
             self.scene_config,
             np.asarray(scene.yaws, dtype=float),
             ground=scene.ground,
+            terrain=scene.terrain,
             distractor_objects=distractors,
             distractor_positions=np.asarray(scene.distractors, dtype=float).reshape(-1, 2),
             distractor_yaws=np.asarray(scene.distractor_yaws, dtype=float),
@@ -140,6 +142,14 @@ class DatasetRenderer:
         self.option = groups_option(A.DOWN_CAMERA_GROUPS)
         self.intrinsics: Intrinsics = intrinsics_from_fovy(camera.fovy_deg, width, height)
         self.objects = self._instances(landmarks, distractors)
+        places = np.array([o["xy"] for o in self.objects], dtype=float).reshape(-1, 2)
+        heights = np.zeros(len(places))
+        if scene.terrain is not None:  # the objects stand on the rendered surface, as in the environment
+            heights = terrain_heights(scene.terrain, self.scene_config.ground_half_size, places)
+        for k, obj in enumerate(self.objects):
+            obj["z"] = float(heights[k])
+            body = self.model.body(obj["geom"].removesuffix("_visual"))
+            self.data.mocap_pos[self.model.body_mocapid[body.id], 2] = obj["z"]
         self.labels = np.full(self.model.ngeom, -1, dtype=np.int32)
         for k, obj in enumerate(self.objects):
             self.labels[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, obj["geom"])] = k
@@ -199,7 +209,7 @@ class DatasetRenderer:
         for k, obj in enumerate(self.objects):
             c, s = np.cos(obj["yaw"]), np.sin(obj["yaw"])
             r_m2w = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            t_m2w = np.array([obj["xy"][0], obj["xy"][1], 0.0])
+            t_m2w = np.array([obj["xy"][0], obj["xy"][1], obj["z"]])
             objects.append(
                 {
                     "obj_name": obj["name"],
@@ -270,7 +280,7 @@ def policy_views(scene: AuthoredScene, model: Path, frames: int, seed: int) -> n
                                    scene.distractors or None, scene.distractor_yaws or None)  # fmt: skip
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=scene.n_landmarks, bound=bound, objects=list(scene.objects),
                                         landmark_yaws=scene.yaws, distractors=distractors, ground=scene.ground,
-                                        fidelity="ideal")  # fmt: skip
+                                        terrain=scene.terrain, fidelity="ideal")  # fmt: skip
     try:
         policy = load_policy(model, env.observation_space)
         views: list[np.ndarray] = []

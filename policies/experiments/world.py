@@ -166,6 +166,10 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
         kwargs["objects"] = authored.objects
         if authored.ground != "checker" and getattr(args, "scene_layout", None) is not None:
             kwargs["ground"] = authored.ground
+        if authored.terrain is not None and getattr(args, "scene_layout", None) is not None:
+            if "terrain" in kwargs:
+                raise ValueError(f"--scene {folder} has its own terrain: leave out --terrain")
+            kwargs["terrain"] = authored.terrain
         layout = getattr(args, "scene_layout", None)
         if authored.distractors and layout is not None:
             resolve_objects(list(authored.distractor_objects), None, scene)

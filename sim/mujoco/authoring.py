@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -43,9 +43,12 @@ from sim.mujoco.scene import (
     check_layout,
     new_spec,
 )
+from sim.mujoco.terrain import TerrainConfig, terrain_heights, terrain_record
 
 GROUND_IMAGE = "ground"
 """Stem of an image ground's copy in a scene folder (its suffix kept)."""
+TERRAIN_IMAGE = "terrain"
+"""Stem of a height image's copy in a scene folder (its suffix kept)."""
 
 MANIFEST_FORMAT = "author_scene"
 """``format`` of a scene manifest."""
@@ -203,6 +206,7 @@ def write_scene_files(
     distractor_positions: np.ndarray | None = None,
     distractor_yaws: np.ndarray | None = None,
     ground: str = "checker",
+    terrain: TerrainConfig | None = None,
 ) -> Path:
     """Write ``scene.xml``, ``quadrotor.xml``, ``world.json`` and ``meshes/`` to ``out_dir``.
 
@@ -223,6 +227,8 @@ def write_scene_files(
         distractor_yaws: Distractor headings (k,), radians.
         ground: The ground's texture (:func:`sim.mujoco.scene.check_ground`); an image
             is copied into the folder.
+        terrain: A height-field ground (the objects stand on it; a height image is
+            copied into the folder); None: the plane.
 
     Returns:
         Path of ``scene.xml``.
@@ -287,10 +293,24 @@ def write_scene_files(
         ground_entry = f"{GROUND_IMAGE}{Path(ground).suffix.lower()}"
         if Path(ground).resolve() != (out / ground_entry).resolve():
             atomic_write(out / ground_entry, lambda tmp: shutil.copyfile(ground, tmp))
-    add_world(world, config, ground, image_file=None if ground in BUILTIN_GROUNDS else ground_entry)
+    terrain = terrain if terrain is not None and not terrain.flat else None
+    if terrain is not None and terrain.image is not None:
+        image = f"{TERRAIN_IMAGE}{Path(terrain.image).suffix.lower()}"
+        if Path(terrain.image).resolve() != (out / image).resolve():
+            atomic_write(out / image, lambda tmp: shutil.copyfile(terrain.image, tmp))
+        terrain = replace(terrain, image=str(out / image))
+    image_file = None if ground in BUILTIN_GROUNDS else ground_entry
+    add_world(world, config, ground, image_file=image_file, terrain=terrain)
     add_landmarks(world, objects, positions, yaws)
     d_yaws = np.zeros(len(distractors)) if distractor_yaws is None else np.asarray(distractor_yaws, dtype=float)
     add_distractors(world, distractor_objects, distractors, d_yaws, known=objects)
+    if terrain is not None:  # every object stands on the rendered surface
+        flat = np.concatenate([positions, distractors.reshape(-1, 2)])
+        z = terrain_heights(terrain, config.ground_half_size, flat)
+        names = [A.landmark_body(j) for j in range(len(positions))]
+        names += [A.distractor_body(k) for k in range(len(distractors))]
+        for name, xy, height in zip(names, flat, z, strict=True):
+            world.body(name).pos = [xy[0], xy[1], height]
     yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
     manifest = {
         "format": MANIFEST_FORMAT,
@@ -303,6 +323,8 @@ def write_scene_files(
         "distractor_yaws": d_yaws.tolist(),
         "ground": ground_entry,
     }
+    if terrain is not None:
+        manifest["terrain"] = terrain_record(terrain)
     atomic_write_json(out / A.SCENE_MANIFEST, manifest)
     scene_path = out / A.SCENE_FILE
     atomic_write_text(scene_path, _with_include(world.to_xml(), A.ROBOT_FILE))
@@ -326,6 +348,7 @@ class AuthoredScene:
         distractors: Distractor positions, metres.
         distractor_yaws: Distractor headings, radians.
         ground: The ground: a built-in name or the absolute path of its image.
+        terrain: Its height field (None: the plane).
 
     """
 
@@ -337,6 +360,7 @@ class AuthoredScene:
     distractors: tuple[tuple[float, float], ...] = ()
     distractor_yaws: tuple[float, ...] = ()
     ground: str = "checker"
+    terrain: TerrainConfig | None = None
 
     @property
     def n_landmarks(self) -> int:
@@ -428,6 +452,22 @@ def read_scene(folder: str | Path) -> AuthoredScene:
         check_ground(ground)
     except ValueError as exc:
         raise bad(str(exc)) from None
+    terrain = None
+    if data.get("terrain") is not None:
+        t = data["terrain"]
+        if not isinstance(t, dict):
+            raise bad("'terrain' must be an object (amplitude, wavelength, seed, spacing, image)")
+        image = t.get("image")
+        if image is not None:
+            path = (root / str(image)).resolve()
+            if root.resolve() not in path.parents or not path.is_file():
+                raise ValueError(f"scene {root}: terrain image {image} is missing")
+            image = str(path)
+        try:
+            terrain = TerrainConfig(float(t["amplitude"]), float(t["wavelength"]), int(t["seed"]), image,
+                                    float(t["spacing"]))  # fmt: skip
+        except (KeyError, TypeError, ValueError) as exc:
+            raise bad(f"bad 'terrain' ({exc})") from None
     distractor_objects = files("distractor_objects", False)
     if distractors and not distractor_objects:
         raise bad("'distractors' need 'distractor_objects'")
@@ -440,4 +480,5 @@ def read_scene(folder: str | Path) -> AuthoredScene:
         distractors=distractors,
         distractor_yaws=angles("distractor_yaws", len(distractors)),
         ground=ground,
+        terrain=terrain,
     )

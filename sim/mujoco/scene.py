@@ -21,6 +21,7 @@ import trimesh
 
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
+from sim.mujoco.terrain import TerrainConfig, add_terrain
 
 GROUND_RGB = ((0.42, 0.50, 0.36), (0.36, 0.44, 0.31))
 """The two grass tones of the ground checker."""
@@ -203,7 +204,7 @@ def add_world(
     config: SceneConfig,
     ground: str = "checker",
     image_file: str | None = None,
-    terrain: object = None,
+    terrain: TerrainConfig | None = None,
 ) -> None:
     """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light.
 
@@ -245,8 +246,6 @@ def add_world(
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     half = config.ground_half_size
     if terrain is not None and not terrain.flat:
-        from sim.mujoco.terrain import add_terrain
-
         add_terrain(spec, terrain, half, "ground")
     else:
         spec.worldbody.add_geom(
@@ -444,7 +443,7 @@ def build_scene(
     quadrotor_mesh: str | None = None,
     meshdir: str | None = None,
     ground: str = "checker",
-    terrain: object = None,
+    terrain: TerrainConfig | None = None,
     distractor_objects: Sequence[LandmarkObject] = (),
     distractor_positions: np.ndarray | None = None,
     distractor_yaws: np.ndarray | None = None,

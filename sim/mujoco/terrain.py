@@ -108,7 +108,7 @@ def height_grid(config: TerrainConfig, half_size: float) -> np.ndarray:
     return heights - heights[n // 2, n // 2]
 
 
-def add_terrain(spec: mujoco.MjSpec, config: TerrainConfig, half_size: float, material: str) -> None:
+def add_terrain(spec: mujoco.MjSpec, config: TerrainConfig, half_size: float, material: str | None = None) -> None:
     """The ground as a height field named :data:`~sim.mujoco.assets.FLOOR_GEOM` (instead of the plane)."""
     heights = height_grid(config, half_size)
     low, high = float(heights.min()), float(heights.max())
@@ -121,9 +121,33 @@ def add_terrain(spec: mujoco.MjSpec, config: TerrainConfig, half_size: float, ma
         type=mujoco.mjtGeom.mjGEOM_HFIELD,
         hfieldname=A.FLOOR_GEOM,
         pos=[0.0, 0.0, low],
-        material=material,
         group=A.GROUP_WORLD,
+        **({"material": material} if material else {}),
     )
+
+
+def terrain_heights(config: TerrainConfig, half_size: float, xy: np.ndarray) -> np.ndarray:
+    """Height of the terrain's rendered surface under points (k, 2), metres (0 everywhere when flat)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if config.flat or len(xy) == 0:
+        return np.zeros(len(xy))
+    spec = mujoco.MjSpec()
+    add_terrain(spec, config, half_size)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return surface_height(model, data, xy)
+
+
+def terrain_record(config: TerrainConfig) -> dict:
+    """A terrain as a scene manifest records it (its image by file name, the image beside the manifest)."""
+    return {
+        "amplitude": config.amplitude,
+        "wavelength": config.wavelength,
+        "seed": config.seed,
+        "spacing": config.spacing,
+        "image": None if config.image is None else Path(config.image).name,
+    }
 
 
 def surface_height(model: mujoco.MjModel, data: mujoco.MjData, xy: np.ndarray) -> np.ndarray:
