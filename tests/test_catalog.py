@@ -132,12 +132,16 @@ def test_exploration_env_takes_a_catalog(tmp_path):
     from sim.mujoco.exploration_env import JointExplorationMuJoCoEnv
 
     path = box(tmp_path, "slab", (0.8, 0.4, 0.3))
-    env = JointExplorationMuJoCoEnv(fidelity="ideal", objects=[path])
+    env = JointExplorationMuJoCoEnv(fidelity="ideal", objects=[path], ground="flat")
     try:
         env.reset(seed=0)
         env.step(env.action_space.sample())
         names = {env.model.mesh(i).name for i in range(env.model.nmesh)}
         assert "slab" in names and "crate" not in names
+        tex = env.model.tex("ground").id
+        start, size = env.model.tex_adr[tex], env.model.tex_height[tex] * env.model.tex_width[tex] * 3
+        texels = env.model.tex_data[start : start + size].reshape(-1, 3)
+        assert np.ptp(texels, axis=0).max() == 0  # one tone: the flat ground, not the checker
     finally:
         env.close()
 

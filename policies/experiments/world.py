@@ -164,7 +164,7 @@ def world_kwargs(args: argparse.Namespace, scene: SceneConfig | None = None) -> 
         authored = read_scene(folder)
         resolve_objects(list(authored.objects), None, scene)
         kwargs["objects"] = authored.objects
-        if authored.ground != "checker" and getattr(args, "scene_layout", None) is not None:
+        if authored.ground != "checker":
             kwargs["ground"] = authored.ground
         if authored.terrain is not None and getattr(args, "scene_layout", None) is not None:
             if "terrain" in kwargs:

@@ -84,7 +84,7 @@ from sim.mujoco.obstacle_meshes import (
     sample_blocks,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, compile_spec, new_spec
+from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, check_ground, compile_spec, new_spec
 from sim.mujoco.sensor import SensorChain
 
 GROUND_REFERENCES = ("auto", "image", "pose")
@@ -233,11 +233,12 @@ def build_exploration_scene(
     objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
     config: SceneConfig | None = None,
     obstacle_config: ObstacleMeshConfig | None = None,
+    ground: str = "checker",
 ) -> mujoco.MjSpec:
-    """The landmark scene's world, quadrotor and landmarks (any catalog), plus the obstacle meshes."""
+    """The landmark scene's world (its ``ground`` texture), quadrotor, landmarks (any catalog) and obstacles."""
     config = config or SceneConfig()
     spec = new_spec(config, "exploration_scene")
-    add_world(spec, config)
+    add_world(spec, config, ground)
     add_quadrotor(spec, config, str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(
         spec, resolve_objects(objects, scene=config), np.asarray(landmarks, dtype=float), np.asarray(yaws, dtype=float)
@@ -259,6 +260,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
             names, mesh files or folders of them (:mod:`sim.mujoco.catalog`).
         object_footprint: Scale the catalog's mesh files to this largest planar extent, metres
             (None: their own sizes).
+        ground: The ground's texture (:func:`sim.mujoco.scene.check_ground`; default the checker).
         render_mode: None or ``"rgb_array"`` (chase view, depth with the
             segmentation, estimated map side by side).
         **kwargs: The 2-D environment's task arguments (``rho``, ``config``, ...).
@@ -287,6 +289,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
         render_mode: str | None = None,
         object_footprint: float | None = None,
+        ground: str = "checker",
         **kwargs: Any,
     ) -> None:
         super().__init__(render_mode=render_mode, **kwargs)
@@ -307,6 +310,8 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         if max(abs(p_lo), abs(p_hi)) + cam.footprint_half_side > half:
             raise ValueError(f"the ground plane [-{half}, {half}]² does not cover the reachable positions")
         self._objects = resolve_objects(objects, object_footprint, sc)
+        self.ground = check_ground(ground)
+        """The ground's texture."""
         points_per_tile = (self.config.map.tile / cam.ground_sample_distance) ** 2
         self.min_points = max(1, math.ceil(self.reading_config.min_points_fraction * points_per_tile))
         """Fewest points a tile must hold to be read."""
@@ -330,7 +335,9 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
     # -- the scene -------------------------------------------------------------------------
     def _build(self, blocks: list[ObstacleBlock], landmarks: np.ndarray, yaws: np.ndarray) -> None:
         """Compile the scene of this episode and (re)create the renderer and the sensor."""
-        spec = build_exploration_scene(blocks, landmarks, yaws, self._objects, self.scene_config, self.obstacle_config)
+        spec = build_exploration_scene(
+            blocks, landmarks, yaws, self._objects, self.scene_config, self.obstacle_config, self.ground
+        )
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         if self.renderer is not None:
