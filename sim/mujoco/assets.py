@@ -65,6 +65,15 @@ LANDMARK_RGBA: dict[str, tuple[float, float, float, float]] = {
 USER_RGBA: tuple[tuple[float, float, float, float], ...] = tuple(LANDMARK_RGBA.values())
 """Colours user meshes cycle through."""
 
+DISTRACTOR_RGBA: tuple[tuple[float, float, float, float], ...] = (
+    (0.55, 0.25, 0.65, 1.0),
+    (0.90, 0.30, 0.60, 1.0),
+    (0.10, 0.75, 0.80, 1.0),
+    (0.85, 0.80, 0.10, 1.0),
+)
+"""Colours the meshes of a distractor catalog of its own cycle through (purple, pink, cyan, yellow: apart
+from the library's and the grass's chromaticities); library shapes keep their library colour."""
+
 # -- element names ---------------------------------------------------------------------
 FLOOR_GEOM = "floor"
 QUADROTOR_BODY = "quadrotor"
@@ -107,6 +116,29 @@ def landmark_geom(j: int) -> str:
 def landmark_collision_geom(j: int) -> str:
     """Collision geom name of landmark ``j``."""
     return f"landmark_{j}_collision"
+
+
+def distractor_body(k: int) -> str:
+    """Body name of distractor ``k`` (an object that is no landmark)."""
+    return f"distractor_{k}"
+
+
+def distractor_geom(k: int) -> str:
+    """Visual geom name of distractor ``k`` (rendered by the downward camera, no landmark label)."""
+    return f"distractor_{k}_visual"
+
+
+DISTRACTOR_CLASS = "distractor"
+"""Default class of the distractors' visual geoms."""
+
+SCENE_MANIFEST = "world.json"
+"""What ``scripts/author_scene.py`` writes beside ``scene.xml``: the scene's objects, layout,
+distractors and ground, read back by ``--scene`` (:func:`sim.mujoco.authoring.read_scene`)."""
+
+
+def object_texture(name: str) -> str:
+    """Texture asset name of catalog object ``name`` (its mesh's image)."""
+    return f"{name}_texture"
 
 
 OBSTACLE_MATERIAL = "obstacle"

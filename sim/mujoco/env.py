@@ -37,8 +37,10 @@ from sim.dynamics import move
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
 from sim.mujoco import assets as A
+from sim.mujoco.catalog import CatalogEntry, apply_calibration, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
+from sim.mujoco.distractors import DistractorConfig, DistractorSet, as_distractor_config
 from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
 from sim.mujoco.flight import (
     _GL_TO_CV,
@@ -51,8 +53,9 @@ from sim.mujoco.flight import (
     yaw_rotation,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_layout, compile_spec, library_objects
+from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_ground, check_layout, compile_spec
 from sim.mujoco.sensor import SensorChain, SensorReading
+from sim.mujoco.terrain import TerrainConfig, as_terrain, surface_height
 from sim.sensor_model import Reading, SensorModel
 
 PANEL_PX = 160
@@ -138,7 +141,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
     Same spaces, reward and ``info`` as the 2-D environment with a square FoV of
     the camera footprint; ``info`` of ``step`` adds ``pixel_counts``,
     ``truncated``, ``occluded`` and ``meas_var`` per landmark. Landmark j shows
-    library object ``objects[j % len(objects)]`` with a random heading.
+    catalog object ``objects[j % len(objects)]`` with a random heading.
     ``render_mode="rgb_array"`` gives a composite frame: chase view with the
     trajectory, estimates and footprint, and the downward RGB, depth and
     segmentation images.
@@ -158,9 +161,15 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         render_mode: str | None = None,
         task: TaskConfig | None = None,
         scene: SceneConfig | None = None,
-        objects: Sequence[str] = A.LANDMARK_LIBRARY,
+        objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
         capture_substeps: bool = False,
         fidelity: str | FidelityConfig | None = None,
+        object_footprint: float | None = None,
+        distractors: int | DistractorConfig = 0,
+        landmark_yaws: Sequence[float] | None = None,
+        ground: str = "checker",
+        terrain: float | TerrainConfig | None = None,
+        calibration: str | None = None,
     ) -> None:
         """Create the environment (builds the scene and an off-screen renderer).
 
@@ -176,19 +185,40 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             render_mode: ``None`` or ``"rgb_array"``.
             task: A full task; its FoV must be the camera footprint (square).
             scene: Scene and camera settings.
-            objects: Library object names, assigned to landmarks in turn.
+            objects: The object catalog, assigned to landmarks in turn: library
+                names, mesh files or folders of them (:mod:`sim.mujoco.catalog`).
             capture_substeps: Keep a composite frame per physics substep for
                 smooth videos (see :meth:`pop_substep_frames`).
             fidelity: The sensor chain: a preset name of
                 :data:`~sim.mujoco.fidelity.PRESETS` or a
                 :class:`~sim.mujoco.fidelity.FidelityConfig` (None: ``"realistic"``).
+            object_footprint: Scale the catalog's mesh files to this largest planar
+                extent, metres (None: their own sizes, in metres).
+            distractors: Objects that are no landmarks (:mod:`sim.mujoco.distractors`):
+                a number (drawn from the landmarks' catalog at every reset) or a
+                :class:`~sim.mujoco.distractors.DistractorConfig`.
+            landmark_yaws: Fixed landmark headings, radians, one per landmark (an
+                authored scene's); None: drawn at every reset.
+            ground: The ground's texture: ``"checker"`` (default), ``"flat"``,
+                ``"noise"`` or an image file (:func:`sim.mujoco.scene.check_ground`).
+            terrain: A height-field ground (:mod:`sim.mujoco.terrain`): an amplitude
+                in metres (procedural) or a :class:`~sim.mujoco.terrain.TerrainConfig`;
+                None: the flat plane. Landmarks and distractors rest on it; the
+                altitude is over the take-off point (the origin, at z = 0).
+            calibration: A catalog's own calibration file (the shared part of V per
+                object, :func:`sim.mujoco.catalog.apply_calibration`); None: the
+                preset's (library shapes their own, other objects the default).
 
         Raises:
             ValueError: For a task whose FoV is not the camera footprint, a
-                landmark area larger than the ground, unknown objects, or bad settings.
+                landmark area larger than the ground, unknown or bad objects, or bad settings.
 
         """
         self.scene_config = scene or SceneConfig()
+        self.ground = check_ground(ground)
+        """The ground's texture."""
+        self.terrain = as_terrain(terrain)
+        """The ground's height field (flat: the plane)."""
         self.fidelity = resolve_fidelity(fidelity)
         cam = self.scene_config.camera
         half = cam.footprint_half_side
@@ -215,11 +245,24 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                 f"landmark area half-width {task.bound} m exceeds the ground plane: MuJoCo landmarks must lie "
                 f"in [-{ground}, {ground}]² (SceneConfig.ground_half_size)"
             )
-        self._objects = library_objects(objects)
+        self._objects = resolve_objects(objects, object_footprint, self.scene_config)
+        if calibration is not None:
+            self.fidelity, self._objects = apply_calibration(self.fidelity, self._objects, calibration)
+        self.distractors = DistractorSet(as_distractor_config(distractors), self._objects, self.scene_config)
+        """The scene's objects that are no landmarks."""
+        self._landmark_yaws = None if landmark_yaws is None else np.asarray(landmark_yaws, dtype=float)
         super().__init__(task=task, render_mode=render_mode, sensor_model=RenderedModel(self.fidelity, cam.altitude))
         n = task.n_landmarks
-        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config)
+        if self._landmark_yaws is not None and self._landmark_yaws.shape != (n,):
+            raise ValueError(f"landmark_yaws must hold {n} headings (one per landmark), got {landmark_yaws!r}")
+        ds = self.distractors
+        spec = build_scene(self._objects, np.zeros((n, 2)), self.scene_config, ground=self.ground,
+                           terrain=self.terrain, distractor_objects=ds.objects,
+                           distractor_positions=ds.initial_positions())  # fmt: skip
         self.model = compile_spec(spec)
+        self._ground_data = mujoco.MjData(self.model)  # the static ground's pose, for placing objects on it
+        mujoco.mj_forward(self.model, self._ground_data)
+        ds.bind(self.model, n)
         self.data = mujoco.MjData(self.model)
         self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
         self._quad_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
@@ -233,6 +276,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         )
         self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
+        # What the RGB detector expects each landmark to look like: a property of the built scene.
+        self._chroma = expected_chromaticity(self.sensor.colours, self.fidelity.detector)
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
@@ -246,6 +291,13 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.image_consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude, navigation=False))
         """The same posterior fed with the detections less their true navigation shift: tests the image V alone
         (the gimbal's pointing residual, which the drone does not know, stays a bias state)."""
+
+    def ground_height(self, xy: np.ndarray) -> np.ndarray:
+        """Height of the ground under positions (k, 2), metres (0 on the flat plane)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        if self.terrain.flat:
+            return np.zeros(len(xy))
+        return surface_height(self.model, self._ground_data, xy)
 
     def _mocap_id(self, body: str) -> int:
         return int(self.model.body_mocapid[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, body)])
@@ -262,14 +314,19 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             raise ValueError(f"{exc}: MuJoCo landmarks must lie in [-{ground}, {ground}]² (the ground plane)") from None
         # Drawn after the parent's episode, so the 2-D part of the episode is the same as in 2-D.
         yaws = self.np_random.uniform(0.0, 2.0 * np.pi, n)
+        yaws = yaws if self._landmark_yaws is None else self._landmark_yaws
         # One child generator for the chain, seeded from the episode's: same seed, same episode.
         rng = np.random.default_rng(self.np_random.integers(2**63))
         # The flight's attitude states; its navigation error is unused here (the task's is self.pose_error,
         # drawn like the twin's), but its draw keeps the chain's stream of the measured results.
         self._flight = FlightState.initial(self.fidelity, rng)
         mujoco.mj_resetData(self.model, self.data)
+        # A spawned generator: the chain's stream is the same with and without distractors.
+        self.distractor_positions = self.distractors.place(self.data, rng.spawn(1)[0], self._episode.landmarks,
+                                                           self.task.bound, self.ground_height)  # fmt: skip
+        base = self.ground_height(self._episode.landmarks)
         for j, (xy, yaw) in enumerate(zip(self._episode.landmarks, yaws, strict=True)):
-            self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], 0.0]
+            self.data.mocap_pos[self._landmark_mocap[j]] = [xy[0], xy[1], base[j]]
             self.data.mocap_quat[self._landmark_mocap[j]] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         self.data.mocap_pos[self._quad_mocap] = [self.agent[0], self.agent[1], cam.altitude]
         self.model.cam_quat[self._down_cam] = [1.0, 0.0, 0.0, 0.0]
@@ -278,13 +335,12 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_reading = None
         self.flight_log = {}
         scale = self.fidelity.variance_scale
-        self._shared = scale * np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
+        objects = self._objects
+        self._shared = scale * np.array([self.fidelity.shared_variance_of(objects[j % len(objects)].calibration)
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         pose = self.fidelity.pose
-        rgba = [self._objects[j % len(self._objects)].rgba for j in range(n)]
-        self._chroma = expected_chromaticity(np.array(rgba), self.fidelity.detector)
         # μ₀'s own spread (sim.dynamics.sample_episode), as the evaluation posteriors take it.
         self._tracker = BiasTracker(self._episode.mean, self.task.sensor.sigma**2, pose.horizontal_std,
                                     pose.position_tau)  # fmt: skip

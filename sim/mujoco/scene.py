@@ -11,13 +11,17 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from pathlib import Path
 
+import cv2
 import mujoco
 import numpy as np
+import trimesh
 
 from sim.mujoco import assets as A
 from sim.mujoco.config import SceneConfig
+from sim.mujoco.terrain import TerrainConfig, add_terrain
 
 GROUND_RGB = ((0.42, 0.50, 0.36), (0.36, 0.44, 0.31))
 """The two grass tones of the ground checker."""
@@ -31,6 +35,17 @@ PLANE_THICKNESS = 0.1
 """Third size of the ground plane geom (the grid spacing of MuJoCo's plane rendering), metres."""
 TRAIL_RGBA = (1.0, 0.85, 0.1, 1.0)
 """Colour of the trajectory drawn in the chase view."""
+GROUNDS: tuple[str, ...] = ("checker", "flat", "noise")
+"""Built-in grounds: the grass checker (default), one grass tone, grass speckled at random
+(MuJoCo's random marks); ``ground=`` may also be an image file (PNG, JPEG)."""
+GROUND_NOISE = 0.08
+"""Share of the ``noise`` ground's texels that are speckles."""
+GROUND_MARK_RGB = (0.30, 0.34, 0.24)
+"""Colour of the ``noise`` ground's speckles (dry, darker grass)."""
+GROUND_IMAGE_TILE = 8.0
+"""Ground width one copy of a ground image covers, metres (tiled over the plane)."""
+IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg")
+"""Ground image formats."""
 
 
 @dataclass(frozen=True)
@@ -42,6 +57,17 @@ class LandmarkObject:
         file: Mesh file, absolute or relative to the scene's mesh folder.
         rgba: Colour.
         watertight: Closed mesh (solid inertia) or not (shell inertia).
+        calibration: The library object whose per-object calibration terms apply
+            (the same shape); None for an object with no calibration of its own,
+            which takes the preset's defaults (:mod:`sim.mujoco.catalog`).
+        mesh: The normalized mesh, given to MuJoCo in memory instead of ``file``
+            (a user mesh that normalizing changed, or a format MuJoCo cannot read).
+        texture: The mesh's texture image (H, W, 3) uint8, row 0 at the top (with
+            ``mesh``; ``rgba`` is then white so the image shows as it is).
+        texcoords: Its texture coordinate per vertex of ``mesh`` (n, 2), MuJoCo's
+            convention (v = 0 at the image's top row).
+        texture_file: The texture image file of a ``file`` mesh with texture
+            coordinates of its own (an authored scene's OBJ), relative to the model's folder.
 
     """
 
@@ -49,6 +75,11 @@ class LandmarkObject:
     file: str
     rgba: tuple[float, float, float, float]
     watertight: bool = True
+    calibration: str | None = None
+    mesh: trimesh.Trimesh | None = field(default=None, compare=False, repr=False)
+    texture: np.ndarray | None = field(default=None, compare=False, repr=False)
+    texcoords: np.ndarray | None = field(default=None, compare=False, repr=False)
+    texture_file: str | None = None
 
 
 def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkObject]:
@@ -72,7 +103,7 @@ def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkO
         path = A.library_mesh_path(name)
         if not path.is_file():
             raise ValueError(f"library mesh {path} is missing; run `python scripts/make_assets.py`")
-        objects.append(LandmarkObject(name, str(path), A.LANDMARK_RGBA[name]))
+        objects.append(LandmarkObject(name, str(path), A.LANDMARK_RGBA[name], calibration=name))
     return objects
 
 
@@ -136,27 +167,94 @@ def new_spec(config: SceneConfig, model_name: str, meshdir: str | None = None) -
     return spec
 
 
-def add_world(spec: mujoco.MjSpec, config: SceneConfig) -> None:
-    """Ground plane with a checker texture and a sun light."""
-    tex = spec.add_texture(
-        name="ground",
-        type=mujoco.mjtTexture.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
-        width=GROUND_TEXTURE_PX,
-        height=GROUND_TEXTURE_PX,
-        rgb1=list(GROUND_RGB[0]),
-        rgb2=list(GROUND_RGB[1]),
-    )
-    mat = spec.add_material(name="ground", texrepeat=[1.0 / GROUND_TILE, 1.0 / GROUND_TILE], texuniform=True)
+def check_ground(ground: str) -> str:
+    """A ``ground=`` value: one of :data:`GROUNDS` or an existing image file.
+
+    Raises:
+        ValueError: For an unknown name, a missing image or another file type.
+
+    """
+    if not isinstance(ground, str) or not ground:
+        raise ValueError(f"ground must be one of {list(GROUNDS)} or an image file, got {ground!r}")
+    if ground in GROUNDS:
+        return ground
+    path = Path(ground)
+    if path.suffix.lower() not in IMAGE_SUFFIXES:
+        raise ValueError(f"unknown ground {ground!r}: choose from {list(GROUNDS)} or give an image ({IMAGE_SUFFIXES})")
+    if not path.is_file():
+        raise ValueError(f"ground image {path} does not exist")
+    return ground
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """An image file as (H, W, 3) uint8 RGB, row 0 at the top.
+
+    Raises:
+        ValueError: For a file OpenCV cannot read as an image.
+
+    """
+    bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"image file {path} is not a readable PNG or JPEG")
+    return np.ascontiguousarray(bgr[..., ::-1])
+
+
+def add_world(
+    spec: mujoco.MjSpec,
+    config: SceneConfig,
+    ground: str = "checker",
+    image_file: str | None = None,
+    terrain: TerrainConfig | None = None,
+) -> None:
+    """Ground plane with a texture (:data:`GROUNDS` or an image, :func:`check_ground`) and a sun light.
+
+    Args:
+        spec: Spec to add to.
+        config: Scene settings (ground size, light).
+        ground: The ground's texture.
+        image_file: For an image ground, the file name the MJCF refers to (relative to the
+            model's folder, for a scene written to disk); None: the image goes in memory.
+        terrain: A :class:`~sim.mujoco.terrain.TerrainConfig`: the ground is its height
+            field instead of the plane (None or a flat one: the plane).
+
+    """
+    ground = check_ground(ground)
+    tile = GROUND_TILE
+    common = {"name": "ground", "type": mujoco.mjtTexture.mjTEXTURE_2D}
+    if ground in GROUNDS:
+        tex = spec.add_texture(
+            **common,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT if ground != "checker" else mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            width=GROUND_TEXTURE_PX,
+            height=GROUND_TEXTURE_PX,
+            rgb1=list(GROUND_RGB[0]),
+            rgb2=list(GROUND_RGB[1]),
+        )
+        if ground == "noise":
+            tex.mark = mujoco.mjtMark.mjMARK_RANDOM
+            tex.random = GROUND_NOISE
+            tex.markrgb = list(GROUND_MARK_RGB)
+    else:
+        if image_file is not None:
+            tex = spec.add_texture(**common, file=image_file)
+        else:
+            image = read_image(ground)
+            tex = spec.add_texture(**common, width=image.shape[1], height=image.shape[0], nchannel=3)
+            tex.data = image.tobytes()
+        tile = GROUND_IMAGE_TILE
+    mat = spec.add_material(name="ground", texrepeat=[1.0 / tile, 1.0 / tile], texuniform=True)
     mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     half = config.ground_half_size
-    spec.worldbody.add_geom(
-        name=A.FLOOR_GEOM,
-        type=mujoco.mjtGeom.mjGEOM_PLANE,
-        size=[half, half, PLANE_THICKNESS],
-        material="ground",
-        group=A.GROUP_WORLD,
-    )
+    if terrain is not None and not terrain.flat:
+        add_terrain(spec, terrain, half, "ground")
+    else:
+        spec.worldbody.add_geom(
+            name=A.FLOOR_GEOM,
+            type=mujoco.mjtGeom.mjGEOM_PLANE,
+            size=[half, half, PLANE_THICKNESS],
+            material="ground",
+            group=A.GROUP_WORLD,
+        )
     spec.worldbody.add_light(
         name=A.SUN_LIGHT,
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
@@ -215,6 +313,41 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
     return body
 
 
+def add_object_assets(spec: mujoco.MjSpec, obj: LandmarkObject) -> None:
+    """The mesh (its file, or in memory with its texture coordinates), texture and material of ``obj``."""
+    inertia = (
+        mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
+    )
+    textured = obj.mesh is not None and obj.texture is not None and obj.texcoords is not None
+    if obj.mesh is None:
+        spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
+    else:
+        mesh = spec.add_mesh(name=obj.name, inertia=inertia)
+        mesh.uservert = np.asarray(obj.mesh.vertices, dtype=float).ravel().tolist()
+        faces = np.asarray(obj.mesh.faces, dtype=int).ravel().tolist()
+        mesh.userface = faces
+        if textured:
+            mesh.usertexcoord = np.asarray(obj.texcoords, dtype=float).ravel().tolist()
+            mesh.userfacetexcoord = faces
+    material = spec.add_material(name=obj.name, rgba=list(obj.rgba))
+    if obj.mesh is None and obj.texture_file is not None:
+        tex = spec.add_texture(
+            name=A.object_texture(obj.name), type=mujoco.mjtTexture.mjTEXTURE_2D, file=obj.texture_file
+        )
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+    if textured:
+        image = np.ascontiguousarray(obj.texture, dtype=np.uint8)
+        tex = spec.add_texture(
+            name=A.object_texture(obj.name),
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            width=image.shape[1],
+            height=image.shape[0],
+            nchannel=3,
+        )
+        tex.data = image.tobytes()
+        material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+
+
 def add_landmarks(
     spec: mujoco.MjSpec,
     objects: Sequence[LandmarkObject],
@@ -243,11 +376,7 @@ def add_landmarks(
     collision = spec.add_default(f"{A.LANDMARK_CLASS}_{A.COLLISION_CLASS}", base)
     collision.geom.group = A.GROUP_COLLISION
     for obj in objects:
-        inertia = (
-            mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT if obj.watertight else mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
-        )
-        spec.add_mesh(name=obj.name, file=obj.file, inertia=inertia)
-        spec.add_material(name=obj.name, rgba=list(obj.rgba))
+        add_object_assets(spec, obj)
     for j, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[j % len(objects)]
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
@@ -257,6 +386,55 @@ def add_landmarks(
         body.add_geom(default=collision, name=A.landmark_collision_geom(j), **common)
 
 
+def add_distractors(
+    spec: mujoco.MjSpec,
+    objects: Sequence[LandmarkObject],
+    positions: np.ndarray,
+    yaws: np.ndarray | None = None,
+    known: Sequence[LandmarkObject] = (),
+) -> None:
+    """Distractor k: a mocap body at ``positions[k]`` showing ``objects[k % len(objects)]``.
+
+    A distractor is rendered like a landmark (the downward camera sees it and it fills
+    the depth image) but its geom carries no landmark label. Objects of ``known`` (the
+    landmarks') already have their mesh and material in ``spec`` and share them.
+
+    Raises:
+        ValueError: For no objects, or a distractor object with a landmark object's
+            name but another mesh or colour.
+
+    """
+    positions = np.asarray(positions, dtype=float).reshape(-1, 2)
+    if len(positions) == 0:
+        return
+    if not objects:
+        raise ValueError("distractors need at least one object")
+    yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
+    by_name = {o.name: o for o in known}
+    visual = spec.add_default(A.DISTRACTOR_CLASS, spec.default)
+    visual.geom.group = A.GROUP_LANDMARK_VISUAL
+    visual.geom.contype = 0
+    visual.geom.conaffinity = 0
+    for obj in dict.fromkeys(objects):
+        if obj.name in by_name:
+            if by_name[obj.name] != obj:
+                raise ValueError(f"distractor object {obj.name!r} has a landmark object's name but another mesh")
+            continue
+        by_name[obj.name] = obj
+        add_object_assets(spec, obj)
+    for k, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
+        obj = objects[k % len(objects)]
+        quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
+        body = spec.worldbody.add_body(name=A.distractor_body(k), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
+        body.add_geom(
+            default=visual,
+            name=A.distractor_geom(k),
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=obj.name,
+            material=obj.name,
+        )
+
+
 def build_scene(
     objects: Sequence[LandmarkObject],
     positions: np.ndarray,
@@ -264,8 +442,13 @@ def build_scene(
     yaws: np.ndarray | None = None,
     quadrotor_mesh: str | None = None,
     meshdir: str | None = None,
+    ground: str = "checker",
+    terrain: TerrainConfig | None = None,
+    distractor_objects: Sequence[LandmarkObject] = (),
+    distractor_positions: np.ndarray | None = None,
+    distractor_yaws: np.ndarray | None = None,
 ) -> mujoco.MjSpec:
-    """The full scene (world, quadrotor, landmarks) as one spec.
+    """The full scene (world, quadrotor, landmarks, distractors) as one spec.
 
     Args:
         objects: Landmark objects (landmark j shows ``objects[j % len]``).
@@ -274,15 +457,34 @@ def build_scene(
         yaws: Landmark headings (n,), radians.
         quadrotor_mesh: Quadrotor mesh file (default: the committed one).
         meshdir: Mesh folder the relative file names refer to.
+        ground: The ground's texture (:func:`check_ground`).
+        terrain: A :class:`~sim.mujoco.terrain.TerrainConfig` (None: the flat plane).
+        distractor_objects: Objects of the distractors (distractor k shows ``[k % len]``).
+        distractor_positions: Distractor positions (k, 2), metres (None: no distractors).
+        distractor_yaws: Distractor headings (k,), radians.
 
     """
     config = config or SceneConfig()
     check_layout(positions, len(objects), config.ground_half_size)
     spec = new_spec(config, "landmark_scene", meshdir)
-    add_world(spec, config)
+    add_world(spec, config, ground, terrain=terrain)
     add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
+    if distractor_positions is not None and len(distractor_positions):
+        check_layout(distractor_positions, None, config.ground_half_size)
+        add_distractors(spec, distractor_objects, distractor_positions, distractor_yaws, known=objects)
     return spec
+
+
+def planar_radius(model: mujoco.MjModel, geom: int) -> float:
+    """Largest planar distance of a mesh geom's vertices from its body origin, metres."""
+    mesh = int(model.geom_dataid[geom])
+    start, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+    verts = np.asarray(model.mesh_vert[start : start + count], dtype=float)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
+    body = verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
+    return float(np.linalg.norm(body[:, :2], axis=1).max())
 
 
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:

@@ -137,6 +137,24 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
     return float(extent.mean()), float(extent.var())
 
 
+def landmark_colours(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
+    """Each landmark geom's material colour (n, 4), RGBA in [0, 1]: a texture's mean colour times its material's."""
+    rgba = []
+    role = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
+    for j in range(n_landmarks):
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))
+        mat = int(model.geom_matid[geom])
+        colour = np.array(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom], dtype=float)
+        tex = int(model.mat_texid[mat, role]) if mat >= 0 else -1
+        if tex >= 0:  # a textured object looks like its image's mean colour
+            start, size = int(model.tex_adr[tex]), int(model.tex_height[tex] * model.tex_width[tex])
+            channels = int(model.tex_nchannel[tex])
+            pixels = np.asarray(model.tex_data[start : start + size * channels], dtype=float).reshape(size, channels)
+            colour[:3] *= pixels[:, :3].mean(axis=0) / 255.0
+        rgba.append(colour)
+    return np.array(rgba, dtype=float).reshape(-1, 4)
+
+
 class SensorChain(RenderedSensor):
     """The full sensor chain of a :class:`~sim.mujoco.fidelity.FidelityConfig` (docs/METHOD.md §7).
 
@@ -160,6 +178,8 @@ class SensorChain(RenderedSensor):
                  for j in range(n_landmarks)]  # fmt: skip
         self.reach = np.array([r[0] for r in reach])
         self.reach_var = np.array([r[1] for r in reach])
+        self.colours = landmark_colours(model, n_landmarks)
+        """Each landmark's material colour (n, 4), what the RGB detector expects it to look like."""
 
     def measure(
         self,
