@@ -12,7 +12,7 @@ import sim.mujoco  # noqa: F401  (GL backend first)
 from perception.depth import StereoDepthConfig
 from sim.mujoco import assets as A
 from sim.mujoco.consistency import BiasComponent, ConsistencyFilter, nees, nees_interval
-from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.env import FlightState, LandmarkLocalizationMuJoCoEnv, plan_flight
 from sim.mujoco.fidelity import PRESETS, FidelityConfig
 from sim.mujoco.flight import GRAVITY, NADIR_CAMERA, FlightConfig, tilt_angle
 
@@ -148,6 +148,45 @@ def test_two_envs_with_the_same_seed_agree_exactly():
             env.close()
     np.testing.assert_array_equal(outs[0][0], outs[1][0])
     np.testing.assert_array_equal(outs[0][1], outs[1][1])
+
+
+@pytest.mark.parametrize("name", ["realistic", "harsh", "ideal"])
+def test_a_flights_end_pose_is_its_last_substep_to_the_bit(name):
+    cfg = FidelityConfig.preset(name)
+    state = FlightState.initial(cfg, np.random.default_rng(5))
+    rng = np.random.default_rng(6)
+    for _ in range(30):
+        start = np.r_[rng.uniform(-8, 8, 2), 6.0]
+        goal = start + np.r_[rng.uniform(-3, 3, 2), 0.0]
+        flight = plan_flight(start, goal, cfg, state, 10)
+        path, (pos, body, camera) = flight.path(), flight.end()
+        assert pos.tobytes() == path.positions[-1].tobytes()
+        assert body.tobytes() == path.bodies[-1].tobytes()
+        assert camera.tobytes() == path.cameras[-1].tobytes()
+
+
+def run_substeps(capture: bool, fidelity: str = "realistic"):
+    """Observations and the quadrotor's state over a few steps, substeps captured for a video or not."""
+    mode = "rgb_array" if capture else None
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity=fidelity, render_mode=mode, capture_substeps=capture)
+    try:
+        env.reset(seed=2)
+        out = []
+        for a in ([0.6, -0.4], [-1.0, 0.2], [0.1, 0.9]):
+            obs, reward, *_ = env.step(np.array(a))
+            d = env.data
+            out.append((obs, reward, d.time, d.mocap_quat.copy(), d.cam_xmat.copy(), env.flight_log["quat"].copy()))
+            if capture:
+                assert len(env.pop_substep_frames()) == env.scene_config.substeps - 1
+        return out
+    finally:
+        env.close()
+
+
+def test_skipping_the_substeps_nobody_films_changes_no_result():
+    for plain, filmed in zip(run_substeps(False), run_substeps(True), strict=True):
+        for a, b in zip(plain, filmed, strict=True):
+            assert np.asarray(a).tobytes() == np.asarray(b).tobytes()
 
 
 def synthetic_nees(claimed_scale: float, episodes: int = 400, seed: int = 0) -> float:

@@ -19,6 +19,7 @@ from sim.mujoco.flight import (
     scalar_profile,
     segment_duration,
     thrust_attitude,
+    thrust_attitude_one,
     tilt_angle,
     yaw_rotation,
 )
@@ -82,6 +83,19 @@ def test_limits_stretch_the_step():
     assert segment_duration(20.0, trap) == pytest.approx(20.0 / 5.0 + 5.0 / 3.0)
     with pytest.raises(ValueError, match="cannot fly"):
         scalar_profile(np.array([0.5]), 10.0, 1.0, "trapezoidal", 3.0)
+
+
+def test_one_row_thrust_attitude_equals_the_vectorized_rows_to_the_bit():
+    rng = np.random.default_rng(3)
+    acc = rng.normal(0.0, 3.0, (2000, 3))
+    acc[::4, 2] = 0.0
+    acc[::7] = 0.0  # hover: signed zeros must match too
+    for yaw in (0.0, 0.7, -2.9):
+        rows = thrust_attitude(acc, yaw)
+        one = np.array([thrust_attitude_one(a, yaw) for a in acc])
+        assert rows.tobytes() == one.tobytes()
+    with pytest.raises(ValueError, match="zero thrust"):
+        thrust_attitude_one(np.array([0.0, 0.0, -GRAVITY]))
 
 
 def test_gimbal_keeps_nadir_and_rigid_tilts():

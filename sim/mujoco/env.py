@@ -29,7 +29,7 @@ import numpy as np
 
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
-from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step
+from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation
 from sim.config import TaskConfig
 from sim.dynamics import move
 from sim.fov import in_fov
@@ -46,6 +46,7 @@ from sim.mujoco.flight import (
     segment_duration,
     small_rotations,
     thrust_attitude,
+    thrust_attitude_one,
     yaw_rotation,
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
@@ -95,10 +96,60 @@ class FlightPath(NamedTuple):
     """(k, 3) accelerations, m/s²."""
 
 
-def flight_path(
+class Flight(NamedTuple):
+    """One rest-to-rest flight with its random draws made (:func:`plan_flight`).
+
+    Its end pose costs a few scalar operations (:meth:`end`); the poses at every
+    physics substep (:meth:`path`) are computed only where something shows them
+    (a video, :attr:`LandmarkLocalizationMuJoCoEnv.flight_log`). The end pose is
+    the path's last row to the bit: the same operations in the same order.
+    """
+
+    start: np.ndarray
+    """(3,) start position, m."""
+    goal: np.ndarray
+    """(3,) end position, m."""
+    duration: float
+    """Duration, s."""
+    times: np.ndarray
+    """(k,) substep times, s."""
+    jitter: np.ndarray
+    """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
+    residual: np.ndarray
+    """(k, 3) gimbal pointing residual at the substeps, rad."""
+    yaw: float
+    """Heading held, rad."""
+    commanded: np.ndarray | None
+    """The gimbal's commanded camera rotation (None: rigid mount)."""
+    config: FidelityConfig
+    """The preset flown."""
+
+    def end(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(position (3,), body rotation (3, 3), camera rotation (3, 3))`` at the last substep."""
+        acc = sample_segment(self.start, self.goal, self.times[-1:], self.duration, self.config.flight)[2][0]
+        roll, pitch = self.jitter[-1]
+        body = small_rotation(np.array([roll, pitch, 0.0])) @ thrust_attitude_one(acc, self.yaw)
+        if self.commanded is None:
+            return self.goal, body, body @ NADIR_CAMERA
+        return self.goal, body, small_rotation(self.residual[-1]) @ self.commanded
+
+    def path(self) -> FlightPath:
+        """The flight at every substep."""
+        substeps = len(self.times)
+        pos, _, acc = sample_segment(self.start, self.goal, self.times, self.duration, self.config.flight)
+        pos[-1] = self.goal
+        bodies = small_rotations(np.c_[self.jitter, np.zeros(substeps)]) @ thrust_attitude(acc, self.yaw)
+        if self.commanded is None:
+            cameras = bodies @ NADIR_CAMERA
+        else:
+            cameras = small_rotations(self.residual) @ self.commanded
+        return FlightPath(pos, bodies, cameras, self.duration, self.times, acc)
+
+
+def plan_flight(
     start: np.ndarray, goal: np.ndarray, fidelity: FidelityConfig, flight: FlightState, substeps: int
-) -> FlightPath:
-    """One rest-to-rest flight of the preset's multicopter model, sampled at ``substeps`` times.
+) -> Flight:
+    """One rest-to-rest flight of the preset's multicopter model over ``substeps`` physics substeps.
 
     The path and its acceleration from the velocity profile, the body's attitude
     from the thrust direction turned by the hover disturbance, the camera on its
@@ -106,12 +157,16 @@ def flight_path(
     disturbance and residual states advance (its ``commanded`` is set). Both
     MuJoCo environments fly through it.
 
+    Raises:
+        ValueError: For non-finite waypoints.
+
     """
     cfg = fidelity
+    start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
+    if not (np.all(np.isfinite(start)) and np.all(np.isfinite(goal))):
+        raise ValueError("waypoints must be finite")
     duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
     times = duration * np.arange(1, substeps + 1) / substeps
-    pos, _, acc = sample_segment(start, goal, times, duration, cfg.flight)
-    pos[-1] = goal
     yaw = float(np.radians(cfg.flight.yaw_deg))
     dt = duration / substeps
     jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
@@ -119,15 +174,15 @@ def flight_path(
     residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
                                  float(np.radians(cfg.mount.residual_std)), flight.rng)  # fmt: skip
     flight.jitter, flight.residual = jitter[-1], residual[-1]
-    bodies = small_rotations(np.c_[jitter, np.zeros(substeps)]) @ thrust_attitude(acc, yaw)
-    if cfg.mount.mount == "gimbal":
-        commanded = yaw_rotation(yaw) @ NADIR_CAMERA
-        cameras = small_rotations(residual) @ commanded
-        flight.commanded = commanded
-    else:
-        cameras = bodies @ NADIR_CAMERA
-        flight.commanded = None
-    return FlightPath(pos, bodies, cameras, duration, times, acc)
+    flight.commanded = yaw_rotation(yaw) @ NADIR_CAMERA if cfg.mount.mount == "gimbal" else None
+    return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
+
+
+def flight_path(
+    start: np.ndarray, goal: np.ndarray, fidelity: FidelityConfig, flight: FlightState, substeps: int
+) -> FlightPath:
+    """:func:`plan_flight` sampled at every substep (:meth:`Flight.path`)."""
+    return plan_flight(start, goal, fidelity, flight, substeps).path()
 
 
 class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
@@ -237,8 +292,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._substep_frames: list[np.ndarray] = []
         self._last_reading: SensorReading | None = None
         self._flight = FlightState.zero()
-        self.flight_log: dict[str, np.ndarray] = {}
-        """Substep times (s), positions, accelerations and body quaternions of the last flight."""
+        self._last_flight: Flight | None = None
+        self._flight_log: dict[str, np.ndarray] | None = {}
+        self._quat = np.zeros(4)
         self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude))
         """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
         self.image_consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude, navigation=False))
@@ -274,7 +330,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         mujoco.mj_forward(self.model, self.data)
         self._substep_frames = []
         self._last_reading = None
-        self.flight_log = {}
+        self._last_flight, self._flight_log = None, {}
         scale = self.fidelity.variance_scale
         self._shared = scale * np.array([self.fidelity.shared_variance_of(self._objects[j % len(self._objects)].name)
                                          for j in range(n)])  # fmt: skip
@@ -339,31 +395,69 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         gimbal (with its residual) or rigid. The navigation error advances with
         the task's step (:class:`~sim.landmark_env.LandmarkLocalization2DEnv`), by
         the same flight time.
+
+        The scene is kinematic (a mocap quadrotor, no degrees of freedom), so what
+        the camera sees after the flight depends on its end pose alone: the
+        substeps are stepped one by one only where a video captures them or the
+        model has dynamics; otherwise the end pose is set and the clock advanced
+        by the same substeps.
         """
         cfg, f = self.fidelity, self._flight
         start = self.data.mocap_pos[self._quad_mocap].copy()
         goal = np.array([target[0], target[1], self.scene_config.camera.altitude])
         steps = self.scene_config.substeps
-        pos, bodies, cameras, duration, times, acc = flight_path(start, goal, cfg, f, steps)
+        flight = plan_flight(start, goal, cfg, f, steps)
+        self._last_flight, self._flight_log = flight, None
+        capture = self.capture_substeps and self.render_mode == "rgb_array"
+        if capture or self.model.nv > 0:
+            self._fly_substeps(flight, capture)
+        else:
+            _, body, camera = flight.end()
+            mujoco.mju_mat2Quat(self._quat, body.ravel())
+            self.data.mocap_pos[self._quad_mocap] = goal
+            self.data.mocap_quat[self._quad_mocap] = self._quat
+            mujoco.mju_mat2Quat(self._quat, (body.T @ camera @ _GL_TO_CV).ravel())
+            self.model.cam_quat[self._down_cam] = self._quat
+            clock, dt = float(self.data.time), float(self.model.opt.timestep)
+            for _ in range(steps):  # mj_step's clock, one timestep per substep
+                clock += dt
+            self.data.time = clock
+        f.duration = flight.duration
+        mujoco.mj_forward(self.model, self.data)
+
+    def _fly_substeps(self, flight: Flight, capture: bool) -> None:
+        """Step the physics through every substep of ``flight``, keeping a frame of each but the last if ``capture``."""
+        pos, bodies, cameras, _, _, _ = flight.path()
+        steps = len(pos)
         # MuJoCo's cam_quat is relative to the body, in OpenGL camera axes (camera_quat_in_body).
         relative = np.swapaxes(bodies, 1, 2) @ cameras @ _GL_TO_CV
-        quats = np.zeros((steps, 4))
-        cam_quat = np.zeros(4)
+        quat = np.zeros(4)
         for k in range(steps):
-            mujoco.mju_mat2Quat(quats[k], bodies[k].ravel())
+            mujoco.mju_mat2Quat(quat, bodies[k].ravel())
             self.data.mocap_pos[self._quad_mocap] = pos[k]
-            self.data.mocap_quat[self._quad_mocap] = quats[k]
-            capture = self.capture_substeps and self.render_mode == "rgb_array" and k < steps - 1
-            if capture or k == steps - 1:
-                mujoco.mju_mat2Quat(cam_quat, relative[k].ravel())
-                self.model.cam_quat[self._down_cam] = cam_quat
+            self.data.mocap_quat[self._quad_mocap] = quat
+            frame = capture and k < steps - 1
+            if frame or k == steps - 1:
+                mujoco.mju_mat2Quat(quat, relative[k].ravel())
+                self.model.cam_quat[self._down_cam] = quat
             mujoco.mj_step(self.model, self.data)
-            if capture:
+            if frame:
                 mujoco.mj_forward(self.model, self.data)
                 self._substep_frames.append(self._composite(sensor_images=False))
-        f.duration = duration
-        self.flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
-        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def flight_log(self) -> dict[str, np.ndarray]:
+        """Substep times (s), positions, accelerations and body quaternions of the last flight (empty before one).
+
+        Computed from the flight when first asked for, so steps that nobody logs pay nothing for it.
+        """
+        if self._flight_log is None:
+            pos, bodies, _, _, times, acc = self._last_flight.path()
+            quats = np.zeros((len(times), 4))
+            for k in range(len(times)):
+                mujoco.mju_mat2Quat(quats[k], bodies[k].ravel())
+            self._flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
+        return self._flight_log
 
     def sensor_images(self) -> tuple[np.ndarray, np.ndarray]:
         """Render the downward camera now: ``(true depth (H, W) metres, ground-truth labels (H, W))``."""

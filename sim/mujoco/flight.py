@@ -246,10 +246,46 @@ def thrust_attitude(acceleration: np.ndarray, yaw: float = 0.0, gravity: float =
     z = thrust / norm
     # Mellinger & Kumar (ICRA 2011): x_b ⊥ y_c = (−sin ψ, cos ψ, 0), so the ZYX yaw is exactly ψ.
     side = np.broadcast_to(np.array([-math.sin(yaw), math.cos(yaw), 0.0]), z.shape)
-    x = np.cross(side, z)
+    out = np.empty((*z.shape, 3))
+    x, y = out[..., 0], out[..., 1]
+    _cross(side, z, x)
     x /= np.linalg.norm(x, axis=-1, keepdims=True)
-    y = np.cross(z, x)
-    return np.stack([x, y, z], axis=-1)
+    _cross(z, x, y)
+    out[..., 2] = z
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out[...] = a × b`` for (..., 3) arrays: the products and differences of ``np.cross``, in its order."""
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def thrust_attitude_one(acceleration: np.ndarray, yaw: float = 0.0, gravity: float = GRAVITY) -> np.ndarray:
+    """:func:`thrust_attitude` of one acceleration (3,) in scalar arithmetic, (3, 3).
+
+    The same operations in the same order as a row of the vectorized form (the
+    norms sum x² + y² first, then z², as NumPy's reduction over the last axis
+    does), so the result equals that row to the bit at a fraction of the cost of
+    NumPy calls on three numbers.
+
+    Raises:
+        ValueError: Where the thrust would vanish (free fall).
+
+    """
+    ax, ay, az = (float(v) for v in acceleration)
+    tx, ty, tz = ax + 0.0, ay + 0.0, az + gravity
+    norm = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if norm < 1e-9:
+        raise ValueError("zero thrust: the acceleration cancels gravity")
+    zx, zy, zz = tx / norm, ty / norm, tz / norm
+    sx, sy, sz = -math.sin(yaw), math.cos(yaw), 0.0
+    xx, xy, xz = sy * zz - sz * zy, sz * zx - sx * zz, sx * zy - sy * zx
+    xn = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / xn, xy / xn, xz / xn
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
 
 
 def tilt_angle(rotation: np.ndarray) -> np.ndarray:
@@ -334,24 +370,33 @@ def small_rotations(angles: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(a[:, 0]), np.sin(a[:, 0])
     cp, sp = np.cos(a[:, 1]), np.sin(a[:, 1])
     cy, sy = np.cos(a[:, 2]), np.sin(a[:, 2])
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-            np.stack([-sp, cp * sr, cp * cr], axis=-1),
-        ],
-        axis=1,
-    )
+    out = np.empty((len(a), 3, 3))
+    out[:, 0, 0] = cy * cp
+    out[:, 0, 1] = cy * sp * sr - sy * cr
+    out[:, 0, 2] = cy * sp * cr + sy * sr
+    out[:, 1, 0] = sy * cp
+    out[:, 1, 1] = sy * sp * sr + cy * cr
+    out[:, 1, 2] = sy * sp * cr - cy * sr
+    out[:, 2, 0] = -sp
+    out[:, 2, 1] = cp * sr
+    out[:, 2, 2] = cp * cr
+    return out
 
 
 def gauss_markov_path(start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator):
-    """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact, vectorized)."""
+    """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact).
+
+    The draws are one array (k, ...) of standard normals; the recursion
+    e ← φ e + w runs on Python floats (k is the substep count, 10, over two or
+    three components: NumPy calls on such tiny vectors cost more than the
+    arithmetic), the same two IEEE operations per value as on arrays.
+    """
     start = np.asarray(start, dtype=float)
     phi = math.exp(-dt / tau) if dt > 0 else 1.0
     w = std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape))
-    out = np.empty_like(w)
-    prev = start
-    for i in range(k):  # k is the substep count (10): a short loop over whole vectors
-        prev = phi * prev + w[i]
-        out[i] = prev
-    return out
+    prev = start.ravel().tolist()
+    rows = []
+    for noise in w.reshape(k, -1).tolist():
+        prev = [phi * p + n for p, n in zip(prev, noise, strict=True)]
+        rows.append(prev)
+    return np.array(rows, dtype=float).reshape(w.shape)
