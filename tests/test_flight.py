@@ -14,6 +14,7 @@ from sim.mujoco.flight import (
     FlightConfig,
     camera_quat_in_body,
     camera_rotation,
+    end_acceleration,
     rotation_to_quat,
     sample_segment,
     scalar_profile,
@@ -96,6 +97,19 @@ def test_one_row_thrust_attitude_equals_the_vectorized_rows_to_the_bit():
         assert rows.tobytes() == one.tobytes()
     with pytest.raises(ValueError, match="zero thrust"):
         thrust_attitude_one(np.array([0.0, 0.0, -GRAVITY]))
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "trapezoidal", "linear"])
+def test_end_acceleration_equals_the_profile_to_the_bit(profile):
+    rng = np.random.default_rng(4)
+    cfg = FlightConfig(profile=profile)
+    for _ in range(200):
+        d = float(rng.uniform(0.0, 12.0))
+        duration = segment_duration(d, cfg) * float(rng.choice([1.0, 1.3]))
+        t = np.r_[rng.uniform(-0.1, 1.1, 20) * duration, 0.0, duration, duration * 10 / 10]
+        _, _, a = scalar_profile(t, d, duration, profile, cfg.max_acceleration)
+        one = [end_acceleration(float(x), d, duration, profile, cfg.max_acceleration) for x in t]
+        assert np.array(one).tobytes() == a.tobytes()
 
 
 def test_gimbal_keeps_nadir_and_rigid_tilts():

@@ -37,6 +37,8 @@ from scipy.stats import chi2
 
 GATE_PROBABILITY = 0.999
 """Innovation gate of the evaluation filter (χ² with 2 degrees of freedom)."""
+GATE = float(chi2.ppf(GATE_PROBABILITY, 2))
+"""The gate's threshold on the innovation's squared Mahalanobis length (computed once: SciPy's ppf is slow)."""
 
 
 @dataclass(frozen=True)
@@ -105,6 +107,19 @@ class ConsistencyFilter:
         # The last two states are the landmark's own shape bias (constant, variance per landmark at reset).
         self.components = [*components, BiasComponent("planar", 0.0, math.inf)]
         self.dim = 2 + sum(c.size for c in self.components)
+        # The measurement matrix: identity on the centre and every planar bias; yaw columns get the lever per detection.
+        self._h = np.zeros((2, self.dim))
+        self._h[:, :2] = np.eye(2)
+        self._yaw_columns: list[int] = []
+        k = 2
+        for c in self.components:
+            if c.kind == "planar":
+                self._h[:, k : k + 2] = np.eye(2)
+            else:
+                self._yaw_columns.append(k)
+            k += c.size
+        self._eye2, self._eye = np.eye(2), np.eye(self.dim)
+        self._transition: tuple | None = None
         self.mean: np.ndarray | None = None
         self.cov: np.ndarray | None = None
         self.measured: np.ndarray | None = None
@@ -135,16 +150,19 @@ class ConsistencyFilter:
 
     def predict(self, dt: float) -> None:
         """Advance the biases by ``dt`` seconds (exact Gauss–Markov discretization)."""
-        phi = np.ones(self.dim)
-        q = np.zeros(self.dim)
-        k = 2
-        for c in self.components:
-            f = math.exp(-dt / c.tau) if dt > 0 and math.isfinite(c.tau) else 1.0
-            phi[k : k + c.size] = f
-            q[k : k + c.size] = c.std**2 * (1.0 - f * f)
-            k += c.size
+        if self._transition is None or self._transition[0] != dt:  # most steps fly the nominal duration
+            phi = np.ones(self.dim)
+            q = np.zeros(self.dim)
+            k = 2
+            for c in self.components:
+                f = math.exp(-dt / c.tau) if dt > 0 and math.isfinite(c.tau) else 1.0
+                phi[k : k + c.size] = f
+                q[k : k + c.size] = c.std**2 * (1.0 - f * f)
+                k += c.size
+            self._transition = (dt, phi, phi[None, :, None], phi[None, None, :], np.diag(q))
+        _, phi, rows, cols, noise = self._transition
         self.mean *= phi
-        self.cov = self.cov * phi[None, :, None] * phi[None, None, :] + np.diag(q)
+        self.cov = self.cov * rows * cols + noise
 
     def update(self, measured: np.ndarray, z: np.ndarray, white_var: np.ndarray, camera_xy: np.ndarray) -> None:
         """Fuse the detections of one step.
@@ -157,28 +175,26 @@ class ConsistencyFilter:
             camera_xy: The camera's estimated planar position (2,) (for the yaw lever).
 
         """
+        camera = np.asarray(camera_xy, dtype=float)
+        eye2, eye = self._eye2, self._eye
         for j in np.flatnonzero(measured):
-            h = np.zeros((2, self.dim))
-            h[:, :2] = np.eye(2)
-            r = np.asarray(z[j], dtype=float) - np.asarray(camera_xy, dtype=float)
-            k = 2
-            for c in self.components:
-                if c.kind == "planar":
-                    h[:, k : k + 2] = np.eye(2)
-                else:
-                    h[:, k] = (-r[1], r[0])
-                k += c.size
+            h = self._h.copy()
+            zj = np.asarray(z[j], dtype=float)
+            r = zj - camera
+            for k in self._yaw_columns:
+                h[:, k] = (-r[1], r[0])
             p = self.cov[j]
-            s = h @ p @ h.T + np.eye(2) * float(white_var[j])
-            innov = np.asarray(z[j], dtype=float) - h @ self.mean[j]
-            if float(innov @ np.linalg.solve(s, innov)) > chi2.ppf(GATE_PROBABILITY, 2):
+            v = eye2 * float(white_var[j])
+            s = h @ p @ h.T + v
+            innov = zj - h @ self.mean[j]
+            if float(innov @ np.linalg.solve(s, innov)) > GATE:
                 self.rejected += 1
                 continue
             gain = p @ h.T @ np.linalg.inv(s)
             self.mean[j] = self.mean[j] + gain @ innov
-            ikh = np.eye(self.dim) - gain @ h
+            ikh = eye - gain @ h
             # Joseph form: stays symmetric positive definite however small V is.
-            self.cov[j] = ikh @ p @ ikh.T + gain @ (np.eye(2) * float(white_var[j])) @ gain.T
+            self.cov[j] = ikh @ p @ ikh.T + gain @ v @ gain.T
             self.measured[j] = True
 
     def nees(self, truth: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -41,6 +42,7 @@ from sim.mujoco.fidelity import FidelityConfig, own_pose, resolve_fidelity
 from sim.mujoco.flight import (
     _GL_TO_CV,
     NADIR_CAMERA,
+    end_acceleration,
     gauss_markov_path,
     sample_segment,
     segment_duration,
@@ -126,7 +128,11 @@ class Flight(NamedTuple):
 
     def end(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(position (3,), body rotation (3, 3), camera rotation (3, 3))`` at the last substep."""
-        acc = sample_segment(self.start, self.goal, self.times[-1:], self.duration, self.config.flight)[2][0]
+        fc = self.config.flight
+        delta = self.goal - self.start
+        dist = float(np.linalg.norm(delta))
+        unit = delta / dist if dist > 0 else np.zeros_like(delta)
+        acc = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration) * unit
         roll, pitch = self.jitter[-1]
         body = small_rotation(np.array([roll, pitch, 0.0])) @ thrust_attitude_one(acc, self.yaw)
         if self.commanded is None:
@@ -163,16 +169,17 @@ def plan_flight(
     """
     cfg = fidelity
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
-    if not (np.all(np.isfinite(start)) and np.all(np.isfinite(goal))):
+    if not all(map(math.isfinite, start.tolist() + goal.tolist())):
         raise ValueError("waypoints must be finite")
     duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
     times = duration * np.arange(1, substeps + 1) / substeps
-    yaw = float(np.radians(cfg.flight.yaw_deg))
+    # math.radians multiplies by the same double π/180 as np.radians.
+    yaw = math.radians(cfg.flight.yaw_deg)
     dt = duration / substeps
     jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
-                               float(np.radians(cfg.flight.attitude_jitter_std)), flight.rng)  # fmt: skip
+                               math.radians(cfg.flight.attitude_jitter_std), flight.rng)  # fmt: skip
     residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
-                                 float(np.radians(cfg.mount.residual_std)), flight.rng)  # fmt: skip
+                                 math.radians(cfg.mount.residual_std), flight.rng)  # fmt: skip
     flight.jitter, flight.residual = jitter[-1], residual[-1]
     flight.commanded = yaw_rotation(yaw) @ NADIR_CAMERA if cfg.mount.mount == "gimbal" else None
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
@@ -344,7 +351,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             target = self._next_position(action)
             self.fly(target)
         obs, reward, terminated, truncated, info = super().step(action)  # senses through _sense
-        if target is not None and not np.allclose(self.agent, target):
+        # Both positions come from the same move with the same arguments, so they agree exactly.
+        if target is not None and not (self.agent == target).all():
             raise RuntimeError(f"the quadrotor flew to {target.tolist()} but the task moved to {self.agent.tolist()}")
         reading = self._last_reading
         det = reading.detection

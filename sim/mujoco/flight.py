@@ -200,6 +200,37 @@ def scalar_profile(
     return s, v, a
 
 
+def end_acceleration(t: float, distance: float, duration: float, profile: str, max_acceleration: float) -> float:
+    """The acceleration of :func:`scalar_profile` at one time ``t`` (seconds), m/s², in scalar arithmetic.
+
+    The same operations in the same order as ``scalar_profile(...)[2]`` (tested to
+    the bit), for the one sample a step needs when nobody looks at its substeps.
+
+    Raises:
+        ValueError: For an unknown profile, or a trapezoid that cannot make ``duration``.
+
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"unknown flight profile {profile!r}; choose from {list(PROFILES)}")
+    _check("end_acceleration", "duration", duration, positive=True)
+    d, T = float(distance), float(duration)
+    t = min(max(float(t), 0.0), T)
+    if profile == "linear":
+        return 0.0
+    if profile == "min_jerk":
+        tau = t / T
+        return d / T**2 * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    acc = float(max_acceleration)
+    disc = (acc * T) ** 2 - 4.0 * acc * d
+    if disc < -1e-9 * max(1.0, (acc * T) ** 2):
+        raise ValueError(f"a trapezoid at {acc} m/s² cannot fly {d} m in {T} s (needs {2 * math.sqrt(d / acc):.3g} s)")
+    cruise = 0.5 * (acc * T - math.sqrt(max(disc, 0.0)))
+    ta = cruise / acc if acc > 0 else 0.0
+    if t <= 0 or t >= T:
+        return 0.0
+    return acc if t < ta else -acc if t > T - ta else 0.0
+
+
 def sample_segment(
     start: np.ndarray, goal: np.ndarray, times: np.ndarray, duration: float, config: FlightConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -23,6 +23,7 @@ import ctypes.util
 import importlib
 import os
 import sys
+from collections.abc import Callable
 
 BACKENDS: tuple[str, ...] = ("egl", "osmesa")
 """Headless backends, in order of preference."""
@@ -195,3 +196,28 @@ def gl_context_class(backend: str | None) -> type:
     except Exception as exc:  # ImportError, OSError or PyOpenGL errors for a missing library
         raise RenderBackendError(missing_backend_message(f"{backend}: {exc}")) from None
     return GLContext
+
+
+def _never() -> bool:
+    return False
+
+
+def current_check(context: object) -> Callable[[], bool]:
+    """A test of whether MuJoCo GL ``context`` is the calling thread's current one.
+
+    Making a context current costs far more under EGL than asking which one is
+    (PyOpenGL's checked ``eglMakeCurrent``), and a renderer that renders every
+    step is almost always current already. Under EGL the test asks the driver,
+    so a context another renderer made current in between is always noticed;
+    other backends answer False (their context is made current every time).
+    """
+    handle = getattr(context, "_context", None)
+    if handle is None or type(context).__module__ != "mujoco.egl":
+        return _never
+    from mujoco.egl import egl_ext
+
+    def is_current() -> bool:
+        current = egl_ext.eglGetCurrentContext()
+        return bool(current) and current.address == handle.address
+
+    return is_current

@@ -20,6 +20,7 @@ from sim.mujoco.gl import (
     RenderBackendError,
     check_context_owner,
     check_fork_safety,
+    current_check,
     gl_context_class,
     missing_backend_message,
     note_context_created,
@@ -68,13 +69,17 @@ class OffscreenRenderer:
         self.model = model
         self._backend = backend
         self._gl = None
+        self._is_current = current_check(None)
         self._con = None
         self._owner: int | None = None
         self._scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._rgb = np.empty(0, dtype=np.uint8)
+        self._rgb_bytes = np.zeros(1, dtype=np.uint8)
         self._depth = np.empty(0, dtype=np.float32)
+        self._metric = np.empty(0)
+        self._rects: dict[tuple[int, int], mujoco.MjrRect] = {}
         self._make_context(width, height)
 
     # -- contexts ---------------------------------------------------------------------
@@ -87,6 +92,7 @@ class OffscreenRenderer:
         cls = gl_context_class(self._backend)
         try:
             self._gl = cls(glob.offwidth, glob.offheight)
+            self._is_current = current_check(self._gl)
             self._owner = os.getpid()
             note_context_created()
             self._gl.make_current()
@@ -167,22 +173,44 @@ class OffscreenRenderer:
         if self._con is None:
             raise RuntimeError("renderer is closed")
         self.ensure_size(width, height)
-        self._gl.make_current()
+        if not self._is_current():
+            self._gl.make_current()
         self._camera.fixedcamid = camera_id
         mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         if decorate is not None:
             decorate(self._scene)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
-        rect = mujoco.MjrRect(0, 0, width, height)
+        rect = self._rect(width, height)
         mujoco.mjr_render(rect, self._scene, self._con)
         return rect
 
+    def _rect(self, width: int, height: int) -> mujoco.MjrRect:
+        rect = self._rects.get((width, height))
+        if rect is None:
+            rect = self._rects[(width, height)] = mujoco.MjrRect(0, 0, width, height)
+        return rect
+
     def _buffers(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """The read-back buffers of a size, allocated once: RGB (H, W, 3) uint8 and the z-buffer (H, W) float32.
+
+        The RGB buffer has one spare byte at its end, so :meth:`_segment_ids` can
+        read each pixel's three bytes as one unaligned 32-bit word.
+        """
         if self._rgb.shape != (height, width, 3):
-            self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+            self._rgb_bytes = np.zeros(height * width * 3 + 1, dtype=np.uint8)
+            self._rgb = self._rgb_bytes[:-1].reshape(height, width, 3)
             self._depth = np.empty((height, width), dtype=np.float32)
         return self._rgb, self._depth
+
+    def _segment_ids(self, height: int, width: int) -> np.ndarray:
+        """Segmentation colour R | G << 8 | B << 16 of every pixel of the RGB buffer, (H, W) uint32.
+
+        One little-endian word per pixel, starting at its R byte and masked to
+        three bytes: the same integers as combining the channels one by one.
+        """
+        words = np.ndarray((height, width), dtype="<u4", buffer=self._rgb_bytes, strides=(3 * width, 3))
+        return words & np.uint32(0xFFFFFF)
 
     def rgb(
         self,
@@ -237,9 +265,10 @@ class OffscreenRenderer:
             geom = scene.geoms[k]
             if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.segid >= 0:
                 lut[geom.segid + 1] = geom_labels[geom.objid]
-        ids = rgb[..., 0].astype(np.int32) | (rgb[..., 1].astype(np.int32) << 8) | (rgb[..., 2].astype(np.int32) << 16)
-        labels = lut[np.minimum(ids, scene.ngeom)]
-        return self.linear_depth(np.flipud(depth)), np.flipud(labels).copy()
+        # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first.
+        ids = self._segment_ids(height, width)[::-1]
+        labels = lut[np.minimum(ids, np.uint32(scene.ngeom))]
+        return self.linear_depth(np.flipud(depth)), labels
 
     def depth(
         self, data: mujoco.MjData, camera_id: int, width: int, height: int, option: mujoco.MjvOption
@@ -254,13 +283,21 @@ class OffscreenRenderer:
         """Reverse-Z buffer values -> metric depth, metres (float32).
 
         With reverse Z the buffer holds b = n (f − z) / ((f − n) z) for eye depth
-        z, near n and far f, so z = f n / ((f − n) b + n).
+        z, near n and far f, so z = f n / ((f − n) b + n), evaluated in float64
+        in a buffer kept across calls.
         """
         extent = float(self.model.stat.extent)
         near = float(self.model.vis.map.znear) * extent
         far = float(self.model.vis.map.zfar) * extent
-        b = zbuffer.astype(np.float64)
-        return (far * near / ((far - near) * b + near)).astype(np.float32)
+        zbuffer = np.asarray(zbuffer)
+        if self._metric.shape != zbuffer.shape:
+            self._metric = np.empty(zbuffer.shape)
+        b = self._metric
+        np.copyto(b, zbuffer)
+        np.multiply(far - near, b, out=b)
+        np.add(b, near, out=b)
+        np.divide(far * near, b, out=b)
+        return b.astype(np.float32)
 
 
 def camera_id(model: mujoco.MjModel, name: str) -> int:

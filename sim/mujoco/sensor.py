@@ -159,6 +159,8 @@ class SensorChain(RenderedSensor):
                  for j in range(n_landmarks)]  # fmt: skip
         self.reach = np.array([r[0] for r in reach])
         self.reach_var = np.array([r[1] for r in reach])
+        self._constants_key: tuple | None = None
+        self._constants_value = (0.0, 0.0)
 
     def measure(
         self,
@@ -179,14 +181,25 @@ class SensorChain(RenderedSensor):
         det, noisy, seen = perceive(frame, pose_error, means, mean_std, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.white_variance(det)
         wrong = false_associations(det.detected, seen, labels)
-        return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white, wrong)
+        return SensorReading(det, noisy, seen, white + self._constants()[0], white, wrong)
+
+    def _constants(self) -> tuple[float, float]:
+        """The pose part of V (m²) and the depth σ at the ground (m) of the current preset and camera.
+
+        They depend on the settings alone, so they are computed again only when
+        :attr:`fidelity` or :attr:`camera` is replaced.
+        """
+        key = (self.fidelity, self.camera)
+        if self._constants_key is None or any(a is not b for a, b in zip(self._constants_key, key, strict=True)):
+            cfg, alt = self.fidelity, self.camera.altitude
+            self._constants_value = (cfg.pose_variance(alt), cfg.depth_std(alt, self.intrinsics.fx))
+            self._constants_key = key
+        return self._constants_value
 
     def white_variance(self, det) -> np.ndarray:
         """Per-axis V of the image part of each detection, m²: calibrated fit, plus the truncation terms."""
         cfg = self.fidelity
-        var = np.asarray(
-            cfg.measurement.variance(det.pixels, cfg.depth_std(self.camera.altitude, self.intrinsics.fx)), dtype=float
-        )
+        var = np.asarray(cfg.measurement.variance(det.pixels, self._constants()[1]), dtype=float)
         if cfg.use_truncated:
             var = var + det.truncated * (self.reach_var + cfg.truncated_variance)
         return var
