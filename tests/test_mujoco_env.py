@@ -5,6 +5,7 @@ import resource
 import warnings
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -289,3 +290,34 @@ def test_benchmark_function():
     assert np.isfinite(steps_per_s) and 1 < steps_per_s < 1e5
     with pytest.raises(ValueError):
         benchmark_mujoco_env(0)
+
+
+@pytest.mark.parametrize("fidelity", ["realistic", "harsh"])
+def test_the_sensor_floor_gives_the_images_of_the_whole_ground(fidelity):
+    env = _Env(n_landmarks=5, fidelity=fidelity)
+    sensor, res = env.sensor, env.scene_config.camera.resolution
+
+    def both():
+        whole = env.renderer.depth_and_segmentation(
+            env.data, sensor.camera_id, res, res, sensor.option, sensor.geom_labels
+        )
+        return whole, sensor.images(env.data)
+
+    try:
+        rng = np.random.default_rng(0)
+        env.reset(seed=1)
+        for _ in range(env.task.horizon):
+            env.step(rng.uniform(-1, 1, 2))
+            assert sensor.sees_sensor_floor_only(env.data)
+            (depth, labels), (floor_depth, floor_labels) = both()
+            assert depth.tobytes() == floor_depth.tobytes() and labels.tobytes() == floor_labels.tobytes()
+        # In its last inner cells and beyond them (where the pass falls back to the whole ground).
+        reach = sensor.floor_reach
+        for agent, inside in (([reach - 2.3, 2.0 - reach], True), ([reach - 1.0, 0.0], False)):
+            env.data.mocap_pos[env._quad_mocap][:2] = agent
+            mujoco.mj_forward(env.model, env.data)
+            assert sensor.sees_sensor_floor_only(env.data) == inside
+            (depth, labels), (floor_depth, floor_labels) = both()
+            assert depth.tobytes() == floor_depth.tobytes() and labels.tobytes() == floor_labels.tobytes()
+    finally:
+        env.close()

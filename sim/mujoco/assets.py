@@ -67,6 +67,8 @@ USER_RGBA: tuple[tuple[float, float, float, float], ...] = tuple(LANDMARK_RGBA.v
 
 # -- element names ---------------------------------------------------------------------
 FLOOR_GEOM = "floor"
+SENSOR_FLOOR_GEOM = "sensor_floor"
+"""The part of the ground that the downward camera's depth and segmentation pass draws (sim.mujoco.sensor)."""
 QUADROTOR_BODY = "quadrotor"
 DOWN_CAMERA = "downward"
 """The quadrotor's downward depth + segmentation camera."""
@@ -89,6 +91,8 @@ GROUP_LANDMARK_VISUAL = 2
 """Landmark visuals."""
 GROUP_COLLISION = 3
 """Collision geoms: never rendered."""
+GROUP_SENSOR_FLOOR = 4
+"""The sensor floor: drawn in place of the floor by the downward camera's depth and segmentation pass only."""
 
 DOWN_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_LANDMARK_VISUAL)
 CHASE_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_ROBOT_VISUAL, GROUP_LANDMARK_VISUAL)

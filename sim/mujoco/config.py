@@ -59,6 +59,14 @@ class SceneConfig:
             about 10× for the shadow map).
         ground_half_size: Half-side of the rendered ground plane, metres (it
             must cover everywhere the quadrotor can fly plus the footprint).
+        sensor_floor_half_size: Half-side of the sensor floor, metres (0: none):
+            a copy of the central part of the ground, made of the very same grid
+            quads, that the depth and segmentation pass draws instead of the
+            whole ground while the camera sees only ground inside it (MuJoCo
+            draws every quad of a plane each frame, and the whole ground is
+            about 40 000 of them: most of the render's cost on a software
+            rasterizer). The images are the same to the bit; it should cover
+            where the quadrotor flies (the landmark area plus the footprint).
         timestep: Physics timestep, seconds.
         substeps: Physics steps per environment step; the quadrotor's mocap
             target is interpolated over them so videos are smooth.
@@ -75,6 +83,7 @@ class SceneConfig:
     camera: CameraConfig = field(default_factory=CameraConfig)
     shadows: bool = False
     ground_half_size: float = 80.0
+    sensor_floor_half_size: float = 24.0
     timestep: float = 0.01
     substeps: int = 10
     chase_width: int = 480
@@ -90,6 +99,11 @@ class SceneConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"SceneConfig.{name} must be a positive number, got {value!r}")
+        floor = self.sensor_floor_half_size
+        if isinstance(floor, bool) or not isinstance(floor, int | float) or not 0 <= floor < self.ground_half_size:
+            raise ValueError(
+                f"SceneConfig.sensor_floor_half_size must be in [0, ground_half_size) metres, got {floor!r}"
+            )
         if self.znear >= self.zfar or self.znear >= self.camera.altitude:
             raise ValueError(f"need znear < altitude and znear < zfar, got znear={self.znear}, zfar={self.zfar}")
         for name in ("substeps", "chase_width", "chase_height"):

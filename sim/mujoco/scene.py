@@ -167,6 +167,36 @@ def add_world(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     )
 
 
+def plane_cell(half_size: float, spacing: float) -> float:
+    """Half-side of the grid cells MuJoCo draws a plane of ``half_size`` with, metres.
+
+    MuJoCo's renderer divides a finite plane into cells of half-side
+    max(spacing, half_size / (mjMAXPLANEGRID − 2)) laid out from its centre, so a
+    smaller plane at the same place with this cell size as its spacing is drawn
+    with the same grid lines.
+    """
+    return max(spacing, half_size / (mujoco.mjMAXPLANEGRID - 2))
+
+
+def add_sensor_floor(spec: mujoco.MjSpec, config: SceneConfig) -> None:
+    """The sensor floor (:attr:`SceneConfig.sensor_floor_half_size`): the ground's central square, same grid.
+
+    A plane at the ground's pose whose grid cells are the ground's own, in a
+    group only the depth and segmentation pass shows; it collides with nothing.
+    """
+    half = config.sensor_floor_half_size
+    if half <= 0:
+        return
+    spec.worldbody.add_geom(
+        name=A.SENSOR_FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[half, half, plane_cell(config.ground_half_size, PLANE_THICKNESS)],
+        group=A.GROUP_SENSOR_FLOOR,
+        contype=0,
+        conaffinity=0,
+    )
+
+
 def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> mujoco.MjsBody:
     """The quadrotor: a mocap body at the flight altitude with its two cameras.
 
@@ -280,6 +310,7 @@ def build_scene(
     check_layout(positions, len(objects), config.ground_half_size)
     spec = new_spec(config, "landmark_scene", meshdir)
     add_world(spec, config)
+    add_sensor_floor(spec, config)
     add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
     return spec

@@ -12,6 +12,7 @@ is described in ``docs/METHOD.md`` §7.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -81,11 +82,44 @@ class RenderedSensor:
             self.geom_labels[gid] = j
         res = camera.resolution
         self.intrinsics = intrinsics_from_fovy(camera.fovy_deg, res, res)
+        self._init_sensor_floor(model)
+
+    def _init_sensor_floor(self, model: mujoco.MjModel) -> None:
+        """The depth pass's option with the sensor floor in place of the ground, and where it may be used.
+
+        The sensor floor (:func:`sim.mujoco.scene.add_sensor_floor`) is drawn with
+        the ground's own grid quads, except in its outermost cells; so the pass
+        draws it instead of the ground while the camera's ground footprint lies
+        a whole cell inside its edge (:meth:`sees_sensor_floor_only`).
+        """
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.SENSOR_FLOOR_GEOM)
+        self.floor_option: mujoco.MjvOption | None = None
+        self.floor_reach = 0.0
+        if geom >= 0:
+            groups = [A.GROUP_SENSOR_FLOOR if g == A.GROUP_WORLD else g for g in A.DOWN_CAMERA_GROUPS]
+            self.floor_option = groups_option(groups)
+            half, cell = float(model.geom_size[geom][0]), float(model.geom_size[geom][2])
+            self.floor_reach = half - 2.0 * cell
+        # The camera's corner rays (OpenGL camera axes: x right, y up, looking along -z); the viewport is square.
+        t = math.tan(math.radians(float(model.cam_fovy[self.camera_id])) / 2.0)
+        self._corner_rays = np.array([[sx * t, sy * t, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
+
+    def sees_sensor_floor_only(self, data: mujoco.MjData) -> bool:
+        """Whether every ground point the camera sees now lies within the sensor floor's inner cells."""
+        if self.floor_option is None:
+            return False
+        pos = data.cam_xpos[self.camera_id]
+        rays = self._corner_rays @ data.cam_xmat[self.camera_id].reshape(3, 3).T
+        if pos[2] <= 0 or not (rays[:, 2] < 0).all():
+            return False
+        ground = pos[:2] - rays[:, :2] * (pos[2] / rays[:, 2:])
+        return bool((np.abs(ground) <= self.floor_reach).all())
 
     def images(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Render now: ``(true depth (H, W) metres, labels (H, W))``."""
         res = self.camera.resolution
-        return self.renderer.depth_and_segmentation(data, self.camera_id, res, res, self.option, self.geom_labels)
+        option = self.floor_option if self.sees_sensor_floor_only(data) else self.option
+        return self.renderer.depth_and_segmentation(data, self.camera_id, res, res, option, self.geom_labels)
 
     def rgb(self, data: mujoco.MjData) -> np.ndarray:
         """The downward camera's RGB image now, (H, W, 3) uint8."""
