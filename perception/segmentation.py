@@ -93,37 +93,67 @@ def perturb_boundaries(labels: np.ndarray, config: BoundaryErrorConfig, rng: np.
     if not config.enabled:
         return labels.copy()
     out = labels.copy()
+    fg = labels != BACKGROUND
+    if not fg.any():
+        # No outline to shift and no boundary pixel to flip; the draws stay as they were (none).
+        if config.max_shift_px > 0:
+            rng.integers(-config.max_shift_px, config.max_shift_px + 1, 0)
+        if config.flip_probability > 0:
+            rng.random(0)
+        return out
+    # Every change lies within max_shift_px + 1 pixels of a landmark pixel: work on that window only
+    # (row-major order inside it is the image's, so the draws fall on the same pixels).
+    window = _window(fg, config.max_shift_px + 1)
     if config.max_shift_px > 0:
-        counts = np.bincount((labels[labels != BACKGROUND]).ravel())  # ids present (faster than np.unique)
-        ids = np.nonzero(counts)[0]
-        shifts = rng.integers(-config.max_shift_px, config.max_shift_px + 1, len(ids))
-        grown = []
-        for j, shift in zip(ids, shifts, strict=True):
-            if shift == 0:
-                continue
-            own = labels == j
-            mask = own.view(np.uint8)
-            if shift < 0:
-                out[own & ~cv2.erode(mask, _CROSS, iterations=int(-shift)).view(bool)] = BACKGROUND
-            else:
-                grown.append((j, cv2.dilate(mask, _CROSS, iterations=int(shift)).view(bool)))
-        free = (labels == BACKGROUND) & (out == BACKGROUND)
-        for j, mask in grown:  # dilation claims background only (never another landmark's pixels)
-            claimed = mask & free
-            out[claimed] = j
-            free &= ~claimed
+        _shift_outlines(labels[window], out[window], config.max_shift_px, rng)
     if config.flip_probability > 0:
-        rows, cols = np.nonzero(boundary_mask(out))
+        rows, cols = np.nonzero(boundary_mask(out[window]))
+        rows, cols = rows + window[0].start, cols + window[1].start
         flip = rng.random(len(rows)) < config.flip_probability
         rows, cols = rows[flip], cols[flip]
         if len(rows):
             # Each flipping pixel copies one of its 4-neighbours (chosen at random) from the pre-flip labels.
-            offsets = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])[rng.integers(0, 4, len(rows))]
+            offsets = _FLIP_OFFSETS[rng.integers(0, 4, len(rows))]
             nr = np.clip(rows + offsets[:, 0], 0, labels.shape[0] - 1)
             nc = np.clip(cols + offsets[:, 1], 0, labels.shape[1] - 1)
-            src = out.copy()
-            out[rows, cols] = src[nr, nc]
+            out[rows, cols] = out[nr, nc]
     return out
+
+
+_FLIP_OFFSETS = np.array([(0, 1), (0, -1), (1, 0), (-1, 0)])
+"""The 4-neighbour a flipping boundary pixel copies, by the index drawn for it."""
+
+
+def _window(fg: np.ndarray, margin: int) -> tuple[slice, slice]:
+    """The bounding box of ``fg`` grown by ``margin`` pixels, clipped to the image."""
+    rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+    h, w = fg.shape
+    return (
+        slice(max(int(rows[0]) - margin, 0), min(int(rows[-1]) + margin + 1, h)),
+        slice(max(int(cols[0]) - margin, 0), min(int(cols[-1]) + margin + 1, w)),
+    )
+
+
+def _shift_outlines(labels: np.ndarray, out: np.ndarray, max_shift: int, rng: np.random.Generator) -> None:
+    """Erode or dilate each landmark's mask in ``labels`` by a random whole number of pixels, into ``out``."""
+    counts = np.bincount((labels[labels != BACKGROUND]).ravel())  # ids present (faster than np.unique)
+    ids = np.nonzero(counts)[0]
+    shifts = rng.integers(-max_shift, max_shift + 1, len(ids))
+    grown = []
+    for j, shift in zip(ids, shifts, strict=True):
+        if shift == 0:
+            continue
+        own = labels == j
+        mask = own.view(np.uint8)
+        if shift < 0:
+            out[own & ~cv2.erode(mask, _CROSS, iterations=int(-shift)).view(bool)] = BACKGROUND
+        else:
+            grown.append((j, cv2.dilate(mask, _CROSS, iterations=int(shift)).view(bool)))
+    free = (labels == BACKGROUND) & (out == BACKGROUND)
+    for j, mask in grown:  # dilation claims background only (never another landmark's pixels)
+        claimed = mask & free
+        out[claimed] = j
+        free &= ~claimed
 
 
 def mask_invalid_depth(labels: np.ndarray, valid: np.ndarray) -> np.ndarray:

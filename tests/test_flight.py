@@ -19,6 +19,7 @@ from sim.mujoco.flight import (
     sample_segment,
     scalar_profile,
     segment_duration,
+    segment_durations,
     thrust_attitude,
     thrust_attitude_one,
     tilt_angle,
@@ -110,6 +111,14 @@ def test_end_acceleration_equals_the_profile_to_the_bit(profile):
         _, _, a = scalar_profile(t, d, duration, profile, cfg.max_acceleration)
         one = [end_acceleration(float(x), d, duration, profile, cfg.max_acceleration) for x in t]
         assert np.array(one).tobytes() == a.tobytes()
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "trapezoidal", "linear"])
+def test_one_segment_duration_equals_the_batched_ones_to_the_bit(profile):
+    cfg = FlightConfig(profile=profile, step_duration=0.1)
+    d = np.r_[np.random.default_rng(5).uniform(0.0, 30.0, 2000), 0.0, cfg.max_speed**2 / cfg.max_acceleration]
+    one = np.array([segment_duration(float(x), cfg) for x in d])
+    assert one.tobytes() == segment_durations(d, cfg).tobytes()
 
 
 def test_gimbal_keeps_nadir_and_rigid_tilts():

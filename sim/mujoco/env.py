@@ -20,6 +20,7 @@ perception's doing. The soft FoV is the camera footprint: a square of half-side
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
@@ -172,7 +173,7 @@ def plan_flight(
     if not all(map(math.isfinite, start.tolist() + goal.tolist())):
         raise ValueError("waypoints must be finite")
     duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
-    times = duration * np.arange(1, substeps + 1) / substeps
+    times = duration * _substep_numbers(substeps) / substeps
     # math.radians multiplies by the same double π/180 as np.radians.
     yaw = math.radians(cfg.flight.yaw_deg)
     dt = duration / substeps
@@ -181,8 +182,24 @@ def plan_flight(
     residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
                                  math.radians(cfg.mount.residual_std), flight.rng)  # fmt: skip
     flight.jitter, flight.residual = jitter[-1], residual[-1]
-    flight.commanded = yaw_rotation(yaw) @ NADIR_CAMERA if cfg.mount.mount == "gimbal" else None
+    flight.commanded = _commanded(yaw) if cfg.mount.mount == "gimbal" else None
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
+
+
+@functools.lru_cache(maxsize=8)
+def _substep_numbers(substeps: int) -> np.ndarray:
+    """1, 2, ..., substeps (read-only: shared by every flight)."""
+    numbers = np.arange(1, substeps + 1)
+    numbers.setflags(write=False)
+    return numbers
+
+
+@functools.lru_cache(maxsize=8)
+def _commanded(yaw: float) -> np.ndarray:
+    """The gimbal's commanded camera rotation at heading ``yaw`` (read-only: shared by every flight)."""
+    rotation = yaw_rotation(yaw) @ NADIR_CAMERA
+    rotation.setflags(write=False)
+    return rotation
 
 
 def flight_path(

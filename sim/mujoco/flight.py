@@ -126,7 +126,15 @@ def segment_duration(distance: float, config: FlightConfig) -> float:
     ``linear`` profile is limited by speed only).
     """
     _check("segment_duration", "distance", distance, positive=False)
-    return float(segment_durations(np.asarray(float(distance)), config))
+    # segment_durations' formulas on one float (its tests hold the two equal to the bit).
+    v, a, d = config.max_speed, config.max_acceleration, float(distance)
+    if config.profile == "linear":
+        shortest = d / v
+    elif config.profile == "min_jerk":
+        shortest = max(MIN_JERK_PEAK_SPEED * d / v, math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / a))
+    else:
+        shortest = 2.0 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
+    return float(max(config.step_duration, shortest))
 
 
 def segment_durations(distance: np.ndarray, config: FlightConfig) -> np.ndarray:
@@ -418,16 +426,18 @@ def gauss_markov_path(start: np.ndarray, k: int, dt: float, tau: float, std: flo
     """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact).
 
     The draws are one array (k, ...) of standard normals; the recursion
-    e ← φ e + w runs on Python floats (k is the substep count, 10, over two or
-    three components: NumPy calls on such tiny vectors cost more than the
-    arithmetic), the same two IEEE operations per value as on arrays.
+    e ← φ e + w runs on Python floats, one component at a time (k is the substep
+    count, 10, over two or three components: NumPy calls on such tiny vectors cost
+    more than the arithmetic), the same two IEEE operations per value as on arrays.
     """
     start = np.asarray(start, dtype=float)
     phi = math.exp(-dt / tau) if dt > 0 else 1.0
     w = std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape))
-    prev = start.ravel().tolist()
-    rows = []
-    for noise in w.reshape(k, -1).tolist():
-        prev = [phi * p + n for p, n in zip(prev, noise, strict=True)]
-        rows.append(prev)
-    return np.array(rows, dtype=float).reshape(w.shape)
+    columns = []
+    for value, noise in zip(start.ravel().tolist(), w.reshape(k, -1).T.tolist(), strict=True):
+        column = []
+        for n in noise:
+            value = phi * value + n
+            column.append(value)
+        columns.append(column)
+    return np.array(columns, dtype=float).T.reshape(w.shape)

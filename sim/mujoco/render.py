@@ -30,8 +30,8 @@ MAX_GEOMS = 2000
 """Scene geom capacity (model geoms plus trajectory decorations)."""
 N_GEOM_GROUPS = 6
 """MuJoCo's number of geom groups (``mjNGROUP``)."""
-_RGB_SHIFT = (0, 8, 16)
-"""Bit offsets of the R, G and B bytes in MuJoCo's segmentation id colours."""
+_OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
+"""``mjOBJ_GEOM`` as a plain int (the enum's attribute lookup costs more than the comparison)."""
 
 
 def groups_option(groups: Sequence[int]) -> mujoco.MjvOption:
@@ -260,14 +260,15 @@ class OffscreenRenderer:
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
         scene = self._scene
         # Segmentation colour k + 1 encodes scene geom k; 0 is the background.
-        lut = np.full(scene.ngeom + 1, -1, dtype=np.int32)
-        for k in range(scene.ngeom):
-            geom = scene.geoms[k]
-            if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.segid >= 0:
+        count, geoms = scene.ngeom, scene.geoms
+        lut = np.full(count + 1, -1, dtype=np.int32)
+        for k in range(count):
+            geom = geoms[k]
+            if geom.objtype == _OBJ_GEOM and geom.segid >= 0:
                 lut[geom.segid + 1] = geom_labels[geom.objid]
-        # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first.
-        ids = self._segment_ids(height, width)[::-1]
-        labels = lut[np.minimum(ids, np.uint32(scene.ngeom))]
+        # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first;
+        # "clip" maps a colour beyond the last geom to it, as min(id, ngeom) does.
+        labels = np.take(lut, self._segment_ids(height, width)[::-1], mode="clip")
         return self.linear_depth(np.flipud(depth)), labels
 
     def depth(
