@@ -16,6 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
+try:  # SciPy's Qhull wrapper, under ConvexHull (hull_vertices)
+    from scipy.spatial._qhull import _Qhull
+except ImportError:  # pragma: no cover - another SciPy layout: ConvexHull does the same
+    _Qhull = None
+
 from perception.camera import CameraPose, Intrinsics, backproject_pixels
 
 BACKGROUND = -1
@@ -84,6 +89,31 @@ class Detection:
     occluded: np.ndarray
 
 
+_EPS = float(np.finfo(float).eps)
+
+
+def hull_vertices(xy: np.ndarray) -> np.ndarray:
+    """``scipy.spatial.ConvexHull(xy).vertices`` of planar points (k, 2): hull vertex indices, counter-clockwise.
+
+    The same Qhull run (ConvexHull's options, through SciPy's own wrapper) without
+    the simplex, neighbour and area arrays ConvexHull builds as well, which cost
+    about as much as the hull of a landmark's few hundred points; where that
+    wrapper is not importable, ConvexHull itself.
+
+    Raises:
+        QhullError: For degenerate input, as ConvexHull.
+
+    """
+    if _Qhull is None:
+        return ConvexHull(xy).vertices
+    qhull = _Qhull(b"i", np.ascontiguousarray(xy, dtype=np.double), b"", required_options=b"Qt")
+    try:
+        qhull.triangulate()
+        return qhull.get_extremes_2d()
+    finally:
+        qhull.close()
+
+
 def planar_centre(xy: np.ndarray) -> np.ndarray:
     """Area centroid of the convex hull of planar points (k, 2) -> (2,).
 
@@ -99,16 +129,17 @@ def planar_centre(xy: np.ndarray) -> np.ndarray:
     if len(xy) < 3:
         return xy.mean(axis=0)
     try:
-        hull = ConvexHull(xy)
+        vertices = hull_vertices(xy)
     except QhullError:
         return xy.mean(axis=0)
-    poly = xy[hull.vertices]
+    poly = xy[vertices]
     # Shoelace centroid of the hull polygon, relative to its first vertex for precision.
     rel = poly - poly[0]
-    nxt = np.roll(rel, -1, axis=0)
+    nxt = np.empty_like(rel)  # rel rolled by one vertex
+    nxt[:-1], nxt[-1] = rel[1:], rel[0]
     cross = rel[:, 0] * nxt[:, 1] - nxt[:, 0] * rel[:, 1]
     area = cross.sum() / 2.0
-    if abs(area) <= np.finfo(float).eps * max(1.0, float(np.abs(rel).max()) ** 2):
+    if abs(area) <= _EPS * max(1.0, float(np.abs(rel).max()) ** 2):
         return xy.mean(axis=0)
     centre = ((rel + nxt) * cross[:, None]).sum(axis=0) / (6.0 * area)
     return centre + poly[0]
@@ -174,7 +205,10 @@ def detect_landmarks(
     truncated[border_ids(seg)] = True
     occluded = np.zeros(n, dtype=bool)
     if fg.any():
-        occluded[occluded_ids(seg, depth, config.occlusion_margin)] = True
+        # Occlusion edges join two landmark pixels, so they all lie in the landmarks' bounding box.
+        rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+        occluded[occluded_ids(seg[box], depth[box], config.occlusion_margin)] = True
     valid = fg & np.isfinite(depth) & (depth > 0)
     detected = pixels >= config.min_pixels
     if config.reject_truncated:

@@ -295,4 +295,6 @@ def ground_shift(offset: np.ndarray, altitude: float, error: np.ndarray, rigid: 
         roll = pitch = 0.0
     sx = error[..., 0] - pitch * altitude - yaw * dy
     sy = error[..., 1] + roll * altitude + yaw * dx
-    return np.stack(np.broadcast_arrays(sx, sy), axis=-1)
+    out = np.empty((*np.broadcast_shapes(np.shape(sx), np.shape(sy)), 2))
+    out[..., 0], out[..., 1] = sx, sy
+    return out

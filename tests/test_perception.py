@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from perception.camera import CameraPose, backproject, intrinsics_from_fovy, pixel_rays, project
-from perception.detection import BACKGROUND, DetectionConfig, detect_landmarks, planar_centre
+from perception.detection import BACKGROUND, DetectionConfig, detect_landmarks, hull_vertices, planar_centre
 from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.noise import DepthNoise, add_depth_noise
 
@@ -188,3 +188,22 @@ def test_footprint_centre_recovers_a_disc_cut_by_the_border():
     from perception.detection import planar_centre
 
     assert np.linalg.norm(planar_centre(visible) - centre) > 0.1  # the plain hull centre is biased inwards
+
+
+def test_hull_vertices_are_convex_hulls_to_the_index():
+    from scipy.spatial import ConvexHull, QhullError
+
+    rng = np.random.default_rng(0)
+    for i in range(300):
+        k = int(rng.integers(3, 300))
+        if i % 3 == 0:  # back-projected pixel grids: many collinear and cocircular points
+            xy = rng.integers(0, 20, (k, 2)) * 0.04 + rng.normal(0.0, 1e-9, (k, 2))
+        elif i % 3 == 1:
+            xy = rng.normal(0.0, 1.0, (k, 2))
+        else:  # all on a line: Qhull's error in both
+            t = rng.uniform(0.0, 1.0, k)
+            xy = np.c_[t, 2.0 * t + 1.0]
+            with pytest.raises(QhullError):
+                hull_vertices(xy)
+            continue
+        np.testing.assert_array_equal(hull_vertices(xy), ConvexHull(xy).vertices)

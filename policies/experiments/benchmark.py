@@ -5,7 +5,10 @@
 2. Training: the project's default PPO-att training vs the paper's setup (SB3
    defaults: n_steps 2048, batch 64, 10 epochs, one gymnasium environment in a
    ``DummyVecEnv``), in env-steps/s, and their ratio.
-3. The MuJoCo environment with depth and segmentation (when it is available).
+3. The MuJoCo environment with depth and segmentation (when it is available): steps/s
+   per fidelity preset, the bare render loop of the same scene (``mjr_render`` +
+   ``mjr_readPixels``, the limit) in frames/s, and the share of a step outside it
+   (:mod:`sim.mujoco.benchmark`).
 4. Joint exploration training (docs/EXPLORATION.md, docs/METHOD.md §8): the joint
    network with its settings vs PPO-att training of the landmark task with the same
    PPO settings, alternated in this run with the same torch threads, in env-steps/s
@@ -209,6 +212,25 @@ def print_exploration_figures(figures: dict) -> None:
     )
 
 
+def print_mujoco_figures(figures: dict) -> None:
+    """The MuJoCo env's figures: steps/s per preset, the bare render loop's frames/s, the share outside it."""
+    from sim.mujoco.fidelity import PRESETS
+
+    bare, share = figures["bare_render_frames_per_s"], figures["render_share"]
+    rates = ", ".join(
+        f"{name} {figures[name]:,.0f} steps/s ({share[name]['outside_render']:.0%} outside the render, "
+        f"{share[name]['step_over_render']:.2f}x its time)"
+        for name in PRESETS
+    )
+    print(
+        f"MuJoCo env, 5 landmarks, 100 px: {rates}; bare render loop (mjr_render + mjr_readPixels): "
+        f"depth+seg {bare['depth_seg']:,.0f} frames/s ({bare['depth_seg_whole_ground']:,.0f} over the whole ground), "
+        f"RGB {bare['rgb']:,.0f}; realistic in {figures['processes']} processes: "
+        f"{figures['realistic_aggregate']:,.0f} steps/s ({figures['speedup']:.2f}x one); "
+        f"load {figures['load_before'][0]:.2f} -> {figures['load_after'][0]:.2f}"
+    )
+
+
 def committed_settings() -> PPOSettings:
     """The settings the committed models were trained with: ``scripts/sweeps/pretrained.toml``'s PPO-att family's.
 
@@ -365,8 +387,8 @@ def _throughput(args: argparse.Namespace, threads: int) -> dict[str, Any]:
         except ImportError as exc:
             print(f"MuJoCo environment not available: {exc}")
         else:
-            figures["mujoco_env_steps_per_s"] = benchmark_mujoco_presets(args.mujoco_steps)
-            print(f"MuJoCo env per fidelity preset: {figures['mujoco_env_steps_per_s']}")
+            figures["mujoco_env_steps_per_s"] = mujoco = benchmark_mujoco_presets(args.mujoco_steps)
+            print_mujoco_figures(mujoco)
     exploration_steps = args.train_steps if args.exploration_steps is None else args.exploration_steps
     if exploration_steps > 0:
         figures.update(exploration_train_figures(exploration_steps, args.exploration_threads))

@@ -1,4 +1,9 @@
-"""Throughput of the MuJoCo environment (the ``mujoco_env_steps_per_s`` figure of ``make bench``)."""
+"""Throughput of the MuJoCo environment (the ``mujoco_env_steps_per_s`` figure of ``make bench``).
+
+Beside the steps per second of each preset, the bare render loop of the same
+scene (``mjr_render`` + ``mjr_readPixels`` and nothing else) is timed in the same
+run: the limit of a step's render, and so the share of a step spent outside it.
+"""
 
 from __future__ import annotations
 
@@ -52,6 +57,59 @@ def benchmark_mujoco_env(
         env.close()
 
 
+BARE_FRAMES = 300
+"""Frames of each bare render loop."""
+
+
+def bare_render_frames_per_s(frames: int = BARE_FRAMES, n_landmarks: int = 5) -> dict[str, float]:
+    """Frames/s of bare render loops of the downward camera, where a benchmark episode's first step takes it.
+
+    ``depth_seg``: the depth and segmentation pass as a step draws it (the
+    sensor floor, :class:`~sim.mujoco.config.SceneConfig`); ``depth_seg_whole_ground``:
+    the same pass over the whole ground; ``rgb``: the RGB pass (the RGB detector's).
+    """
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=n_landmarks, fidelity="ideal")
+    try:
+        env.reset(seed=BENCH_SEED)
+        env.step(np.zeros(2))
+        sensor, data = env.sensor, env.data
+        res = sensor.camera.resolution
+        step_option = sensor.floor_option if sensor.sees_sensor_floor_only(data) else sensor.option
+        loops = {
+            "depth_seg": (step_option, True),
+            "depth_seg_whole_ground": (sensor.option, True),
+            "rgb": (sensor.option, False),
+        }
+        return {
+            name: round(
+                1.0 / env.renderer.bare_render_seconds(data, sensor.camera_id, res, res, option, frames, seg), 1
+            )
+            for name, (option, seg) in loops.items()
+        }
+    finally:
+        env.close()
+
+
+def render_share(steps_per_s: dict[str, float], bare: dict[str, float]) -> dict[str, dict[str, float]]:
+    """Per preset: a step's time over the bare render's (``step_over_render``) and the share outside it.
+
+    The bare render of a preset is the depth and segmentation pass, plus the RGB
+    pass for the RGB detector.
+    """
+    from sim.mujoco.fidelity import FidelityConfig
+
+    out = {}
+    for name, rate in steps_per_s.items():
+        render = 1.0 / bare["depth_seg"]
+        if FidelityConfig.preset(name).segmentation == "rgb_detector":
+            render += 1.0 / bare["rgb"]
+        step = 1.0 / rate
+        out[name] = {"step_over_render": round(step / render, 2), "outside_render": round(1.0 - render / step, 3)}
+    return out
+
+
 WORKER_START_S = 15.0
 """Seconds after the pool starts at which every worker begins its timed steps (start-up and warm-up fit in it)."""
 _ONE_THREAD = {"LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -76,9 +134,12 @@ def _worker(args: tuple[int, str, float]) -> float:
 
 
 def benchmark_mujoco_presets(steps: int = 300, processes: int = 2) -> dict:
-    """Steps/s per fidelity preset, and ``processes`` env processes against one (``realistic``).
+    """Steps/s per fidelity preset with the bare render loop's frames/s, and ``processes`` env processes against one.
 
-    Every figure comes from this one call, so the speed-up compares against a
+    The presets' steps/s, the bare render loops (:func:`bare_render_frames_per_s`,
+    before and after them) and each preset's share of a step outside the render
+    (:func:`render_share`); then ``realistic`` in ``processes`` processes. Every
+    figure comes from this one call, so the speed-up compares against a
     baseline measured under the same load: the baseline is one worker process,
     set up exactly as each of the ``processes`` parallel ones (``spawn``, its
     own EGL context: a fork after a context deadlocks, one rendering thread).
@@ -90,7 +151,14 @@ def benchmark_mujoco_presets(steps: int = 300, processes: int = 2) -> dict:
     from sim.mujoco.fidelity import PRESETS
 
     out: dict = {"load_before": [round(x, 2) for x in os.getloadavg()]}
-    out.update({name: round(benchmark_mujoco_env(steps, fidelity=name), 1) for name in PRESETS})
+    # The bare render loops before and after the presets, so a change of load in between shows.
+    before = bare_render_frames_per_s()
+    rates = {name: round(benchmark_mujoco_env(steps, fidelity=name), 1) for name in PRESETS}
+    after = bare_render_frames_per_s()
+    out.update(rates)
+    bare = {k: round((before[k] + after[k]) / 2.0, 1) for k in before}
+    out["bare_render_frames_per_s"] = {**bare, "before": before, "after": after}
+    out["render_share"] = render_share(rates, bare)
     ctx = mp.get_context("spawn")
     saved = {k: os.environ.get(k) for k in _ONE_THREAD}
     os.environ.update(_ONE_THREAD)  # inherited by the spawned workers before they import numpy

@@ -10,6 +10,7 @@ model's ``offsamples`` is 0 so no multisampling blends edges.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Sequence
 
 import mujoco
@@ -280,6 +281,38 @@ class OffscreenRenderer:
         mujoco.mjr_readPixels(None, depth, rect, self._con)
         return self.linear_depth(np.flipud(depth))
 
+    def bare_render_seconds(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        frames: int,
+        segmentation: bool = True,
+    ) -> float:
+        """Seconds per frame of a bare ``mjr_render`` + ``mjr_readPixels`` loop of the scene in ``data``.
+
+        The depth and segmentation pass (``segmentation=False``: the RGB pass)
+        with nothing around it: the scene is updated once and the buffers are
+        kept, so this is the limit a step's render can reach.
+
+        Raises:
+            ValueError: For a non-positive ``frames``.
+
+        """
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames <= 0:
+            raise ValueError(f"frames must be a positive integer, got {frames!r}")
+        rect = self._render(data, camera_id, width, height, option, segmentation)
+        rgb, depth = self._buffers(width, height)
+        depth_out = depth if segmentation else None
+        mujoco.mjr_readPixels(rgb, depth_out, rect, self._con)
+        start = time.perf_counter()
+        for _ in range(frames):
+            mujoco.mjr_render(rect, self._scene, self._con)
+            mujoco.mjr_readPixels(rgb, depth_out, rect, self._con)
+        return (time.perf_counter() - start) / frames
+
     def linear_depth(self, zbuffer: np.ndarray) -> np.ndarray:
         """Reverse-Z buffer values -> metric depth, metres (float32).
 
@@ -294,8 +327,7 @@ class OffscreenRenderer:
         if self._metric.shape != zbuffer.shape:
             self._metric = np.empty(zbuffer.shape)
         b = self._metric
-        np.copyto(b, zbuffer)
-        np.multiply(far - near, b, out=b)
+        np.multiply(far - near, zbuffer, out=b, dtype=np.float64)  # the buffer's float32 values, exact in float64
         np.add(b, near, out=b)
         np.divide(far * near, b, out=b)
         return b.astype(np.float32)

@@ -100,20 +100,31 @@ class RenderedSensor:
             self.floor_option = groups_option(groups)
             half, cell = float(model.geom_size[geom][0]), float(model.geom_size[geom][2])
             self.floor_reach = half - 2.0 * cell
-        # The camera's corner rays (OpenGL camera axes: x right, y up, looking along -z); the viewport is square.
-        t = math.tan(math.radians(float(model.cam_fovy[self.camera_id])) / 2.0)
-        self._corner_rays = np.array([[sx * t, sy * t, -1.0] for sx in (-1, 1) for sy in (-1, 1)])
+        # Half the view's tangent (the viewport is square: the same across and along).
+        self._half_tan = math.tan(math.radians(float(model.cam_fovy[self.camera_id])) / 2.0)
 
     def sees_sensor_floor_only(self, data: mujoco.MjData) -> bool:
-        """Whether every ground point the camera sees now lies within the sensor floor's inner cells."""
+        """Whether every ground point the camera sees now lies within the sensor floor's inner cells.
+
+        The view's ground footprint is the convex quadrilateral of its four corner
+        rays' ground points, so it lies in the square if they do.
+        """
         if self.floor_option is None:
             return False
-        pos = data.cam_xpos[self.camera_id]
-        rays = self._corner_rays @ data.cam_xmat[self.camera_id].reshape(3, 3).T
-        if pos[2] <= 0 or not (rays[:, 2] < 0).all():
+        px, py, pz = data.cam_xpos[self.camera_id].tolist()
+        m = data.cam_xmat[self.camera_id].tolist()  # columns: camera x (right), y (up), z (backwards), OpenGL axes
+        t, reach = self._half_tan, self.floor_reach
+        if pz <= 0:
             return False
-        ground = pos[:2] - rays[:, :2] * (pos[2] / rays[:, 2:])
-        return bool((np.abs(ground) <= self.floor_reach).all())
+        for sx in (-t, t):
+            for sy in (-t, t):
+                dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
+                if dz >= 0:
+                    return False
+                s = pz / dz
+                if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
+                    return False
+        return True
 
     def images(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Render now: ``(true depth (H, W) metres, labels (H, W))``."""
