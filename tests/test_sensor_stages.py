@@ -23,7 +23,7 @@ from perception.pose import (
     small_rotation,
 )
 from perception.segmentation import BoundaryErrorConfig, boundary_mask, mask_invalid_depth, perturb_boundaries
-from sim.mujoco.fidelity import PRESETS, FidelityConfig, SensorFrame, perceive
+from sim.mujoco.fidelity import PRESETS, FidelityConfig, SensorFrame, filter_landmark_depth, perceive
 from sim.mujoco.flight import NADIR_CAMERA
 
 INTR = intrinsics_from_fovy(math.degrees(2 * math.atan(2 / 6)), 100, 100)
@@ -283,3 +283,34 @@ def test_depth_noise_only_where_asked():
     assert np.array_equal(noisy[~where], plane[~where])
     assert (noisy[where] != 6.0).all()
     assert (noisy[where] == INVALID_DEPTH).any()
+
+
+def whole_image_filter(depth, labels, size):
+    """filter_landmark_depth's definition: each landmark's box sums over the whole image."""
+    out = depth.astype(np.float32).copy()
+    valid = valid_depth(depth)
+    for j in np.unique(labels[labels != BACKGROUND]):
+        mask = ((labels == j) & valid).astype(np.float32)
+        total = cv2.boxFilter(out * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        count = cv2.boxFilter(mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        sel = mask > 0
+        out[sel] = total[sel] / count[sel]
+    return out
+
+
+def test_landmark_depth_filter_equals_its_whole_image_sums_to_the_bit():
+    rng = np.random.default_rng(3)
+    for trial in range(200):
+        labels = np.full((100, 100), BACKGROUND)
+        for j in range(int(rng.integers(1, 5))):
+            r, c = rng.integers(-5, 95, 2)
+            blob = rng.random((int(rng.integers(2, 25)), int(rng.integers(2, 25)))) < 0.85
+            rows, cols = np.nonzero(blob)
+            keep = (r + rows >= 0) & (r + rows < 100) & (c + cols >= 0) & (c + cols < 100)
+            labels[r + rows[keep], c + cols[keep]] = j
+        depth = rng.normal(5.5, 0.4, labels.shape).astype(np.float32)
+        depth[rng.random(labels.shape) < 0.03] = INVALID_DEPTH
+        if trial % 4 == 0:  # depths at float32's floor beside metres
+            depth[rng.random(labels.shape) < 0.05] = np.finfo(np.float32).eps
+        size = int(rng.choice([3, 5, 7]))
+        assert filter_landmark_depth(depth, labels, size).tobytes() == whole_image_filter(depth, labels, size).tobytes()

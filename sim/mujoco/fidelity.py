@@ -373,16 +373,33 @@ def perceive(
 
 
 def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> np.ndarray:
-    """Box-average each landmark's valid depths over its own pixels (size × size), others unchanged."""
+    """Box-average each landmark's valid depths over its own pixels (size × size), others unchanged.
+
+    Each landmark is filtered in its own bounding box grown by half the box
+    (beyond it its masked depth is zero, as OpenCV's constant border is): the
+    sums come out the same as over the whole image (tested to the bit, depths at
+    float32's floor included), at the cost of the landmark's pixels only.
+    """
     out = np.array(depth, dtype=np.float32, copy=True)
     valid = valid_depth(depth)
-    present = np.flatnonzero(np.bincount(labels[labels != BACKGROUND].ravel())) if (labels != BACKGROUND).any() else []
+    fg = labels != BACKGROUND
+    present = np.flatnonzero(np.bincount(labels[fg].ravel())) if fg.any() else []
+    half, (h, w) = size // 2, out.shape
     for j in present:
-        mask = ((labels == j) & valid).astype(np.float32)
-        total = cv2.boxFilter(out * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
+        own = (labels == j) & valid
+        rows, cols = np.flatnonzero(own.any(axis=1)), np.flatnonzero(own.any(axis=0))
+        if len(rows) == 0:
+            continue
+        box = (
+            slice(max(int(rows[0]) - half, 0), min(int(rows[-1]) + half + 1, h)),
+            slice(max(int(cols[0]) - half, 0), min(int(cols[-1]) + half + 1, w)),
+        )
+        mask = own[box].astype(np.float32)
+        region = out[box]
+        total = cv2.boxFilter(region * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
         count = cv2.boxFilter(mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
         sel = mask > 0
-        out[sel] = total[sel] / count[sel]
+        region[sel] = total[sel] / count[sel]
     return out
 
 
