@@ -153,10 +153,13 @@ def false_associations(detected: np.ndarray, seen: np.ndarray, truth: np.ndarray
     """
     n = len(detected)
     wrong = np.zeros(n, dtype=bool)
-    for j in np.flatnonzero(detected):
-        mine = truth[seen == j]
-        counts = np.bincount(mine + 1, minlength=n + 1)  # slot 0: background
-        wrong[j] = int(counts.argmax()) != j + 1
+    ids = np.flatnonzero(detected)
+    if len(ids) == 0:
+        return wrong
+    # One count of (seen id, true id + 1) pairs over the landmark pixels; slot 0 of a row: background.
+    fg = seen != BACKGROUND
+    pairs = np.bincount(seen[fg] * (n + 1) + (truth[fg] + 1), minlength=n * (n + 1)).reshape(n, n + 1)
+    wrong[ids] = pairs[ids].argmax(axis=1) != ids + 1
     return wrong
 
 
