@@ -13,7 +13,7 @@ import sim
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
 from sim.mujoco import assets as A
-from sim.mujoco.benchmark import benchmark_mujoco_env
+from sim.mujoco.benchmark import bare_render_frames_per_s, benchmark_mujoco_env, render_share
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
 from sim.mujoco.fidelity import IDEAL_MEASUREMENT, FidelityConfig, with_depth_noise
 from sim.mujoco.sensor import SensorChain, SensorReading
@@ -290,6 +290,23 @@ def test_benchmark_function():
     assert np.isfinite(steps_per_s) and 1 < steps_per_s < 1e5
     with pytest.raises(ValueError):
         benchmark_mujoco_env(0)
+
+
+def test_bare_render_loop_and_the_share_outside_it():
+    bare = bare_render_frames_per_s(5)
+    assert set(bare) == {"depth_seg", "depth_seg_whole_ground", "rgb"}
+    assert all(np.isfinite(v) and v > 0 for v in bare.values())
+    # A step of 4 ms over a 1 ms depth pass (plus a 2 ms RGB pass for the RGB detector).
+    share = render_share({"realistic": 250.0, "harsh": 250.0}, {"depth_seg": 1000.0, "rgb": 500.0})
+    assert share["realistic"] == {"step_over_render": 4.0, "outside_render": 0.75}
+    assert share["harsh"] == {"step_over_render": 1.33, "outside_render": 0.25}
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
+    try:
+        env.reset(seed=0)
+        with pytest.raises(ValueError, match="frames"):
+            env.renderer.bare_render_seconds(env.data, env.sensor.camera_id, 100, 100, env.sensor.option, 0)
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("fidelity", ["realistic", "harsh"])
