@@ -221,6 +221,26 @@ def test_benchmark_figures_from_known_rates():
     assert figures["default_settings"]["n_envs"] == 64
 
 
+def test_mujoco_figures_print_rates_bare_render_and_share(capsys):
+    from policies.experiments.benchmark import print_mujoco_figures
+
+    presets = ("ideal", "paper", "realistic", "harsh")
+    figures = {name: 400.0 for name in presets}
+    figures.update(
+        bare_render_frames_per_s={"depth_seg": 2000.0, "depth_seg_whole_ground": 600.0, "rgb": 250.0},
+        render_share={name: {"step_over_render": 5.0, "outside_render": 0.8} for name in presets},
+        processes=2,
+        realistic_aggregate=700.0,
+        speedup=1.75,
+        load_before=[1.0, 1.0, 1.0],
+        load_after=[2.0, 2.0, 2.0],
+    )
+    print_mujoco_figures(figures)
+    out = capsys.readouterr().out
+    assert "realistic 400 steps/s (80% outside the render, 5.00x its time)" in out
+    assert "depth+seg 2,000 frames/s (600 over the whole ground), RGB 250" in out
+
+
 def _results(rewards, maes):
     z = np.zeros((1, 2))
     return [EpisodeResult(r, m, z, z, z, z, decision_s=1.0) for r, m in zip(rewards, maes, strict=True)]
