@@ -542,3 +542,20 @@ def test_scene_builder_rejects_bad_objects(library):
         build_scene([library[0], library[0]], np.zeros((2, 2)))
     with pytest.raises(ValueError, match="unknown library object"):
         library_objects(["teapot"])
+
+
+def test_the_sensor_floor_is_the_grounds_grid_in_its_own_group():
+    library = library_objects()[:1]
+    model = compile_spec(build_scene(library, np.zeros((1, 2)), CFG))
+    floor = model.geom(A.SENSOR_FLOOR_GEOM)
+    ground = model.geom(A.FLOOR_GEOM)
+    assert floor.group[0] == A.GROUP_SENSOR_FLOOR and floor.contype[0] == floor.conaffinity[0] == 0
+    assert floor.size[0] == CFG.sensor_floor_half_size < CFG.ground_half_size
+    # Its cells are the ground's: MuJoCo's cell for the ground's size and spacing.
+    assert floor.size[2] == max(ground.size[2], ground.size[0] / (mujoco.mjMAXPLANEGRID - 2))
+    assert A.GROUP_SENSOR_FLOOR not in A.DOWN_CAMERA_GROUPS + A.CHASE_CAMERA_GROUPS
+    for config in (SceneConfig(sensor_floor_half_size=0.0), SceneConfig(ground_half_size=20.0)):
+        model = compile_spec(build_scene(library, np.zeros((1, 2)), config))
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.SENSOR_FLOOR_GEOM) == -1
+    with pytest.raises(ValueError, match="sensor_floor_half_size"):
+        SceneConfig(sensor_floor_half_size=-1.0)

@@ -67,6 +67,7 @@ class SceneConfig:
             about 40 000 of them: most of the render's cost on a software
             rasterizer). The images are the same to the bit; it should cover
             where the quadrotor flies (the landmark area plus the footprint).
+            Not built where it would not be smaller than the ground.
         timestep: Physics timestep, seconds.
         substeps: Physics steps per environment step; the quadrotor's mocap
             target is interpolated over them so videos are smooth.
@@ -100,10 +101,8 @@ class SceneConfig:
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"SceneConfig.{name} must be a positive number, got {value!r}")
         floor = self.sensor_floor_half_size
-        if isinstance(floor, bool) or not isinstance(floor, int | float) or not 0 <= floor < self.ground_half_size:
-            raise ValueError(
-                f"SceneConfig.sensor_floor_half_size must be in [0, ground_half_size) metres, got {floor!r}"
-            )
+        if isinstance(floor, bool) or not isinstance(floor, int | float) or not (math.isfinite(floor) and floor >= 0):
+            raise ValueError(f"SceneConfig.sensor_floor_half_size must be a finite number >= 0 metres, got {floor!r}")
         if self.znear >= self.zfar or self.znear >= self.camera.altitude:
             raise ValueError(f"need znear < altitude and znear < zfar, got znear={self.znear}, zfar={self.zfar}")
         for name in ("substeps", "chase_width", "chase_height"):

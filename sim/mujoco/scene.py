@@ -185,7 +185,7 @@ def add_sensor_floor(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     group only the depth and segmentation pass shows; it collides with nothing.
     """
     half = config.sensor_floor_half_size
-    if half <= 0:
+    if half <= 0 or half >= config.ground_half_size:  # nothing to save
         return
     spec.worldbody.add_geom(
         name=A.SENSOR_FLOOR_GEOM,
