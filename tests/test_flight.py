@@ -14,11 +14,14 @@ from sim.mujoco.flight import (
     FlightConfig,
     camera_quat_in_body,
     camera_rotation,
+    end_acceleration,
     rotation_to_quat,
     sample_segment,
     scalar_profile,
     segment_duration,
+    segment_durations,
     thrust_attitude,
+    thrust_attitude_one,
     tilt_angle,
     yaw_rotation,
 )
@@ -82,6 +85,40 @@ def test_limits_stretch_the_step():
     assert segment_duration(20.0, trap) == pytest.approx(20.0 / 5.0 + 5.0 / 3.0)
     with pytest.raises(ValueError, match="cannot fly"):
         scalar_profile(np.array([0.5]), 10.0, 1.0, "trapezoidal", 3.0)
+
+
+def test_one_row_thrust_attitude_equals_the_vectorized_rows_to_the_bit():
+    rng = np.random.default_rng(3)
+    acc = rng.normal(0.0, 3.0, (2000, 3))
+    acc[::4, 2] = 0.0
+    acc[::7] = 0.0  # hover: signed zeros must match too
+    for yaw in (0.0, 0.7, -2.9):
+        rows = thrust_attitude(acc, yaw)
+        one = np.array([thrust_attitude_one(a, yaw) for a in acc])
+        assert rows.tobytes() == one.tobytes()
+    with pytest.raises(ValueError, match="zero thrust"):
+        thrust_attitude_one(np.array([0.0, 0.0, -GRAVITY]))
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "trapezoidal", "linear"])
+def test_end_acceleration_equals_the_profile_to_the_bit(profile):
+    rng = np.random.default_rng(4)
+    cfg = FlightConfig(profile=profile)
+    for _ in range(200):
+        d = float(rng.uniform(0.0, 12.0))
+        duration = segment_duration(d, cfg) * float(rng.choice([1.0, 1.3]))
+        t = np.r_[rng.uniform(-0.1, 1.1, 20) * duration, 0.0, duration, duration * 10 / 10]
+        _, _, a = scalar_profile(t, d, duration, profile, cfg.max_acceleration)
+        one = [end_acceleration(float(x), d, duration, profile, cfg.max_acceleration) for x in t]
+        assert np.array(one).tobytes() == a.tobytes()
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "trapezoidal", "linear"])
+def test_one_segment_duration_equals_the_batched_ones_to_the_bit(profile):
+    cfg = FlightConfig(profile=profile, step_duration=0.1)
+    d = np.r_[np.random.default_rng(5).uniform(0.0, 30.0, 2000), 0.0, cfg.max_speed**2 / cfg.max_acceleration]
+    one = np.array([segment_duration(float(x), cfg) for x in d])
+    assert one.tobytes() == segment_durations(d, cfg).tobytes()
 
 
 def test_gimbal_keeps_nadir_and_rigid_tilts():

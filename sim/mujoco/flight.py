@@ -126,7 +126,15 @@ def segment_duration(distance: float, config: FlightConfig) -> float:
     ``linear`` profile is limited by speed only).
     """
     _check("segment_duration", "distance", distance, positive=False)
-    return float(segment_durations(np.asarray(float(distance)), config))
+    # segment_durations' formulas on one float (its tests hold the two equal to the bit).
+    v, a, d = config.max_speed, config.max_acceleration, float(distance)
+    if config.profile == "linear":
+        shortest = d / v
+    elif config.profile == "min_jerk":
+        shortest = max(MIN_JERK_PEAK_SPEED * d / v, math.sqrt(MIN_JERK_PEAK_ACCELERATION * d / a))
+    else:
+        shortest = 2.0 * math.sqrt(d / a) if d <= v * v / a else d / v + v / a
+    return float(max(config.step_duration, shortest))
 
 
 def segment_durations(distance: np.ndarray, config: FlightConfig) -> np.ndarray:
@@ -200,6 +208,37 @@ def scalar_profile(
     return s, v, a
 
 
+def end_acceleration(t: float, distance: float, duration: float, profile: str, max_acceleration: float) -> float:
+    """The acceleration of :func:`scalar_profile` at one time ``t`` (seconds), m/s², in scalar arithmetic.
+
+    The same operations in the same order as ``scalar_profile(...)[2]`` (tested to
+    the bit), for the one sample a step needs when nobody looks at its substeps.
+
+    Raises:
+        ValueError: For an unknown profile, or a trapezoid that cannot make ``duration``.
+
+    """
+    if profile not in PROFILES:
+        raise ValueError(f"unknown flight profile {profile!r}; choose from {list(PROFILES)}")
+    _check("end_acceleration", "duration", duration, positive=True)
+    d, T = float(distance), float(duration)
+    t = min(max(float(t), 0.0), T)
+    if profile == "linear":
+        return 0.0
+    if profile == "min_jerk":
+        tau = t / T
+        return d / T**2 * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
+    acc = float(max_acceleration)
+    disc = (acc * T) ** 2 - 4.0 * acc * d
+    if disc < -1e-9 * max(1.0, (acc * T) ** 2):
+        raise ValueError(f"a trapezoid at {acc} m/s² cannot fly {d} m in {T} s (needs {2 * math.sqrt(d / acc):.3g} s)")
+    cruise = 0.5 * (acc * T - math.sqrt(max(disc, 0.0)))
+    ta = cruise / acc if acc > 0 else 0.0
+    if t <= 0 or t >= T:
+        return 0.0
+    return acc if t < ta else -acc if t > T - ta else 0.0
+
+
 def sample_segment(
     start: np.ndarray, goal: np.ndarray, times: np.ndarray, duration: float, config: FlightConfig
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -246,10 +285,46 @@ def thrust_attitude(acceleration: np.ndarray, yaw: float = 0.0, gravity: float =
     z = thrust / norm
     # Mellinger & Kumar (ICRA 2011): x_b ⊥ y_c = (−sin ψ, cos ψ, 0), so the ZYX yaw is exactly ψ.
     side = np.broadcast_to(np.array([-math.sin(yaw), math.cos(yaw), 0.0]), z.shape)
-    x = np.cross(side, z)
+    out = np.empty((*z.shape, 3))
+    x, y = out[..., 0], out[..., 1]
+    _cross(side, z, x)
     x /= np.linalg.norm(x, axis=-1, keepdims=True)
-    y = np.cross(z, x)
-    return np.stack([x, y, z], axis=-1)
+    _cross(z, x, y)
+    out[..., 2] = z
+    return out
+
+
+def _cross(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    """``out[...] = a × b`` for (..., 3) arrays: the products and differences of ``np.cross``, in its order."""
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def thrust_attitude_one(acceleration: np.ndarray, yaw: float = 0.0, gravity: float = GRAVITY) -> np.ndarray:
+    """:func:`thrust_attitude` of one acceleration (3,) in scalar arithmetic, (3, 3).
+
+    The same operations in the same order as a row of the vectorized form (the
+    norms sum x² + y² first, then z², as NumPy's reduction over the last axis
+    does), so the result equals that row to the bit at a fraction of the cost of
+    NumPy calls on three numbers.
+
+    Raises:
+        ValueError: Where the thrust would vanish (free fall).
+
+    """
+    ax, ay, az = (float(v) for v in acceleration)
+    tx, ty, tz = ax + 0.0, ay + 0.0, az + gravity
+    norm = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if norm < 1e-9:
+        raise ValueError("zero thrust: the acceleration cancels gravity")
+    zx, zy, zz = tx / norm, ty / norm, tz / norm
+    sx, sy, sz = -math.sin(yaw), math.cos(yaw), 0.0
+    xx, xy, xz = sy * zz - sz * zy, sz * zx - sx * zz, sx * zy - sy * zx
+    xn = math.sqrt(xx * xx + xy * xy + xz * xz)
+    xx, xy, xz = xx / xn, xy / xn, xz / xn
+    yx, yy, yz = zy * xz - zz * xy, zz * xx - zx * xz, zx * xy - zy * xx
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
 
 
 def tilt_angle(rotation: np.ndarray) -> np.ndarray:
@@ -334,24 +409,35 @@ def small_rotations(angles: np.ndarray) -> np.ndarray:
     cr, sr = np.cos(a[:, 0]), np.sin(a[:, 0])
     cp, sp = np.cos(a[:, 1]), np.sin(a[:, 1])
     cy, sy = np.cos(a[:, 2]), np.sin(a[:, 2])
-    return np.stack(
-        [
-            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=-1),
-            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=-1),
-            np.stack([-sp, cp * sr, cp * cr], axis=-1),
-        ],
-        axis=1,
-    )
+    out = np.empty((len(a), 3, 3))
+    out[:, 0, 0] = cy * cp
+    out[:, 0, 1] = cy * sp * sr - sy * cr
+    out[:, 0, 2] = cy * sp * cr + sy * sr
+    out[:, 1, 0] = sy * cp
+    out[:, 1, 1] = sy * sp * sr + cy * cr
+    out[:, 1, 2] = sy * sp * cr - cy * sr
+    out[:, 2, 0] = -sp
+    out[:, 2, 1] = cp * sr
+    out[:, 2, 2] = cp * cr
+    return out
 
 
 def gauss_markov_path(start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator):
-    """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact, vectorized)."""
+    """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact).
+
+    The draws are one array (k, ...) of standard normals; the recursion
+    e ← φ e + w runs on Python floats, one component at a time (k is the substep
+    count, 10, over two or three components: NumPy calls on such tiny vectors cost
+    more than the arithmetic), the same two IEEE operations per value as on arrays.
+    """
     start = np.asarray(start, dtype=float)
     phi = math.exp(-dt / tau) if dt > 0 else 1.0
     w = std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape))
-    out = np.empty_like(w)
-    prev = start
-    for i in range(k):  # k is the substep count (10): a short loop over whole vectors
-        prev = phi * prev + w[i]
-        out[i] = prev
-    return out
+    columns = []
+    for value, noise in zip(start.ravel().tolist(), w.reshape(k, -1).T.tolist(), strict=True):
+        column = []
+        for n in noise:
+            value = phi * value + n
+            column.append(value)
+        columns.append(column)
+    return np.array(columns, dtype=float).T.reshape(w.shape)

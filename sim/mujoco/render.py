@@ -10,6 +10,7 @@ model's ``offsamples`` is 0 so no multisampling blends edges.
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Sequence
 
 import mujoco
@@ -20,6 +21,7 @@ from sim.mujoco.gl import (
     RenderBackendError,
     check_context_owner,
     check_fork_safety,
+    current_check,
     gl_context_class,
     missing_backend_message,
     note_context_created,
@@ -29,8 +31,8 @@ MAX_GEOMS = 2000
 """Scene geom capacity (model geoms plus trajectory decorations)."""
 N_GEOM_GROUPS = 6
 """MuJoCo's number of geom groups (``mjNGROUP``)."""
-_RGB_SHIFT = (0, 8, 16)
-"""Bit offsets of the R, G and B bytes in MuJoCo's segmentation id colours."""
+_OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
+"""``mjOBJ_GEOM`` as a plain int (the enum's attribute lookup costs more than the comparison)."""
 
 
 def groups_option(groups: Sequence[int]) -> mujoco.MjvOption:
@@ -68,13 +70,17 @@ class OffscreenRenderer:
         self.model = model
         self._backend = backend
         self._gl = None
+        self._is_current = current_check(None)
         self._con = None
         self._owner: int | None = None
         self._scene = mujoco.MjvScene(model, maxgeom=MAX_GEOMS)
         self._camera = mujoco.MjvCamera()
         self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self._rgb = np.empty(0, dtype=np.uint8)
+        self._rgb_bytes = np.zeros(1, dtype=np.uint8)
         self._depth = np.empty(0, dtype=np.float32)
+        self._metric = np.empty(0)
+        self._rects: dict[tuple[int, int], mujoco.MjrRect] = {}
         self._make_context(width, height)
 
     # -- contexts ---------------------------------------------------------------------
@@ -87,6 +93,7 @@ class OffscreenRenderer:
         cls = gl_context_class(self._backend)
         try:
             self._gl = cls(glob.offwidth, glob.offheight)
+            self._is_current = current_check(self._gl)
             self._owner = os.getpid()
             note_context_created()
             self._gl.make_current()
@@ -167,22 +174,44 @@ class OffscreenRenderer:
         if self._con is None:
             raise RuntimeError("renderer is closed")
         self.ensure_size(width, height)
-        self._gl.make_current()
+        if not self._is_current():
+            self._gl.make_current()
         self._camera.fixedcamid = camera_id
         mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         if decorate is not None:
             decorate(self._scene)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
-        rect = mujoco.MjrRect(0, 0, width, height)
+        rect = self._rect(width, height)
         mujoco.mjr_render(rect, self._scene, self._con)
         return rect
 
+    def _rect(self, width: int, height: int) -> mujoco.MjrRect:
+        rect = self._rects.get((width, height))
+        if rect is None:
+            rect = self._rects[(width, height)] = mujoco.MjrRect(0, 0, width, height)
+        return rect
+
     def _buffers(self, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """The read-back buffers of a size, allocated once: RGB (H, W, 3) uint8 and the z-buffer (H, W) float32.
+
+        The RGB buffer has one spare byte at its end, so :meth:`_segment_ids` can
+        read each pixel's three bytes as one unaligned 32-bit word.
+        """
         if self._rgb.shape != (height, width, 3):
-            self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+            self._rgb_bytes = np.zeros(height * width * 3 + 1, dtype=np.uint8)
+            self._rgb = self._rgb_bytes[:-1].reshape(height, width, 3)
             self._depth = np.empty((height, width), dtype=np.float32)
         return self._rgb, self._depth
+
+    def _segment_ids(self, height: int, width: int) -> np.ndarray:
+        """Segmentation colour R | G << 8 | B << 16 of every pixel of the RGB buffer, (H, W) uint32.
+
+        One little-endian word per pixel, starting at its R byte and masked to
+        three bytes: the same integers as combining the channels one by one.
+        """
+        words = np.ndarray((height, width), dtype="<u4", buffer=self._rgb_bytes, strides=(3 * width, 3))
+        return words & np.uint32(0xFFFFFF)
 
     def rgb(
         self,
@@ -232,14 +261,16 @@ class OffscreenRenderer:
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
         scene = self._scene
         # Segmentation colour k + 1 encodes scene geom k; 0 is the background.
-        lut = np.full(scene.ngeom + 1, -1, dtype=np.int32)
-        for k in range(scene.ngeom):
-            geom = scene.geoms[k]
-            if geom.objtype == mujoco.mjtObj.mjOBJ_GEOM and geom.segid >= 0:
+        count, geoms = scene.ngeom, scene.geoms
+        lut = np.full(count + 1, -1, dtype=np.int32)
+        for k in range(count):
+            geom = geoms[k]
+            if geom.objtype == _OBJ_GEOM and geom.segid >= 0:
                 lut[geom.segid + 1] = geom_labels[geom.objid]
-        ids = rgb[..., 0].astype(np.int32) | (rgb[..., 1].astype(np.int32) << 8) | (rgb[..., 2].astype(np.int32) << 16)
-        labels = lut[np.minimum(ids, scene.ngeom)]
-        return self.linear_depth(np.flipud(depth)), np.flipud(labels).copy()
+        # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first;
+        # "clip" maps a colour beyond the last geom to it, as min(id, ngeom) does.
+        labels = np.take(lut, self._segment_ids(height, width)[::-1], mode="clip")
+        return self.linear_depth(np.flipud(depth)), labels
 
     def depth(
         self, data: mujoco.MjData, camera_id: int, width: int, height: int, option: mujoco.MjvOption
@@ -250,17 +281,56 @@ class OffscreenRenderer:
         mujoco.mjr_readPixels(None, depth, rect, self._con)
         return self.linear_depth(np.flipud(depth))
 
+    def bare_render_seconds(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        frames: int,
+        segmentation: bool = True,
+    ) -> float:
+        """Seconds per frame of a bare ``mjr_render`` + ``mjr_readPixels`` loop of the scene in ``data``.
+
+        The depth and segmentation pass (``segmentation=False``: the RGB pass)
+        with nothing around it: the scene is updated once and the buffers are
+        kept, so this is the limit a step's render can reach.
+
+        Raises:
+            ValueError: For a non-positive ``frames``.
+
+        """
+        if isinstance(frames, bool) or not isinstance(frames, int) or frames <= 0:
+            raise ValueError(f"frames must be a positive integer, got {frames!r}")
+        rect = self._render(data, camera_id, width, height, option, segmentation)
+        rgb, depth = self._buffers(width, height)
+        depth_out = depth if segmentation else None
+        mujoco.mjr_readPixels(rgb, depth_out, rect, self._con)
+        start = time.perf_counter()
+        for _ in range(frames):
+            mujoco.mjr_render(rect, self._scene, self._con)
+            mujoco.mjr_readPixels(rgb, depth_out, rect, self._con)
+        return (time.perf_counter() - start) / frames
+
     def linear_depth(self, zbuffer: np.ndarray) -> np.ndarray:
         """Reverse-Z buffer values -> metric depth, metres (float32).
 
         With reverse Z the buffer holds b = n (f − z) / ((f − n) z) for eye depth
-        z, near n and far f, so z = f n / ((f − n) b + n).
+        z, near n and far f, so z = f n / ((f − n) b + n), evaluated in float64
+        in a buffer kept across calls.
         """
         extent = float(self.model.stat.extent)
         near = float(self.model.vis.map.znear) * extent
         far = float(self.model.vis.map.zfar) * extent
-        b = zbuffer.astype(np.float64)
-        return (far * near / ((far - near) * b + near)).astype(np.float32)
+        zbuffer = np.asarray(zbuffer)
+        if self._metric.shape != zbuffer.shape:
+            self._metric = np.empty(zbuffer.shape)
+        b = self._metric
+        np.multiply(far - near, zbuffer, out=b, dtype=np.float64)  # the buffer's float32 values, exact in float64
+        np.add(b, near, out=b)
+        np.divide(far * near, b, out=b)
+        return b.astype(np.float32)
 
 
 def camera_id(model: mujoco.MjModel, name: str) -> int:

@@ -12,6 +12,7 @@ is described in ``docs/METHOD.md`` §7.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -82,11 +83,55 @@ class RenderedSensor:
             self.geom_labels[gid] = j
         res = camera.resolution
         self.intrinsics = intrinsics_from_fovy(camera.fovy_deg, res, res)
+        self._init_sensor_floor(model)
+
+    def _init_sensor_floor(self, model: mujoco.MjModel) -> None:
+        """The depth pass's option with the sensor floor in place of the ground, and where it may be used.
+
+        The sensor floor (:func:`sim.mujoco.scene.add_sensor_floor`) is drawn with
+        the ground's own grid quads, except in its outermost cells; so the pass
+        draws it instead of the ground while the camera's ground footprint lies
+        a whole cell inside its edge (:meth:`sees_sensor_floor_only`).
+        """
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.SENSOR_FLOOR_GEOM)
+        self.floor_option: mujoco.MjvOption | None = None
+        self.floor_reach = 0.0
+        if geom >= 0:
+            groups = [A.GROUP_SENSOR_FLOOR if g == A.GROUP_WORLD else g for g in A.DOWN_CAMERA_GROUPS]
+            self.floor_option = groups_option(groups)
+            half, cell = float(model.geom_size[geom][0]), float(model.geom_size[geom][2])
+            self.floor_reach = half - 2.0 * cell
+        # Half the view's tangent (the viewport is square: the same across and along).
+        self._half_tan = math.tan(math.radians(float(model.cam_fovy[self.camera_id])) / 2.0)
+
+    def sees_sensor_floor_only(self, data: mujoco.MjData) -> bool:
+        """Whether every ground point the camera sees now lies within the sensor floor's inner cells.
+
+        The view's ground footprint is the convex quadrilateral of its four corner
+        rays' ground points, so it lies in the square if they do.
+        """
+        if self.floor_option is None:
+            return False
+        px, py, pz = data.cam_xpos[self.camera_id].tolist()
+        m = data.cam_xmat[self.camera_id].tolist()  # columns: camera x (right), y (up), z (backwards), OpenGL axes
+        t, reach = self._half_tan, self.floor_reach
+        if pz <= 0:
+            return False
+        for sx in (-t, t):
+            for sy in (-t, t):
+                dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
+                if dz >= 0:
+                    return False
+                s = pz / dz
+                if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
+                    return False
+        return True
 
     def images(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Render now: ``(true depth (H, W) metres, labels (H, W))``."""
         res = self.camera.resolution
-        return self.renderer.depth_and_segmentation(data, self.camera_id, res, res, self.option, self.geom_labels)
+        option = self.floor_option if self.sees_sensor_floor_only(data) else self.option
+        return self.renderer.depth_and_segmentation(data, self.camera_id, res, res, option, self.geom_labels)
 
     def rgb(self, data: mujoco.MjData) -> np.ndarray:
         """The downward camera's RGB image now, (H, W, 3) uint8."""
@@ -109,10 +154,13 @@ def false_associations(detected: np.ndarray, seen: np.ndarray, truth: np.ndarray
     """
     n = len(detected)
     wrong = np.zeros(n, dtype=bool)
-    for j in np.flatnonzero(detected):
-        mine = truth[seen == j]
-        counts = np.bincount(mine + 1, minlength=n + 1)  # slot 0: background
-        wrong[j] = int(counts.argmax()) != j + 1
+    ids = np.flatnonzero(detected)
+    if len(ids) == 0:
+        return wrong
+    # One count of (seen id, true id + 1) pairs over the landmark pixels; slot 0 of a row: background.
+    fg = seen != BACKGROUND
+    pairs = np.bincount(seen[fg] * (n + 1) + (truth[fg] + 1), minlength=n * (n + 1)).reshape(n, n + 1)
+    wrong[ids] = pairs[ids].argmax(axis=1) != ids + 1
     return wrong
 
 
@@ -180,6 +228,8 @@ class SensorChain(RenderedSensor):
         self.reach_var = np.array([r[1] for r in reach])
         self.colours = landmark_colours(model, n_landmarks)
         """Each landmark's material colour (n, 4), what the RGB detector expects it to look like."""
+        self._constants_key: tuple | None = None
+        self._constants_value = (0.0, 0.0)
 
     def measure(
         self,
@@ -199,14 +249,25 @@ class SensorChain(RenderedSensor):
         det, noisy, seen = perceive(frame, pose_error, prediction, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.white_variance(det)
         wrong = false_associations(det.detected, seen, labels)
-        return SensorReading(det, noisy, seen, white + cfg.pose_variance(self.camera.altitude), white, wrong)
+        return SensorReading(det, noisy, seen, white + self._constants()[0], white, wrong)
+
+    def _constants(self) -> tuple[float, float]:
+        """The pose part of V (m²) and the depth σ at the ground (m) of the current preset and camera.
+
+        They depend on the settings alone, so they are computed again only when
+        :attr:`fidelity` or :attr:`camera` is replaced.
+        """
+        key = (self.fidelity, self.camera)
+        if self._constants_key is None or any(a is not b for a, b in zip(self._constants_key, key, strict=True)):
+            cfg, alt = self.fidelity, self.camera.altitude
+            self._constants_value = (cfg.pose_variance(alt), cfg.depth_std(alt, self.intrinsics.fx))
+            self._constants_key = key
+        return self._constants_value
 
     def white_variance(self, det) -> np.ndarray:
         """Per-axis V of the image part of each detection, m²: calibrated fit, plus the truncation terms."""
         cfg = self.fidelity
-        var = np.asarray(
-            cfg.measurement.variance(det.pixels, cfg.depth_std(self.camera.altitude, self.intrinsics.fx)), dtype=float
-        )
+        var = np.asarray(cfg.measurement.variance(det.pixels, self._constants()[1]), dtype=float)
         if cfg.use_truncated:
             var = var + det.truncated * (self.reach_var + cfg.truncated_variance)
         return var
