@@ -29,11 +29,10 @@ import cv2
 import mujoco
 import numpy as np
 
-from perception.association import BiasTracker, LandmarkPrediction
+from perception.association import LandmarkPrediction
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
 from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation
-from perception.rgb_detector import expected_chromaticity
 from sim.config import TaskConfig
 from sim.dynamics import move
 from sim.fov import in_fov
@@ -58,7 +57,7 @@ from sim.mujoco.flight import (
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_ground, check_layout, compile_spec
-from sim.mujoco.sensor import SensorChain, SensorReading
+from sim.mujoco.sensor import LandmarkTracking, SensorChain, SensorReading
 from sim.mujoco.terrain import TerrainConfig, as_terrain, surface_height
 from sim.sensor_model import Reading, SensorModel
 
@@ -355,8 +354,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         )
         self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
-        # What the RGB detector expects each landmark to look like: a property of the built scene.
-        self._chroma = expected_chromaticity(self.sensor.colours, self.fidelity.detector)
+        self._colours = self.sensor.colours  # what the RGB detector expects the landmarks to look like
+        self._tracking: LandmarkTracking | None = None
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
@@ -420,10 +419,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
-        pose = self.fidelity.pose
-        # μ₀'s own spread (sim.dynamics.sample_episode), as the evaluation posteriors take it.
-        self._tracker = BiasTracker(self._episode.mean, self.task.sensor.sigma**2, pose.horizontal_std,
-                                    pose.position_tau)  # fmt: skip
+        # The RGB detector's tracker starts from μ₀ with its own spread (sim.dynamics.sample_episode).
+        self._tracking = None
+        if self.fidelity.segmentation == "rgb_detector":
+            self._tracking = LandmarkTracking(self.fidelity, self._colours, self._episode.mean,
+                                              self.task.sensor.sigma**2, cam.altitude)  # fmt: skip
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -458,21 +458,16 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
         f = self._flight
         error = PoseError(self.pose_error[:3], self.pose_error[3:])  # the task's navigation error, not f's
-        tracked = self.fidelity.segmentation == "rgb_detector"  # the only stage that needs to be told the landmarks
-        if tracked:
-            self._tracker.predict(f.duration)
-            prediction = self._tracker.prediction()._replace(chroma=self._chroma)
+        tracking = self._tracking  # only the RGB detector is told the landmarks
+        if tracking is not None:
+            prediction = tracking.prediction(f.duration)
         else:
             prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.info.min(axis=1)))
         reading = self.sensor.measure(self.data, error, f.commanded, prediction, f.rng)
         self._last_reading = reading
         det = reading.detection
-        if tracked:
-            # The bias state is the horizontal position error; the rest of the pose error adds to w.
-            extra = max(self.fidelity.pose_variance(self.scene_config.camera.altitude)
-                        - self.fidelity.pose.horizontal_std**2, 0.0)  # fmt: skip
-            ids = np.flatnonzero(det.detected)
-            self._tracker.update(ids, det.centres[ids], reading.white_variance[ids] + extra)
+        if tracking is not None:
+            tracking.fuse(det, reading.white_variance)
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         self.consistency.predict(self._flight.duration)
         white = np.maximum(reading.white_variance - self._shared, 1e-8)  # the shared part is a state

@@ -86,7 +86,7 @@ from sim.mujoco.obstacle_meshes import (
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import add_landmarks, add_quadrotor, add_world, check_ground, compile_spec, new_spec
-from sim.mujoco.sensor import SensorChain
+from sim.mujoco.sensor import LandmarkTracking, SensorChain
 
 GROUND_REFERENCES = ("auto", "image", "pose")
 """Where the tile reading measures heights from (:class:`ObstacleReadingConfig`)."""
@@ -353,6 +353,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         self._down_cam = self.sensor.camera_id
         self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
         self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
+        self._tracking: LandmarkTracking | None = None
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -374,6 +375,10 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         obs, info = joint_observation(self.state, self.config, self.t), self._info_dict()
         self.blocks = blocks
         self._build(blocks, ep.landmarks, yaws)
+        self._tracking = None  # the RGB detector's tracker, from μ₀ with its own spread (sample_episode)
+        if self.fidelity.segmentation == "rgb_detector":
+            self._tracking = LandmarkTracking(self.fidelity, self.sensor.colours, ep.mean, self.config.sensor.sigma**2,
+                                              self.scene_config.camera.altitude)  # fmt: skip
         self.data.mocap_pos[self._quad_mocap] = [ep.agent[0], ep.agent[1], self.scene_config.camera.altitude]
         mujoco.mj_forward(self.model, self.data)
         self._last = {}
@@ -438,10 +443,13 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         )
         rgb = sensor.rgb(self.data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, sensor.pose(self.data), f.commanded, intr)
-        mean_std = 1.0 / np.sqrt(self.state.info.min(axis=1))
-        # The shared navigation bias correlates the landmarks' predicted points (joint association).
-        prediction = LandmarkPrediction.independent(self.state.mean, mean_std, cfg.pose.horizontal_std)
+        if self._tracking is not None:
+            prediction = self._tracking.prediction(f.duration)
+        else:  # only the RGB detector is told the landmarks
+            prediction = LandmarkPrediction.independent(self.state.mean, 1.0 / np.sqrt(self.state.info.min(axis=1)))
         det, noisy, seen = perceive(frame, f.pose_error, prediction, cfg, f.rng, reach=sensor.reach)
+        if self._tracking is not None:
+            self._tracking.fuse(det, sensor.white_variance(det))
         # perceive corrupts only the pixels it gave to landmarks; the rest gets the same stereo noise and dropout.
         rest = (seen == BACKGROUND) & valid_depth(noisy)
         noisy = stereo_depth(noisy, cfg.depth, intr.fx, f.rng, where=rest)

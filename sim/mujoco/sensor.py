@@ -18,9 +18,10 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from perception.association import LandmarkPrediction
+from perception.association import BiasTracker, LandmarkPrediction
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import BACKGROUND, Detection
+from perception.rgb_detector import expected_chromaticity
 from sim.mujoco import assets as A
 from sim.mujoco.config import CameraConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
@@ -201,6 +202,43 @@ def landmark_colours(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
             colour[:3] *= pixels[:, :3].mean(axis=0) / 255.0
         rgba.append(colour)
     return np.array(rgba, dtype=float).reshape(-1, 4)
+
+
+class LandmarkTracking:
+    """What the RGB detector is told of the landmarks in one episode: the bias tracker and their colours.
+
+    The detector's own state (docs/METHOD.md §7, "Association without ids"): a
+    :class:`~perception.association.BiasTracker` started from the episode's prior,
+    advanced by each step's flight time, fed with each step's detections, and the
+    chromaticity each landmark's object is expected to show. Both MuJoCo
+    environments hold one per episode where the preset uses the RGB detector.
+
+    Args:
+        fidelity: The preset (its pose error gives the bias's σ and τ, its detector the colour model).
+        colours: Each landmark's material colour (n, 4) (:attr:`SensorChain.colours`).
+        prior_mean: The landmarks' prior positions (n, 2), metres.
+        prior_var: Their prior variance per axis, m² (how μ₀ is drawn).
+        altitude: Camera height, metres (the pose error's tilt part of a ground point).
+
+    """
+
+    def __init__(self, fidelity, colours: np.ndarray, prior_mean: np.ndarray, prior_var: float,
+                 altitude: float) -> None:  # fmt: skip
+        pose = fidelity.pose
+        self.tracker = BiasTracker(prior_mean, prior_var, pose.horizontal_std, pose.position_tau)
+        self.chroma = expected_chromaticity(colours, fidelity.detector)
+        # The bias state is the horizontal position error; the rest of the pose error adds to w.
+        self.extra_variance = max(fidelity.pose_variance(altitude) - pose.horizontal_std**2, 0.0)
+
+    def prediction(self, duration: float) -> LandmarkPrediction:
+        """Advance the bias by the step's flight time (s); where the landmarks should appear, and their colours."""
+        self.tracker.predict(duration)
+        return self.tracker.prediction()._replace(chroma=self.chroma)
+
+    def fuse(self, det: Detection, white_variance: np.ndarray) -> None:
+        """Feed the tracker the step's detections with their image V (m² per axis)."""
+        ids = np.flatnonzero(det.detected)
+        self.tracker.update(ids, det.centres[ids], white_variance[ids] + self.extra_variance)
 
 
 class SensorChain(RenderedSensor):
