@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import math
 import numbers
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
 
 import numpy as np
 
@@ -319,3 +320,69 @@ def check_positive_int(name: str, value: object) -> int:
 def check_non_negative_int(name: str, value: object) -> int:
     """Validate an integer >= 0; returns it as an int."""
     return check_integer(name, value, low=0)
+
+
+# -- keyword arguments from config fields -----------------------------------------------------
+# An environment's task keywords are the fields of its frozen configuration, so the list
+# of keywords and the fields they set cannot drift apart.
+
+
+def config_keywords(cls: type, nested: Mapping[str, type]) -> dict[str, tuple[str, ...]]:
+    """The keywords that set the fields of dataclass ``cls`` and of its nested dataclasses.
+
+    Args:
+        cls: The outer frozen dataclass.
+        nested: Fields of ``cls`` that hold a dataclass themselves, by field name
+            (their class); each of their fields becomes a keyword of its own.
+
+    Returns:
+        ``{keyword: path}``: the outer fields first (``("horizon",)``), then the
+        nested ones in order (``("sensor", "sigma")``). A nested field whose name
+        is taken already gets its holder's name as a prefix (the map's ``sigma``
+        becomes ``map_sigma`` beside the sensor's ``sigma``).
+
+    """
+    table: dict[str, tuple[str, ...]] = {f.name: (f.name,) for f in fields(cls) if f.name not in nested}
+    for holder, inner in nested.items():
+        for f in fields(inner):
+            table[f.name if f.name not in table else f"{holder}_{f.name}"] = (holder, f.name)
+    return table
+
+
+def check_keywords(given: Mapping[str, Any], valid: Mapping[str, Any] | tuple[str, ...], what: str) -> None:
+    """Refuse keywords outside ``valid``, naming them and listing the valid ones.
+
+    Raises:
+        TypeError: For unknown keywords (as Python does for a function's own).
+
+    """
+    unknown = sorted(set(given) - set(valid))
+    if unknown:
+        raise TypeError(f"{what} got unknown keyword(s) {unknown}; valid keywords: {list(valid)}")
+
+
+def build_config(cls: type, nested: Mapping[str, type], values: Mapping[str, Any], what: str) -> Any:
+    """An instance of ``cls`` from keywords of :func:`config_keywords` (unset fields keep their defaults).
+
+    Args:
+        cls: The outer frozen dataclass.
+        nested: Its dataclass fields, as in :func:`config_keywords`.
+        values: Keyword values.
+        what: How messages name the caller (``"LandmarkLocalization2D-v0"``).
+
+    Raises:
+        TypeError: For unknown keywords, listing the valid ones.
+        ValueError: From the dataclasses' own validation.
+
+    """
+    table = config_keywords(cls, nested)
+    check_keywords(values, table, what)
+    outer: dict[str, Any] = {}
+    inner: dict[str, dict[str, Any]] = {holder: {} for holder in nested}
+    for keyword, value in values.items():
+        path = table[keyword]
+        if len(path) == 1:
+            outer[path[0]] = value
+        else:
+            inner[path[0]][path[1]] = value
+    return cls(**outer, **{holder: nested[holder](**inner[holder]) for holder in nested})

@@ -1,4 +1,4 @@
-"""Motion, episode sampling and the validation of reset options (the sensors: :mod:`sim.sensor_model`).
+"""Motion, episode sampling and the validation of actions and reset options (the sensors: :mod:`sim.sensor_model`).
 
 The observation layout lives in :mod:`sim.observation`.
 
@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numbers
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -52,6 +53,44 @@ class Episode:
     info: np.ndarray
     meas_noise: np.ndarray
     motion_noise: np.ndarray
+
+
+def check_action(action: Any) -> np.ndarray:
+    """Validate an action: two finite real numbers (values outside [−1, 1] are clipped).
+
+    Strings and booleans are refused, even numeric ones (``"0.5"``); a numeric numpy
+    array, what a policy returns, takes the fast path of :func:`as_numbers`.
+
+    Raises:
+        ValueError: For a non-number, a shape other than (2,) or a non-finite entry.
+
+    """
+    arr = as_numbers(action, "action")
+    if arr.shape != (2,):
+        raise ValueError(f"action must have shape (2,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"action must be finite, got {arr.tolist()}; allowed: two numbers in [-1, 1]")
+    return arr
+
+
+def check_actions(actions: object, num_envs: int) -> np.ndarray:
+    """Validate the actions of ``num_envs`` environments: real numbers, finite, ``num_envs`` × 2.
+
+    Strings and booleans are refused as in the single environment
+    (:func:`check_action`); a numeric numpy array takes the fast path.
+
+    Raises:
+        ValueError: For a non-number, a wrong count or a non-finite entry (naming the environments).
+
+    """
+    arr = as_numbers(actions, "actions")
+    if arr.size != 2 * num_envs:
+        raise ValueError(f"actions must be {num_envs}x2 numbers, got shape {arr.shape}")
+    arr = arr.reshape(num_envs, 2)
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(arr).all(axis=1)).tolist()
+        raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
+    return arr
 
 
 def as_numbers(value: object, what: str) -> np.ndarray:

@@ -1,7 +1,8 @@
 """A native batched SB3 ``VecEnv`` of ``LandmarkLocalization2D-v0``.
 
-All environments step together as arrays through the same pure functions as the
-single environment; only resets loop over environments (once an episode, to draw
+All environments step together as arrays through the same pure functions of the task
+core (:mod:`sim.landmark_task`) and the same sensor model object as the single
+environment; only resets loop over environments (once an episode, to draw
 its randomness from that environment's own generator). With the same seeds it
 produces exactly the trajectories of N ``LandmarkLocalization2DEnv`` copies in a
 ``DummyVecEnv``.
@@ -9,23 +10,32 @@ produces exactly the trajectories of N ``LandmarkLocalization2DEnv`` copies in a
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from perception.pose import pose_error_advance, pose_error_start
 from sim import observation as obs_layout
+from sim.array_vec_env import ArrayVecEnv
 from sim.config import TaskConfig, check_positive_int
-from sim.dynamics import as_numbers, move, parse_reset_options, sample_episode
-from sim.information import filter_update, sensed_update
-from sim.landmark_env import make_task, mean_absolute_error, observation_space
+from sim.dynamics import check_actions, parse_reset_options
+from sim.landmark_task import (
+    Belief,
+    make_task,
+    mean_absolute_error,
+    move_robot,
+    observation_space,
+    sense,
+    start_episode,
+    step_draws,
+    update_belief,
+)
 from sim.sensor_model import SensorModel, make_sensor_model
+
+__all__ = ["COUNT_SAMPLINGS", "ArrayVecEnv", "LandmarkVecEnv", "check_actions", "count_probabilities"]
 
 COUNT_SAMPLINGS = ("episode", "step")
 """How mixed-count training draws each episode's landmark count (docs/METHOD.md §5):
@@ -58,88 +68,46 @@ def count_probabilities(horizons: Sequence[int], sampling: str) -> np.ndarray:
     return weights / weights.sum()
 
 
-def check_actions(actions: object, num_envs: int) -> np.ndarray:
-    """Validate the actions of ``num_envs`` environments: real numbers, finite, ``num_envs`` × 2.
-
-    Strings and booleans are refused as in the single environment
-    (:func:`sim.landmark_env.check_action`); a numeric numpy array takes the fast path.
-
-    Raises:
-        ValueError: For a non-number, a wrong count or a non-finite entry (naming the environments).
-
-    """
-    arr = as_numbers(actions, "actions")
-    if arr.size != 2 * num_envs:
-        raise ValueError(f"actions must be {num_envs}x2 numbers, got shape {arr.shape}")
-    arr = arr.reshape(num_envs, 2)
-    if not np.all(np.isfinite(arr)):
-        bad = np.flatnonzero(~np.isfinite(arr).all(axis=1)).tolist()
-        raise ValueError(f"actions of environments {bad} are not finite; allowed: numbers in [-1, 1]")
-    return arr
-
-
-class ArrayVecEnv(VecEnv):
-    """The plumbing of a batched environment that steps all its environments as arrays.
-
-    Its environments share one configuration, so attributes are read once for all and
-    there are no per-environment objects to call or wrap.
-    """
-
-    def close(self) -> None:
-        """Nothing to release."""
-
-    def _indices(self, indices: VecEnvIndices) -> Iterable[int]:
-        if indices is None:
-            return range(self.num_envs)
-        if isinstance(indices, int):
-            return [indices]
-        return indices
-
-    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        value = getattr(self, attr_name)
-        return [value for _ in self._indices(indices)]
-
-    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        raise AttributeError(f"{type(self).__name__} shares one configuration; cannot set {attr_name!r} per env")
-
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kw: Any) -> list[Any]:
-        raise AttributeError(f"{type(self).__name__} has no per-env method {method_name!r}")
-
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
-        return [False for _ in self._indices(indices)]
-
-    def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
-
-
 class LandmarkVecEnv(ArrayVecEnv):
     """N landmark localization environments stepped as one batch.
 
+    Spaces, reward and sensor are those of
+    :class:`~sim.landmark_env.LandmarkLocalization2DEnv` (see its tables); with
+    mixed counts the observation is padded to the largest count (information 0
+    and mean 0 in the padding slots).
+
     Args:
         num_envs: Number of environments.
-        task: Task configuration; if None, built from ``env_kwargs`` like the
+        task: Task configuration; if None, built from ``task_settings`` like the
             gymnasium environment's keyword arguments.
         auto_reset: Reset an environment as soon as its episode ends (SB3's convention).
         landmark_counts: Landmark counts to draw each episode's count from (padded
             to the largest, with each count's preset horizon and bound); None: the
             task's count only.
         count_sampling: How an episode's count is drawn from ``landmark_counts``,
-            one of :data:`COUNT_SAMPLINGS` (``"episode"``: uniformly, the original
-            behaviour; ``"step"``: each count gets the same expected share of steps).
+            one of :data:`COUNT_SAMPLINGS` (``"episode"``: uniformly; ``"step"``:
+            each count gets the same expected share of steps).
         sensor_model: The sensor model, as the gymnasium environment's
-            ``sensor_model`` (default: the paper's analytic sensor).
-        **env_kwargs: Keyword arguments of :func:`sim.landmark_env.make_task`
-            (``n_landmarks``, ``horizon``, ``bound``, ``fov_shape``, ...).
+            ``sensor_model`` (default: the paper's analytic sensor); a
+            :class:`~sim.sensor_model.SensorModel` given here is the object every
+            step senses with.
+        **task_settings: Task keywords of :func:`sim.landmark_task.make_task`
+            (:data:`~sim.landmark_task.TASK_KEYWORDS`: ``n_landmarks``, ``horizon``,
+            ``bound``, ``fov_shape``, ...).
 
-    Each step's per-environment info carries the sensed information keys of the
-    gymnasium environment: ``sensed_gain`` (float array (n,) of that episode's
-    real landmarks), ``sensed_reward`` and ``sensed_return`` (floats; docs/METHOD.md
-    §4); the last step of an episode adds ``terminal_observation``,
-    ``TimeLimit.truncated`` (False) and ``mae``.
+    ## Info (per environment and step)
+
+    | Key                    | Type       | Meaning                                                  |
+    |------------------------|------------|----------------------------------------------------------|
+    | ``sensed_gain``        | float (n,) | per-landmark gain of Yₛ of that episode's real landmarks |
+    | ``sensed_reward``      | float      | their sum                                                |
+    | ``sensed_return``      | float      | its sum over the episode so far                          |
+    | ``sensed_info_return`` | float      | the I / V information's gain so far                      |
+    | ``terminal_observation`` | float32 (2 + 4n,) | last step only: the episode's last observation  |
+    | ``TimeLimit.truncated`` | bool      | last step only: False (episodes terminate)               |
+    | ``mae``                | float      | last step only: the episode's final MAE, m               |
 
     """
-
-    render_mode = None
 
     def __init__(
         self,
@@ -149,12 +117,14 @@ class LandmarkVecEnv(ArrayVecEnv):
         landmark_counts: Sequence[int] | None = None,
         count_sampling: str = "episode",
         sensor_model: str | SensorModel | None = None,
-        **env_kwargs: Any,
+        **task_settings: Any,
     ) -> None:
         num_envs = check_positive_int("num_envs", num_envs)
         if task is not None and not isinstance(task, TaskConfig):
             raise ValueError(f"task must be a TaskConfig, got {type(task).__name__}")
-        self.task = task or make_task(**env_kwargs)
+        if task is not None and task_settings:
+            raise TypeError(f"give a task or task keywords, not both (got task and {sorted(task_settings)})")
+        self.task = task or make_task(**task_settings)
         self.sensor_model = make_sensor_model(sensor_model, self.task.sensor)
         self.tasks = self._count_tasks(self.task, landmark_counts)
         self.mixed = len(self.tasks) > 1
@@ -162,9 +132,9 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.count_probs = count_probabilities([t.horizon for t in self.tasks.values()], count_sampling)
         padded = max(self.tasks.values(), key=lambda t: t.n_landmarks)
         padded = replace(padded, horizon=max(t.horizon for t in self.tasks.values()))
-        super().__init__(num_envs, observation_space(padded), spaces.Box(-1.0, 1.0, (2,), np.float32))
+        action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        super().__init__(num_envs, observation_space(padded), action_space, auto_reset)
         n, h, b = padded.n_landmarks, padded.horizon, num_envs
-        self._rngs: list[np.random.Generator | None] = [None] * b
         self.mask = np.ones((b, n), dtype=bool)
         self.horizon = np.full(b, self.task.horizon, dtype=np.int64)
         self.landmarks = np.zeros((b, n, 2))
@@ -177,13 +147,9 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.measured_info_return = np.zeros(b)
         self.pose_error = np.zeros((b, 6))
         self.draws = {k: np.zeros((b, *shape)) for k, shape in self.sensor_model.draw_shapes(h, n).items()}
-        self._slots = np.arange(n)
         self.meas_noise = np.zeros((b, h, n, 2))
         self.motion_noise = np.zeros((b, h, 2))
         self.t = np.zeros(b, dtype=np.int64)
-        self._actions: np.ndarray | None = None
-        self._rows = np.arange(b)
-        self.auto_reset = auto_reset
 
     @staticmethod
     def _count_tasks(task: TaskConfig, counts: Sequence[int] | None) -> dict[int, TaskConfig]:
@@ -193,13 +159,9 @@ class LandmarkVecEnv(ArrayVecEnv):
         return {c: task.for_landmark_count(c) for c in counts}
 
     # -- resets -------------------------------------------------------------------
-    def _reset_env(self, i: int) -> None:
-        seed = self._seeds[i]
-        if seed is not None or self._rngs[i] is None:
-            self._rngs[i], _ = seeding.np_random(seed)
-        rng = self._rngs[i]
+    def _start_env(self, i: int, rng: np.random.Generator, options: dict[str, Any]) -> None:
         if self.mixed:
-            if self._options[i]:
+            if options:
                 raise ValueError("reset options need a fixed landmark count (no landmark_counts)")
             # "episode" draws with integers(): the draws the committed mixed-count models trained on.
             if self.count_sampling == "episode":
@@ -210,15 +172,14 @@ class LandmarkVecEnv(ArrayVecEnv):
         else:
             task = self.task
         n, h = task.n_landmarks, task.horizon
-        ep = sample_episode(rng, task, **parse_reset_options(self._options[i], task))
-        draws = self.sensor_model.draw(rng, h, n)
+        start = start_episode(rng, task, self.sensor_model, parse_reset_options(options, task))
+        ep = start.episode
         for array in (self.landmarks, self.mean, self.info, self.sensed_info, self.measured_info, self.meas_noise,
                       self.motion_noise, *self.draws.values()):  # fmt: skip
             array[i] = 0.0
-        for name, values in draws.items():
+        for name, values in start.draws.items():
             self.draws[name][i][tuple(slice(0, s) for s in values.shape)] = values
-        pose = self.sensor_model.pose
-        self.pose_error[i] = pose_error_start(pose.error, draws["pose"][0]) if pose.enabled else 0.0
+        self.pose_error[i] = start.pose_error
         self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (
             ep.landmarks,
             ep.agent,
@@ -233,79 +194,42 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.mask[i] = np.arange(self.mask.shape[1]) < n
         self.horizon[i] = h
         self.t[i] = 0
-        self._seeds[i] = None
-        self._options[i] = {}
-
-    def reset(self) -> np.ndarray:
-        for i in range(self.num_envs):
-            self._reset_env(i)
-        self._reset_seeds()
-        self._reset_options()
-        self.reset_infos = [{} for _ in range(self.num_envs)]
-        return self._obs()
 
     # -- stepping -------------------------------------------------------------------
-    def step_async(self, actions: np.ndarray) -> None:
-        self._actions = check_actions(actions, self.num_envs)
-
-    def step_wait(self) -> VecEnvStepReturn:
-        if self._actions is None:
-            raise RuntimeError("call step_async() before step_wait()")
+    def _step(self, actions: np.ndarray) -> VecEnvStepReturn:
         task, rows, k = self.task, self._rows, self.t
-        if np.any(k >= self.horizon):
-            raise RuntimeError("some environments finished their episode; call reset() first")
         mask = self.mask if self.mixed else None
-        # docs/METHOD.md §3 order: move, measure, Kalman mean update, soft information update,
-        # reward; then the sensed information of what was measured (§4).
-        start = self.agent
-        self.agent = move(self.agent, self._actions, task.action_scale, self.motion_noise[rows, k])
-        model, pose = self.sensor_model, self.sensor_model.pose
-        if pose.enabled:
-            dt = pose.durations(np.linalg.norm(self.agent - start, axis=-1))
-            self.pose_error = pose_error_advance(self.pose_error, dt, pose.error, self.draws["pose"][rows, k + 1])
-        draws = {name: v[rows, k] for name, v in self.draws.items() if name != "pose"}
-        reading = model.sense(self.agent, self.landmarks, self.meas_noise[rows, k], draws, self.pose_error, self._slots)
-        measured, z = reading.measured, reading.z
-        var = None if reading.variance is None else reading.variance[..., None]
-        belief = filter_update(self.estimated_agent, self.mean, self.info, z, measured, task.sensor, var, mask=mask)
-        self.mean, self.info = belief.mean, belief.info
-        sensed = sensed_update(self.sensed_info, measured, task.sensor, mask=mask)
-        self.sensed_info = sensed.info
-        sensed_rewards = sensed.gains.sum(axis=-1)
-        self.sensed_return += sensed_rewards
-        honest = sensed_update(self.measured_info, measured, task.sensor, var, mask=mask)
-        self.measured_info = honest.info
-        self.measured_info_return += honest.gains.sum(axis=-1)
+        pose_draw = self.draws["pose"][rows, k + 1] if "pose" in self.draws else None
+        self.agent, self.pose_error = move_robot(self.agent, self.pose_error, actions, self.motion_noise[rows, k],
+                                                 pose_draw, task.action_scale, self.sensor_model.pose)  # fmt: skip
+        reading = sense(self.sensor_model, self.agent, self.landmarks, self.meas_noise[rows, k],
+                        step_draws(self.draws, (rows, k)), self.pose_error)  # fmt: skip
+        belief = Belief(self.mean, self.info, self.sensed_info, self.measured_info)
+        out = update_belief(belief, reading, self.estimated_agent, task.sensor, mask)
+        self.mean, self.info = out.belief.mean, out.belief.info
+        self.sensed_info, self.measured_info = out.belief.sensed_info, out.belief.measured_info
+        self.sensed_return += out.sensed_reward
+        self.measured_info_return += out.measured_reward
         self.t += 1
-        rewards = belief.gains.sum(axis=-1).astype(np.float32)
+        rewards = out.reward.astype(np.float32)
         dones = self.t >= self.horizon
-        obs = self._obs()
         counts = self.mask.sum(axis=1)
-        # The sensed keys of the gymnasium environment's step info, per environment.
         infos: list[dict[str, Any]] = [
             {
-                "sensed_gain": sensed.gains[i, : counts[i]].copy(),
-                "sensed_reward": float(sensed_rewards[i]),
+                "sensed_gain": out.sensed_gains[i, : counts[i]].copy(),
+                "sensed_reward": float(out.sensed_reward[i]),
                 "sensed_return": float(self.sensed_return[i]),
                 "sensed_info_return": float(self.measured_info_return[i]),
             }
             for i in range(self.num_envs)
         ]
-        if dones.any():
+
+        def summary(ended: np.ndarray) -> list[dict[str, Any]]:
             # Padding slots hold 0 for both truth and estimate, so rescale to the real coordinates.
             mae = mean_absolute_error(self.landmarks, self.mean) * self.mask.shape[1] / counts
-            for i in np.flatnonzero(dones):
-                infos[i].update(
-                    {
-                        "terminal_observation": obs[i].copy(),
-                        "TimeLimit.truncated": False,
-                        "mae": float(mae[i]),
-                    }
-                )
-                if self.auto_reset:
-                    self._reset_env(i)
-                    obs[i] = obs_layout.build(self.estimated_agent[i], self.info[i], self.mean[i])
-        self._actions = None
+            return [{"mae": float(mae[i])} for i in ended]
+
+        obs = self._end_episodes(dones, self._obs(), infos, summary)
         return obs, rewards, dones, infos
 
     @property
