@@ -22,6 +22,7 @@ from sim import observation as obs_layout
 from sim.array_vec_env import ArrayVecEnv
 from sim.config import TaskConfig, check_positive_int
 from sim.dynamics import check_actions, parse_reset_options
+from sim.landmark_env import LandmarkLocalization2DEnv
 from sim.landmark_task import (
     Belief,
     make_task,
@@ -150,6 +151,32 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.meas_noise = np.zeros((b, h, n, 2))
         self.motion_noise = np.zeros((b, h, 2))
         self.t = np.zeros(b, dtype=np.int64)
+
+    @classmethod
+    def like(cls, env: LandmarkLocalization2DEnv, num_envs: int, **options: Any) -> LandmarkVecEnv:
+        """A batch of ``env``'s task sensed by ``env``'s own sensor model object (for training on what it senses).
+
+        Args:
+            env: A gymnasium environment of the task (unwrapped or not).
+            num_envs: Number of environments.
+            **options: Further arguments of the constructor (``auto_reset``,
+                ``landmark_counts``, ``count_sampling``).
+
+        Raises:
+            ValueError: If ``env`` senses through its own ``_sense`` (a rendered
+                sensor, as the MuJoCo environment's) rather than its sensor model:
+                that hook steps one environment and cannot run batched.
+
+        """
+        env = getattr(env, "unwrapped", env)
+        if not isinstance(env, LandmarkLocalization2DEnv):
+            raise ValueError(f"env must be a LandmarkLocalization2DEnv, got {type(env).__name__}")
+        if type(env)._sense is not LandmarkLocalization2DEnv._sense:
+            raise ValueError(
+                f"{type(env).__name__} senses through its own _sense, which cannot run batched; "
+                "give its sensor as a sim.sensor_model.SensorModel (sensor_model=...) to train on it"
+            )
+        return cls(num_envs, task=env.task, sensor_model=env.sensor_model, **options)
 
     @staticmethod
     def _count_tasks(task: TaskConfig, counts: Sequence[int] | None) -> dict[int, TaskConfig]:

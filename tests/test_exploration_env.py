@@ -216,3 +216,24 @@ def test_time_input_carries_the_share_of_the_episode_left():
         warnings.simplefilter("error")
         gym_check_env(gym.make(sim.ENV_ID_EXPLORATION, time_input=True).unwrapped)
         sb3_check_env(JointExploration2DEnv(config=config))
+
+
+def test_env_keywords_are_the_config_fields_keyword_only():
+    from sim.exploration_task import EXPLORATION_KEYWORDS
+
+    config = gym.make(sim.ENV_ID_EXPLORATION, sigma=0.3, map_sigma=0.8, prior_info=2.0, tile=2.0, rho=1.0,
+                      agent_area=(12.0, 18.0)).unwrapped.config  # fmt: skip
+    assert (config.sensor.sigma, config.map.sigma, config.map.prior_info, config.map.tile) == (0.3, 0.8, 2.0, 2.0)
+    assert (config.rho, config.agent_area) == (1.0, (12.0, 18.0))
+    assert {"map_sigma", "sigma", "tile", "time_input", "cluster_prob"} <= set(EXPLORATION_KEYWORDS)
+    assert "map" not in EXPLORATION_KEYWORDS and "sensor" not in EXPLORATION_KEYWORDS
+    with pytest.raises(TypeError, match=r"unknown keyword\(s\) \['tiles'\]; valid keywords: \['rho'"):
+        JointExploration2DEnv(tiles=2.0)
+    with pytest.raises(TypeError, match=r"unknown keyword\(s\) \['size_of_map'\]"):
+        ExplorationVecEnv(2, size_of_map=20.0)
+    with pytest.raises(TypeError):
+        make_config(0.5)  # a positional rho could land in the wrong field
+    with pytest.raises(TypeError):
+        JointExploration2DEnv(0.5)
+    with pytest.raises(TypeError, match="not both"):
+        JointExploration2DEnv(config=config, rho=0.2)

@@ -251,6 +251,29 @@ def test_settings_are_forwarded_by_keyword_only():
     assert make_task(n_landmarks=3, horizon=9, bound=7.0).horizon == 9
 
 
+def test_every_config_field_is_an_env_keyword_and_no_other():
+    from dataclasses import fields
+
+    from sim.config import SensorConfig, TaskConfig
+    from sim.landmark_task import TASK_KEYWORDS
+
+    # A value other than the default for every field, by keyword: each must land in its field.
+    settings = dict(n_landmarks=4, horizon=7, bound=6.0, agent_start_bound=1.5, action_scale=2.0, motion_noise=0.1,
+                    init_info=0.7, high_info_prob=0.2, high_info=9.0, sigma=0.4, kappa=0.3, probit_shift=1.5,
+                    fov_shape="square", fov_size=2.5)  # fmt: skip
+    assert sorted(settings) == sorted(TASK_KEYWORDS)
+    task = gym.make(sim.ENV_ID_2D, **settings).unwrapped.task
+    for f in fields(TaskConfig):
+        if f.name != "sensor":
+            assert getattr(task, f.name) == settings[f.name], f.name
+    for f in fields(SensorConfig):
+        assert getattr(task.sensor, f.name) == settings[f.name], f.name
+    with pytest.raises(TypeError, match=r"unknown keyword\(s\) \['n', 'radius'\]; valid keywords: \['n_landmarks'"):
+        gym.make(sim.ENV_ID_2D, n=3, radius=2.0)
+    with pytest.raises(TypeError, match="not both"):
+        LandmarkLocalization2DEnv(task=task, sigma=0.3)
+
+
 def test_numpy_scalars_and_arrays_are_accepted_like_python_numbers():
     env = LandmarkLocalization2DEnv(
         n_landmarks=np.int64(5), horizon=np.int32(7), sigma=np.float32(0.5), init_info=np.ones(5)
