@@ -24,7 +24,7 @@ from gymnasium import spaces
 
 from perception.pose import pose_error_advance, pose_error_start
 from sim import observation as obs_layout
-from sim.config import SensorConfig, TaskConfig, build_config, config_keywords
+from sim.config import SensorConfig, TaskConfig, build_config, config_keywords, preset_horizon_bound
 from sim.dynamics import Episode, move, sample_episode
 from sim.information import filter_update, sensed_update
 from sim.sensor_model import OwnPose, Reading, SensorModel
@@ -50,7 +50,7 @@ def make_task(n_landmarks: int = 5, **settings: Any) -> TaskConfig:
         ValueError: Naming the first setting out of its allowed range.
 
     """
-    horizon, bound = TaskConfig.preset(n_landmarks).horizon, TaskConfig.preset(n_landmarks).bound
+    horizon, bound = preset_horizon_bound(n_landmarks)
     values = {"n_landmarks": n_landmarks, **settings}
     if values.get("horizon") is None:
         values["horizon"] = horizon
