@@ -8,7 +8,9 @@
 3. The MuJoCo environment with depth and segmentation (when it is available): steps/s
    per fidelity preset, the bare render loop of the same scene (``mjr_render`` +
    ``mjr_readPixels``, the limit) in frames/s, and the share of a step outside it
-   (:mod:`sim.mujoco.benchmark`).
+   (:mod:`sim.mujoco.benchmark`); and the rendered-dataset export's frames/s at
+   100 × 100 and 640 × 480 (``dataset_frames_per_s``,
+   :func:`policies.experiments.render_dataset.bench`).
 4. Joint exploration training (docs/EXPLORATION.md, docs/METHOD.md §8): the joint
    network with its settings vs PPO-att training of the landmark task with the same
    PPO settings, alternated in this run with the same torch threads, in env-steps/s
@@ -390,6 +392,10 @@ def _throughput(args: argparse.Namespace, threads: int) -> dict[str, Any]:
         else:
             figures["mujoco_env_steps_per_s"] = mujoco = benchmark_mujoco_presets(args.mujoco_steps)
             print_mujoco_figures(mujoco)
+            from policies.experiments.render_dataset import bench as dataset_bench
+
+            figures["dataset_frames_per_s"] = dataset = dataset_bench()
+            print(f"dataset export (RGB + depth + segmentation, encode, write; one process), frames/s: {dataset}")
     exploration_steps = args.train_steps if args.exploration_steps is None else args.exploration_steps
     if exploration_steps > 0:
         figures.update(exploration_train_figures(exploration_steps, args.exploration_threads))

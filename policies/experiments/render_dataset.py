@@ -44,39 +44,24 @@ import sys
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import cv2
-import mujoco
 import numpy as np
 from tqdm import tqdm
 
 import sim.mujoco  # noqa: F401  (selects the OpenGL backend before anything imports mujoco)
-from perception.camera import CameraPose, Intrinsics, intrinsics_from_fovy
-from perception.depth import stereo_depth, valid_depth
-from perception.rgb_detector import add_rgb_noise
 from policies.experiments import cli
 from sim.io import atomic_write_json, folder_lock, read_json_file, staged_dir
-from sim.mujoco import assets as A
 from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import AuthoredScene, read_scene
-from sim.mujoco.catalog import resolve_objects
-from sim.mujoco.config import CameraConfig, SceneConfig
-from sim.mujoco.fidelity import PRESETS, FidelityConfig
-from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import build_scene, compile_spec
-from sim.mujoco.terrain import terrain_heights
+from sim.mujoco.dataset import DatasetRenderer, depth_png
+from sim.mujoco.fidelity import PRESETS
 
 FORMAT_VERSION = 1
 """``version`` of ``dataset.json``."""
-MM_PER_M = 1000.0
-"""Depth PNGs and translations are in millimetres (BOP)."""
-DEPTH_SCALE = 1.0
-"""BOP's ``depth_scale``: a depth PNG value times it is millimetres."""
-VIEW_MARGIN = 1.0
-"""How far beyond the objects' bounding square the camera positions reach, metres."""
 LOCK_FILE = ".render_dataset.lock"
 """The folder's lock file (one writer)."""
 BENCH_SIZES: tuple[tuple[int, int], ...] = ((100, 100), (640, 480))
@@ -87,162 +72,6 @@ IMAGE_FOLDERS = ("rgb", "depth", "mask")
 """The image folders of a chunk."""
 CHUNK = 100
 """Frames per chunk folder (a BOP scene folder; the unit a killed run loses at most)."""
-
-
-class DatasetRenderer:
-    """The scene of a folder ``author_scene`` wrote, ready to render frames of it.
-
-    Args:
-        scene: The authored scene.
-        width: Image width, pixels.
-        height: Image height, pixels.
-        fidelity: Preset whose depth and RGB noise the images get (``ideal``: none).
-        scene_config: Camera altitude and field of view (default: the environment's).
-
-    """
-
-    def __init__(
-        self,
-        scene: AuthoredScene,
-        width: int,
-        height: int,
-        fidelity: str = "ideal",
-        scene_config: SceneConfig | None = None,
-    ) -> None:
-        base = scene_config or SceneConfig()
-        # The offscreen buffer is sized from the camera resolution: the larger side.
-        size = max(width, height, base.camera.resolution)
-        camera = CameraConfig(base.camera.altitude, base.camera.footprint_half_side, size)
-        self.scene_config = replace(base, camera=camera)
-        self.scene = scene
-        self.width, self.height = width, height
-        self.fidelity = FidelityConfig.preset(fidelity)
-        landmarks = resolve_objects(list(scene.objects), scene=self.scene_config)
-        own = {(o.name, o.file): o for o in landmarks}
-        distractors = []
-        if scene.distractor_objects:
-            found = resolve_objects(list(scene.distractor_objects), scene=self.scene_config, palette=A.DISTRACTOR_RGBA)
-            distractors = [own.get((o.name, o.file), o) for o in found]
-        positions = np.asarray(scene.landmarks, dtype=float)
-        spec = build_scene(
-            landmarks,
-            positions,
-            self.scene_config,
-            np.asarray(scene.yaws, dtype=float),
-            ground=scene.ground,
-            terrain=scene.terrain,
-            distractor_objects=distractors,
-            distractor_positions=np.asarray(scene.distractors, dtype=float).reshape(-1, 2),
-            distractor_yaws=np.asarray(scene.distractor_yaws, dtype=float),
-        )
-        self.model = compile_spec(spec)
-        self.data = mujoco.MjData(self.model)
-        self.renderer = OffscreenRenderer(self.model, width, height)
-        self.camera = camera_id(self.model, A.DOWN_CAMERA)
-        self.option = groups_option(A.DOWN_CAMERA_GROUPS)
-        self.intrinsics: Intrinsics = intrinsics_from_fovy(camera.fovy_deg, width, height)
-        self.objects = self._instances(landmarks, distractors)
-        places = np.array([o["xy"] for o in self.objects], dtype=float).reshape(-1, 2)
-        heights = np.zeros(len(places))
-        if scene.terrain is not None:  # the objects stand on the rendered surface, as in the environment
-            heights = terrain_heights(scene.terrain, self.scene_config.ground_half_size, places)
-        for k, obj in enumerate(self.objects):
-            obj["z"] = float(heights[k])
-            body = self.model.body(obj["geom"].removesuffix("_visual"))
-            self.data.mocap_pos[self.model.body_mocapid[body.id], 2] = obj["z"]
-        self.labels = np.full(self.model.ngeom, -1, dtype=np.int32)
-        for k, obj in enumerate(self.objects):
-            self.labels[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, obj["geom"])] = k
-        self._quad = int(self.model.body_mocapid[self.model.body(A.QUADROTOR_BODY).id])
-        everything = np.concatenate([positions, np.asarray(scene.distractors, dtype=float).reshape(-1, 2)])
-        self.centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
-        self.half = 0.5 * float((everything.max(axis=0) - everything.min(axis=0)).max()) + VIEW_MARGIN
-        mujoco.mj_forward(self.model, self.data)
-
-    def _instances(self, landmarks: list, distractors: list) -> list[dict[str, Any]]:
-        scene = self.scene
-        out = []
-        for j, (xy, yaw) in enumerate(zip(scene.landmarks, scene.yaws, strict=True)):
-            obj = landmarks[j % len(landmarks)]
-            out.append({"name": obj.name, "kind": "landmark", "geom": A.landmark_geom(j), "xy": xy, "yaw": yaw})
-        for k, (xy, yaw) in enumerate(zip(scene.distractors, scene.distractor_yaws, strict=True)):
-            obj = distractors[k % len(distractors)]
-            out.append({"name": obj.name, "kind": "distractor", "geom": A.distractor_geom(k), "xy": xy, "yaw": yaw})
-        return out
-
-    views: np.ndarray | None = None
-    """Fixed camera positions (frames, 2), metres, with heading 0 (``--along-policy``); None: drawn."""
-
-    def view(self, seed: int, index: int) -> tuple[np.ndarray, float]:
-        """Camera position (3,) and heading (rad) of frame ``index``."""
-        if self.views is not None:
-            xy = self.views[index]
-            return np.array([xy[0], xy[1], self.scene_config.camera.altitude]), 0.0
-        rng = np.random.default_rng([seed, index])
-        xy = self.centre + rng.uniform(-self.half, self.half, 2)
-        return np.array([xy[0], xy[1], self.scene_config.camera.altitude]), float(rng.uniform(0.0, 2.0 * np.pi))
-
-    def render(self, seed: int, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Frame ``index``: ``(rgb (H, W, 3) uint8, depth (H, W) m, instance ids (H, W) uint16, JSON record)``."""
-        position, yaw = self.view(seed, index)
-        self.data.mocap_pos[self._quad] = position
-        self.data.mocap_quat[self._quad] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
-        mujoco.mj_forward(self.model, self.data)
-        w, h = self.width, self.height
-        rgb = self.renderer.rgb(self.data, self.camera, w, h, self.option)
-        depth, ids = self.renderer.depth_and_segmentation(self.data, self.camera, w, h, self.option, self.labels)
-        if self.fidelity.name != "ideal":
-            rng = np.random.default_rng([seed, index, 1])
-            rgb = add_rgb_noise(rgb, self.fidelity.detector.rgb_noise_std, rng)
-            depth = stereo_depth(depth, self.fidelity.depth, self.intrinsics.fx, rng)
-        mask = (ids + 1).astype(np.uint16)
-        pose = CameraPose.from_opengl(self.data.cam_xpos[self.camera], self.data.cam_xmat[self.camera])
-        return rgb, depth, mask, self.record(pose, ids, position, yaw)
-
-    def record(self, pose: CameraPose, ids: np.ndarray, position: np.ndarray, yaw: float) -> dict[str, Any]:
-        """The frame's BOP-like JSON (see the module docstring)."""
-        intr = self.intrinsics
-        r_w2c = pose.rotation.T
-        t_w2c = -r_w2c @ pose.position
-        counts = np.bincount(ids[ids >= 0].ravel(), minlength=len(self.objects))
-        objects = []
-        for k, obj in enumerate(self.objects):
-            c, s = np.cos(obj["yaw"]), np.sin(obj["yaw"])
-            r_m2w = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-            t_m2w = np.array([obj["xy"][0], obj["xy"][1], obj["z"]])
-            objects.append(
-                {
-                    "obj_name": obj["name"],
-                    "kind": obj["kind"],
-                    "mask_id": k + 1,
-                    "cam_R_m2c": (r_w2c @ r_m2w).ravel().tolist(),
-                    "cam_t_m2c": (MM_PER_M * (r_w2c @ t_m2w + t_w2c)).tolist(),
-                    "world_t": t_m2w.tolist(),
-                    "world_yaw": float(obj["yaw"]),
-                    "px_count_visib": int(counts[k]),
-                }
-            )
-        return {
-            "cam_K": [intr.fx, 0.0, intr.cx, 0.0, intr.fy, intr.cy, 0.0, 0.0, 1.0],
-            "width": self.width,
-            "height": self.height,
-            "depth_scale": DEPTH_SCALE,
-            "cam_R_w2c": r_w2c.ravel().tolist(),
-            "cam_t_w2c": (MM_PER_M * t_w2c).tolist(),
-            "camera_world": position.tolist(),
-            "camera_yaw": yaw,
-            "objects": objects,
-        }
-
-    def close(self) -> None:
-        """Free the GL context."""
-        self.renderer.close()
-
-
-def depth_png(depth: np.ndarray) -> np.ndarray:
-    """Depth in metres as 16-bit millimetres (0 where invalid or beyond 65.535 m)."""
-    mm = np.where(valid_depth(depth), np.rint(np.asarray(depth, dtype=float) * MM_PER_M / DEPTH_SCALE), 0.0)
-    return np.where(mm <= np.iinfo(np.uint16).max, mm, 0).astype(np.uint16)
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
