@@ -218,6 +218,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         pose_draw = self._draws["pose"][t + 1] if "pose" in self._draws else None
         self.agent, self.pose_error = move_robot(self.agent, self.pose_error, action, ep.motion_noise[t], pose_draw,
                                                  task.action_scale, self.sensor_model.pose)  # fmt: skip
+        self._on_move()
         reading = self._sense()
         belief = Belief(self.mean, self.info, self.sensed_info, self.measured_info)
         out = update_belief(belief, reading, self.estimated_agent, task.sensor)
@@ -241,6 +242,13 @@ class LandmarkLocalization2DEnv(gym.Env):
             sensed_info_gain=out.measured_gains,
         )
         return self._obs(), float(out.reward), self.t >= task.horizon, False, info
+
+    def _on_move(self) -> None:
+        """Called once the step has moved the agent (``self.agent``), before it senses; a subclass may act on it.
+
+        The MuJoCo environment flies its quadrotor here, so the one move of the
+        task's kinematics is the one it flies.
+        """
 
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array" or self._episode is None:

@@ -34,9 +34,8 @@ from perception.camera import CameraPose
 from perception.detection import BACKGROUND
 from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation
 from sim.config import TaskConfig
-from sim.dynamics import move
 from sim.fov import in_fov
-from sim.landmark_env import LandmarkLocalization2DEnv, check_action, make_task
+from sim.landmark_env import LandmarkLocalization2DEnv, make_task
 from sim.mujoco import assets as A
 from sim.mujoco.catalog import CatalogEntry, apply_calibration, resolve_objects
 from sim.mujoco.config import SceneConfig
@@ -216,10 +215,30 @@ def flight_path(
 class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
     """Localize landmark objects with a quadrotor's downward depth + segmentation camera.
 
-    Same spaces, reward and ``info`` as the 2-D environment with a square FoV of
-    the camera footprint; ``info`` of ``step`` adds ``pixel_counts``,
-    ``truncated``, ``occluded`` and ``meas_var`` per landmark. Landmark j shows
-    catalog object ``objects[j % len(objects)]`` with a random heading.
+    The 2-D task (:class:`~sim.landmark_env.LandmarkLocalization2DEnv`) with its
+    sensor replaced: each step the task's kinematics move the agent, the
+    quadrotor flies there (:meth:`fly`, through the parent's ``_on_move``), and
+    the preset's sensor chain renders and perceives (``_sense``). Landmark j shows
+    catalog object ``objects[j % len(objects)]`` with a random heading (or the
+    authored ``landmark_yaws``).
+
+    ## Action, observation, reward
+
+    The 2-D environment's, with a square FoV of the camera footprint (half-side
+    2 m at the default camera); the observation and the reward use the robot's
+    estimated position wherever the preset has a navigation error.
+
+    ## Info (``step``), beside the 2-D environment's
+
+    | key | shape | what |
+    | --- | --- | --- |
+    | ``pixel_counts`` | (n,) | pixels of each landmark's detection (0: none) |
+    | ``truncated`` | (n,) bool | detections cut by the image border (centred from the known footprint) |
+    | ``occluded`` | (n,) bool | landmarks hidden in part by another object |
+    | ``meas_var`` | (n,) or None | the V each detection was fused with, m² per axis |
+    | ``false_association`` | (n,) bool | detections made mostly of another object's or the ground's pixels |
+    | ``nees``, ``nees_image`` | (n,) | at the episode's end: the evaluation posteriors' NEES |
+
     ``render_mode="rgb_array"`` gives a composite frame: chase view with the
     trajectory, estimates and footprint, and the downward RGB, depth and
     segmentation images.
@@ -427,14 +446,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        target = None
-        if self._episode is not None and self.t < self.task.horizon:  # else the parent raises
-            target = self._next_position(action)
-            self.fly(target)
-        obs, reward, terminated, truncated, info = super().step(action)  # senses through _sense
-        # Both positions come from the same move with the same arguments, so they agree exactly.
-        if target is not None and not (self.agent == target).all():
-            raise RuntimeError(f"the quadrotor flew to {target.tolist()} but the task moved to {self.agent.tolist()}")
+        obs, reward, terminated, truncated, info = super().step(action)  # flies in _on_move, senses in _sense
         reading = self._last_reading
         det = reading.detection
         info.update(
@@ -449,10 +461,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             info["nees_image"] = self.image_consistency.nees(self._episode.landmarks)
         return obs, reward, terminated, truncated, info
 
-    def _next_position(self, action: Any) -> np.ndarray:
-        """Where the 2-D kinematics take the agent this step (the parent's ``move``, same noise)."""
-        noise = self._episode.motion_noise[self.t]
-        return move(self.agent, check_action(action), self.task.action_scale, noise)
+    def _on_move(self) -> None:
+        """Fly the quadrotor to where the task's step moved the agent."""
+        self.fly(self.agent)
 
     def _sense(self) -> Reading:
         """Measure from where the quadrotor is (it has flown already; this never moves it)."""
