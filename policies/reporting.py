@@ -117,7 +117,7 @@ def save_trajectory_figure(
             ax,
             r.landmarks,
             r.mean,
-            r.info,
+            r.information,
             r.trajectory,
             task.sensor,
             task.bound,

@@ -54,7 +54,7 @@ class EpisodeResult:
         trajectory: Agent positions (horizon + 1, 2).
         landmarks: True landmarks (n, 2).
         mean: Final estimates (n, 2).
-        info: Final information diagonals (n, 2).
+        information: Final information diagonals (n, 2).
         decision_s: Mean wall time of one decision, seconds.
         measurements: (landmark, step) measurements the sensor made, where the env reports them.
         sensed_reward: Sensed return, the log-det gain of what the sensor really measured
@@ -72,7 +72,7 @@ class EpisodeResult:
     trajectory: np.ndarray
     landmarks: np.ndarray
     mean: np.ndarray
-    info: np.ndarray
+    information: np.ndarray
     decision_s: float = 0.0
     measurements: int | None = None
     sensed_reward: float | None = None
@@ -167,7 +167,7 @@ def run_batch(
             traj[i],
             venv.landmarks[i].copy(),
             venv.mean[i].copy(),
-            venv.info[i].copy(),
+            venv.information[i].copy(),
             per_decision,
             sensed_reward=float(venv.sensed_return[i]),
         )
@@ -203,7 +203,7 @@ def run_episode(actor: Actor, env: Any, episode: dict[str, Any], seed: int) -> E
         trajectory=np.asarray(base.trajectory),
         landmarks=base.landmarks.copy(),
         mean=base.mean.copy(),
-        info=base.info.copy(),
+        information=base.information.copy(),
         decision_s=spent / max(1, base.t),
         measurements=measurements,
         sensed_reward=float(info["sensed_return"]) if "sensed_return" in info else None,

@@ -199,7 +199,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         self.t = 0
         self.agent = self._episode.agent.copy()
         self.mean = self._episode.mean.copy()
-        self.info = self._episode.info.copy()
+        self.information = self._episode.info.copy()
         self.sensed_info = self._episode.info.copy()
         self.sensed_return = 0.0
         self.measured_info = self._episode.info.copy()
@@ -220,9 +220,9 @@ class LandmarkLocalization2DEnv(gym.Env):
                                                  task.action_scale, self.sensor_model.pose)  # fmt: skip
         self._on_move()
         reading = self._sense()
-        belief = Belief(self.mean, self.info, self.sensed_info, self.measured_info)
+        belief = Belief(self.mean, self.information, self.sensed_info, self.measured_info)
         out = update_belief(belief, reading, self.estimated_agent, task.sensor)
-        self.mean, self.info = out.belief.mean, out.belief.info
+        self.mean, self.information = out.belief.mean, out.belief.info
         self.sensed_info, self.measured_info = out.belief.sensed_info, out.belief.measured_info
         sensed_reward = float(out.sensed_reward)
         self.sensed_return += sensed_reward
@@ -256,7 +256,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         return render_frame(
             landmarks=self._episode.landmarks,
             mean=self.mean,
-            info=self.info,
+            info=self.information,
             trajectory=self._trajectory,
             sensor=self.task.sensor,
             bound=self.task.bound,
@@ -275,13 +275,13 @@ class LandmarkLocalization2DEnv(gym.Env):
         return np.array(self._trajectory)
 
     def _obs(self) -> np.ndarray:
-        return obs_layout.build(self.estimated_agent, self.info, self.mean)
+        return obs_layout.build(self.estimated_agent, self.information, self.mean)
 
     def _info_dict(self) -> dict[str, Any]:
         return {
             "landmarks": self._episode.landmarks.copy(),
             "estimates": self.mean.copy(),
-            "information": self.info.copy(),
+            "information": self.information.copy(),
             "sensed_information": self.sensed_info.copy(),
             "sensed_return": self.sensed_return,
             "measured_information": self.measured_info.copy(),

@@ -141,7 +141,7 @@ class LandmarkVecEnv(ArrayVecEnv):
         self.landmarks = np.zeros((b, n, 2))
         self.agent = np.zeros((b, 2))
         self.mean = np.zeros((b, n, 2))
-        self.info = np.ones((b, n, 2))
+        self.information = np.ones((b, n, 2))
         self.sensed_info = np.ones((b, n, 2))
         self.sensed_return = np.zeros(b)
         self.measured_info = np.ones((b, n, 2))
@@ -201,13 +201,13 @@ class LandmarkVecEnv(ArrayVecEnv):
         n, h = task.n_landmarks, task.horizon
         start = start_episode(rng, task, self.sensor_model, parse_reset_options(options, task))
         ep = start.episode
-        for array in (self.landmarks, self.mean, self.info, self.sensed_info, self.measured_info, self.meas_noise,
-                      self.motion_noise, *self.draws.values()):  # fmt: skip
+        for array in (self.landmarks, self.mean, self.information, self.sensed_info, self.measured_info,
+                      self.meas_noise, self.motion_noise, *self.draws.values()):  # fmt: skip
             array[i] = 0.0
         for name, values in start.draws.items():
             self.draws[name][i][tuple(slice(0, s) for s in values.shape)] = values
         self.pose_error[i] = start.pose_error
-        self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.info[i, :n] = (
+        self.landmarks[i, :n], self.agent[i], self.mean[i, :n], self.information[i, :n] = (
             ep.landmarks,
             ep.agent,
             ep.mean,
@@ -231,9 +231,9 @@ class LandmarkVecEnv(ArrayVecEnv):
                                                  pose_draw, task.action_scale, self.sensor_model.pose)  # fmt: skip
         reading = sense(self.sensor_model, self.agent, self.landmarks, self.meas_noise[rows, k],
                         step_draws(self.draws, (rows, k)), self.pose_error)  # fmt: skip
-        belief = Belief(self.mean, self.info, self.sensed_info, self.measured_info)
+        belief = Belief(self.mean, self.information, self.sensed_info, self.measured_info)
         out = update_belief(belief, reading, self.estimated_agent, task.sensor, mask)
-        self.mean, self.info = out.belief.mean, out.belief.info
+        self.mean, self.information = out.belief.mean, out.belief.info
         self.sensed_info, self.measured_info = out.belief.sensed_info, out.belief.measured_info
         self.sensed_return += out.sensed_reward
         self.measured_info_return += out.measured_reward
@@ -265,4 +265,4 @@ class LandmarkVecEnv(ArrayVecEnv):
         return self.agent + self.pose_error[:, :2]
 
     def _obs(self) -> np.ndarray:
-        return obs_layout.build(self.estimated_agent, self.info, self.mean)
+        return obs_layout.build(self.estimated_agent, self.information, self.mean)

@@ -43,7 +43,7 @@ def test_mixed_env_draws_counts_with_their_presets():
     assert set(counts) == {3, 5, 8}
     for i, n in enumerate(counts):
         assert venv.horizon[i] == preset_horizon_bound(int(n))[0]
-        assert np.all(venv.info[i, n:] == 0) and np.all(venv.info[i, :n] == 0.5)
+        assert np.all(venv.information[i, n:] == 0) and np.all(venv.information[i, :n] == 0.5)
     for _ in range(40):
         counts = venv.mask.sum(axis=1)
         obs, rewards, dones, infos = venv.step(np.random.default_rng(0).uniform(-1, 1, (32, 2)))

@@ -100,7 +100,7 @@ def test_objective_is_the_environment_reward_when_estimates_do_not_move():
     venv.set_options([{"landmarks": landmarks, "agent": [0.0, 0.0]}])
     venv.seed(3)
     venv.reset()
-    mean0, info0 = venv.mean.copy(), venv.info.copy()
+    mean0, info0 = venv.mean.copy(), venv.information.copy()
     actions = np.array([[0.3, 0.1], [-0.2, 0.2], [0.1, -0.4], [0.0, 0.2]])
     total = sum(float(venv.step(a[None])[1][0]) for a in actions)
     j = planning_objective(3.0 * actions[None], np.zeros((1, 2)), mean0, info0, task.sensor)

@@ -87,7 +87,7 @@ def test_a_constant_pose_offset_shifts_the_observation_and_the_soft_fov_by_it():
     obs, info = env.reset(seed=1, options={"landmarks": [[1.0, 0.0], [4.0, 4.0]], "agent": [0.0, 0.0]})
     offset = np.array([0.7, -0.3])
     env.pose_error = np.r_[offset, np.zeros(4)]
-    mean, y = env.mean.copy(), env.info.copy()
+    mean, y = env.mean.copy(), env.information.copy()
     obs, _, _, _, info = env.step(np.array([0.5, 0.5]))
     np.testing.assert_allclose(obs[:2], info["agent"] + offset, atol=1e-5)
     np.testing.assert_allclose(info["estimated_agent"], info["agent"] + offset, atol=1e-5)

@@ -119,8 +119,8 @@ def episode_metrics(result: EpisodeResult, initial: np.ndarray, high: int, task:
         task: The task (its sensor decides what was measured).
 
     """
-    gained = (result.info - initial).sum(axis=1)
-    logdet = np.log(result.info / initial).sum(axis=1)
+    gained = (result.information - initial).sum(axis=1)
+    logdet = np.log(result.information / initial).sum(axis=1)
     # Measurements happen at x_1 … x_T, inside the hard FoV of the true landmark.
     measured = in_fov(result.trajectory[1:], result.landmarks[None], task.sensor)  # (T, n)
     first = np.where(measured.any(axis=0), measured.argmax(axis=0), -1)
@@ -240,8 +240,8 @@ def save_pairs_figure(path: Path, pairs: list, highs: list[int], task: TaskConfi
     for col, i in enumerate(shown):
         for row, (result, label) in enumerate(zip(pairs[i], ("non-uniform", "uniform"), strict=True)):
             ax = axes[row][col]
-            draw_scene(ax, result.landmarks, result.mean, result.info, result.trajectory, task.sensor, task.bound,
-                       title=f"episode {i}, {label}: reward {result.reward:.1f}")  # fmt: skip
+            draw_scene(ax, result.landmarks, result.mean, result.information, result.trajectory, task.sensor,
+                       task.bound, title=f"episode {i}, {label}: reward {result.reward:.1f}")  # fmt: skip
             if row == 0:
                 ax.scatter(*result.landmarks[highs[i]], s=140, c="limegreen", edgecolors="k", zorder=5,
                            label="high information")  # fmt: skip

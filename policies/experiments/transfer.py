@@ -311,7 +311,7 @@ def save_transfer_figure(path: Path, flat: Sequence[EpisodeResult], mj: Sequence
         for col in range(k):
             r = results[col]
             title = f"{name}, episode {col}: reward {r.reward:.1f}, MAE {r.mae:.2f}"
-            draw_scene(axes[row, col], r.landmarks, r.mean, r.info, r.trajectory, task.sensor, task.bound, title)
+            draw_scene(axes[row, col], r.landmarks, r.mean, r.information, r.trajectory, task.sensor, task.bound, title)
     fig.tight_layout()
     save_figure(fig, path, dpi=80)
     plt.close(fig)

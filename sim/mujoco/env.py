@@ -473,7 +473,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if tracking is not None:
             prediction = tracking.prediction(f.duration)
         else:
-            prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.info.min(axis=1)))
+            prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.information.min(axis=1)))
         reading = self.sensor.measure(self.data, error, f.commanded, prediction, f.rng)
         self._last_reading = reading
         det = reading.detection
