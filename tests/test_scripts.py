@@ -114,11 +114,13 @@ def test_evaluate_attention_on_other_counts_and_mlp_refuses(tmp_path, checkpoint
         ('{"configs": {"x": {"horizon": 8, "bound": 8, "episodes": []}}}', "landmark counts"),
     ],
 )
-def test_evaluate_rejects_bad_episode_files(tmp_path, checkpoints, content, match):
+def test_evaluate_rejects_bad_episode_files(tmp_path, checkpoints, content, match, capsys):
+    # In process: the command's own main (the end-to-end runs above go through the script).
     bad = tmp_path / "bad.json"
     bad.write_text(content)
-    res = run("evaluate.py", "--episodes", bad, "--checkpoints", checkpoints, "--out", tmp_path / "o")
-    assert res.returncode == 2 and match in res.stderr, res.stderr
+    rc = evaluate.main(["--episodes", str(bad), "--checkpoints", str(checkpoints), "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err
+    assert rc == 2 and match in err, err
     assert not (tmp_path / "o").exists()
 
 
