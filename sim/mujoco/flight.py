@@ -192,11 +192,7 @@ def scalar_profile(
         a = d / T**2 * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
         return s, v, a
     acc = float(max_acceleration)
-    disc = (acc * T) ** 2 - 4.0 * acc * d
-    if disc < -1e-9 * max(1.0, (acc * T) ** 2):
-        raise ValueError(f"a trapezoid at {acc} m/s² cannot fly {d} m in {T} s (needs {2 * math.sqrt(d / acc):.3g} s)")
-    cruise = 0.5 * (acc * T - math.sqrt(max(disc, 0.0)))
-    ta = cruise / acc if acc > 0 else 0.0
+    cruise, ta = trapezoid_cruise(d, T, acc)
     rising, falling = t < ta, t > T - ta
     tf = T - t
     s = np.where(
@@ -206,6 +202,20 @@ def scalar_profile(
     a = np.where(rising, acc, np.where(falling, -acc, 0.0))
     a = np.where((t <= 0) | (t >= T), 0.0, a)
     return s, v, a
+
+
+def trapezoid_cruise(d: float, T: float, acc: float) -> tuple[float, float]:
+    """The cruise speed (m/s) and acceleration time (s) of a trapezoid that flies ``d`` m in ``T`` s at ``acc`` m/s².
+
+    Raises:
+        ValueError: If no trapezoid at ``acc`` makes it in ``T`` s.
+
+    """
+    disc = (acc * T) ** 2 - 4.0 * acc * d
+    if disc < -1e-9 * max(1.0, (acc * T) ** 2):
+        raise ValueError(f"a trapezoid at {acc} m/s² cannot fly {d} m in {T} s (needs {2 * math.sqrt(d / acc):.3g} s)")
+    cruise = 0.5 * (acc * T - math.sqrt(max(disc, 0.0)))
+    return cruise, (cruise / acc if acc > 0 else 0.0)
 
 
 def end_acceleration(t: float, distance: float, duration: float, profile: str, max_acceleration: float) -> float:
@@ -229,11 +239,7 @@ def end_acceleration(t: float, distance: float, duration: float, profile: str, m
         tau = t / T
         return d / T**2 * 60.0 * tau * (1.0 - tau) * (1.0 - 2.0 * tau)
     acc = float(max_acceleration)
-    disc = (acc * T) ** 2 - 4.0 * acc * d
-    if disc < -1e-9 * max(1.0, (acc * T) ** 2):
-        raise ValueError(f"a trapezoid at {acc} m/s² cannot fly {d} m in {T} s (needs {2 * math.sqrt(d / acc):.3g} s)")
-    cruise = 0.5 * (acc * T - math.sqrt(max(disc, 0.0)))
-    ta = cruise / acc if acc > 0 else 0.0
+    cruise, ta = trapezoid_cruise(d, T, acc)
     if t <= 0 or t >= T:
         return 0.0
     return acc if t < ta else -acc if t > T - ta else 0.0

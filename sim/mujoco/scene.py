@@ -508,15 +508,19 @@ def build_scene(
     return spec
 
 
-def planar_radius(model: mujoco.MjModel, geom: int) -> float:
-    """Largest planar distance of a mesh geom's vertices from its body origin, metres."""
+def geom_vertices_in_body(model: mujoco.MjModel, geom: int) -> np.ndarray:
+    """A mesh geom's vertices (k, 3) in its body's frame, metres."""
     mesh = int(model.geom_dataid[geom])
     start, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
     verts = np.asarray(model.mesh_vert[start : start + count], dtype=float)
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
-    body = verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
-    return float(np.linalg.norm(body[:, :2], axis=1).max())
+    return verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
+
+
+def planar_radius(model: mujoco.MjModel, geom: int) -> float:
+    """Largest planar distance of a mesh geom's vertices from its body origin, metres."""
+    return float(np.linalg.norm(geom_vertices_in_body(model, geom)[:, :2], axis=1).max())
 
 
 def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:

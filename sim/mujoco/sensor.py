@@ -25,6 +25,7 @@ from perception.rgb_detector import expected_chromaticity
 from sim.mujoco import assets as A
 from sim.mujoco.config import CameraConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+from sim.mujoco.scene import geom_vertices_in_body
 
 
 @dataclass(frozen=True)
@@ -174,12 +175,7 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
     unknown to the drone, so a truncated landmark's centre uses the mean and its
     V the spread (docs/METHOD.md §7).
     """
-    mesh = int(model.geom_dataid[geom])
-    start, count = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
-    verts = np.asarray(model.mesh_vert[start : start + count], dtype=float)
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, model.geom_quat[geom])
-    body = verts @ rot.reshape(3, 3).T + model.geom_pos[geom]
+    body = geom_vertices_in_body(model, geom)
     angles = np.linspace(0.0, 2.0 * np.pi, headings, endpoint=False)
     dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)
     extent = (body[:, :2] @ dirs.T).max(axis=0)
