@@ -152,6 +152,7 @@ def test_transfer_planning_builds_no_mujoco_env(monkeypatch, tmp_path):
     assert all(pickle.loads(pickle.dumps(s)) == s for s in shards)
 
 
+@pytest.mark.slow  # end to end through a subprocess: seconds of start-up
 def test_bad_workers_flag_is_one_line(tmp_path, episodes):
     res = run("evaluate.py", "--episodes", episodes, "--workers", "0", "--out", tmp_path / "o")
     assert res.returncode == 2 and res.stderr.count("\n") == 1 and "--workers" in res.stderr

@@ -149,6 +149,7 @@ def test_torch_plan_objective_is_the_chained_prediction():
     np.testing.assert_allclose(torch_value.numpy(), predicted_plan_rewards(venv, plans), rtol=1e-9)
 
 
+@pytest.mark.slow  # end to end, several seconds: the fast tier keeps its time budget
 def test_gradient_planner_starts_from_greedy_and_flies_its_plan():
     venv = _venv(rho=0.2)
     planner = GradientPlanner(GradientPlanConfig(starts=3, iterations=5))

@@ -63,6 +63,7 @@ def test_evaluate_end_to_end(tmp_path, checkpoints, episodes):
     assert (out / "trajectories_ppo-att_n3.png").stat().st_size > 1000
 
 
+@pytest.mark.slow  # end to end through a subprocess: seconds of start-up
 def test_evaluate_attention_on_other_counts_and_mlp_refuses(tmp_path, checkpoints, episodes):
     out = tmp_path / "att"
     res = run(
@@ -124,6 +125,7 @@ def test_evaluate_rejects_bad_episode_files(tmp_path, checkpoints, content, matc
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.slow  # end to end through a subprocess: seconds of start-up
 def test_evaluate_missing_checkpoint_and_unwritable_output(tmp_path, checkpoints, episodes):
     res = run(
         "evaluate.py",
@@ -192,6 +194,7 @@ def test_train_script_tiny_budget_and_bad_input(tmp_path):
     assert not (tmp_path / "z").exists() or not any((tmp_path / "z").iterdir())
 
 
+@pytest.mark.slow  # end to end through a subprocess: seconds of start-up
 def test_benchmark_writes_json(tmp_path):
     res = run(
         "benchmark.py",

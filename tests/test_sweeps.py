@@ -191,6 +191,7 @@ def test_bad_sweep_files_are_one_line_errors_naming_the_key(data, message):
     assert text.startswith("bad.toml: ") and message in text and "\n" not in text
 
 
+@pytest.mark.slow  # end to end, several seconds: the fast tier keeps its time budget
 def test_bad_sweep_file_exits_2_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
     family = '[[family]]\nname = "f"\nmodel = "ppo-att"\nlandmarks = 3\n'

@@ -36,6 +36,7 @@ def episodes(tmp_path_factory):
     return path
 
 
+@pytest.mark.slow  # end to end, several seconds: the fast tier keeps its time budget
 def test_every_method_end_to_end_on_a_tiny_budget(tmp_path, checkpoints, episodes):
     out = tmp_path / "out"
     args = [
