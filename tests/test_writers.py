@@ -276,7 +276,7 @@ def test_the_reaper_kills_what_it_was_given_once_its_pipe_closes():
 @pytest.mark.training
 def test_two_trainings_on_one_run_folder_the_second_refused_the_first_intact(tmp_path):
     out = tmp_path / "run"
-    steps = 2048
+    steps = 16384  # long enough to outlast the second process's start-up (imports take seconds)
     command = [sys.executable, str(ROOT / "scripts" / "train.py"), *train_argv(out, steps)]
     first = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     deadline = time.time() + 120
