@@ -267,6 +267,7 @@ def rss_mb():
         return int(f.read().split()[1]) * resource.getpagesize() / 2**20
 
 
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_creating_and_closing_envs_does_not_grow_memory():
     def cycle():
         env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3)

@@ -297,6 +297,7 @@ def test_renderer_in_a_fork_of_a_rendering_process_raises_instead_of_hanging():
     assert '"spawn"' in run.stdout and '"forkserver"' in run.stdout
 
 
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_sb3_fork_workers_after_rendering_fail_fast():
     # The real case: SubprocVecEnv(start_method="fork") after the parent made a MuJoCo env.
     code = textwrap.dedent("""

@@ -152,6 +152,7 @@ def test_the_loop_and_the_run_folder_name_no_task():
         assert not strings & set(TASKS), module
 
 
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_the_tasks_import_neither_the_loop_nor_the_run():
     loop = ("policies.training", "policies.run", "policies.run_folder")
     code = f"import sys, policies.tasks; print(sorted(m for m in sys.modules if m in {loop!r}))"

@@ -36,6 +36,7 @@ def test_make_episodes_is_seeded(tmp_path):
     assert sorted(sets) == [3, 5, 8] and len(sets[8].episodes) == 4 and sets[8].horizon == 18
 
 
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_evaluate_end_to_end(tmp_path, checkpoints, episodes):
     out = tmp_path / "eval"
     res = run(

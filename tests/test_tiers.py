@@ -50,6 +50,7 @@ def test_a_test_past_its_time_limit_fails_and_the_next_one_runs(tmp_path):
         ("packaging", "tests/test_packaging.py::test_every_script_is_a_command_of_the_same_main"),
     ],
 )
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_tests_carry_the_markers_of_what_they_need(marker, test):
     res = subprocess.run(
         [sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", marker, test],
@@ -61,6 +62,7 @@ def test_tests_carry_the_markers_of_what_they_need(marker, test):
     assert test in res.stdout, res.stdout[-2000:]
 
 
+@pytest.mark.slow  # subprocesses or many envs, several seconds: the fast tier keeps its time budget
 def test_training_and_wheel_builds_are_slow_and_the_rest_of_packaging_is_not():
     res = subprocess.run(
         [sys.executable, "-m", "pytest", "--collect-only", "-q", "-m", "not slow", "tests/test_packaging.py",
