@@ -1,4 +1,4 @@
-"""Reporting results: result rows, timing rows, markdown tables beside the paper's, figures.
+"""Reporting results: result rows, timing rows, tables beside the paper's, figures.
 
 Result rows hold only what the seeded episodes determine (rewards, errors), so the
 results file of a rerun is byte-identical; wall-clock decision times go to separate
@@ -16,6 +16,7 @@ import numpy as np
 from policies.rollouts import EpisodeResult
 from sim.config import TaskConfig
 from sim.io import save_figure
+from sim.markdown import Column, markdown_table
 
 PAPER_TABLE: dict[tuple[str, bool], dict[int, tuple[float, float, float]]] = {
     ("iCR-landmark", False): {3: (11.93, 6.71, 0.37), 5: (20.57, 7.58, 0.34), 8: (29.18, 10.0, 0.36)},
@@ -46,7 +47,7 @@ def result_row(method: str, n_landmarks: int, motion_noise: float, results: Sequ
     }
 
 
-SENSED_COLUMN = ("sensed reward", "sensed_reward_mean", ".2f")
+SENSED_COLUMN = Column("sensed reward", "sensed_reward_mean", ".2f")
 """The sensed-reward column of the tables (docs/METHOD.md §4), for ``extra_columns``."""
 
 
@@ -74,32 +75,31 @@ def paper_entry(method: str, n_landmarks: int, noisy: bool) -> str:
     return f"{cell[0]:.2f} ± {cell[1]:.2f}, {cell[2]:.2f}" if cell else "—"
 
 
-def markdown_table(
-    rows: Sequence[dict], method_key: str = "model", extra_columns: Sequence[tuple[str, str, str]] = ()
+def paper_comparison_table(
+    rows: Sequence[dict], method_key: str = "model", extra_columns: Sequence[Column] = ()
 ) -> str:
     """Markdown table of result rows beside the paper's Table I values.
 
     Args:
         rows: Result rows (see :func:`result_row`).
         method_key: Key of the method name in a row.
-        extra_columns: ``(header, row key, format spec)`` of further columns after
-            the MAE, e.g. ``("decision ms", "decision_ms", ".3f")``; "—" where a row lacks the key.
+        extra_columns: Further columns after the MAE, e.g. ``Column("decision ms", "decision_ms", ".3f")``.
 
     """
-    extra_head = "".join(f" {header} |" for header, _, _ in extra_columns)
-    lines = [
-        f"| method | motion noise | landmarks | reward (ours) | MAE (ours) |{extra_head} paper: reward, MAE |",
-        "| --- | --- | --- | --- | --- |" + " --- |" * len(extra_columns) + " --- |",
+
+    def paper(r: dict) -> str:
+        return paper_entry(r[method_key], r["landmarks"], r.get("motion_noise", 0.0) > 0)
+
+    columns = [
+        Column("method", method_key),
+        Column("motion noise", lambda r: f"{r.get('motion_noise', 0.0):g}"),
+        Column("landmarks", "landmarks"),
+        Column("reward (ours)", lambda r: f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f}"),
+        Column("MAE (ours)", "mae", ".3f"),
+        *extra_columns,
+        Column("paper: reward, MAE", paper),
     ]
-    for r in rows:
-        noisy = r.get("motion_noise", 0.0) > 0
-        extra = "".join(f" {format(r[key], spec) if key in r else '—'} |" for _, key, spec in extra_columns)
-        lines.append(
-            f"| {r[method_key]} | {r.get('motion_noise', 0.0):g} | {r['landmarks']} | "
-            f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f} | {r['mae']:.3f} |{extra} "
-            f"{paper_entry(r[method_key], r['landmarks'], noisy)} |"
-        )
-    return "\n".join(lines) + "\n"
+    return markdown_table(columns, rows)
 
 
 def save_trajectory_figure(

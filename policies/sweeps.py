@@ -73,6 +73,7 @@ from policies.tasks import TASKS, Task, task_of_model
 from policies.tasks.landmark import ADVANTAGE_NORMS
 from sim.config import FOV_SHAPES
 from sim.io import read_json_file
+from sim.markdown import Column, markdown_table
 from sim.vec_env import COUNT_SAMPLINGS
 
 SWEEPS_PACKAGE = "sweep_files"
@@ -549,28 +550,24 @@ def results_rows(sweep: Sweep, root: str | Path) -> list[dict[str, Any]]:
 def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
     """The sweep's results table: a line per trial, best first within each family."""
 
-    def cell(value: Any, spec: str) -> str:
-        return "—" if value is None else format(value, spec)
+    def best(r: dict[str, Any]) -> str | None:
+        return None if r["best_reward"] is None else f"{r['best_reward']:.2f} ({r['best_steps']})"
 
-    target = sweep.target_reward is not None
-    extra = f" steps to {sweep.target_reward:g} |" if target else ""
-    lines = [
-        f"# Sweep {sweep.name} ({len(rows)} trials, {sweep.steps} steps each)",
-        "",
-        f"| trial | status | steps | best validation reward (at step) | final reward | final MAE | wall s |{extra}",
-        "| --- | --- | --- | --- | --- | --- | --- |" + (" --- |" if target else ""),
+    columns = [
+        Column("trial", "trial"),
+        Column("status", "status"),
+        Column("steps", "steps"),
+        Column("best validation reward (at step)", best),
+        Column("final reward", "final_reward", ".2f"),
+        Column("final MAE", "final_mae", ".3f"),
+        Column("wall s", "wall_s", ".0f"),
     ]
+    if sweep.target_reward is not None:
+        columns.append(Column(f"steps to {sweep.target_reward:g}", "target_steps", "d"))
     order = {f: i for i, f in enumerate(dict.fromkeys(r["family"] for r in rows))}
     ranked = sorted(rows, key=lambda r: (order[r["family"]], -(r["best_reward"] if r["best_reward"] is not None
                                                                 else -math.inf)))  # fmt: skip
-    for r in ranked:
-        best = "—" if r["best_reward"] is None else f"{r['best_reward']:.2f} ({r['best_steps']})"
-        lines.append(
-            f"| {r['trial']} | {r['status']} | {r['steps']} | {best} | {cell(r['final_reward'], '.2f')} | "
-            f"{cell(r['final_mae'], '.3f')} | {cell(r['wall_s'], '.0f')} |"
-            + (f" {cell(r.get('target_steps'), 'd')} |" if target else "")
-        )
-    return "\n".join(lines) + "\n"
+    return f"# Sweep {sweep.name} ({len(rows)} trials, {sweep.steps} steps each)\n\n" + markdown_table(columns, ranked)
 
 
 def save_curves(path: str | Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -> None:

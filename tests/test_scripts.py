@@ -11,7 +11,7 @@ import pytest
 
 from policies.episodes import load_episode_file
 from policies.experiments import evaluate
-from policies.reporting import markdown_table, result_row
+from policies.reporting import paper_comparison_table, result_row
 from policies.rollouts import EpisodeResult
 from sim.io import OUTPUT_MARKER
 
@@ -258,7 +258,7 @@ def test_result_row_and_table_of_hand_built_episodes():
     row = result_row("ppo-att", 5, 0.2, _results([10.0, 20.0, 30.0], [0.1, 0.2, 0.6]))
     assert (row["reward_mean"], row["reward_std"], row["mae"]) == (20.0, 8.165, 0.3)
     assert row["episodes"][2] == {"reward": 30.0, "mae": 0.6} and "decision_ms" not in row
-    table = markdown_table([row])
+    table = paper_comparison_table([row])
     assert "| ppo-att | 0.2 | 5 | 20.00 ± 8.16 | 0.300 | 26.53 ± 6.17, 0.33 |" in table
 
 

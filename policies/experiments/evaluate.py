@@ -49,7 +49,7 @@ from policies.experiments import cli
 from policies.reporting import (
     SENSED_COLUMN,
     decision_ms,
-    markdown_table,
+    paper_comparison_table,
     result_row,
     save_trajectory_figure,
     timing_row,
@@ -207,7 +207,7 @@ def run(
         )
     atomic_write_json(out / "results.json", {"results": rows})
     atomic_write_json(out / "timings.json", {"timings": timings})
-    atomic_write_text(out / "table.md", markdown_table(rows, extra_columns=(SENSED_COLUMN,)))
+    atomic_write_text(out / "table.md", paper_comparison_table(rows, extra_columns=(SENSED_COLUMN,)))
 
 
 def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> int:

@@ -31,6 +31,7 @@ from sim.exploration_env import (
     parse_reset_options,
 )
 from sim.io import read_json_file, save_figure
+from sim.markdown import key_columns, markdown_table
 
 LAYOUT_SEED = 2023
 """Seed of the committed test layouts (policies/pretrained/exploration_episodes.json)."""
@@ -383,18 +384,10 @@ def evaluate(
 
 # -- outputs -----------------------------------------------------------------------------------------
 ROW_KEYS = ("method", "rho", "coverage", "map_error", "mae", "reward_mean", "reward_land", "reward_map", "episodes")
-"""Columns of the results table."""
+"""Columns of the results table (``results.md``)."""
 
 PAIRED_KEYS = ("method", "baseline", "rho", "diff_mean", "diff_se", "wins", "losses", "episodes")
 """Columns of the paired-comparison table (:func:`paired_rows`)."""
-
-
-def markdown_table(rows: Sequence[dict[str, Any]], keys: Sequence[str] = ROW_KEYS) -> str:
-    """The rows' ``keys`` as a Markdown table (the results rows by default)."""
-    lines = ["| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
-    for row in rows:
-        lines.append("| " + " | ".join(str(row[k]) for k in keys) + " |")
-    return "\n".join(lines) + "\n"
 
 
 def paired_difference(reward: np.ndarray, baseline: np.ndarray) -> dict[str, Any]:
@@ -592,10 +585,10 @@ def write_outputs(
         ],
     }
     atomic_write_json(out / "results.json", doc)
-    table = markdown_table(rows)
+    table = markdown_table(key_columns(ROW_KEYS), rows)
     if paired:
         table += "\nJoint reward against each baseline, paired by layout (mean difference, its standard error):\n\n"
-        table += markdown_table(paired, PAIRED_KEYS)
+        table += markdown_table(key_columns(PAIRED_KEYS), paired)
     atomic_write_text(out / "results.md", table)
     save_coverage_figure(results, out / "coverage.png")
     save_reward_terms_figure(results, out / "reward_terms.png")

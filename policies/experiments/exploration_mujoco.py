@@ -23,6 +23,7 @@ import numpy as np
 from policies.episodes import EVAL_SEED, protocol_owner
 from sim.exploration_env import ExplorationConfig, JointExploration2DEnv
 from sim.io import atomic_write_json, atomic_write_text, staged_dir
+from sim.markdown import key_columns, markdown_table
 
 METRICS = ("coverage", "map_error", "map_error_observed", "mae", "reward")
 """The per-episode metrics both environments report."""
@@ -154,10 +155,7 @@ MARKDOWN_KEYS = (
 
 def markdown(results: dict[str, Any]) -> str:
     """The comparison as a Markdown table plus the gap of every preset."""
-    lines = ["| " + " | ".join(MARKDOWN_KEYS) + " |", "|" + " --- |" * len(MARKDOWN_KEYS)]
-    for row in results["rows"]:
-        lines.append("| " + " | ".join(str(row[k]) for k in MARKDOWN_KEYS) + " |")
-    lines.append("")
+    lines = [markdown_table(key_columns(MARKDOWN_KEYS), results["rows"])]
     for preset, gap in results["map_error_gap_pp"].items():
         observed = results["map_error_observed_gap_pp"][preset]
         lines.append(

@@ -65,6 +65,7 @@ from policies.planners import ICRConfig, ICRPlanner
 from policies.reporting import result_row
 from policies.rollouts import EpisodeResult, run_batch
 from sim.io import atomic_write_json, atomic_write_text, save_figure
+from sim.markdown import Column, markdown_table
 
 SELECTION_SEED = 41
 """Seed of the selection layouts (test layouts: 2023; PPO validation layouts: 7)."""
@@ -332,33 +333,44 @@ def plan_sweep(args: argparse.Namespace) -> SweepPlan:
     return SweepPlan(settings, sets, noises, grid, args.budget)
 
 
-def _cell(row: dict[str, Any] | None) -> str:
-    return f"{row['reward_mean']:.2f} ± {row['reward_std']:.2f}, {row['mae']:.2f}" if row else "—"
+def _cell(row: dict[str, Any] | None) -> str | None:
+    return f"{row['reward_mean']:.2f} ± {row['reward_std']:.2f}, {row['mae']:.2f}" if row else None
 
 
 def settings_table(settings: Sequence[ICRConfig], rows: Sequence[dict[str, Any]], counts: Sequence[int]) -> str:
     """A markdown table: a line per setting and noise, reward/MAE per landmark count, score and decision ms."""
-    head = (
-        "| init range | step | iterations | restarts | grad. steps | noise | "
-        + " | ".join(f"{n} landmarks: reward, MAE" for n in counts)
-        + " | planned J per count | score | decision ms per count |"
-    )
-    lines = [head, "| --- | --- | --- | --- | --- | --- |" + " --- |" * (len(counts) + 3)]
+    lines = []
     for s in settings:
         key = setting_fields(s)
         mine = [r for r in rows if {k: r[k] for k in key} == key]
         for noise in sorted({r["motion_noise"] for r in mine}):
             by_n = {r["landmarks"]: r for r in mine if r["motion_noise"] == noise}
-            value = score(rows, s) if noise == 0 else None
-            ms = " / ".join(f"{by_n[n]['decision_ms']:.3g}" if n in by_n else "—" for n in counts)
-            planned = " / ".join(f"{by_n[n]['objective_mean']:.1f}" if n in by_n else "—" for n in counts)
-            lines.append(
-                f"| {s.init_range:g} | {s.step_size:g} | {s.iterations} | {s.restarts} | {s.gradient_steps} | "
-                f"{'w/' if noise else 'w/o'} | "
-                + " | ".join(_cell(by_n.get(n)) for n in counts)
-                + f" | {planned} | {'' if value is None else f'{value:.3f}'} | {ms} |"
-            )
-    return "\n".join(lines) + "\n"
+            lines.append({"setting": s, "noise": noise, "by_n": by_n, "score": score(rows, s) if noise == 0 else None})
+
+    def per_count(key: str, spec: str) -> Column:
+        header = {"decision_ms": "decision ms per count", "objective_mean": "planned J per count"}[key]
+
+        def text(line: dict[str, Any]) -> str:
+            return " / ".join(format(line["by_n"][n][key], spec) if n in line["by_n"] else "—" for n in counts)
+
+        return Column(header, text)
+
+    def count(n: int) -> Column:
+        return Column(f"{n} landmarks: reward, MAE", lambda line: _cell(line["by_n"].get(n)))
+
+    columns = [
+        Column("init range", lambda line: f"{line['setting'].init_range:g}"),
+        Column("step", lambda line: f"{line['setting'].step_size:g}"),
+        Column("iterations", lambda line: line["setting"].iterations),
+        Column("restarts", lambda line: line["setting"].restarts),
+        Column("grad. steps", lambda line: line["setting"].gradient_steps),
+        Column("noise", lambda line: "w/" if line["noise"] else "w/o"),
+        *map(count, counts),
+        per_count("objective_mean", ".1f"),
+        Column("score", lambda line: "" if line["score"] is None else f"{line['score']:.3f}"),
+        per_count("decision_ms", ".3g"),
+    ]
+    return markdown_table(columns, lines)
 
 
 def one_factor_settings(grid: SweepGrid, factor: str) -> list[ICRConfig]:

@@ -59,6 +59,7 @@ from sim.config import TaskConfig
 from sim.fov import in_fov
 from sim.io import atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import observation_space
+from sim.markdown import Column, markdown_table
 
 LEARNED = LEARNED_METHODS
 
@@ -208,25 +209,31 @@ def summarize(method: str, records: list[dict], config: PrioritizationConfig) ->
 
 def markdown(summaries: list[dict], config: PrioritizationConfig, n: int) -> str:
     """The summary table."""
-    lines = [
+
+    def both(key: str, spec: str, header: str) -> list[Column]:
+        return [
+            Column(f"{header}non-uniform", lambda s: s["non_uniform"][key], spec),
+            Column("uniform", lambda s: s["uniform"][key], spec),
+        ]
+
+    def clearly(s: dict) -> str:
+        return f"{s['clearly_less_fraction']:.0%} {'✓' if s['meets_target'] else '✗'}"
+
+    columns = [
+        Column("method", "method"),
+        *both("sensing_share", ".3f", "sensing share: "),
+        Column("clearly less (episodes)", clearly),
+        Column("less", "less_fraction", ".0%"),
+        *both("last_or_never_fraction", ".0%", "last or never: "),
+        *both("never_fraction", ".0%", "never: "),
+        *both("logdet_share", ".3f", "log-det share: "),
+    ]
+    caption = (
         f"High-information landmark (initial information {config.high_info:g} vs {config.base_info:g}), "
         f"{n} landmarks, {summaries[0]['episodes']} episodes. 'Clearly less': non-uniform sensing share "
-        f"< {config.clear_ratio:g} × uniform share; target {config.target:.0%} of episodes.",
-        "",
-        "| method | sensing share: non-uniform | uniform | clearly less (episodes) | less | last or never: "
-        "non-uniform | uniform | never: non-uniform | uniform | log-det share: non-uniform | uniform |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for s in summaries:
-        a, b = s["non_uniform"], s["uniform"]
-        lines.append(
-            f"| {s['method']} | {a['sensing_share']:.3f} | {b['sensing_share']:.3f} | "
-            f"{s['clearly_less_fraction']:.0%} {'✓' if s['meets_target'] else '✗'} | {s['less_fraction']:.0%} | "
-            f"{a['last_or_never_fraction']:.0%} | {b['last_or_never_fraction']:.0%} | "
-            f"{a['never_fraction']:.0%} | {b['never_fraction']:.0%} | "
-            f"{a['logdet_share']:.3f} | {b['logdet_share']:.3f} |"
-        )
-    return "\n".join(lines) + "\n"
+        f"< {config.clear_ratio:g} × uniform share; target {config.target:.0%} of episodes.\n\n"
+    )
+    return caption + markdown_table(columns, summaries)
 
 
 def save_pairs_figure(path: Path, pairs: list, highs: list[int], task: TaskConfig, title: str, columns: int) -> None:

@@ -84,7 +84,7 @@ from policies.reporting import (
     PAPER_NAMES,
     PAPER_TABLE,
     decision_ms,
-    markdown_table,
+    paper_comparison_table,
     result_row,
     save_trajectory_figure,
     timing_row,
@@ -93,6 +93,7 @@ from policies.rollouts import EpisodeResult, model_actor, run_batch
 from sim.config import TaskConfig
 from sim.io import atomic_write_json, atomic_write_text
 from sim.landmark_env import observation_space
+from sim.markdown import Column, markdown_table
 
 LEARNED = LEARNED_METHODS
 
@@ -393,24 +394,35 @@ def wide_table(rows: list[dict]) -> str:
     Rows need ``decision_ms`` (the results rows merged with their timings).
     """
     counts = sorted({r["landmarks"] for r in rows})
-    head = "| method | noise | " + " | ".join(f"{n} landmarks: reward, MAE" for n in counts) + " | decision ms |"
-    lines = [head, "| --- | --- |" + " --- |" * (len(counts) + 1)]
     cells = {(r["method"], r["motion_noise"] > 0, r["landmarks"]): r for r in rows}
+    lines = []
     for method in dict.fromkeys(r["method"] for r in rows):
         for noisy in (False, True):
             found = [cells.get((method, noisy, n)) for n in counts]
             if not any(found):
                 continue
-            ours = [f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f}, {r['mae']:.2f}" if r else "—" for r in found]
+            noise = "w/" if noisy else "w/o"
             ms = " / ".join(f"{r['decision_ms']:.3g}" if r else "—" for r in found)
-            lines.append(f"| {method} | {'w/' if noisy else 'w/o'} | " + " | ".join(ours) + f" | {ms} |")
+            lines.append({"method": method, "noise": noise, "ms": ms} | dict(zip(counts, found, strict=True)))
             paper = PAPER_TABLE.get((PAPER_NAMES.get(method, ""), noisy))
             if paper:
-                cols = [
-                    f"{paper[n][0]:.2f} ± {paper[n][1]:.2f}, {paper[n][2]:.2f}" if n in paper else "—" for n in counts
-                ]
-                lines.append(f"| *paper* | {'w/' if noisy else 'w/o'} | " + " | ".join(cols) + " | |")
-    return "\n".join(lines) + "\n"
+                lines.append({"method": "*paper*", "noise": noise, "ms": ""} | {n: paper.get(n) for n in counts})
+
+    def result(n: int) -> Column:
+        def text(line: dict) -> str | None:
+            r = line[n]
+            if r is None:
+                return None
+            return f"{r[0]:.2f} ± {r[1]:.2f}, {r[2]:.2f}" if isinstance(r, tuple) else _cell(r)
+
+        return Column(f"{n} landmarks: reward, MAE", text)
+
+    columns = [Column("method", "method"), Column("noise", "noise"), *map(result, counts), Column("decision ms", "ms")]
+    return markdown_table(columns, lines)
+
+
+def _cell(row: dict) -> str:
+    return f"{row['reward_mean']:.2f} ± {row['reward_std']:.2f}, {row['mae']:.2f}"
 
 
 def run(
@@ -465,7 +477,9 @@ def run(
         f"Reward mean ± std over the episodes, MAE (m); decision ms per landmark count. Runtime {runtime:.0f} s.\n\n"
         + wide_table(timed_rows)
         + "\n"
-        + markdown_table(timed_rows, method_key="method", extra_columns=[("decision ms", "decision_ms", ".3f")])
+        + paper_comparison_table(
+            timed_rows, method_key="method", extra_columns=[Column("decision ms", "decision_ms", ".3f")]
+        )
     )
     atomic_write_json(out / "results.json", document)
     atomic_write_json(out / "timings.json", {"runtime_s": round(runtime, 1), "timings": timings})

@@ -8,7 +8,8 @@ A table in ``docs/*.md`` or the README is a block
 
 whose lines between the two markers this module writes from the summary file that
 :data:`TABLES` names for ``NAME``, under ``docs/results/``. Nothing else in a document
-is touched, so the prose around a table stays hand-written.
+is touched, so the prose around a table stays hand-written. Every table, here and in the
+experiments' own reports, is columns over rows rendered by :func:`sim.markdown.markdown_table`.
 
     python -m policies.experiments.tables            # rewrite every block (each file atomically)
     python -m policies.experiments.tables --check    # exit 1 naming each stale block, 0 when all match
@@ -35,6 +36,7 @@ from typing import Any
 
 from policies.experiments.summaries import IMPORTERS, RESULTS_DIR, TableError, import_results
 from sim.io import atomic_write_text
+from sim.markdown import MISSING, Column, cell, markdown_table
 
 DOCS_DIR = Path(__file__).resolve().parents[2] / "docs"
 FIX_COMMAND = "python -m policies.experiments.tables"
@@ -55,11 +57,6 @@ class Table:
 
     source: str
     render: Callable[[dict[str, Any]], str]
-
-
-def fmt(value: object, spec: str = ".2f") -> str:
-    """A table cell: a number formatted with ``spec``, None as an em dash."""
-    return "—" if value is None else format(value, spec)
 
 
 def _transfer_rows(summary: dict[str, Any]) -> dict[tuple[str, str, str | None, int], dict[str, Any]]:
@@ -85,33 +82,55 @@ def transfer_policy_table(summary: dict[str, Any]) -> str:
     method = summary["methods"][0]
     rows = _transfer_rows(summary)
     twins = {(t["method"], t["fidelity"], t["landmarks"]): t for t in summary["twin"]}
-    tolerance = f"±{summary['twin_tolerance'] * 100:.0f} %"
-    lines = [
-        "| preset | n | sensed info 2-D / twin / MuJoCo | detections (in FoV) twin / MuJoCo | MAE twin / MuJoCo "
-        f"| twin within {tolerance} | NEES / image NEES [95 % interval] |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
-    ]
-    for fidelity, n in _presets_and_counts(summary):
-        flat = rows[("2d", method, None, n)]
-        mj = rows[("mujoco", method, fidelity, n)]
-        twin = rows.get(("twin", method, fidelity, n))
-        ratio = twins.get((method, fidelity, n))
 
-        def detections(r: dict[str, Any] | None) -> str:
-            return "—" if r is None else f"{r['detections_mean']:.1f} ({r['detections_in_fov_mean']:.1f})"
+    def detections(r: dict[str, Any] | None) -> str:
+        return MISSING if r is None else f"{r['detections_mean']:.1f} ({r['detections_in_fov_mean']:.1f})"
 
-        within = "—"
-        if ratio is not None:
-            figures = ", ".join(f"{ratio[k]:.2f}" for k in ("detections_ratio", "sensed_info_ratio", "mae_ratio"))
-            within = f"{'yes' if ratio['within_target'] else 'no'} ({figures})"
+    def within(ratio: dict[str, Any] | None) -> str:
+        if ratio is None:
+            return MISSING
+        figures = ", ".join(f"{ratio[k]:.2f}" for k in ("detections_ratio", "sensed_info_ratio", "mae_ratio"))
+        return f"{'yes' if ratio['within_target'] else 'no'} ({figures})"
+
+    def get(line: dict[str, Any], side: str, key: str, spec: str = ".2f") -> str:
+        r = line[side]
+        return cell(None if r is None else r[key], spec)
+
+    def nees(line: dict[str, Any]) -> str:
+        mj = line["mujoco"]
         low, high = mj["nees_interval"]
-        lines.append(
-            f"| {fidelity} | {n} | {fmt(flat['sensed_info_mean'])} / {fmt(twin and twin['sensed_info_mean'])} / "
-            f"{fmt(mj['sensed_info_mean'])} | {detections(twin)} / {detections(mj)} | "
-            f"{fmt(twin and twin['mae'], '.3f')} / {fmt(mj['mae'], '.3f')} | {within} | "
-            f"{fmt(mj['nees_mean'])} / {fmt(mj['nees_image_mean'])} [{low:.2f}, {high:.2f}] |"
-        )
-    return "\n".join(lines) + "\n"
+        return f"{cell(mj['nees_mean'], '.2f')} / {cell(mj['nees_image_mean'], '.2f')} [{low:.2f}, {high:.2f}]"
+
+    def line(fidelity: str, n: int) -> dict[str, Any]:
+        return {
+            "fidelity": fidelity,
+            "n": n,
+            "2d": rows[("2d", method, None, n)],
+            "mujoco": rows[("mujoco", method, fidelity, n)],
+            "twin": rows.get(("twin", method, fidelity, n)),
+            "ratio": twins.get((method, fidelity, n)),
+        }
+
+    def sensed(line: dict[str, Any]) -> str:
+        return " / ".join(get(line, side, "sensed_info_mean") for side in ("2d", "twin", "mujoco"))
+
+    def both(line: dict[str, Any]) -> str:
+        return f"{detections(line['twin'])} / {detections(line['mujoco'])}"
+
+    def mae(line: dict[str, Any]) -> str:
+        return f"{get(line, 'twin', 'mae', '.3f')} / {get(line, 'mujoco', 'mae', '.3f')}"
+
+    lines = [line(fidelity, n) for fidelity, n in _presets_and_counts(summary)]
+    columns = [
+        Column("preset", "fidelity"),
+        Column("n", "n"),
+        Column("sensed info 2-D / twin / MuJoCo", sensed),
+        Column("detections (in FoV) twin / MuJoCo", both),
+        Column("MAE twin / MuJoCo", mae),
+        Column(f"twin within ±{summary['twin_tolerance'] * 100:.0f} %", lambda line: within(line["ratio"])),
+        Column("NEES / image NEES [95 % interval]", nees),
+    ]
+    return markdown_table(columns, lines)
 
 
 def transfer_methods_table(summary: dict[str, Any]) -> str:
@@ -126,17 +145,16 @@ def transfer_methods_table(summary: dict[str, Any]) -> str:
     """
     methods = summary["methods"]
     rows = _transfer_rows(summary)
-    lines = [
-        "| preset | n | " + " | ".join(methods) + " |",
-        "| --- | --- |" + " --- |" * len(methods),
-    ]
-    for fidelity, n in _presets_and_counts(summary):
-        cells = []
-        for method in methods:
-            r = rows[("mujoco", method, fidelity, n)]
-            cells.append(f"{fmt(r['sensed_info_mean'])} / {fmt(r['mae'], '.3f')}")
-        lines.append(f"| {fidelity} | {n} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+
+    def method_column(method: str) -> Column:
+        def text(key: tuple[str, int]) -> str:
+            r = rows[("mujoco", method, *key)]
+            return f"{cell(r['sensed_info_mean'], '.2f')} / {cell(r['mae'], '.3f')}"
+
+        return Column(method, text)
+
+    columns = [Column("preset", lambda key: key[0]), Column("n", lambda key: key[1]), *map(method_column, methods)]
+    return markdown_table(columns, _presets_and_counts(summary))
 
 
 def transfer_reward_table(summary: dict[str, Any]) -> str:
@@ -152,19 +170,22 @@ def transfer_reward_table(summary: dict[str, Any]) -> str:
     method = summary["methods"][0]
     fidelity = "ideal" if "ideal" in summary["fidelity"] else summary["fidelity"][0]
     rows = _transfer_rows(summary)
-    lines = [
-        "| landmarks | 2-D reward | MuJoCo reward | ratio (≥ 0.90) | 2-D MAE | MuJoCo MAE | MAE gap (≤ 0.05) |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+    counts = sorted({r["landmarks"] for r in summary["results"]})
+    lines = [(rows[("2d", method, None, n)], rows[("mujoco", method, fidelity, n)]) for n in counts]
+
+    def spread(r: dict[str, Any]) -> str:
+        return f"{r['reward_mean']:.2f} ± {r['reward_std']:.2f}"
+
+    columns = [
+        Column("landmarks", lambda pair: pair[1]["landmarks"]),
+        Column("2-D reward", lambda pair: spread(pair[0])),
+        Column("MuJoCo reward", lambda pair: spread(pair[1])),
+        Column("ratio (≥ 0.90)", lambda pair: pair[1]["reward_mean"] / pair[0]["reward_mean"], ".3f"),
+        Column("2-D MAE", lambda pair: pair[0]["mae"], ".3f"),
+        Column("MuJoCo MAE", lambda pair: pair[1]["mae"], ".3f"),
+        Column("MAE gap (≤ 0.05)", lambda pair: f"{pair[1]['mae'] - pair[0]['mae']:+.3f}".replace("-", "−")),
     ]
-    for n in sorted({r["landmarks"] for r in summary["results"]}):
-        flat, mj = rows[("2d", method, None, n)], rows[("mujoco", method, fidelity, n)]
-        gap = f"{mj['mae'] - flat['mae']:+.3f}".replace("-", "−")
-        lines.append(
-            f"| {n} | {flat['reward_mean']:.2f} ± {flat['reward_std']:.2f} | "
-            f"{mj['reward_mean']:.2f} ± {mj['reward_std']:.2f} | {mj['reward_mean'] / flat['reward_mean']:.3f} | "
-            f"{flat['mae']:.3f} | {mj['mae']:.3f} | {gap} |"
-        )
-    return "\n".join(lines) + "\n"
+    return markdown_table(columns, lines)
 
 
 def exploration_table(summary: dict[str, Any]) -> str:
@@ -183,31 +204,42 @@ def exploration_table(summary: dict[str, Any]) -> str:
     """
     rows = summary["rows"]
     rhos = list(dict.fromkeys(r["rho"] for r in rows))
-    lines = [
-        "| method | ρ | coverage | map error | MAE | reward | Σ r_land | Σ r_map |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
-
-    def cell(text: str, best: bool) -> str:
-        return f"**{text}**" if best else text
-
+    ordered = []
     for rho in rhos:
         group = [r for r in rows if r["rho"] == rho]
         group = [r for r in group if r["method"].startswith("ppo")] + [
             r for r in group if not r["method"].startswith("ppo")
         ]
-        best_reward = max(r["reward_mean"] for r in group)
-        best_coverage = max(r["coverage"] for r in group) if rho == min(rhos) else None
-        best_mae = min(r["mae"] for r in group) if rho == max(rhos) else None
-        for r in group:
-            coverage = cell(f"{r['coverage']:.3f}", r["coverage"] == best_coverage)
-            mae = cell(f"{r['mae']:.3f}", r["mae"] == best_mae)
-            reward = cell(f"{r['reward_mean']:.2f}", r["reward_mean"] == best_reward)
-            lines.append(
-                f"| {cell(r['method'], r['method'].startswith('ppo'))} | {rho} | {coverage} | {r['map_error']:.3f} | "
-                f"{mae} | {reward} | {r['reward_land']:.2f} | {r['reward_map']:.1f} |"
-            )
-    return "\n".join(lines) + "\n"
+        best = {
+            "reward_mean": max(r["reward_mean"] for r in group),
+            "coverage": max(r["coverage"] for r in group) if rho == min(rhos) else None,
+            "mae": min(r["mae"] for r in group) if rho == max(rhos) else None,
+        }
+        ordered += [(r, best) for r in group]
+
+    def bold(key: str, spec: str) -> Column:
+        def text(line: tuple[dict[str, Any], dict[str, Any]]) -> str:
+            r, best = line
+            value = format(r[key], spec)
+            return f"**{value}**" if r[key] == best[key] else value
+
+        return Column({"reward_mean": "reward", "coverage": "coverage", "mae": "MAE"}[key], text)
+
+    def method(line: tuple[dict[str, Any], dict[str, Any]]) -> str:
+        name = line[0]["method"]
+        return f"**{name}**" if name.startswith("ppo") else name
+
+    columns = [
+        Column("method", method),
+        Column("ρ", lambda line: line[0]["rho"]),
+        bold("coverage", ".3f"),
+        Column("map error", lambda line: line[0]["map_error"], ".3f"),
+        bold("mae", ".3f"),
+        bold("reward_mean", ".2f"),
+        Column("Σ r_land", lambda line: line[0]["reward_land"], ".2f"),
+        Column("Σ r_map", lambda line: line[0]["reward_map"], ".1f"),
+    ]
+    return markdown_table(columns, ordered)
 
 
 def load_summary(results_dir: Path, source: str) -> dict[str, Any]:
@@ -299,19 +331,26 @@ def joint_models_table(summary: dict[str, Any]) -> str:
         The Markdown table, one row per ρ and seed.
 
     """
-    lines = [
-        "| ρ | seed | steps | wall (min) | best at step | best val. reward (mean) | train | far | far coverage "
-        "| far MAE |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+
+    def validation(part: str, key: str, spec: str) -> Column:
+        header = {"train": "train", "far": "far"}[part] + {"reward_mean": "", "coverage": " coverage", "mae": " MAE"}[
+            key
+        ]
+        return Column(header, lambda r: r["validation"][part][key], spec)
+
+    columns = [
+        Column("ρ", "rho"),
+        Column("seed", "seed"),
+        Column("steps", "steps", ","),
+        Column("wall (min)", lambda r: r["wall_time_s"] / 60, ".1f"),
+        Column("best at step", "best_steps", ","),
+        Column("best val. reward (mean)", "best_reward_mean", ".2f"),
+        validation("train", "reward_mean", ".2f"),
+        validation("far", "reward_mean", ".2f"),
+        validation("far", "coverage", ".3f"),
+        validation("far", "mae", ".3f"),
     ]
-    for r in summary["models"]:
-        train, far = r["validation"]["train"], r["validation"]["far"]
-        lines.append(
-            f"| {r['rho']} | {r['seed']} | {r['steps']:,} | {r['wall_time_s'] / 60:.1f} | {r['best_steps']:,} | "
-            f"{r['best_reward_mean']:.2f} | {train['reward_mean']:.2f} | {far['reward_mean']:.2f} | "
-            f"{far['coverage']:.3f} | {far['mae']:.3f} |"
-        )
-    return "\n".join(lines) + "\n"
+    return markdown_table(columns, summary["models"])
 
 
 TABLES: dict[str, Table] = {

@@ -49,6 +49,7 @@ from policies.tasks.landmark import LandmarkOptions, training_task
 from policies.training import train
 from sim.config import TaskConfig, check_finite, check_positive_int
 from sim.io import atomic_write_json, atomic_write_text, ensure_writable_dir, read_json_file
+from sim.markdown import Column, markdown_table
 
 PAPER_REWARD = PAPER_TABLE[("ppo-att", False)][5][0]
 """The paper's PPO-att reward at 5 landmarks without motion noise (Table I), nats."""
@@ -259,28 +260,30 @@ def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
     The settings column shows the PPO settings that differ between the rows; the final
     reward is that of a run trained to its step cap (``--full``), "stopped" otherwise.
     """
-
-    def cell(value: Any, spec: str) -> str:
-        return "—" if value is None else format(value, spec)
-
     keys = list(dict.fromkeys(k for r in rows for k in r["ppo"]))
     varying = [k for k in keys if len({repr(r["ppo"].get(k)) for r in rows}) > 1]
-    lines = [
-        f"# Time to quality: sweep {sweep.name} (target {rows[0]['target_reward'] if rows else '—'})",
-        "",
-        "| trial | settings | steps to target | training s | CPU s | s with validation | final reward "
-        "(at step) | load before → after |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+
+    def settings(r: dict[str, Any]) -> str:
+        return ", ".join(f"{k}={r['ppo'][k]}" for k in varying if k in r["ppo"]) or "—"
+
+    def final(r: dict[str, Any]) -> str:
+        return "stopped" if r["stopped_at_target"] else f"{r['final_reward']:.2f} ({r['trained_steps']})"
+
+    def load(r: dict[str, Any]) -> str:
+        return f"{r['load_average_before'][0]:.2f} → {r['load_average_after'][0]:.2f}"
+
+    columns = [
+        Column("trial", "trial"),
+        Column("settings", settings),
+        Column("steps to target", "steps_to_target", "d"),
+        Column("training s", "time_to_target_s", ".1f"),
+        Column("CPU s", "time_to_target_cpu_s", ".1f"),
+        Column("s with validation", "time_to_target_wall_s", ".1f"),
+        Column("final reward (at step)", final),
+        Column("load before → after", load),
     ]
-    for r in rows:
-        settings = ", ".join(f"{k}={r['ppo'][k]}" for k in varying if k in r["ppo"]) or "—"
-        final = "stopped" if r["stopped_at_target"] else f"{r['final_reward']:.2f} ({r['trained_steps']})"
-        lines.append(
-            f"| {r['trial']} | {settings} | {cell(r['steps_to_target'], 'd')} | {cell(r['time_to_target_s'], '.1f')} | "
-            f"{cell(r['time_to_target_cpu_s'], '.1f')} | {cell(r['time_to_target_wall_s'], '.1f')} | {final} | "
-            f"{r['load_average_before'][0]:.2f} → {r['load_average_after'][0]:.2f} |"
-        )
-    return "\n".join(lines) + "\n"
+    title = f"# Time to quality: sweep {sweep.name} (target {rows[0]['target_reward'] if rows else '—'})\n\n"
+    return title + markdown_table(columns, rows)
 
 
 def run_sweep(sweep: Sweep, out: Path, full: bool = False) -> list[dict[str, Any]]:

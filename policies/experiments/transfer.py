@@ -62,6 +62,7 @@ from policies.rollouts import Actor, EpisodeResult, inference_threads, model_act
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
+from sim.markdown import Column, cell, markdown_table
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
@@ -208,31 +209,77 @@ def ranking_rows(rows: Sequence[dict], policy: str) -> list[dict]:
     return out
 
 
-def fmt(value: object, spec: str = ".2f") -> str:
-    """A table cell: numbers formatted, None as a dash."""
-    if value is None:
-        return "—"
-    if isinstance(value, float) and not np.isfinite(value):
-        return "—"
-    return format(value, spec) if isinstance(value, int | float) and not isinstance(value, bool) else str(value)
+def _detections(r: dict[str, Any]) -> str:
+    return f"{cell(r['detections_mean'], '.1f')} ({cell(r['detections_in_fov_mean'], '.1f')})"
+
+
+def _consistency(r: dict[str, Any]) -> dict[str, Any]:
+    """A NEES table line of a MuJoCo row: its samples and means, the interval and whether both lie inside."""
+    line = {"nees_samples": 0, "nees_mean": None, "nees_image_mean": None, "interval": None, "inside": None}
+    if r.get("nees_mean") is not None:
+        low, high = r["nees_interval"]
+        inside = all(nees_inside(r, k) in (True, None) for k in ("nees", "nees_image"))
+        line = {k: r[k] for k in ("nees_samples", "nees_mean", "nees_image_mean")}
+        line |= {"interval": f"[{low:.2f}, {high:.2f}]", "inside": "yes" if inside else "NO"}
+    return r | line
+
+
+ENV_COLUMNS = (
+    Column("fidelity", "fidelity"),
+    Column("landmarks", "landmarks"),
+    Column("method", "method"),
+    Column("env", "env"),
+    Column("reward", "reward_mean", ".2f"),
+    Column("sensed info", "sensed_info_mean", ".2f"),
+    Column("sensed (paper unit)", "sensed_reward_mean", ".2f"),
+    Column("detections (in FoV)", _detections),
+    Column("MAE", "mae", ".3f"),
+    Column("NEES", "nees_mean", ".2f"),
+    Column("NEES (image)", "nees_image_mean", ".2f"),
+)
+"""Columns of the transfer report's first table: every env of a method side by side."""
+
+TWIN_COLUMNS = (
+    Column("fidelity", "fidelity"),
+    Column("landmarks", "landmarks"),
+    Column("method", "method"),
+    Column("detections", "detections_ratio", ".3f"),
+    Column("sensed info", "sensed_info_ratio", ".3f"),
+    Column("MAE", "mae_ratio", ".3f"),
+    Column("within", lambda t: "yes" if t["within_target"] else "NO"),
+)
+"""Columns of the twin's prediction (twin / MuJoCo ratios)."""
+
+RANKING_COLUMNS = (
+    Column("fidelity", "fidelity"),
+    Column("landmarks", "landmarks"),
+    Column("method", "method"),
+    Column("sensed info", "sensed_info_mean", ".2f"),
+    Column("above", lambda k: ", ".join(k["above"]) or None),
+    Column("not above", lambda k: ", ".join(k["below"]) or None),
+    Column("/ oracle", "oracle_ratio", ".3f"),
+)
+"""Columns of the ranking in MuJoCo."""
+
+CONSISTENCY_COLUMNS = (
+    Column("fidelity", "fidelity"),
+    Column("landmarks", "landmarks"),
+    Column("method", "method"),
+    Column("samples N", "nees_samples"),
+    Column("mean NEES", "nees_mean", ".2f"),
+    Column("image NEES (pose bias known)", "nees_image_mean", ".2f"),
+    Column("95 % interval", "interval"),
+    Column("inside", "inside"),
+    Column("false associations per detection", "false_association_rate", ".3f"),
+)
+"""Columns of the filter consistency table (rows through :func:`_consistency`)."""
 
 
 def markdown(rows: list[dict], twins: list[dict], ranking: list[dict]) -> str:
     """The transfer tables: every env side by side, the twin's prediction, the ranking, the NEES."""
-    lines = [
-        "# Sim-to-sim transfer: the paper's 2-D, the calibrated 2-D twin and MuJoCo, on the same episodes",
-        "",
-        "sensed info: log-det gain of the information the detections carry, each with its own V (I/V); "
-        "sensed (paper unit): the same with I/σ² a detection; detections: total (of them, true centre in the "
-        "footprint). Twin and MuJoCo at a preset share its detection rule, V and own-pose error; the 2-D "
-        "column is the paper's sensor (σ = 0.5 m, centre in the footprint, true pose).",
-        "",
-        "| fidelity | landmarks | method | env | reward | sensed info | sensed (paper unit) | detections (in FoV) "
-        "| MAE | NEES | NEES (image) |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
-    ]
     flat = {(r["method"], r["landmarks"]): r for r in rows if r["env"] == "2d"}
     presets = list(dict.fromkeys(r["fidelity"] for r in rows if r["fidelity"] is not None))
+    side_by_side = []
     for fidelity in presets:
         for r in rows:
             if r["fidelity"] != fidelity or r["env"] != "mujoco":
@@ -240,63 +287,27 @@ def markdown(rows: list[dict], twins: list[dict], ranking: list[dict]) -> str:
             group = [flat.get((r["method"], r["landmarks"]))]
             group += [t for t in rows if t["env"] == "twin" and t["fidelity"] == fidelity
                       and t["method"] == r["method"] and t["landmarks"] == r["landmarks"]]  # fmt: skip
-            for g in [*group, r]:
-                if g is None:
-                    continue
-                lines.append(
-                    f"| {fidelity} | {g['landmarks']} | {g['method']} | {g['env']} | {fmt(g['reward_mean'])} | "
-                    f"{fmt(g['sensed_info_mean'])} | {fmt(g['sensed_reward_mean'])} | "
-                    f"{fmt(g['detections_mean'], '.1f')} ({fmt(g['detections_in_fov_mean'], '.1f')}) | "
-                    f"{fmt(g['mae'], '.3f')} | {fmt(g['nees_mean'])} | {fmt(g['nees_image_mean'])} |"
-                )
-    lines += [
-        "",
-        f"## The twin's prediction of MuJoCo (twin / MuJoCo; target within ±{TWIN_TOLERANCE:.0%})",
-        "",
-        "| fidelity | landmarks | method | detections | sensed info | MAE | within |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+            side_by_side += [g | {"fidelity": fidelity} for g in [*group, r] if g is not None]
+    parts = [
+        "# Sim-to-sim transfer: the paper's 2-D, the calibrated 2-D twin and MuJoCo, on the same episodes\n\n"
+        "sensed info: log-det gain of the information the detections carry, each with its own V (I/V); "
+        "sensed (paper unit): the same with I/σ² a detection; detections: total (of them, true centre in the "
+        "footprint). Twin and MuJoCo at a preset share its detection rule, V and own-pose error; the 2-D "
+        "column is the paper's sensor (σ = 0.5 m, centre in the footprint, true pose).\n",
+        markdown_table(ENV_COLUMNS, side_by_side),
+        f"## The twin's prediction of MuJoCo (twin / MuJoCo; target within ±{TWIN_TOLERANCE:.0%})\n",
+        markdown_table(TWIN_COLUMNS, twins),
     ]
-    for t in twins:
-        lines.append(
-            f"| {t['fidelity']} | {t['landmarks']} | {t['method']} | {fmt(t['detections_ratio'], '.3f')} | "
-            f"{fmt(t['sensed_info_ratio'], '.3f')} | {fmt(t['mae_ratio'], '.3f')} | "
-            f"{'yes' if t['within_target'] else 'NO'} |"
-        )
     if ranking:
-        lines += [
-            "",
-            "## Ranking in MuJoCo (sensed info of the policy against the baselines; share of the oracle's)",
-            "",
-            "| fidelity | landmarks | method | sensed info | above | not above | / oracle |",
-            "| --- | --- | --- | --- | --- | --- | --- |",
+        parts += [
+            "## Ranking in MuJoCo (sensed info of the policy against the baselines; share of the oracle's)\n",
+            markdown_table(RANKING_COLUMNS, ranking),
         ]
-        for k in ranking:
-            lines.append(
-                f"| {k['fidelity']} | {k['landmarks']} | {k['method']} | {fmt(k['sensed_info_mean'])} | "
-                f"{', '.join(k['above']) or '—'} | {', '.join(k['below']) or '—'} | {fmt(k['oracle_ratio'], '.3f')} |"
-            )
-    lines += [
-        "",
-        "## Filter consistency in MuJoCo (NEES of the evaluation posteriors, measured landmarks at the episode end)",
-        "",
-        "| fidelity | landmarks | method | samples N | mean NEES | image NEES (pose bias known) | 95 % interval "
-        "| inside | false associations per detection |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    parts += [
+        "## Filter consistency in MuJoCo (NEES of the evaluation posteriors, measured landmarks at the episode end)\n",
+        markdown_table(CONSISTENCY_COLUMNS, [_consistency(r) for r in rows if r["env"] == "mujoco"]),
     ]
-    for r in rows:
-        if r["env"] != "mujoco":
-            continue
-        wrong = fmt(r.get("false_association_rate"), ".3f")
-        if r.get("nees_mean") is None:
-            lines.append(f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | 0 | — | — | — | — | {wrong} |")
-            continue
-        low, high = r["nees_interval"]
-        inside = all(nees_inside(r, k) in (True, None) for k in ("nees", "nees_image"))
-        lines.append(
-            f"| {r['fidelity']} | {r['landmarks']} | {r['method']} | {r['nees_samples']} | {r['nees_mean']:.2f} | "
-            f"{fmt(r['nees_image_mean'])} | [{low:.2f}, {high:.2f}] | {'yes' if inside else 'NO'} | {wrong} |"
-        )
-    return "\n".join(lines) + "\n"
+    return "\n".join(parts)
 
 
 def save_transfer_figure(path: Path, flat: Sequence[EpisodeResult], mj: Sequence[EpisodeResult], task: Any) -> None:

@@ -17,6 +17,7 @@ import trimesh
 from trimesh import creation
 
 from sim.io import atomic_write, atomic_write_text
+from sim.markdown import Column, markdown_table
 from sim.mujoco import assets as A
 from sim.mujoco.authoring import write_scene_files
 from sim.mujoco.config import SceneConfig
@@ -116,14 +117,17 @@ def readme(infos: dict[str, MeshInfo]) -> str:
         "`*_collision` (group 3, hidden). Everything here is written by `scripts/make_assets.py`;",
         "edit that script, not these files. View with `python -m mujoco.viewer --mjcf assets/scene.xml`.",
         "",
-        "| mesh | how it was made | footprint (m) | height (m) | faces | watertight |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "",
     ]
-    for name, info in infos.items():
-        doc = (BUILDERS.get(name) or quadrotor).__doc__.strip().rstrip(".")
-        size = f"{info.footprint:.2f} | {info.height:.2f}"
-        lines.append(f"| {name} | {doc} | {size} | {len(info.mesh.faces)} | {info.watertight} |")
-    return "\n".join(lines) + "\n"
+    columns = [
+        Column("mesh", lambda item: item[0]),
+        Column("how it was made", lambda item: (BUILDERS.get(item[0]) or quadrotor).__doc__.strip().rstrip(".")),
+        Column("footprint (m)", lambda item: item[1].footprint, ".2f"),
+        Column("height (m)", lambda item: item[1].height, ".2f"),
+        Column("faces", lambda item: len(item[1].mesh.faces)),
+        Column("watertight", lambda item: item[1].watertight),
+    ]
+    return "\n".join(lines) + markdown_table(columns, infos.items())
 
 
 def library_meshes() -> tuple[dict[str, MeshInfo], MeshInfo]:
