@@ -5,10 +5,9 @@ step has two explicit stages: *fly* (:meth:`LandmarkLocalizationMuJoCoEnv.fly`
 moves the quadrotor, a mocap body, to the position the 2-D kinematics give,
 over physics substeps: straight for ``fidelity="ideal"``, else with the
 multicopter flight model of :mod:`sim.mujoco.flight`), then *sense* (the
-parent's ``_sense`` hook asks the sensor, a
-:class:`~sim.mujoco.sensor.RenderedSensor` for ``ideal`` and a
-:class:`~sim.mujoco.sensor.SensorChain` for the other presets, to render the
-downward camera, detect the landmarks and back-project their pixels to planar
+parent's ``_sense`` hook asks the sensor, the
+:class:`~sim.mujoco.sensor.SensorChain` of the preset (every preset, ``ideal``
+included, runs this one chain), to render the downward camera, detect the landmarks and back-project their pixels to planar
 centres at the drone's estimated pose; it never moves the quadrotor). Beside
 the policy's state, :attr:`consistency` keeps an evaluation posterior whose
 NEES tests the calibrated V (docs/METHOD.md §7). Filter,
@@ -16,6 +15,11 @@ information update, reward and observation are the parent's code, so a policy
 trained in 2-D runs unchanged and any gap in the transfer table is the
 perception's doing. The soft FoV is the camera footprint: a square of half-side
 2 m on the ground. The sensing model is described in ``docs/METHOD.md`` §7.
+
+Why one module: the env's options (world, fidelity, terrain, distractors), its episode
+state (scene, flight, pose error, tracking, evaluation posterior) and the two hooks it
+fills in the parent's step read and write the same fields; the stages themselves live in
+:mod:`sim.mujoco.sensor`, :mod:`sim.mujoco.flight` and :mod:`perception`.
 """
 
 from __future__ import annotations

@@ -37,6 +37,10 @@ and at ``ideal``; the truth flies, renders and scores), so the observation, acti
 space, reward and ``info`` are
 :class:`sim.exploration_env.JointExploration2DEnv`'s and a 2-D-trained policy
 runs unchanged. Method: docs/METHOD.md §7 (sensor chain), §8 (joint task).
+
+Why one module: the tile reading (ground level, occupancy, hidden tiles) exists only
+for this env and works on the same rendered images and estimated pose as its step, so
+the env and its image geometry are read together.
 """
 
 from __future__ import annotations

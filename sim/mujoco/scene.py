@@ -5,6 +5,11 @@ One builder serves the environment (in memory, library meshes), the committed
 so every variant is generated, none hand-copied. The world is kinematic: the
 quadrotor and the landmarks are mocap bodies that the environment places, and
 contacts are disabled because nothing in the task touches anything.
+
+Why one module: the ground, the robot, the landmarks and their materials are added to
+one ``MjSpec`` by builders that share its names (:mod:`sim.mujoco.assets`), classes and
+visual groups; distractors, terrain and mesh textures are prepared in their own modules
+(:mod:`sim.mujoco.distractors`, :mod:`sim.mujoco.terrain`, :mod:`sim.mujoco.catalog`).
 """
 
 from __future__ import annotations
