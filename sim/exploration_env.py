@@ -1,8 +1,9 @@
 """``JointExploration2D-v0`` and its batched ``ExplorationVecEnv``: adapters over the joint task core.
 
-Both hold state only and step through :func:`sim.exploration_task.joint_step` (the
-task core: configuration, episodes, the pure step), so they give the same
-trajectories for the same seeds. The core's names stay importable from here.
+Both hold state only and step through the task core (:mod:`sim.exploration_task`:
+configuration, episodes, the pure step) with one sensor object
+(:class:`~sim.exploration_task.AnalyticExplorationSensor` unless given), so they give
+the same trajectories for the same seeds. The core's names stay importable from here.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sim.array_vec_env import ArrayVecEnv
-from sim.dynamics import check_action
+from sim.dynamics import check_action, move
 from sim.exploration import estimate_occupancy, tile_centres
 from sim.exploration_task import (
     ACTION_SPACE,
@@ -25,8 +26,10 @@ from sim.exploration_task import (
     EXPLORATION_KEYWORDS,
     RESET_OPTIONS,
     TEST_LANDMARK_AREA,
+    AnalyticExplorationSensor,
     ExplorationConfig,
     ExplorationEpisode,
+    ExplorationReading,
     JointState,
     JointStep,
     initial_state,
@@ -34,10 +37,12 @@ from sim.exploration_task import (
     joint_step,
     joint_update,
     make_config,
+    make_exploration_sensor,
     map_metrics,
     observation_space,
     parse_reset_options,
     sample_episode,
+    update_from_reading,
     weighted_terms,
 )
 from sim.landmark_task import mean_absolute_error
@@ -49,8 +54,10 @@ __all__ = [
     "EXPLORATION_KEYWORDS",
     "RESET_OPTIONS",
     "TEST_LANDMARK_AREA",
+    "AnalyticExplorationSensor",
     "ExplorationConfig",
     "ExplorationEpisode",
+    "ExplorationReading",
     "ExplorationVecEnv",
     "JointExploration2DEnv",
     "JointState",
@@ -131,6 +138,10 @@ class JointExploration2DEnv(gym.Env):
     Args:
         render_mode: ``None`` or ``"rgb_array"``.
         config: A full :class:`ExplorationConfig`; then no task keywords may be given.
+        sensor_model: The sensor the step reads with (an object with the
+            :meth:`~sim.exploration_task.AnalyticExplorationSensor.read` method);
+            default: the analytic sensor of the task's FoV. ``ExplorationVecEnv.from_env``
+            hands the same object to the batched environment.
         **task_settings: Task keywords, keyword-only
             (:data:`~sim.exploration_task.EXPLORATION_KEYWORDS`: the fields of
             :class:`ExplorationConfig`, its sensor and its map, e.g. ``rho``,
@@ -145,11 +156,17 @@ class JointExploration2DEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(
-        self, *, render_mode: str | None = None, config: ExplorationConfig | None = None, **task_settings: Any
+        self,
+        *,
+        render_mode: str | None = None,
+        config: ExplorationConfig | None = None,
+        sensor_model: AnalyticExplorationSensor | None = None,
+        **task_settings: Any,
     ) -> None:
         if config is not None and task_settings:
             raise TypeError(f"give a config or task keywords, not both (got config and {sorted(task_settings)})")
         self.config = config or make_config(**task_settings)
+        self.sensor_model = make_exploration_sensor(sensor_model, self.config)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
@@ -174,18 +191,27 @@ class JointExploration2DEnv(gym.Env):
 
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
         action = self._checked_action(action)
-        ep = self._episode
-        self.state, out = joint_step(
-            self.state,
-            action,
-            ep.landmarks,
-            ep.occupancy,
-            ep.meas_noise[self.t],
-            ep.map_noise[self.t],
-            self.config,
-            self.centres,
+        # The true position moves; the belief updates at where the robot believes it is.
+        true = move(self.true_agent, action, self.config.action_scale, 0.0)
+        self._on_move(true)
+        reading, extra = self._read(true)
+        self.state, out = update_from_reading(self.state, self._believed(true), reading, self.config, self.centres)
+        return self._step_result(out, **extra)
+
+    def _on_move(self, true: np.ndarray) -> None:
+        """Hook: the robot has been commanded to its new true position ``true`` (2,); nothing to do in 2-D."""
+
+    def _believed(self, true: np.ndarray) -> np.ndarray:
+        """Where the robot believes it is at the true position ``true``: the same in 2-D."""
+        return true
+
+    def _read(self, true: np.ndarray) -> tuple[ExplorationReading, dict[str, Any]]:
+        """The step's readings at the true position ``true`` and further ``info`` entries (none in 2-D)."""
+        ep, t = self._episode, self.t
+        reading = self.sensor_model.read(
+            true, ep.landmarks, ep.occupancy, ep.meas_noise[t], ep.map_noise[t], self.centres
         )
-        return self._step_result(out)
+        return reading, {}
 
     def _checked_action(self, action: Any) -> np.ndarray:
         """``action`` as a checked array, once the episode has begun and before its end."""
@@ -298,16 +324,24 @@ class ExplorationVecEnv(ArrayVecEnv):
         config: The task; if None, built from ``task_settings`` as the gymnasium
             environment's keyword arguments.
         auto_reset: Reset an environment when its episode ends (SB3's convention).
+        sensor_model: The sensor every step reads with, batched (as the gymnasium
+            environment's ``sensor_model``; default: the analytic sensor of the task's FoV).
         **task_settings: Task keywords of :func:`make_config`.
 
     """
 
     def __init__(
-        self, num_envs: int, config: ExplorationConfig | None = None, auto_reset: bool = True, **task_settings: Any
+        self,
+        num_envs: int,
+        config: ExplorationConfig | None = None,
+        auto_reset: bool = True,
+        sensor_model: AnalyticExplorationSensor | None = None,
+        **task_settings: Any,
     ) -> None:
         if config is not None and task_settings:
             raise TypeError(f"give a config or task keywords, not both (got config and {sorted(task_settings)})")
         self.config = config or make_config(**task_settings)
+        self.sensor_model = make_exploration_sensor(sensor_model, self.config)
         super().__init__(num_envs, observation_space(self.config), ACTION_SPACE, auto_reset)
         c, b = self.config, self.num_envs
         n, h, n_m = c.n_landmarks, c.horizon, c.map.n_tiles
@@ -325,6 +359,31 @@ class ExplorationVecEnv(ArrayVecEnv):
         self.last_r_land = np.zeros(b)
         self.last_r_map = np.zeros(b)
         self.last_measured = np.zeros((b, n), dtype=bool)
+
+    @classmethod
+    def from_env(cls, env: gym.Env, num_envs: int, **options: Any) -> ExplorationVecEnv:
+        """A batch of ``num_envs`` environments of ``env``'s task, reading with ``env``'s sensor object.
+
+        Args:
+            env: A joint exploration gymnasium environment (unwrapped or not).
+            num_envs: Number of environments.
+            **options: Further arguments of the constructor (``auto_reset``).
+
+        Raises:
+            ValueError: If ``env`` reads through its own ``_read`` (a rendered sensor, as
+                the MuJoCo environment's) rather than its sensor object: that hook
+                steps one environment and cannot run batched.
+
+        """
+        env = getattr(env, "unwrapped", env)
+        if not isinstance(env, JointExploration2DEnv):
+            raise ValueError(f"env must be a JointExploration2DEnv, got {type(env).__name__}")
+        if type(env)._read is not JointExploration2DEnv._read:
+            raise ValueError(
+                f"{type(env).__name__} reads through its own _read, which cannot run batched; give its sensor "
+                "as an object with a read method (sensor_model=...) to train on it"
+            )
+        return cls(num_envs, config=env.config, sensor_model=env.sensor_model, **options)
 
     def _start_env(self, i: int, rng: np.random.Generator, options: dict[str, Any]) -> None:
         ep = sample_episode(rng, self.config, **parse_reset_options(options, self.config))
@@ -350,6 +409,7 @@ class ExplorationVecEnv(ArrayVecEnv):
             self.map_noise[rows, k],
             self.config,
             self.centres,
+            self.sensor_model,
         )
         self.t += 1
         self.last_r_land, self.last_r_map, self.last_measured = out.r_land, out.r_map, out.measured

@@ -4,11 +4,12 @@ A point robot flies over a 30 × 30 m area of unit tiles for 15 steps. Landmarks
 the landmark task exactly (:func:`sim.information.filter_update`); the map follows
 :mod:`sim.exploration`. The reward is ρ α_land r_land + (1 − ρ) α_map r_map. The step is
 one pure function over leading batch dimensions: :func:`joint_update` from one step's
-readings, and :func:`joint_step`, the move and the analytic sensor's readings before it.
-The gymnasium environment and the batched ``ExplorationVecEnv``
-(:mod:`sim.exploration_env`) are adapters over it, and give the same trajectories for
-the same seeds; the rendered environment (``sim.mujoco.exploration_env``) ends in
-:func:`joint_update` too. Method: docs/METHOD.md §8; choices (layouts, normalizers,
+readings, and :func:`joint_step`, the move and a sensor's readings
+(:class:`ExplorationReading`) before it. The gymnasium environment and the batched
+``ExplorationVecEnv`` (:mod:`sim.exploration_env`) are adapters over it and over one
+sensor object (:class:`AnalyticExplorationSensor` by default), and give the same
+trajectories for the same seeds; the rendered environment (``sim.mujoco.exploration_env``)
+is the gymnasium one with a rendered sensor's readings. Method: docs/METHOD.md §8; choices (layouts, normalizers,
 observation scaling): docs/EXPLORATION.md.
 """
 
@@ -372,6 +373,103 @@ def joint_update(
     return new, JointStep(belief.gains.sum(axis=-1), map_log_det_gain(state.map_info, map_info), landmark_measured)
 
 
+@dataclass(frozen=True)
+class ExplorationReading:
+    """What the joint task's sensor returns for one step (batched: leading dimensions ``...``).
+
+    Attributes:
+        landmark_z: Measured planar landmark centres (..., n, 2), metres (read only where measured).
+        landmark_measured: Which landmarks were measured, bool (..., n).
+        tile_z: Measured occupancy of every tile (..., n_tiles), in the map's units (+1
+            occupied, −1 free, plus noise; read only where read).
+        tiles_read: Which tiles were read, bool (..., n_tiles).
+        landmark_var: Per-axis variance V of each landmark measurement, m², broadcastable
+            to (..., n, 1); None: the task's σ².
+
+    """
+
+    landmark_z: np.ndarray
+    landmark_measured: np.ndarray
+    tile_z: np.ndarray
+    tiles_read: np.ndarray
+    landmark_var: np.ndarray | None = None
+
+
+class AnalyticExplorationSensor:
+    """The joint task's analytic sensor (paper Sec. III-D): hard FoV, additive noise, the true position.
+
+    Landmarks whose true centre lies in the hard FoV around the robot give z = y + v;
+    tiles whose centre lies in it give z = m + v, with the episode's noise draws v. The
+    single and the batched environment call the same object, so a sensor given to one
+    is the sensor that the other (and so training) uses.
+
+    Args:
+        sensor: The FoV (:class:`~sim.config.SensorConfig`), usually the task's ``config.sensor``.
+
+    """
+
+    def __init__(self, sensor: SensorConfig) -> None:
+        self.sensor = sensor
+
+    def read(
+        self,
+        agent: np.ndarray,
+        landmarks: np.ndarray,
+        occupancy: np.ndarray,
+        meas_noise: np.ndarray,
+        map_noise: np.ndarray,
+        centres: np.ndarray,
+    ) -> ExplorationReading:
+        """One step's readings at the robot's position ``agent`` (..., 2).
+
+        Args:
+            agent: Where the robot is (..., 2), metres.
+            landmarks: True landmark positions (..., n, 2), metres.
+            occupancy: True tile occupancy (..., n_tiles), +1 / −1.
+            meas_noise: The step's landmark noise draws (..., n, 2), metres.
+            map_noise: The step's tile noise draws (..., n_tiles).
+            centres: Tile centres (n_tiles, 2), metres.
+
+        Returns:
+            The readings.
+
+        """
+        measured = in_fov(agent, landmarks, self.sensor)
+        seen = tiles_in_fov(agent, centres, self.sensor)
+        return ExplorationReading(landmarks + meas_noise, measured, occupancy + map_noise, seen)
+
+
+def make_exploration_sensor(
+    sensor: AnalyticExplorationSensor | None, config: ExplorationConfig
+) -> AnalyticExplorationSensor:
+    """The sensor object an environment reads with: ``sensor`` as given, or the analytic one of ``config``."""
+    if sensor is None:
+        return AnalyticExplorationSensor(config.sensor)
+    if not callable(getattr(sensor, "read", None)):
+        raise TypeError(
+            f"sensor_model must have a read(agent, landmarks, occupancy, meas_noise, map_noise, centres) method "
+            f"returning an ExplorationReading (as AnalyticExplorationSensor), got {type(sensor).__name__}"
+        )
+    return sensor
+
+
+def update_from_reading(
+    state: JointState, agent: np.ndarray, reading: ExplorationReading, config: ExplorationConfig, centres: np.ndarray
+) -> tuple[JointState, JointStep]:
+    """:func:`joint_update` with one step's :class:`ExplorationReading` at the believed position ``agent``."""
+    return joint_update(
+        state,
+        agent,
+        reading.landmark_z,
+        reading.landmark_measured,
+        reading.tile_z,
+        reading.tiles_read,
+        config,
+        centres,
+        reading.landmark_var,
+    )
+
+
 def joint_step(
     state: JointState,
     action: np.ndarray,
@@ -381,17 +479,18 @@ def joint_step(
     map_noise: np.ndarray,
     config: ExplorationConfig,
     centres: np.ndarray,
+    sensor: AnalyticExplorationSensor | None = None,
 ) -> tuple[JointState, JointStep]:
-    """Move, measure landmarks and tiles with the analytic sensor, and update (:func:`joint_update`).
+    """Move, read landmarks and tiles with ``sensor``, and update (:func:`joint_update`).
 
-    Order (as docs/METHOD.md §3 for the landmarks): move x' = x + 3a; landmarks inside the hard
-    FoV give z = y + v; tiles inside the hard FoV give z = m + v; then both filters.
+    Order (as docs/METHOD.md §3 for the landmarks): move x' = x + 3a; the sensor's readings
+    at x' (default :class:`AnalyticExplorationSensor`: landmarks inside the hard FoV give
+    z = y + v, tiles inside it z = m + v); then both filters.
     """
-    sensor = config.sensor
+    sensor = make_exploration_sensor(sensor, config)
     agent = move(state.agent, action, config.action_scale, 0.0)
-    measured = in_fov(agent, landmarks, sensor)
-    seen = tiles_in_fov(agent, centres, sensor)
-    return joint_update(state, agent, landmarks + meas_noise, measured, occupancy + map_noise, seen, config, centres)
+    reading = sensor.read(agent, landmarks, occupancy, meas_noise, map_noise, centres)
+    return update_from_reading(state, agent, reading, config, centres)
 
 
 def weighted_terms(r_land: Any, r_map: Any, config: ExplorationConfig) -> tuple[Any, Any]:

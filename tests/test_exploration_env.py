@@ -9,7 +9,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import sim
 from sim.exploration_env import (
     ALPHA_MAP,
+    AnalyticExplorationSensor,
     ExplorationConfig,
+    ExplorationReading,
     ExplorationVecEnv,
     JointExploration2DEnv,
     calibrate_normalizers,
@@ -131,6 +133,63 @@ def test_vec_env_matches_gymnasium_envs():
             obs_s[i] = o
         for key in ("landmarks", "map"):
             np.testing.assert_allclose(obs_v[key], np.stack([o[key] for o in obs_s]), rtol=1e-6, atol=1e-6)
+
+
+class HalfTiles(AnalyticExplorationSensor):
+    """The analytic sensor that never reads the left half of the map, and reports V = 4σ²."""
+
+    def read(self, agent, landmarks, occupancy, meas_noise, map_noise, centres):
+        r = super().read(agent, landmarks, occupancy, meas_noise, map_noise, centres)
+        right = centres[:, 0] >= 15.0
+        return ExplorationReading(
+            r.landmark_z,
+            r.landmark_measured,
+            r.tile_z,
+            r.tiles_read & right,
+            np.full((*r.landmark_measured.shape, 1), 4.0),
+        )
+
+
+def test_a_sensor_given_to_the_env_is_the_one_the_batched_env_reads_with():
+    env = JointExploration2DEnv(sensor_model=HalfTiles(ExplorationConfig().sensor))
+    venv = ExplorationVecEnv.from_env(env, 2)
+    assert venv.sensor_model is env.sensor_model
+    venv.seed(5)
+    venv.reset()
+    plain = JointExploration2DEnv()
+    env.reset(seed=5)
+    plain.reset(seed=5)
+    rng = np.random.default_rng(1)
+    rewards, plain_rewards = [], []
+    for _ in range(6):
+        action = rng.uniform(-1, 1, 2)
+        rewards.append(env.step(action)[1])
+        plain_rewards.append(plain.step(action)[1])
+    # The left half is never read: its tiles keep their prior, the plain sensor's do not. The
+    # reward is the soft-FoV information, which does not depend on what was read.
+    left = env.centres[:, 0] < 15.0
+    assert env.state.count[left].sum() == 0 and plain.state.count[left].sum() > 0
+    assert not np.allclose(env.state.map_mean, plain.state.map_mean)
+    np.testing.assert_allclose(rewards, plain_rewards)
+    # The batch reads with the same object: its first env equals a single env of the same seed.
+    single = JointExploration2DEnv(sensor_model=env.sensor_model)
+    single.reset(seed=5)
+    for _ in range(4):
+        action = rng.uniform(-1, 1, 2)
+        reward_v = venv.step(np.stack([action, action]))[1]
+        assert reward_v[0] == pytest.approx(single.step(action)[1], rel=1e-6, abs=1e-6)
+
+
+def test_a_bad_sensor_and_a_rendered_env_are_refused():
+    with pytest.raises(TypeError, match="read"):
+        JointExploration2DEnv(sensor_model=object())
+
+    class Rendered(JointExploration2DEnv):
+        def _read(self, true):
+            return super()._read(true)
+
+    with pytest.raises(ValueError, match="own _read"):
+        ExplorationVecEnv.from_env(Rendered(), 2)
 
 
 def test_normalizer_matches_its_calibration():

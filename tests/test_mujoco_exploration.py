@@ -13,7 +13,7 @@ from perception.detection import BACKGROUND
 from perception.pose import PoseError
 from policies.experiments.exploration_mujoco import check_fidelities
 from sim.exploration import MapConfig, rasterize
-from sim.exploration_env import JointExploration2DEnv
+from sim.exploration_env import ExplorationVecEnv, JointExploration2DEnv
 from sim.mujoco.exploration_env import (
     JointExplorationMuJoCoEnv,
     ObstacleReadingConfig,
@@ -251,6 +251,10 @@ def test_bad_settings_raise():
         JointExplorationMuJoCoEnv(rho=1.5)
     with pytest.raises(ValueError, match="fidelity preset"):
         JointExplorationMuJoCoEnv(fidelity="perfect")
+    with pytest.raises(TypeError, match="rendered camera"):
+        JointExplorationMuJoCoEnv(sensor_model=object())
+    with pytest.raises(ValueError, match="own _read"):
+        ExplorationVecEnv.from_env(JointExplorationMuJoCoEnv(), 2)
     with pytest.raises(ValueError, match="unknown --fidelity"):
         check_fidelities(["realistic", "best"])
     assert check_fidelities(None) == ["realistic"]
@@ -271,7 +275,6 @@ def save_untrained_joint_policies(root, rhos=(0.2,)):
 
     from policies.experiments.exploration import SEEDS, pretrained_path
     from policies.joint_network import POLICY, joint_policy_kwargs
-    from sim.exploration_env import ExplorationVecEnv
 
     kwargs = joint_policy_kwargs()
     model = PPO(POLICY, ExplorationVecEnv(2), n_steps=8, batch_size=16, device="cpu", policy_kwargs=kwargs)

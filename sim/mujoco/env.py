@@ -7,8 +7,9 @@ over physics substeps: straight for ``fidelity="ideal"``, else with the
 multicopter flight model of :mod:`sim.mujoco.flight`), then *sense* (the
 parent's ``_sense`` hook asks the sensor, the
 :class:`~sim.mujoco.sensor.SensorChain` of the preset (every preset, ``ideal``
-included, runs this one chain), to render the downward camera, detect the landmarks and back-project their pixels to planar
-centres at the drone's estimated pose; it never moves the quadrotor). Beside
+included, runs this one chain), to render the downward camera, detect the
+landmarks and back-project their pixels to planar centres at the drone's
+estimated pose; it never moves the quadrotor). Beside
 the policy's state, :attr:`consistency` keeps an evaluation posterior whose
 NEES tests the calibrated V (docs/METHOD.md §7). Filter,
 information update, reward and observation are the parent's code, so a policy

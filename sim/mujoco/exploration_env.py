@@ -30,7 +30,9 @@ One step, for every fidelity preset of the landmark MuJoCo test
    :func:`ground_level`, :func:`tile_occupancy`); tiles hidden behind tall
    blocks (too few points) are not read.
 
-The readings enter the 2-D task's filters (:func:`sim.exploration_env.joint_update`: the
+The env is the 2-D one with its step's hooks filled in (``_on_move`` flies, ``_read``
+renders and perceives into an :class:`~sim.exploration_task.ExplorationReading`), so the
+readings enter the 2-D task's filters (:func:`sim.exploration_task.joint_update`: the
 same Kalman updates, the same tile noise draws; the soft FoV, Ȳ, the reward and the
 observation at the drone's *estimated* position, which equals the true one in 2-D
 and at ``ideal``; the truth flies, renders and scores), so the observation, action
@@ -59,16 +61,15 @@ from perception.camera import CameraPose, Intrinsics, backproject_pixels
 from perception.depth import stereo_depth, valid_depth
 from perception.detection import BACKGROUND
 from perception.pose import estimated_camera_pose
-from sim.dynamics import move
 from sim.exploration import (
     MapConfig,
     tiles_in_fov,
 )
 from sim.exploration_env import (
+    ExplorationReading,
     JointExploration2DEnv,
     initial_state,
     joint_observation,
-    joint_update,
     render_map,
 )
 from sim.fov import in_fov
@@ -297,6 +298,10 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         ground: str = "checker",
         **kwargs: Any,
     ) -> None:
+        if "sensor_model" in kwargs:
+            raise TypeError(
+                "JointExplorationMuJoCo-v0 reads through its rendered camera; sensor_model= is the 2-D env's"
+            )
         super().__init__(render_mode=render_mode, **kwargs)
         self.fidelity = resolve_fidelity(fidelity)
         self.scene_config = sc = scene_config or SceneConfig()
@@ -479,33 +484,27 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
             "labels": seen,
         }
 
-    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        action = self._checked_action(action)
+    def _on_move(self, true: np.ndarray) -> None:
+        self._true = true
+        self.fly(true)
+
+    def _believed(self, true: np.ndarray) -> np.ndarray:
+        return true + self.pose_error[:2]
+
+    def _read(self, true: np.ndarray) -> tuple[ExplorationReading, dict[str, Any]]:
         ep = self._episode
-        # The 2-D move (no motion noise) of the true position; the belief updates at the estimated one.
-        self._true = move(self._true, action, self.config.action_scale, 0.0)
-        self.fly(self._true)
         self._last = got = self.sense()
         det, tiles = got["detection"], got["tiles"]
-        self.state, out = joint_update(
-            self.state,
-            self._true + self.pose_error[:2],
-            det.centres,
-            got["measured"],
-            tiles.occupancy + ep.map_noise[self.t],
-            tiles.read,
-            self.config,
-            self.centres,
-            landmark_var=got["variance"][:, None],
+        reading = ExplorationReading(
+            det.centres, got["measured"], tiles.occupancy + ep.map_noise[self.t], tiles.read, got["variance"][:, None]
         )
-        return self._step_result(
-            out,
-            tiles_read=int(tiles.read.sum()),
-            reading_errors=int(np.sum(tiles.read & (tiles.occupancy != ep.occupancy))),
-            tiles_hidden=int(got["hidden"].sum()),
-            pixel_counts=det.pixels.copy(),
-            detected=det.detected.copy(),
-        )
+        return reading, {
+            "tiles_read": int(tiles.read.sum()),
+            "reading_errors": int(np.sum(tiles.read & (tiles.occupancy != ep.occupancy))),
+            "tiles_hidden": int(got["hidden"].sum()),
+            "pixel_counts": det.pixels.copy(),
+            "detected": det.detected.copy(),
+        }
 
     # -- frames ----------------------------------------------------------------------------
     def render(self) -> np.ndarray | None:
