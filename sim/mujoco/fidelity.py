@@ -77,7 +77,7 @@ HARSH_MEASUREMENT = MeasurementModel(floor=3.99e-4, noise_coef=0.0, pixel_coef=0
 """Image part of V of the ``harsh`` chain (same calibration: 1559 detections, 721 truncated,
 42 gross errors beyond 0.25 m left out; RMSE 2.1 cm full, 3.8 cm truncated; truncation
 term 5.0·10⁻⁴ m², shared 3.0·10⁻⁴ m²)."""
-_SHARED = {
+SHARED_VARIANCE_BY_OBJECT = {
     "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
     "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
     "harsh": (("barrel", 7.78e-4), ("cone", 4.81e-4), ("crate", 1.2e-4), ("rock", 7.2e-5), ("tyre", 1.0e-4)),
@@ -85,7 +85,7 @@ _SHARED = {
 """Shared part of the image V per library object, m² (the same calibrations; objects not seen there,
 the bucket, take the preset's mean)."""
 
-_PERCEPTION = {"use_truncated": True, "depth_filter_px": 5}
+PERCEPTION_SOFTWARE = {"use_truncated": True, "depth_filter_px": 5}
 """The perception software of the realistic and harsh presets (the lever that wins back the gap, §7)."""
 
 
@@ -217,7 +217,7 @@ class FidelityConfig:
                 boundary=NO_BOUNDARY_ERRORS,
                 measurement=IDEAL_MEASUREMENT,
                 shared_variance=9.3e-6,
-                shared_by_object=_SHARED["ideal"],
+                shared_by_object=SHARED_VARIANCE_BY_OBJECT["ideal"],
             )
         if name == "paper":
             # The ideal flight and pose; the Unity sensor's depth noise, detection rule and V.
@@ -242,8 +242,8 @@ class FidelityConfig:
                 measurement=REALISTIC_MEASUREMENT,
                 truncated_variance=6.0e-4,
                 shared_variance=1.6e-4,
-                shared_by_object=_SHARED["realistic"],
-                **_PERCEPTION,
+                shared_by_object=SHARED_VARIANCE_BY_OBJECT["realistic"],
+                **PERCEPTION_SOFTWARE,
             )
         if name == "harsh":
             return cls(
@@ -257,8 +257,8 @@ class FidelityConfig:
                 measurement=HARSH_MEASUREMENT,
                 truncated_variance=5.0e-4,
                 shared_variance=3.0e-4,
-                shared_by_object=_SHARED["harsh"],
-                **_PERCEPTION,
+                shared_by_object=SHARED_VARIANCE_BY_OBJECT["harsh"],
+                **PERCEPTION_SOFTWARE,
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
 
