@@ -72,7 +72,7 @@ from policies.settings import PPOSettings, flag_name, with_overrides
 from policies.tasks import TASKS, Task, task_of_model
 from policies.tasks.landmark import ADVANTAGE_NORMS
 from sim.config import FOV_SHAPES
-from sim.io import read_json_file
+from sim.io import read_json_file, save_figure
 from sim.markdown import Column, markdown_table
 from sim.vec_env import COUNT_SAMPLINGS
 
@@ -573,8 +573,6 @@ def results_markdown(sweep: Sweep, rows: Sequence[dict[str, Any]]) -> str:
 def save_curves(path: str | Path, sweep: Sweep, rows: Sequence[dict[str, Any]]) -> None:
     """Validation reward over training steps, a panel per family and a line per trial (PNG, atomic)."""
     import matplotlib.pyplot as plt
-
-    from sim.io import save_figure
 
     families = list(dict.fromkeys(r["family"] for r in rows))
     fig, axes = plt.subplots(1, len(families), figsize=(5 * len(families), 3.8), squeeze=False)

@@ -27,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
+from policies.episodes import parse_episode_sets
 from sim.dynamics import as_points
 from sim.io import check_output_location, read_json_file, staged_dir
 from sim.mujoco import assets as A
@@ -51,8 +52,6 @@ def layout_from_file(path: Path, n: int | None, episode: int) -> np.ndarray:
     if isinstance(data, dict) and "landmarks" in data and "configs" not in data:
         positions = as_points(data["landmarks"], None, f"layout file {path}: 'landmarks'")
     else:
-        from policies.episodes import parse_episode_sets
-
         sets = parse_episode_sets(data, str(path))
         key = n if n is not None else next(iter(sets))
         if key not in sets:

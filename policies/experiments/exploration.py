@@ -30,7 +30,7 @@ from sim.exploration_env import (
     observation_space,
     parse_reset_options,
 )
-from sim.io import read_json_file, save_figure
+from sim.io import atomic_write_json, atomic_write_text, read_json_file, save_figure
 from sim.markdown import key_columns, markdown_table
 
 LAYOUT_SEED = 2023
@@ -549,8 +549,6 @@ def write_outputs(
 
     results.json and results.md also hold the paired comparisons of :func:`paired_rows`.
     """
-    from sim.io import atomic_write_json, atomic_write_text
-
     config = config or ExplorationConfig()
     rows = [r.row() for r in results]
     paired = paired_rows(results)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 # sim.mujoco (imported first, as this module's package) selects the OpenGL backend before mujoco loads.
@@ -39,9 +39,17 @@ from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import DetectionConfig, detect_landmarks
 from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.noise import DepthNoise, add_depth_noise
+from perception.pose import PERFECT_POSE
+from policies.checkpoints import SEEDS, load_family
+from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, load_episode_file
+from policies.rollouts import model_actor
 from sim.io import atomic_write_json
+from sim.landmark_env import make_task, observation_space
 from sim.mujoco import assets as A
+from sim.mujoco.catalog import expand_catalog, resolve_objects
 from sim.mujoco.config import SceneConfig
+from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+from sim.mujoco.fidelity import FidelityConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import build_scene, compile_spec, library_objects
 
@@ -127,8 +135,6 @@ def main(argv: list[str] | None = None) -> int:
     if args.fidelity:
         objects = None
         if args.objects is not None:
-            from sim.mujoco.catalog import expand_catalog, resolve_objects
-
             try:
                 objects = [str(e) for e in expand_catalog(args.objects)]
                 resolve_objects(objects)
@@ -164,15 +170,6 @@ def collect_preset_samples(
     ``pixels``, ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark)
     and ``reach_var``. ``objects`` is the catalog the landmarks show (default: the library).
     """
-    from dataclasses import replace
-
-    from perception.pose import PERFECT_POSE
-    from policies.checkpoints import SEEDS, load_family
-    from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, load_episode_file
-    from policies.rollouts import model_actor
-    from sim.landmark_env import make_task, observation_space
-    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
-
     cfg = replace(fidelity, pose=PERFECT_POSE, mount=replace(fidelity.mount, residual_std=0.0))
     es = load_episode_file(EPISODES_FILE)[n_landmarks]  # for the horizon and bound only
     task = make_task(n_landmarks, horizon=es.horizon, bound=es.bound, fov_shape="square", fov_size=2.0)
@@ -209,8 +206,6 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES, objects: S
     a wrong association or merged blobs, which the evaluation posterior's gate
     rejects) are left out of every fit and counted.
     """
-    from sim.mujoco.fidelity import FidelityConfig
-
     fidelity = FidelityConfig.preset(name)
     s = collect_preset_samples(fidelity, episodes=episodes, objects=objects)
     sq = np.mean(s["error"] ** 2, axis=1)
