@@ -1,11 +1,18 @@
-"""Baselines of the joint exploration task: frontier exploration, one-step greedy, random.
+"""Baselines of the joint exploration task: frontier exploration, one-step joint greedy, random.
 
 Beside them, two reference planners that are not baselines of the issue's table, to
 measure what planning gains over the one-step greedy rule: a receding-horizon
 cross-entropy search over short action sequences on the predicted joint reward
-(``"cem"``, :class:`RecedingHorizonCEM`), and an open-loop plan of the whole episode by
-gradient ascent through the soft FoV (``"icr"``, :class:`GradientPlanner`, the landmark
-task's iCR applied to the joint reward).
+(``"receding-cem"``, :class:`RecedingHorizonCEM`), and an open-loop plan of the whole
+episode by gradient ascent through the soft FoV (``"joint-gradient-plan"``,
+:class:`GradientPlanner`, the landmark task's iCR applied to the joint reward).
+
+The names differ from the landmark task's planners (:data:`policies.planners.PLANNERS`)
+wherever the algorithms differ: ``joint-greedy`` scores the joint reward, the landmark
+task's ``greedy`` the landmark information alone. ``random`` is the same rule in both
+tasks, one implementation (:class:`policies.planners.RandomPolicy`). The short names
+``greedy``, ``icr`` and ``cem`` are refused with the exploration method's name
+(:data:`AMBIGUOUS_NAMES`, :func:`check_method`).
 
 Each baseline is an *env actor*: called with the batched
 :class:`sim.exploration_env.ExplorationVecEnv` between steps, it returns the actions
@@ -26,7 +33,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
-from policies.planners import planning_objective_torch
+from policies.planners import RandomPolicy, planning_objective_torch
 from sim.config import check_non_negative, check_non_negative_int, check_number, check_positive, check_positive_int
 from sim.dynamics import move
 from sim.exploration import estimate_occupancy, map_log_det_gain, tile_visibility
@@ -38,11 +45,20 @@ from sim.information import information_update, log_det_gain
 EnvActor = Callable[[ExplorationVecEnv], np.ndarray]
 """A batched decision rule over the joint environment's state: venv -> actions (B, 2)."""
 
-BASELINES: tuple[str, ...] = ("frontier", "greedy", "random")
+BASELINES: tuple[str, ...] = ("frontier", "joint-greedy", "random")
 """Names of the baselines, as used in results files and ``--methods`` (the default methods)."""
 
-REFERENCES: tuple[str, ...] = ("cem", "icr")
-"""Reference planners run on request only (``--methods cem icr``): slower than the baselines."""
+REFERENCES: tuple[str, ...] = ("receding-cem", "joint-gradient-plan")
+"""Reference planners run on request only (``--methods receding-cem joint-gradient-plan``): slower than the
+baselines."""
+
+METHODS: tuple[str, ...] = BASELINES + REFERENCES
+"""Every exploration method :func:`make_baseline` builds."""
+
+AMBIGUOUS_NAMES: dict[str, str] = {"greedy": "joint-greedy", "icr": "joint-gradient-plan", "cem": "receding-cem"}
+"""Short names that would mean another algorithm beside the landmark task's (its ``greedy`` and
+``icr`` planners, the ``cem`` of its oracle) → the exploration method they stand for; refused
+with that name (:func:`check_method`)."""
 
 
 def toward(agent: np.ndarray, target: np.ndarray, action_scale: float) -> np.ndarray:
@@ -428,14 +444,10 @@ class GradientPlanner:
         return self.plans[:, int(t[0])]
 
 
-class RandomActor:
-    """Uniform random actions in [−1, 1]² from a seeded generator."""
-
-    def __init__(self, seed: int = 0) -> None:
-        self.rng = np.random.default_rng(seed)
-
-    def __call__(self, venv: ExplorationVecEnv) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, size=(venv.num_envs, 2))
+def random_env_actor(seed: int = 0) -> EnvActor:
+    """The landmark task's :class:`policies.planners.RandomPolicy` as an :data:`EnvActor`: one draw per environment."""
+    policy = RandomPolicy(seed)
+    return lambda venv: policy.actions(venv.num_envs)
 
 
 def model_env_actor(model: Any, deterministic: bool = True) -> EnvActor:
@@ -454,21 +466,38 @@ def model_env_actor(model: Any, deterministic: bool = True) -> EnvActor:
     return act
 
 
-def make_baseline(name: str, seed: int = 0) -> EnvActor:
-    """The baseline or reference planner ``name`` (one of :data:`BASELINES` or :data:`REFERENCES`).
+def check_method(name: str) -> str:
+    """``name`` if it is an exploration method (:data:`METHODS`).
 
     Raises:
-        ValueError: For an unknown name.
+        ValueError: Naming the exploration method for a name of :data:`AMBIGUOUS_NAMES`, or
+            the known methods for another name.
 
     """
+    if name in METHODS:
+        return name
+    if name in AMBIGUOUS_NAMES:
+        raise ValueError(
+            f"{name!r} is ambiguous beside the landmark task's planners; "
+            f"the exploration method is {AMBIGUOUS_NAMES[name]!r}"
+        )
+    raise ValueError(f"unknown exploration method {name!r}; choose from {', '.join(METHODS)}")
+
+
+def make_baseline(name: str, seed: int = 0) -> EnvActor:
+    """The baseline or reference planner ``name`` (one of :data:`METHODS`).
+
+    Raises:
+        ValueError: For another name (:func:`check_method`).
+
+    """
+    name = check_method(name)
     if name == "frontier":
         return FrontierExplorer()
-    if name == "greedy":
+    if name == "joint-greedy":
         return JointGreedy()
     if name == "random":
-        return RandomActor(seed)
-    if name == "cem":
+        return random_env_actor(seed)
+    if name == "receding-cem":
         return RecedingHorizonCEM(RecedingHorizonConfig(seed=seed))
-    if name == "icr":
-        return GradientPlanner(GradientPlanConfig(seed=seed))
-    raise ValueError(f"unknown baseline {name!r}; choose from {BASELINES + REFERENCES}")
+    return GradientPlanner(GradientPlanConfig(seed=seed))

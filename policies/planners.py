@@ -606,8 +606,12 @@ class RandomPolicy:
     def __init__(self, seed: int = 0) -> None:
         self.rng = np.random.default_rng(seed)
 
+    def actions(self, batch: int) -> np.ndarray:
+        """``batch`` uniform draws (batch, 2): the rule without an observation, shared by the exploration task."""
+        return self.rng.uniform(-1.0, 1.0, size=(batch, 2))
+
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, size=(np.asarray(obs).shape[0], 2))
+        return self.actions(np.asarray(obs).shape[0])
 
 
 PLANNERS: tuple[str, ...] = ("icr", "icr-best", "icr-online", "oracle", "greedy", "random")

@@ -15,6 +15,8 @@ from policies.experiments.exploration import (
     step_rewards,
 )
 from policies.exploration_baselines import (
+    AMBIGUOUS_NAMES,
+    METHODS,
     FrontierExplorer,
     GradientPlanConfig,
     GradientPlanner,
@@ -28,6 +30,7 @@ from policies.exploration_baselines import (
     predicted_rewards,
     toward,
 )
+from policies.planners import RandomPolicy
 from sim.exploration_env import ExplorationConfig, ExplorationVecEnv
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -137,9 +140,8 @@ def test_receding_horizon_planner_starts_from_greedy_and_plans():
         venv.step(np.zeros((2, 2)))
     assert planner(venv).shape == (2, 2)
     # The factory's planner is the seeded default one: it plans the same first action.
-    np.testing.assert_allclose(
-        make_baseline("cem", seed=5)(_venv(rho=0.2)), RecedingHorizonCEM(RecedingHorizonConfig(seed=5))(_venv(rho=0.2))
-    )
+    expected = RecedingHorizonCEM(RecedingHorizonConfig(seed=5))(_venv(rho=0.2))
+    np.testing.assert_allclose(make_baseline("receding-cem", seed=5)(_venv(rho=0.2)), expected)
 
 
 def test_torch_plan_objective_is_the_chained_prediction():
@@ -166,9 +168,8 @@ def test_gradient_planner_starts_from_greedy_and_flies_its_plan():
     venv.t[1] = 5  # environments out of step: refused, not planned wrongly
     with pytest.raises(ValueError, match="start together"):
         planner(venv)
-    np.testing.assert_allclose(
-        make_baseline("icr", seed=5)(_venv(rho=0.2)), GradientPlanner(GradientPlanConfig(seed=5))(_venv(rho=0.2))
-    )
+    expected = GradientPlanner(GradientPlanConfig(seed=5))(_venv(rho=0.2))
+    np.testing.assert_allclose(make_baseline("joint-gradient-plan", seed=5)(_venv(rho=0.2)), expected)
     with pytest.raises(ValueError, match="starts"):
         GradientPlanConfig(starts=0)
 
@@ -184,8 +185,8 @@ def test_receding_horizon_config_rejects_bad_values(field, value, match):
 
 def test_greedy_exploits_at_rho_one_and_explores_below():
     layouts = load_layouts(EPISODES_FILE)[:4]
-    exploit = run_layouts(make_baseline("greedy"), ExplorationConfig(rho=1.0), layouts, "greedy")
-    explore = run_layouts(make_baseline("greedy"), ExplorationConfig(rho=0.2), layouts, "greedy")
+    exploit = run_layouts(make_baseline("joint-greedy"), ExplorationConfig(rho=1.0), layouts, "joint-greedy")
+    explore = run_layouts(make_baseline("joint-greedy"), ExplorationConfig(rho=0.2), layouts, "joint-greedy")
     assert explore.coverage[:, -1].mean() > exploit.coverage[:, -1].mean()
     assert exploit.reward_land.mean() > explore.reward_land.mean()
     assert np.all(np.diff(explore.coverage, axis=1) >= 0)
@@ -235,17 +236,17 @@ def test_paired_rows_set_each_policy_against_each_baseline_at_its_rho():
         )
 
     results = [
-        result("greedy", 0.2, [2.0, 2.0]),
+        result("joint-greedy", 0.2, [2.0, 2.0]),
         result("random", 0.2, [0.0, 1.0]),
         result("ppo-joint", 0.2, [3.0, 1.0]),
-        result("greedy", 1.0, [5.0, 5.0]),
+        result("joint-greedy", 1.0, [5.0, 5.0]),
         result("ppo-joint", 1.0, [6.0, 7.0]),
     ]
     rows = paired_rows(results)
     assert [(r["method"], r["baseline"], r["rho"]) for r in rows] == [
-        ("ppo-joint", "greedy", 0.2),
+        ("ppo-joint", "joint-greedy", 0.2),
         ("ppo-joint", "random", 0.2),
-        ("ppo-joint", "greedy", 1.0),
+        ("ppo-joint", "joint-greedy", 1.0),
     ]
     assert rows[0]["diff_mean"] == 0.0 and (rows[0]["wins"], rows[0]["losses"]) == (1, 1)
     assert rows[1]["diff_mean"] == 1.5 and rows[1]["diff_se"] == 1.5  # differences 3 and 0
@@ -263,7 +264,7 @@ def test_cli_writes_outputs(tmp_path, capsys):
         "3",
         "--methods",
         "random",
-        "greedy",
+        "joint-greedy",
         "--rho",
         "0.2",
         "1.0",
@@ -271,18 +272,43 @@ def test_cli_writes_outputs(tmp_path, capsys):
     ]
     assert main(args) == 0
     names = ("results.json", "results.md", "coverage.png", "reward_terms.png", "snapshots_random.png")
-    for name in (*names, "snapshots_greedy.png"):
+    for name in (*names, "snapshots_joint-greedy.png"):
         assert (out / name).is_file()
     doc = json.loads((out / "results.json").read_text())
     rows = doc["rows"]
     for terms, row in zip(doc["reward_terms_over_time"], rows, strict=True):
         assert len(terms["land"]) == len(terms["map"]) == len(terms["reward"]) == ExplorationConfig().horizon
         assert sum(terms["reward"]) == pytest.approx(row["reward_mean"], abs=1e-3)
-    assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "greedy") for r in (0.2, 1.0)}
+    assert {(r["method"], r["rho"]) for r in rows} == {(m, r) for m in ("random", "joint-greedy") for r in (0.2, 1.0)}
     assert doc["paired"] == []  # baselines only: nothing to pair
     capsys.readouterr()
     assert main(["--out", str(out), "--model", "nonsense"]) == 2
     assert "NAME:RHO=PATH" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("short,method", sorted(AMBIGUOUS_NAMES.items()))
+def test_ambiguous_short_names_are_refused_with_the_exploration_method(short, method, tmp_path, capsys):
+    from policies.experiments.exploration_eval import main
+
+    assert method in METHODS and short not in METHODS
+    with pytest.raises(ValueError, match=f"the exploration method is {method!r}"):
+        make_baseline(short)
+    assert main(["--out", str(tmp_path / "eval"), "--methods", short, "--no-pretrained"]) == 2
+    err = capsys.readouterr().err
+    assert "--methods" in err and repr(method) in err and not (tmp_path / "eval").exists()
+
+
+def test_unknown_method_lists_the_exploration_methods():
+    with pytest.raises(ValueError, match="joint-greedy, random, receding-cem"):
+        make_baseline("oracle")
+
+
+def test_random_is_the_landmark_tasks_rule_draw_for_draw():
+    venv = _venv(rho=0.2)
+    expected = RandomPolicy(seed=3)
+    actor = make_baseline("random", seed=3)
+    for _ in range(3):
+        np.testing.assert_array_equal(actor(venv), expected(np.zeros((venv.num_envs, 1))))
 
 
 def test_seed_models_run_their_shares_of_the_layouts():

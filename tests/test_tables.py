@@ -101,7 +101,7 @@ def test_import_keeps_the_summary_and_drops_the_episodes(tmp_path: Path, kind: s
         full["results"] = [{**r, "episodes": [{"reward": 1.0}] * 3} for r in summary["results"]]
     else:
         full["pretrained"] = {rho: "/elsewhere/checkout/" + path for rho, path in summary["pretrained"].items()}
-        full["per_episode"] = [{"method": "greedy", "rho": 0.2, "reward": [1.0] * 30}]
+        full["per_episode"] = [{"method": "joint-greedy", "rho": 0.2, "reward": [1.0] * 30}]
     (tmp_path / "results.json").write_text(json.dumps(full), encoding="utf-8")
 
     written = tables.import_results(kind, tmp_path / "results.json", tmp_path, "the command", "abc1234")

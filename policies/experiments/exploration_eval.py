@@ -35,7 +35,7 @@ from policies.experiments.exploration import (
     write_outputs,
 )
 from policies.experiments.world import add_world_flags, world_kwargs
-from policies.exploration_baselines import BASELINES, REFERENCES
+from policies.exploration_baselines import BASELINES, METHODS, check_method
 from sim.io import check_output_location, staged_dir
 
 
@@ -57,6 +57,14 @@ def parse_model(spec: str) -> tuple[str, float, Path]:
     return name, value, Path(path)
 
 
+def method_name(text: str) -> str:
+    """An exploration method of ``--methods`` (:func:`policies.exploration_baselines.check_method`)."""
+    try:
+        return check_method(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command's flags."""
     p = cli.Parser(
@@ -68,9 +76,10 @@ def build_parser() -> argparse.ArgumentParser:
         "--methods",
         nargs="*",
         default=list(BASELINES),
-        choices=BASELINES + REFERENCES,
-        help=f"methods besides the trained policies (default {' '.join(BASELINES)}; "
-        "cem, icr: the slower reference planners, docs/EXPLORATION.md)",
+        type=method_name,
+        metavar="METHOD",
+        help=f"methods besides the trained policies, of {' '.join(METHODS)} (default {' '.join(BASELINES)}; "
+        "receding-cem, joint-gradient-plan: the slower reference planners, docs/EXPLORATION.md)",
     )
     p.add_argument("--rho", type=float, nargs="+", default=list(RHOS))
     p.add_argument("--model", action="append", default=[], help="NAME:RHO=PATH of a trained joint model")
