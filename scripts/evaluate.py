@@ -1,7 +1,7 @@
 """Evaluate trained policies on fixed test episodes (docs/METHOD.md §6 protocol).
 
 The command line of :mod:`policies.experiments.evaluate`; ``--help`` lists the flags.
-``--workers N`` (and ``--address``) run the shards on Ray (see ``scripts/ray_backend.py``).
+``--workers N`` (and ``--address``) run the shards on Ray (the installed backend, ``scripts/ray_backend.py``).
 
 Examples:
     python scripts/evaluate.py --episodes policies/pretrained/episodes.json --models ppo-att ppo-mlp --out outputs/eval
@@ -14,7 +14,5 @@ import sys
 
 from policies.experiments.evaluate import main
 
-from ray_backend import RayBackend
-
 if __name__ == "__main__":
-    sys.exit(main(backend=RayBackend()))
+    sys.exit(main())

@@ -1,10 +1,16 @@
-"""Ray glue of the scripts: a local or remote cluster, shards as Ray tasks, and Tune for sweeps.
+"""Ray glue of the commands: a local or remote cluster, shards as Ray tasks, and Tune for sweeps.
 
 The experiments in ``policies.experiments`` split their work into self-contained shards
 and take an executor (``map(fn, shards)``); :class:`RayBackend` gives the evaluation
-commands ``--workers`` and ``--address`` and maps the shards over Ray tasks. Nothing
-under ``sim/``, ``perception/`` or ``policies/`` imports Ray: it is the optional extra
-``distributed`` (``pip install -e '.[distributed]'``).
+commands ``--workers`` and ``--address`` and maps the shards over Ray tasks, and
+:class:`TuneBackend` runs a sweep's trials on Ray Tune. The wheel ships this file as the
+top-level module ``ray_backend`` and registers both classes as entry points
+(``active_perception.backends`` and ``active_perception.trial_runners``, name ``ray``),
+where every command looks for its backend
+(:func:`policies.experiments.cli.installed_backend`). Nothing under ``sim/``,
+``perception/`` or ``policies/`` imports Ray, and importing this module does not either:
+Ray is the optional extra ``distributed``, imported when a command's flags ask for it
+(without it, one line naming ``pip install 'active-perception[distributed]'``).
 
 Worker processes are started by the raylet (spawned, never forked from the driver),
 so a driver that has imported MuJoCo or torch hands nothing inherited to them, and each
@@ -47,7 +53,7 @@ CONNECT_DEADLINE_S = 25.0
 CLIENT_PREFIX = "ray://"
 """Scheme of a Ray Client address (``ray://host:port``)."""
 
-INSTALL_HINT = "Ray is not installed: pip install -e '.[distributed]' (or make setup)"
+INSTALL_HINT = f"Ray is not installed: {cli.DISTRIBUTED_EXTRA} (in a checkout: make setup)"
 
 
 def import_ray() -> Any:
@@ -253,7 +259,7 @@ def tune_trial(config: dict[str, Any], trials: dict[str, Any], runs: str) -> Non
 
 
 class TuneBackend:
-    """``scripts/sweep.py``'s trials on Ray Tune: a grid of the expanded trials, restorable and retried.
+    """A sweep's trials on Ray Tune: a grid of the expanded trials, restorable and retried.
 
     Tune's experiment lives in ``OUT/tune-<hash of the trials>``: rerunning the same
     command restores it (``Tuner.restore``, errored trials resumed) and a failed or
@@ -267,7 +273,8 @@ class TuneBackend:
         cli.add_distributed_flags(
             parser,
             "distributed (Ray Tune)",
-            workers_help="at most N trials at once (default: as many as the CPUs allow, cpus_per_trial each)",
+            workers_help="run the trials on Ray Tune, at most N at once (default: one after the other in this "
+            "process; with --address alone, as many as the cluster's CPUs allow, cpus_per_trial each)",
             address_help="Ray cluster to run on (every node needs the project installed and RUNS on shared "
             "storage); default: a local cluster of this machine's cores",
         )

@@ -11,7 +11,5 @@ import sys
 
 from policies.experiments.render_dataset import main
 
-from ray_backend import RayBackend
-
 if __name__ == "__main__":
-    sys.exit(main(backend=RayBackend()))
+    sys.exit(main())

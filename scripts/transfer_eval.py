@@ -2,7 +2,7 @@
 
 The command line of :mod:`policies.experiments.transfer`; ``--help`` lists the outputs and flags.
 ``--workers N`` (and ``--address``) run the shards on Ray, each MuJoCo worker with its own
-GL context (see ``scripts/ray_backend.py``).
+GL context (the installed backend, ``scripts/ray_backend.py``).
 
     python scripts/transfer_eval.py --landmarks 5 --out outputs/transfer
     python scripts/transfer_eval.py --landmarks 5 --workers 2 --out outputs/transfer
@@ -12,7 +12,5 @@ import sys
 
 from policies.experiments.transfer import main
 
-from ray_backend import RayBackend
-
 if __name__ == "__main__":
-    sys.exit(main(backend=RayBackend()))
+    sys.exit(main())

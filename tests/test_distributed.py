@@ -4,7 +4,9 @@ The Ray paths run end to end as subprocesses (``scripts/<command>.py --workers 2
 local cluster; they are slow (a cluster start and worker imports each) and marked so.
 """
 
+import argparse
 import ast
+import importlib.metadata
 import json
 import os
 import pickle
@@ -16,7 +18,7 @@ import pytest
 from conftest import save_untrained_checkpoints
 
 from policies.episodes import episode_document, generate_episode_sets
-from policies.experiments import cli, evaluate, table1
+from policies.experiments import cli, evaluate, sweep, table1, transfer
 
 ROOT = Path(__file__).resolve().parent.parent
 CORE = ("sim", "perception", "policies")
@@ -82,6 +84,68 @@ def test_recorded_command_leaves_out_the_backend_flags():
     argv = ["--out", "x", "--workers", "2", "--address=auto", "--landmarks", "3"]
     assert cli.recorded_argv(argv, Flags()) == ["--out", "x", "--landmarks", "3"]
     assert cli.recorded_argv(argv, None) == argv
+
+
+def registered(monkeypatch, *values, group=cli.BACKENDS):
+    """Make ``values`` (``module:attr``) the entry points of ``group``, as an installed distribution would."""
+    monkeypatch.syspath_prepend(str(ROOT / "scripts"))  # ray_backend, as the wheel installs it
+    entries = importlib.metadata.EntryPoints(
+        importlib.metadata.EntryPoint(f"b{i}", value, group) for i, value in enumerate(values)
+    )
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(
+        importlib.metadata, "entry_points", lambda **kw: entries if kw.get("group") == group else real(**kw)
+    )
+
+
+def help_text(main, capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    return capsys.readouterr().out
+
+
+def test_commands_take_the_installed_backend_and_its_flags(monkeypatch, capsys):
+    registered(monkeypatch, "ray_backend:RayBackend")
+    assert type(cli.installed_backend()).__name__ == "RayBackend"
+    for main in (transfer.main, evaluate.main, table1.main):
+        assert "--workers WORKERS" in help_text(main, capsys)
+    registered(monkeypatch, "ray_backend:TuneBackend", group=cli.TRIAL_RUNNERS)
+    assert "--workers WORKERS" in help_text(sweep.main, capsys)
+
+
+def test_without_an_installed_backend_commands_have_no_distributed_flags(monkeypatch, capsys, tmp_path):
+    registered(monkeypatch)
+    assert cli.installed_backend() is None
+    assert "--workers WORKERS" not in help_text(evaluate.main, capsys)
+    assert evaluate.main(["--workers", "2", "--out", str(tmp_path / "o")]) == 2
+    assert "--workers" in capsys.readouterr().err and not (tmp_path / "o").exists()
+
+
+def test_a_backend_that_cannot_load_is_one_line(monkeypatch, capsys, tmp_path):
+    registered(monkeypatch, "no_such_backend_module:Backend")
+    assert evaluate.main(["--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no_such_backend_module:Backend" in err and "reinstall" in err
+
+
+def test_workers_without_ray_name_the_extra(monkeypatch, capsys, tmp_path, checkpoints, episodes):
+    registered(monkeypatch, "ray_backend:RayBackend")
+    monkeypatch.setitem(sys.modules, "ray", None)  # an install without the extra: import ray fails
+    args = ["--episodes", str(episodes), "--models", "ppo-att", "--checkpoints", str(checkpoints), "--landmarks", "3"]
+    assert evaluate.main([*args, "--workers", "2", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and cli.DISTRIBUTED_EXTRA in err and "active-perception[distributed]" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_trial_runner_runs_only_when_its_flags_are_given():
+    class Runner:
+        flags = cli.DISTRIBUTED_FLAGS
+
+    assert not cli.flags_given(None, argparse.Namespace(workers=2))
+    assert not cli.flags_given(Runner(), argparse.Namespace(workers=None, address=None))
+    assert cli.flags_given(Runner(), argparse.Namespace(workers=None, address="auto"))
+    assert cli.flags_given(Runner(), argparse.Namespace(workers=2, address=None))
 
 
 def test_table1_shards_are_self_contained_and_merge_in_any_order(tmp_path, checkpoints, episodes):

@@ -16,14 +16,19 @@ the old output left as it was.
 
 Experiments split their work into independent shards and hand them to an
 :data:`Executor` (a ``map``): :func:`serial_map` runs them in this process, in order; a
-:class:`Backend` (``scripts/ray_backend.py``) adds its flags to a command and maps the
-shards over other processes or machines. Both run the same shard function and the
-results are merged in shard order, so the output does not depend on the executor.
+:class:`Backend` adds its flags to a command and maps the shards over other processes or
+machines. Both run the same shard function and the results are merged in shard order,
+so the output does not depend on the executor. A command finds its backend through the
+entry points of the installed distributions (:func:`installed_backend`, group
+:data:`BACKENDS`): the project registers its Ray glue there (the top-level module
+``ray_backend``, ``scripts/ray_backend.py`` in a checkout), so nothing here imports Ray and
+an installed command has ``--workers`` whenever the glue is installed.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import math
 import signal
 import sys
@@ -71,6 +76,54 @@ class Backend(Protocol):
         """
 
 
+BACKENDS = "active_perception.backends"
+"""Entry-point group of the installed :class:`Backend` s (``[project.entry-points]`` in pyproject.toml)."""
+
+TRIAL_RUNNERS = "active_perception.trial_runners"
+"""Entry-point group of the installed sweep runners (:class:`policies.experiments.sweep.TrialRunner`)."""
+
+DISTRIBUTED_EXTRA = "pip install 'active-perception[distributed]'"
+"""How to install Ray for the backends (in a checkout: ``make setup``)."""
+
+
+def installed_backend(group: str = BACKENDS) -> Any | None:
+    """The backend an installed distribution registers in the entry-point group ``group``, built.
+
+    The first entry by name where several are registered; loading one imports its module,
+    never Ray itself (a backend imports Ray when its flags ask for it).
+
+    Returns:
+        The backend, or None where no distribution registers one (the commands then run
+        serially, without the backend's flags).
+
+    Raises:
+        BackendError: If a registered backend cannot be loaded (a broken or stale install).
+
+    """
+    entries = sorted(importlib.metadata.entry_points(group=group), key=lambda entry: entry.name)
+    if not entries:
+        return None
+    entry = entries[0]
+    try:
+        return entry.load()()
+    except Exception as exc:  # ImportError, AttributeError, the constructor's own: one line for the user
+        raise BackendError(
+            f"the installed backend {entry.name!r} ({entry.value}) cannot be loaded: {exc}; reinstall the project"
+        ) from None
+
+
+def backend_or_installed(backend: Backend | None, group: str = BACKENDS) -> Any | None:
+    """``backend``, or where it is None the installed one of ``group`` (:func:`installed_backend`)."""
+    return installed_backend(group) if backend is None else backend
+
+
+def flags_given(backend: Any | None, args: argparse.Namespace) -> bool:
+    """Whether ``args`` holds a value for one of ``backend``'s flags (a backend runs only when asked to)."""
+    if backend is None:
+        return False
+    return any(getattr(args, flag.removeprefix("--").replace("-", "_"), None) is not None for flag in backend.flags)
+
+
 @contextmanager
 def executor_of(backend: Backend | None, args: argparse.Namespace) -> Iterator[Executor]:
     """The executor of ``backend`` for ``args``, or :func:`serial_map` without a backend."""
@@ -104,7 +157,7 @@ def recorded_argv(argv: Sequence[str], backend: Backend | None) -> list[str]:
 
 
 DISTRIBUTED_FLAGS = ("--workers", "--address")
-"""The flags a distributed backend adds (``scripts/ray_backend.py``); not recorded as commands' arguments."""
+"""The flags a distributed backend adds (``ray_backend``); not recorded as commands' arguments."""
 
 
 def add_distributed_flags(parser: argparse.ArgumentParser, title: str, workers_help: str, address_help: str) -> None:

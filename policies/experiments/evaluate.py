@@ -215,9 +215,14 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
 
     Args:
         argv: The arguments (default: ``sys.argv[1:]``).
-        backend: Where the shards run (default: serially, in this process).
+        backend: Where the shards run (default: the installed backend, :func:`cli.installed_backend`;
+            serially in this process without ``--workers`` / ``--address``).
 
     """
+    try:
+        backend = cli.backend_or_installed(backend)
+    except cli.BackendError as exc:
+        return cli.fail(exc)
     code, args, _ = cli.run_command(build_parser(), argv, backend, plan, run)
     if code == 0:
         print(f"wrote {args.out / 'results.json'}, timings.json, table.md and trajectory figures")

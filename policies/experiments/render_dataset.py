@@ -368,11 +368,12 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
 
     Args:
         argv: The arguments (default: ``sys.argv[1:]``).
-        backend: Where the chunks render (default: in this process; ``scripts/render_dataset.py``
-            passes Ray's, for ``--workers N``).
+        backend: Where the chunks render (default: the installed backend, :func:`cli.installed_backend`;
+            in this process without ``--workers`` / ``--address``).
 
     """
     try:
+        backend = cli.backend_or_installed(backend)
         args = cli.parse_args(build_parser(), argv, backend)
         if args.bench:
             figures = bench()

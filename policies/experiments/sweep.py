@@ -4,9 +4,9 @@ Each trial is one run of the training loop (:func:`policies.training.train`,
 docs/METHOD.md §5) in ``RUNS/<trial name>`` (default ``RUNS`` = ``OUT/runs``), with
 the checkpoints, best model and manifest of ``scripts/train.py``; a rerun of the same
 command resumes every unfinished trial from its checkpoint and skips the complete ones.
-Without a :class:`TrialRunner` the trials run one after the other in this process;
-``scripts/sweep.py`` runs them on Ray Tune (``scripts/ray_backend.py``). Writes to
-``OUT``:
+The trials run one after the other in this process; with ``--workers N`` or ``--address``
+the installed :class:`TrialRunner` runs them (Ray Tune's, ``ray_backend``, where the
+project is installed). Writes to ``OUT``:
 
     results.json   the sweep, and a row per trial (status, steps, best and final validation, curve)
     results.md     the same as a table
@@ -224,7 +224,9 @@ def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> in
 
     Args:
         argv: The arguments (default: ``sys.argv[1:]``).
-        runner: Where the trials run (default: one after the other in this process).
+        runner: Where the trials run when its flags are given (default: the installed runner,
+            :func:`cli.installed_backend` of :data:`cli.TRIAL_RUNNERS`); otherwise one after the other
+            in this process.
 
     """
     return cli.handle_interrupts(lambda: _main(argv, runner))
@@ -233,6 +235,7 @@ def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> in
 def _main(argv: list[str] | None, runner: TrialRunner | None) -> int:
     started = time.perf_counter()
     try:
+        runner = cli.backend_or_installed(runner, cli.TRIAL_RUNNERS)
         args = cli.parse_args(build_parser(), argv, runner)
         sweep = select(load_sweep(args.config), args)
         out = args.out or Path("runs") / "sweeps" / sweep.name
@@ -259,7 +262,7 @@ def run_sweep(
     code = 0
     try:
         if not args.report_only:
-            if runner is None:
+            if not cli.flags_given(runner, args):
                 run_serially(sweep, sweep.trials, runs)
             else:
                 runner.run(sweep, sweep.trials, runs, out, args)

@@ -478,7 +478,8 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
 
     Args:
         argv: The arguments (default: ``sys.argv[1:]``).
-        backend: Where the shards run (default: serially, in this process).
+        backend: Where the shards run (default: the installed backend, :func:`cli.installed_backend`;
+            serially in this process without ``--workers`` / ``--address``).
 
     """
     return cli.handle_interrupts(lambda: _main(argv, backend))
@@ -486,8 +487,9 @@ def main(argv: list[str] | None = None, backend: cli.Backend | None = None) -> i
 
 def _main(argv: list[str] | None, backend: cli.Backend | None) -> int:
     given = sys.argv[1:] if argv is None else argv
-    command = shlex.join(["scripts/reproduce_table1.py", *cli.recorded_argv(given, backend)])
     try:
+        backend = cli.backend_or_installed(backend)
+        command = shlex.join(["scripts/reproduce_table1.py", *cli.recorded_argv(given, backend)])
         args = cli.parse_args(build_parser(), argv, backend)
         cli.check_output(args.out)
         plan = plan_jobs(args)

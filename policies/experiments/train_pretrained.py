@@ -6,8 +6,9 @@ is trained by the training library (:func:`policies.training.train`, what
 its best model is exported, without optimizer state, with its training state and
 manifest to ``policies/pretrained/<family>/n<N>/seed<S>/``. Rerunning resumes an
 interrupted training, completes a finished one that was killed before its manifest,
-and exports what is not exported yet. Without a runner the trainings run one after the
-other in this process; ``scripts/train_pretrained.py`` runs them on Ray Tune.
+and exports what is not exported yet. The trainings run one after the other in this
+process; with ``--workers N`` or ``--address`` on Ray Tune (the installed runner, as in
+:mod:`policies.experiments.sweep`).
 
 Usage:
     python scripts/train_pretrained.py --groups ppo-att ppo-mlp [--landmarks 3 5 8] [--seeds 0 10 100]
@@ -87,9 +88,18 @@ def selected(sweep: Sweep, args: argparse.Namespace) -> list[Trial]:
 
 
 def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> int:
-    """Train and export the chosen pretrained families; returns the exit code (2 for bad input)."""
+    """Train and export the chosen pretrained families; returns the exit code (2 for bad input).
+
+    Args:
+        argv: The arguments (default: ``sys.argv[1:]``).
+        runner: Where the trainings run when its flags are given (default: the installed runner,
+            :func:`cli.installed_backend` of :data:`cli.TRIAL_RUNNERS`); otherwise one after the other
+            in this process.
+
+    """
     given = list(sys.argv[1:] if argv is None else argv)
     try:
+        runner = cli.backend_or_installed(runner, cli.TRIAL_RUNNERS)
         pre = argparse.ArgumentParser(add_help=False)
         pre.add_argument("--sweep", type=Path, default=SWEEP_FILE)
         sweep = load_sweep(pre.parse_known_args(given)[0].sweep)
@@ -110,7 +120,7 @@ def main(argv: list[str] | None = None, runner: TrialRunner | None = None) -> in
     try:
         if todo:
             runs = args.runs.absolute()
-            if runner is None:
+            if not cli.flags_given(runner, args):
                 run_serially(sweep, todo, runs)
             else:
                 runner.run(replace(sweep, trials=tuple(todo)), todo, runs, runs / "sweeps" / sweep.name, args)
