@@ -46,6 +46,21 @@ COMMANDS: dict[str, str] = tomllib.loads((ROOT / "pyproject.toml").read_text())[
 CHECKOUT_ONLY = ("ray_backend", "benchmark_ray")
 """Files of scripts/ without a command: the Ray glue (the core never imports Ray) and its benchmark."""
 
+DISTRIBUTED: dict[str, str] = {
+    "ap-evaluate": "active_perception.backends",
+    "ap-render-dataset": "active_perception.backends",
+    "ap-reproduce-table1": "active_perception.backends",
+    "ap-transfer-eval": "active_perception.backends",
+    "ap-sweep": "active_perception.trial_runners",
+    "ap-train-pretrained": "active_perception.trial_runners",
+}
+"""The commands that take ``--workers`` from the installed Ray glue, and the entry-point group they read."""
+
+ENTRY_POINTS: dict[str, dict[str, str]] = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+    "entry-points"
+]
+"""The wheel's entry-point groups (besides its commands): where the commands find their backends."""
+
 
 def repo_packages():
     return sorted(
@@ -78,6 +93,11 @@ def test_wheel_holds_every_package_the_assets_and_the_policies(installed):
         if asset.is_file():
             assert f"sim/mujoco/asset_files/{asset.relative_to(ROOT / 'assets').as_posix()}" in names, asset
     assert "policies/pretrained/episodes.json" in names
+    assert "ray_backend.py" in names  # the Ray glue, a top-level module beside the core packages
+    (entry_points,) = (n for n in names if n.endswith(".dist-info/entry_points.txt"))
+    text = zipfile.ZipFile(wheel).read(entry_points).decode()
+    assert "[active_perception.backends]\nray = ray_backend:RayBackend" in text
+    assert "[active_perception.trial_runners]\nray = ray_backend:TuneBackend" in text
     assert any(n.startswith("policies/pretrained/ppo-att-square/") and n.endswith("model.zip") for n in names)
 
 
@@ -141,9 +161,26 @@ def test_installed_commands_answer_help_from_a_scratch_venv(installed, tmp_path)
         check=True,
     ).stdout.split()
     assert all(Path(p).resolve().is_relative_to(venv.resolve()) for p in where), where
+    glue = subprocess.run(
+        [python, "-c", "import ray_backend; print(ray_backend.__file__)"], cwd=tmp_path, env=env, capture_output=True,
+        text=True, check=True,
+    ).stdout.strip()  # fmt: skip
+    assert Path(glue).resolve().is_relative_to(venv.resolve()), glue
     for command in COMMANDS:
         res = subprocess.run(
             [venv / "bin" / command, "--help"], cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300
         )
         assert res.returncode == 0, f"{command}: {res.stderr[-2000:]}"
         assert res.stdout.startswith("usage:"), f"{command}: {res.stdout[:200]}"
+        # The Ray glue is installed with the wheel (Ray itself is this environment's): its flags are there.
+        assert ("--workers WORKERS" in res.stdout) == (command in DISTRIBUTED), f"{command}: --workers"
+
+
+def test_the_distributed_commands_are_those_with_a_backend():
+    """Every command that takes --workers reads a group the wheel registers a Ray backend in."""
+    assert set(DISTRIBUTED) <= set(COMMANDS)
+    assert {group: set(entries) for group, entries in ENTRY_POINTS.items()} == {
+        "active_perception.backends": {"ray"},
+        "active_perception.trial_runners": {"ray"},
+    }
+    assert set(DISTRIBUTED.values()) == set(ENTRY_POINTS)
