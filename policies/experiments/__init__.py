@@ -14,6 +14,7 @@ Each command's module has ``main(argv)`` (the command line, called by the script
 its installed command ``ap-<script name>`` (``pyproject.toml``) and by the tests) beside
 its plan / run functions. The evaluations split their
 work into picklable shards (``plan_shards``, ``run_shard``, ``merge``) run by an
-executor: in this process by default, on Ray when the script passes its backend
-(``scripts/ray_backend.py``; nothing here imports Ray).
+executor: in this process by default, on Ray with ``--workers`` / ``--address`` from the
+installed backend (:func:`cli.installed_backend`, the module ``ray_backend`` from
+``scripts/ray_backend.py``; nothing here imports Ray).
 """
