@@ -8,11 +8,9 @@ episode by gradient ascent through the soft FoV (``"joint-gradient-plan"``,
 :class:`GradientPlanner`, the landmark task's iCR applied to the joint reward).
 
 The names differ from the landmark task's planners (:data:`policies.planners.PLANNERS`)
-wherever the algorithms differ: ``joint-greedy`` scores the joint reward, the landmark
-task's ``greedy`` the landmark information alone. ``random`` is the same rule in both
-tasks, one implementation (:class:`policies.planners.RandomPolicy`). The short names
-``greedy``, ``icr`` and ``cem`` are refused with the exploration method's name
-(:data:`AMBIGUOUS_NAMES`, :func:`check_method`).
+wherever the algorithms do; ``random`` is one rule in both tasks
+(:class:`policies.planners.RandomPolicy`). The short names ``greedy``, ``icr`` and ``cem``
+are refused with the exploration method's name (:data:`AMBIGUOUS_NAMES`).
 
 Each baseline is an *env actor*: called with the batched
 :class:`sim.exploration_env.ExplorationVecEnv` between steps, it returns the actions
@@ -49,16 +47,14 @@ BASELINES: tuple[str, ...] = ("frontier", "joint-greedy", "random")
 """Names of the baselines, as used in results files and ``--methods`` (the default methods)."""
 
 REFERENCES: tuple[str, ...] = ("receding-cem", "joint-gradient-plan")
-"""Reference planners run on request only (``--methods receding-cem joint-gradient-plan``): slower than the
-baselines."""
+"""Reference planners, slower than the baselines, run on request only (``--methods``)."""
 
 METHODS: tuple[str, ...] = BASELINES + REFERENCES
 """Every exploration method :func:`make_baseline` builds."""
 
 AMBIGUOUS_NAMES: dict[str, str] = {"greedy": "joint-greedy", "icr": "joint-gradient-plan", "cem": "receding-cem"}
-"""Short names that would mean another algorithm beside the landmark task's (its ``greedy`` and
-``icr`` planners, the ``cem`` of its oracle) → the exploration method they stand for; refused
-with that name (:func:`check_method`)."""
+"""Names of other algorithms in the landmark task (its ``greedy``, ``icr``, its oracle's ``cem``) →
+the exploration method they would stand for, named when one is refused (:func:`check_method`)."""
 
 
 def toward(agent: np.ndarray, target: np.ndarray, action_scale: float) -> np.ndarray:
