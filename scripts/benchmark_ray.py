@@ -36,7 +36,7 @@ from typing import Any
 from policies.experiments import cli, table1, transfer
 from policies.experiments.scaling import load, timed_runs
 
-import ray_backend
+import active_perception_ray
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,7 +54,7 @@ class ClusterBackend:
 
     @contextmanager
     def executor(self, args: argparse.Namespace) -> Iterator[cli.Executor]:
-        yield lambda fn, items: ray_backend.ray_map(fn, items, self.workers)
+        yield lambda fn, items: active_perception_ray.ray_map(fn, items, self.workers)
 
 
 def warm_up() -> None:
@@ -68,7 +68,7 @@ def warm_up() -> None:
         time.sleep(2.0)
         return os.getpid()
 
-    pids = ray_backend.ray_map(warm, list(range(int(ray.cluster_resources().get("CPU", 1)))), None)
+    pids = active_perception_ray.ray_map(warm, list(range(int(ray.cluster_resources().get("CPU", 1)))), None)
     print(f"warmed up {len(set(pids))} workers", flush=True)
 
 
@@ -135,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     work = Path(tempfile.mkdtemp(prefix="bench-ray-"))
     try:
         if not args.skip_eval:
-            ray = ray_backend.init()
+            ray = active_perception_ray.init()
             try:
                 warm_up()
                 workers = {1: ClusterBackend(1), 2: ClusterBackend(2)}

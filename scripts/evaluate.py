@@ -1,7 +1,7 @@
 """Evaluate trained policies on fixed test episodes (docs/METHOD.md §6 protocol).
 
 The command line of :mod:`policies.experiments.evaluate`; ``--help`` lists the flags.
-``--workers N`` (and ``--address``) run the shards on Ray (the installed backend, ``scripts/ray_backend.py``).
+``--workers N`` (and ``--address``) run the shards on Ray (the installed backend, ``scripts/active_perception_ray.py``).
 
 Examples:
     python scripts/evaluate.py --episodes policies/pretrained/episodes.json --models ppo-att ppo-mlp --out outputs/eval

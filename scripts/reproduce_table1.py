@@ -1,7 +1,7 @@
 """Reproduce the paper's Table I, with the planning baselines, on fixed test episodes.
 
 The command line of :mod:`policies.experiments.table1`; ``--help`` lists the methods and flags.
-``--workers N`` (and ``--address``) run the shards on Ray (the installed backend, ``scripts/ray_backend.py``).
+``--workers N`` (and ``--address``) run the shards on Ray (the installed backend, ``scripts/active_perception_ray.py``).
 
 Examples:
     python scripts/reproduce_table1.py --episodes policies/pretrained/episodes.json --out outputs/table1

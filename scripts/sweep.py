@@ -1,7 +1,7 @@
 """Train a family of policies from a sweep file, resumably, and tabulate the results.
 
 The command line of :mod:`policies.experiments.sweep`; ``--workers N`` (or ``--address``)
-run its trials on Ray Tune (the installed runner, ``scripts/ray_backend.py``); ``--help``
+run its trials on Ray Tune (the installed runner, ``scripts/active_perception_ray.py``); ``--help``
 lists the flags, ``policies/sweeps.py`` the file format.
 
 Examples:

@@ -2,7 +2,7 @@
 
 The command line of :mod:`policies.experiments.transfer`; ``--help`` lists the outputs and flags.
 ``--workers N`` (and ``--address``) run the shards on Ray, each MuJoCo worker with its own
-GL context (the installed backend, ``scripts/ray_backend.py``).
+GL context (the installed backend, ``scripts/active_perception_ray.py``).
 
     python scripts/transfer_eval.py --landmarks 5 --out outputs/transfer
     python scripts/transfer_eval.py --landmarks 5 --workers 2 --out outputs/transfer

@@ -74,7 +74,7 @@ def test_the_core_never_imports_ray():
         if "ray" in imported_modules(path)
     ]
     assert offenders == []
-    assert "ray" in imported_modules(ROOT / "scripts" / "ray_backend.py")  # the checker sees a real import
+    assert "ray" in imported_modules(ROOT / "scripts" / "active_perception_ray.py")  # the checker sees a real import
 
 
 def test_recorded_command_leaves_out_the_backend_flags():
@@ -88,7 +88,7 @@ def test_recorded_command_leaves_out_the_backend_flags():
 
 def registered(monkeypatch, *values, group=cli.BACKENDS):
     """Make ``values`` (``module:attr``) the entry points of ``group``, as an installed distribution would."""
-    monkeypatch.syspath_prepend(str(ROOT / "scripts"))  # ray_backend, as the wheel installs it
+    monkeypatch.syspath_prepend(str(ROOT / "scripts"))  # active_perception_ray, as the wheel installs it
     entries = importlib.metadata.EntryPoints(
         importlib.metadata.EntryPoint(f"b{i}", value, group) for i, value in enumerate(values)
     )
@@ -105,11 +105,11 @@ def help_text(main, capsys):
 
 
 def test_commands_take_the_installed_backend_and_its_flags(monkeypatch, capsys):
-    registered(monkeypatch, "ray_backend:RayBackend")
+    registered(monkeypatch, "active_perception_ray:RayBackend")
     assert type(cli.installed_backend()).__name__ == "RayBackend"
     for main in (transfer.main, evaluate.main, table1.main):
         assert "--workers WORKERS" in help_text(main, capsys)
-    registered(monkeypatch, "ray_backend:TuneBackend", group=cli.TRIAL_RUNNERS)
+    registered(monkeypatch, "active_perception_ray:TuneBackend", group=cli.TRIAL_RUNNERS)
     assert "--workers WORKERS" in help_text(sweep.main, capsys)
 
 
@@ -129,7 +129,7 @@ def test_a_backend_that_cannot_load_is_one_line(monkeypatch, capsys, tmp_path):
 
 
 def test_workers_without_ray_name_the_extra(monkeypatch, capsys, tmp_path, checkpoints, episodes):
-    registered(monkeypatch, "ray_backend:RayBackend")
+    registered(monkeypatch, "active_perception_ray:RayBackend")
     monkeypatch.setitem(sys.modules, "ray", None)  # an install without the extra: import ray fails
     args = ["--episodes", str(episodes), "--models", "ppo-att", "--checkpoints", str(checkpoints), "--landmarks", "3"]
     assert evaluate.main([*args, "--workers", "2", "--out", str(tmp_path / "o")]) == 2

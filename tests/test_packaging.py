@@ -43,7 +43,7 @@ STEP = textwrap.dedent("""
 COMMANDS: dict[str, str] = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 """The console commands the wheel installs, and their ``module:function``."""
 
-CHECKOUT_ONLY = ("ray_backend", "benchmark_ray")
+CHECKOUT_ONLY = ("active_perception_ray", "benchmark_ray")
 """Files of scripts/ without a command: the Ray glue (the core never imports Ray) and its benchmark."""
 
 DISTRIBUTED: dict[str, str] = {
@@ -93,11 +93,11 @@ def test_wheel_holds_every_package_the_assets_and_the_policies(installed):
         if asset.is_file():
             assert f"sim/mujoco/asset_files/{asset.relative_to(ROOT / 'assets').as_posix()}" in names, asset
     assert "policies/pretrained/episodes.json" in names
-    assert "ray_backend.py" in names  # the Ray glue, a top-level module beside the core packages
+    assert "active_perception_ray.py" in names  # the Ray glue, a top-level module beside the core packages
     (entry_points,) = (n for n in names if n.endswith(".dist-info/entry_points.txt"))
     text = zipfile.ZipFile(wheel).read(entry_points).decode()
-    assert "[active_perception.backends]\nray = ray_backend:RayBackend" in text
-    assert "[active_perception.trial_runners]\nray = ray_backend:TuneBackend" in text
+    assert "[active_perception.backends]\nray = active_perception_ray:RayBackend" in text
+    assert "[active_perception.trial_runners]\nray = active_perception_ray:TuneBackend" in text
     assert any(n.startswith("policies/pretrained/ppo-att-square/") and n.endswith("model.zip") for n in names)
 
 
@@ -162,9 +162,13 @@ def test_installed_commands_answer_help_from_a_scratch_venv(installed, tmp_path)
     ).stdout.split()
     assert all(Path(p).resolve().is_relative_to(venv.resolve()) for p in where), where
     glue = subprocess.run(
-        [python, "-c", "import ray_backend; print(ray_backend.__file__)"], cwd=tmp_path, env=env, capture_output=True,
-        text=True, check=True,
-    ).stdout.strip()  # fmt: skip
+        [python, "-c", "import active_perception_ray as glue; print(glue.__file__)"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.strip()
     assert Path(glue).resolve().is_relative_to(venv.resolve()), glue
     for command in COMMANDS:
         res = subprocess.run(

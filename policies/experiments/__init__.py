@@ -15,6 +15,6 @@ its installed command ``ap-<script name>`` (``pyproject.toml``) and by the tests
 its plan / run functions. The evaluations split their
 work into picklable shards (``plan_shards``, ``run_shard``, ``merge``) run by an
 executor: in this process by default, on Ray with ``--workers`` / ``--address`` from the
-installed backend (:func:`cli.installed_backend`, the module ``ray_backend`` from
-``scripts/ray_backend.py``; nothing here imports Ray).
+installed backend (:func:`cli.installed_backend`, the module ``active_perception_ray`` from
+``scripts/active_perception_ray.py``; nothing here imports Ray).
 """

@@ -21,7 +21,7 @@ machines. Both run the same shard function and the results are merged in shard o
 so the output does not depend on the executor. A command finds its backend through the
 entry points of the installed distributions (:func:`installed_backend`, group
 :data:`BACKENDS`): the project registers its Ray glue there (the top-level module
-``ray_backend``, ``scripts/ray_backend.py`` in a checkout), so nothing here imports Ray and
+``active_perception_ray``, ``scripts/active_perception_ray.py`` in a checkout), so nothing here imports Ray and
 an installed command has ``--workers`` whenever the glue is installed.
 """
 
@@ -157,7 +157,7 @@ def recorded_argv(argv: Sequence[str], backend: Backend | None) -> list[str]:
 
 
 DISTRIBUTED_FLAGS = ("--workers", "--address")
-"""The flags a distributed backend adds (``ray_backend``); not recorded as commands' arguments."""
+"""The flags a distributed backend adds (``active_perception_ray``); not recorded as commands' arguments."""
 
 
 def add_distributed_flags(parser: argparse.ArgumentParser, title: str, workers_help: str, address_help: str) -> None:

@@ -2,7 +2,7 @@
 
 A local Ray cluster's head processes die with the driver that started it, but its node
 agents (``ray::DashboardAgent``, ``ray::RuntimeEnvAgent``) outlive a SIGKILLed driver
-by a minute or more, waiting on the dead cluster. The Ray glue (``ray_backend``) therefore
+by a minute or more, waiting on the dead cluster. The Ray glue (``active_perception_ray``) therefore
 starts this module as a small separate process (:func:`start`) with the driver's
 descendants at the time: it blocks on a pipe only the driver writes to, and at its end
 (the driver exited or was killed) kills those of them still running. Standard library

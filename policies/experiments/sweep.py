@@ -5,7 +5,7 @@ docs/METHOD.md §5) in ``RUNS/<trial name>`` (default ``RUNS`` = ``OUT/runs``), 
 the checkpoints, best model and manifest of ``scripts/train.py``; a rerun of the same
 command resumes every unfinished trial from its checkpoint and skips the complete ones.
 The trials run one after the other in this process; with ``--workers N`` or ``--address``
-the installed :class:`TrialRunner` runs them (Ray Tune's, ``ray_backend``, where the
+the installed :class:`TrialRunner` runs them (Ray Tune's, ``active_perception_ray``, where the
 project is installed). Writes to ``OUT``:
 
     results.json   the sweep, and a row per trial (status, steps, best and final validation, curve)

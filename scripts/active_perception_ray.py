@@ -4,7 +4,7 @@ The experiments in ``policies.experiments`` split their work into self-contained
 and take an executor (``map(fn, shards)``); :class:`RayBackend` gives the evaluation
 commands ``--workers`` and ``--address`` and maps the shards over Ray tasks, and
 :class:`TuneBackend` runs a sweep's trials on Ray Tune. The wheel ships this file as the
-top-level module ``ray_backend`` and registers both classes as entry points
+top-level module ``active_perception_ray`` and registers both classes as entry points
 (``active_perception.backends`` and ``active_perception.trial_runners``, name ``ray``),
 where every command looks for its backend
 (:func:`policies.experiments.cli.installed_backend`). Nothing under ``sim/``,
