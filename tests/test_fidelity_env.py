@@ -95,11 +95,11 @@ def test_rgb_detector_preset_associates_correctly_on_a_known_layout():
         env.mean[:] = landmarks + 0.3  # estimates near (not at) the truth: association by the gate
         _, _, _, _, info = env.step(np.zeros(2))
         assert info["measured"].all()
-        err = np.linalg.norm(env._last_reading.detection.centres - landmarks, axis=1)
+        err = np.linalg.norm(env.last_reading.detection.centres - landmarks, axis=1)
         bound = 5 * math.sqrt(env.fidelity.pose.horizontal_std**2 * 2) + 0.2
         assert (err < bound).all(), err
         # Swapped estimates would make the errors the landmark spacing (> 1 m); the pose offset is shared.
-        offsets = env._last_reading.detection.centres - landmarks
+        offsets = env.last_reading.detection.centres - landmarks
         assert np.ptp(offsets, axis=0).max() < 0.3
     finally:
         env.close()

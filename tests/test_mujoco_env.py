@@ -189,7 +189,7 @@ def test_a_composed_sensor_replaces_the_rendered_one():
     env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
     _, _, _, _, info = env.step([0.0, 0.0])
     assert len(calls) == 1 and info["measured"].tolist() == [True, False]
-    assert isinstance(env._last_reading, SensorReading)
+    assert isinstance(env.last_reading, SensorReading)
     env.close()
 
 
