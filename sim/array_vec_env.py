@@ -23,6 +23,34 @@ from sim.config import check_positive_int
 from sim.dynamics import check_actions
 
 
+def batchable_env(env: gym.Env, base: type, hook: str, sensor: str) -> Any:
+    """``env`` unwrapped, checked to be a ``base`` that senses through its sensor object.
+
+    A batched environment copies a single one's task and sensor object; an env that
+    overrides its sensing ``hook`` (a rendered sensor) steps one environment and
+    cannot be copied into a batch.
+
+    Args:
+        env: A gymnasium environment (unwrapped or not).
+        base: The single environment's class.
+        hook: The name of its sensing hook, e.g. ``"_sense"``.
+        sensor: What to give instead, for the error message.
+
+    Raises:
+        ValueError: If ``env`` is not a ``base`` or overrides ``hook``.
+
+    """
+    env = getattr(env, "unwrapped", env)
+    if not isinstance(env, base):
+        raise ValueError(f"env must be a {base.__name__}, got {type(env).__name__}")
+    if getattr(type(env), hook) is not getattr(base, hook):
+        raise ValueError(
+            f"{type(env).__name__} senses through its own {hook}, which cannot run batched; "
+            f"give its sensor as {sensor} (sensor_model=...) to train on it"
+        )
+    return env
+
+
 class ArrayVecEnv(VecEnv):
     """A batched environment whose environments share one configuration and step as arrays.
 

@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium.wrappers import TimeLimit
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from sim.array_vec_env import ArrayVecEnv
+from sim.array_vec_env import ArrayVecEnv, batchable_env
 from sim.dynamics import check_action, move
 from sim.exploration import estimate_occupancy, tile_centres
 from sim.exploration_task import (
@@ -370,19 +370,12 @@ class ExplorationVecEnv(ArrayVecEnv):
             **options: Further arguments of the constructor (``auto_reset``).
 
         Raises:
-            ValueError: If ``env`` reads through its own ``_read`` (a rendered sensor, as
+            ValueError: If ``env`` senses through its own ``_read`` (a rendered sensor, as
                 the MuJoCo environment's) rather than its sensor object: that hook
                 steps one environment and cannot run batched.
 
         """
-        env = getattr(env, "unwrapped", env)
-        if not isinstance(env, JointExploration2DEnv):
-            raise ValueError(f"env must be a JointExploration2DEnv, got {type(env).__name__}")
-        if type(env)._read is not JointExploration2DEnv._read:
-            raise ValueError(
-                f"{type(env).__name__} reads through its own _read, which cannot run batched; give its sensor "
-                "as an object with a read method (sensor_model=...) to train on it"
-            )
+        env = batchable_env(env, JointExploration2DEnv, "_read", "an object with a read method")
         return cls(num_envs, config=env.config, sensor_model=env.sensor_model, **options)
 
     def _start_env(self, i: int, rng: np.random.Generator, options: dict[str, Any]) -> None:

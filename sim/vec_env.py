@@ -19,7 +19,7 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from sim import observation as obs_layout
-from sim.array_vec_env import ArrayVecEnv
+from sim.array_vec_env import ArrayVecEnv, batchable_env
 from sim.config import TaskConfig, check_positive_int
 from sim.dynamics import check_actions, parse_reset_options
 from sim.landmark_env import LandmarkLocalization2DEnv
@@ -168,14 +168,7 @@ class LandmarkVecEnv(ArrayVecEnv):
                 that hook steps one environment and cannot run batched.
 
         """
-        env = getattr(env, "unwrapped", env)
-        if not isinstance(env, LandmarkLocalization2DEnv):
-            raise ValueError(f"env must be a LandmarkLocalization2DEnv, got {type(env).__name__}")
-        if type(env)._sense is not LandmarkLocalization2DEnv._sense:
-            raise ValueError(
-                f"{type(env).__name__} senses through its own _sense, which cannot run batched; "
-                "give its sensor as a sim.sensor_model.SensorModel (sensor_model=...) to train on it"
-            )
+        env = batchable_env(env, LandmarkLocalization2DEnv, "_sense", "a sim.sensor_model.SensorModel")
         return cls(num_envs, task=env.task, sensor_model=env.sensor_model, **options)
 
     @staticmethod

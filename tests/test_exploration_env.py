@@ -188,7 +188,7 @@ def test_a_bad_sensor_and_a_rendered_env_are_refused():
         def _read(self, true):
             return super()._read(true)
 
-    with pytest.raises(ValueError, match="own _read"):
+    with pytest.raises(ValueError, match="senses through its own _read"):
         ExplorationVecEnv.from_env(Rendered(), 2)
 
 

@@ -253,7 +253,7 @@ def test_bad_settings_raise():
         JointExplorationMuJoCoEnv(fidelity="perfect")
     with pytest.raises(TypeError, match="rendered camera"):
         JointExplorationMuJoCoEnv(sensor_model=object())
-    with pytest.raises(ValueError, match="own _read"):
+    with pytest.raises(ValueError, match="senses through its own _read"):
         ExplorationVecEnv.from_env(JointExplorationMuJoCoEnv(), 2)
     with pytest.raises(ValueError, match="unknown --fidelity"):
         check_fidelities(["realistic", "best"])

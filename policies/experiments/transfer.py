@@ -62,7 +62,7 @@ from policies.rollouts import Actor, EpisodeResult, inference_threads, model_act
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
-from sim.markdown import Column, cell, markdown_table
+from sim.markdown import Column, cell, key_columns, markdown_table
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import nees_interval
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
@@ -224,10 +224,11 @@ def _consistency(r: dict[str, Any]) -> dict[str, Any]:
     return r | line
 
 
+CONFIGURATION = tuple(key_columns(("fidelity", "landmarks", "method")))
+"""The first columns of every transfer table: which preset, count and method a line is of."""
+
 ENV_COLUMNS = (
-    Column("fidelity", "fidelity"),
-    Column("landmarks", "landmarks"),
-    Column("method", "method"),
+    *CONFIGURATION,
     Column("env", "env"),
     Column("reward", "reward_mean", ".2f"),
     Column("sensed info", "sensed_info_mean", ".2f"),
@@ -240,9 +241,7 @@ ENV_COLUMNS = (
 """Columns of the transfer report's first table: every env of a method side by side."""
 
 TWIN_COLUMNS = (
-    Column("fidelity", "fidelity"),
-    Column("landmarks", "landmarks"),
-    Column("method", "method"),
+    *CONFIGURATION,
     Column("detections", "detections_ratio", ".3f"),
     Column("sensed info", "sensed_info_ratio", ".3f"),
     Column("MAE", "mae_ratio", ".3f"),
@@ -251,9 +250,7 @@ TWIN_COLUMNS = (
 """Columns of the twin's prediction (twin / MuJoCo ratios)."""
 
 RANKING_COLUMNS = (
-    Column("fidelity", "fidelity"),
-    Column("landmarks", "landmarks"),
-    Column("method", "method"),
+    *CONFIGURATION,
     Column("sensed info", "sensed_info_mean", ".2f"),
     Column("above", lambda k: ", ".join(k["above"]) or None),
     Column("not above", lambda k: ", ".join(k["below"]) or None),
@@ -262,9 +259,7 @@ RANKING_COLUMNS = (
 """Columns of the ranking in MuJoCo."""
 
 CONSISTENCY_COLUMNS = (
-    Column("fidelity", "fidelity"),
-    Column("landmarks", "landmarks"),
-    Column("method", "method"),
+    *CONFIGURATION,
     Column("samples N", "nees_samples"),
     Column("mean NEES", "nees_mean", ".2f"),
     Column("image NEES (pose bias known)", "nees_image_mean", ".2f"),
