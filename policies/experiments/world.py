@@ -17,7 +17,7 @@ scene's distractors drawn anew at every reset clear of them.
 :func:`world_kwargs` turns the flags into the keywords of the MuJoCo environments
 (plain values, so shards carry them to any worker), after checking every mesh
 once, so a bad input fails before anything runs. Without any of these flags the
-keywords are empty and the environments are exactly today's.
+keywords are empty and the environments show the library world.
 """
 
 from __future__ import annotations

@@ -108,7 +108,7 @@ class FidelityConfig:
         use_truncated: Measure landmarks cut by the image border too, centred from
             the visible outline and the object's known footprint
             (:func:`perception.detection.footprint_centre`) with a larger V; off,
-            every landmark that touches the border is dropped (today's sensor).
+            every landmark that touches the border is dropped (the ``ideal`` and ``paper`` chains).
         truncated_variance: What such a centre adds to V beyond the footprint's
             own spread over headings, m² per axis.
         depth_filter_px: Side of the box filter that averages each landmark's
