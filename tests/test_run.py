@@ -160,10 +160,10 @@ def test_the_tasks_import_neither_the_loop_nor_the_run():
     assert out.stdout.strip() == "[]"
 
 
-def test_long_modules_of_policies_say_why_they_are_one():
-    """A module of policies/ over 500 lines says in its docstring why it is one module."""
+def test_long_modules_say_why_they_are_one():
+    """A module of policies/, sim/ or perception/ over 500 lines says in its docstring why it is one module."""
     long = []
-    for path in sorted((ROOT / "policies").rglob("*.py")):
+    for path in sorted(p for package in ("policies", "sim", "perception") for p in (ROOT / package).rglob("*.py")):
         if len(path.read_text().splitlines()) > 500:
             doc = ast.get_docstring(ast.parse(path.read_text())) or ""
             long.append(path.name)
