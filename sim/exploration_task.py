@@ -11,6 +11,10 @@ sensor object (:class:`AnalyticExplorationSensor` by default), and give the same
 trajectories for the same seeds; the rendered environment (``sim.mujoco.exploration_env``)
 is the gymnasium one with a rendered sensor's readings. Method: docs/METHOD.md §8; choices (layouts, normalizers,
 observation scaling): docs/EXPLORATION.md.
+
+Why one module: the configuration, the episode draws, the sensor and the step are the
+task's one definition, which the 2-D, batched and rendered environments all adapt; the
+map math it calls lives in :mod:`sim.exploration`.
 """
 
 from __future__ import annotations
