@@ -20,6 +20,12 @@ the estimate towards the next wrong one. Two standard remedies, both here:
    association, and a blob is given to a landmark only where that pair's
    probability is high; an ambiguous blob is left unmeasured.
 
+A scene may declare objects that are no landmarks but look like them (its
+distractors, :class:`Lookalikes`): they add their known density, at their own
+colours, to the clutter term a blob left unexplained is weighed with, so a blob
+of a landmark's colour where a copy of that landmark may stand is less surely
+that landmark.
+
 The tracker only decides which blob is which landmark. The task's own filter
 (the paper's, :mod:`sim.information`) is not touched.
 """
@@ -84,6 +90,43 @@ class AssociationConfig:
                 raise ValueError(f"AssociationConfig.{name} must be an integer >= 1, got {value!r}")
 
 
+class Lookalikes(NamedTuple):
+    """Objects a scene declares that are no landmarks but show in the image as blobs (its distractors).
+
+    Attributes:
+        density: How many of each kind stand per m² of the area they are drawn
+            in (k,), 1/m².
+        chroma: The chromaticity (r, g) each kind is expected to show (k, 2), or
+            None where the detector is not told (then each counts at any colour).
+
+    """
+
+    density: np.ndarray
+    chroma: np.ndarray | None = None
+
+
+def clutter_log_excess(
+    config: AssociationConfig, lookalikes: Lookalikes, m: int, blob_chroma: np.ndarray | None
+) -> np.ndarray:
+    """log(λᵢ / ``clutter_density``) of each of m blobs: what the look-alikes add to its clutter density λᵢ.
+
+    A blob that is no landmark has the density ``clutter_density`` at a colour
+    uniform over ``chroma_area``, plus each look-alike kind's density at that
+    kind's colour (a Gaussian of σ ``chroma_std``). Relative to the uniform
+    colour the pair terms are weighed against,
+    λᵢ = clutter_density + Σ_k density_k · chroma_area · N(cᵢ; c_k, σ² I).
+    """
+    density = np.asarray(lookalikes.density, dtype=float).reshape(-1)
+    if blob_chroma is None or lookalikes.chroma is None:
+        extra = np.full(m, float(density.sum()))
+    else:
+        dc = np.asarray(blob_chroma, dtype=float)[:, None, :] - np.asarray(lookalikes.chroma, dtype=float)[None]
+        c2 = np.sum(dc**2, axis=2) / config.chroma_std**2
+        colour = np.exp(-0.5 * c2) * config.chroma_area / (2.0 * math.pi * config.chroma_std**2)
+        extra = colour @ density
+    return np.log1p(extra / config.clutter_density)
+
+
 class LandmarkPrediction(NamedTuple):
     """Where each landmark's ground point is expected in the estimated world frame.
 
@@ -94,12 +137,15 @@ class LandmarkPrediction(NamedTuple):
         chroma: The chromaticity (r, g) = (R, G) / (R + G + B) each landmark's
             object is expected to show in the image (n, 2), or None where the
             detector is not told what the landmarks look like.
+        lookalikes: The scene's objects that are no landmarks but look like
+            blobs (:class:`Lookalikes`), or None where it declares none.
 
     """
 
     mean: np.ndarray
     cov: np.ndarray
     chroma: np.ndarray | None = None
+    lookalikes: Lookalikes | None = None
 
     @classmethod
     def independent(cls, means: np.ndarray, std: np.ndarray | float, bias_std: float = 0.0) -> LandmarkPrediction:
@@ -191,7 +237,8 @@ def association_probabilities(
     (the shared bias correlates them), times that of each pair's colour
     difference where both colours are known (against a uniform colour for a
     blob that is no landmark), times ``clutter_density`` for each blob it leaves
-    unexplained. A pair's probability is the weight of the assignments
+    unexplained (more where the prediction declares look-alikes of the blob's
+    colour, :func:`clutter_log_excess`). A pair's probability is the weight of the assignments
     that hold it over the weight of all.
 
     Args:
@@ -220,13 +267,20 @@ def association_probabilities(
     candidates = [list(np.flatnonzero(allowed[i])) for i in range(m)]
     gates = chi2.ppf(config.joint_probability, 2 * np.arange(1, m + 1))
     log_clutter = math.log(config.clutter_density)
+    excess = None
+    if prediction.lookalikes is not None:
+        excess = clutter_log_excess(config, prediction.lookalikes, m, blob_chroma)
     found: list[tuple[float, list[tuple[int, int]]]] = []
 
     def search(i: int, pairs: list[tuple[int, int]], log_l: float) -> None:
         if len(found) >= config.max_hypotheses:
             return
         if i == m:
-            found.append((log_l + (m - len(pairs)) * log_clutter, pairs))
+            log_l += (m - len(pairs)) * log_clutter
+            if excess is not None:
+                explained = {b for b, _ in pairs}
+                log_l += sum(float(excess[b]) for b in range(m) if b not in explained)
+            found.append((log_l, pairs))
             return
         search(i + 1, pairs, log_l)
         used = {j for _, j in pairs}

@@ -56,7 +56,7 @@ from sim.mujoco.flight import (
 )
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import TRAIL_RGBA, build_scene, check_ground, check_layout, compile_spec
-from sim.mujoco.sensor import LandmarkTracking, SensorChain, SensorReading
+from sim.mujoco.sensor import LandmarkTracking, SensorChain, SensorReading, geom_colours
 from sim.mujoco.terrain import TerrainConfig, as_terrain, surface_height
 from sim.sensor_model import Reading, SensorModel
 
@@ -374,6 +374,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
         self._colours = self.sensor.colours  # what the RGB detector expects the landmarks to look like
+        # The declared distractors, which the RGB detector's association counts as clutter of their colours.
+        self._distractor_colours = geom_colours(self.model, [A.distractor_geom(k) for k in range(ds.count)])
         self._tracking: LandmarkTracking | None = None
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
@@ -442,7 +444,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._tracking = None
         if self.fidelity.segmentation == "rgb_detector":
             self._tracking = LandmarkTracking(self.fidelity, self._colours, self._episode.mean,
-                                              self.task.sensor.sigma**2, cam.altitude)  # fmt: skip
+                                              self.task.sensor.sigma**2, cam.altitude, self._distractor_colours,
+                                              (2.0 * self.task.bound) ** 2)  # fmt: skip
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

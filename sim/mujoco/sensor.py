@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from perception.association import BiasTracker, LandmarkPrediction
+from perception.association import BiasTracker, LandmarkPrediction, Lookalikes
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import BACKGROUND, Detection
 from perception.rgb_detector import expected_chromaticity
@@ -184,10 +184,15 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
 
 def landmark_colours(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
     """Each landmark geom's material colour (n, 4), RGBA in [0, 1]: a texture's mean colour times its material's."""
+    return geom_colours(model, [A.landmark_geom(j) for j in range(n_landmarks)])
+
+
+def geom_colours(model: mujoco.MjModel, names: list[str]) -> np.ndarray:
+    """The material colour (k, 4) of the geoms ``names``, RGBA in [0, 1]: a texture's mean times its material's."""
     rgba = []
     role = int(mujoco.mjtTextureRole.mjTEXROLE_RGB)
-    for j in range(n_landmarks):
-        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))
+    for name in names:
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
         mat = int(model.geom_matid[geom])
         colour = np.array(model.mat_rgba[mat] if mat >= 0 else model.geom_rgba[geom], dtype=float)
         tex = int(model.mat_texid[mat, role]) if mat >= 0 else -1
@@ -215,21 +220,34 @@ class LandmarkTracking:
         prior_mean: The landmarks' prior positions (n, 2), metres.
         prior_var: Their prior variance per axis, m² (how μ₀ is drawn).
         altitude: Camera height, metres (the pose error's tilt part of a ground point).
+        distractor_colours: The material colour (k, 4) of each distractor the scene
+            declares (:func:`geom_colours`; None or none: no distractors).
+        distractor_area: The area the distractors stand in, m² (their density is
+            one per this area each).
 
     """
 
     def __init__(self, fidelity, colours: np.ndarray, prior_mean: np.ndarray, prior_var: float,
-                 altitude: float) -> None:  # fmt: skip
+                 altitude: float, distractor_colours: np.ndarray | None = None,
+                 distractor_area: float = 1.0) -> None:  # fmt: skip
         pose = fidelity.pose
         self.tracker = BiasTracker(prior_mean, prior_var, pose.horizontal_std, pose.position_tau)
         self.chroma = expected_chromaticity(colours, fidelity.detector)
+        self.lookalikes: Lookalikes | None = None
+        """The declared distractors as the association's clutter of known colours (None: none declared)."""
+        if distractor_colours is not None and len(distractor_colours):
+            if not (math.isfinite(distractor_area) and distractor_area > 0):
+                raise ValueError(f"the distractors' area must be a finite number > 0 m², got {distractor_area!r}")
+            k = len(distractor_colours)
+            self.lookalikes = Lookalikes(np.full(k, 1.0 / distractor_area),
+                                         expected_chromaticity(distractor_colours, fidelity.detector))  # fmt: skip
         # The bias state is the horizontal position error; the rest of the pose error adds to w.
         self.extra_variance = max(fidelity.pose_variance(altitude) - pose.horizontal_std**2, 0.0)
 
     def prediction(self, duration: float) -> LandmarkPrediction:
         """Advance the bias by the step's flight time (s); where the landmarks should appear, and their colours."""
         self.tracker.predict(duration)
-        return self.tracker.prediction()._replace(chroma=self.chroma)
+        return self.tracker.prediction()._replace(chroma=self.chroma, lookalikes=self.lookalikes)
 
     def fuse(self, det: Detection, white_variance: np.ndarray) -> None:
         """Feed the tracker the step's detections with their image V (m² per axis)."""
