@@ -10,6 +10,8 @@ from scipy.spatial import cKDTree
 
 from policies.experiments import author_scene, render_dataset
 from sim.mujoco import assets as A
+from sim.mujoco.authoring import read_scene
+from sim.mujoco.dataset import DatasetRenderer
 
 
 def authored_scene(folder, *extra):
@@ -152,3 +154,22 @@ def test_chunks_are_shards_any_executor_renders_alike(scene, tmp_path):
     assert seen == [True] * 3
     for path in sorted(serial.rglob("*.png")):
         assert path.read_bytes() == (tmp_path / "mapped" / path.relative_to(serial)).read_bytes()
+
+
+def test_the_view_floors_render_as_the_ground(scene):
+    # The frames draw the floors' central squares in place of the ground: depth and ids exact, RGB to rounding.
+    renderer = DatasetRenderer(read_scene(scene), 96, 72)
+    try:
+        assert renderer._floor_options is not None
+        whole = renderer.option
+        r = renderer.renderer
+        for i in range(4):
+            rgb, depth, mask, _ = renderer.render(0, i)
+            cam = renderer.camera
+            whole_depth, whole_ids = r.depth_and_segmentation(renderer.data, cam, 96, 72, whole, renderer.labels)
+            assert np.array_equal(depth, whole_depth) and np.array_equal(mask, whole_ids + 1)
+            full = r.rgb(renderer.data, cam, 96, 72, whole)
+            diff = np.abs(rgb.astype(int) - full)
+            assert diff.max() <= 1 and np.mean(diff.any(axis=2)) < 0.01
+    finally:
+        renderer.close()

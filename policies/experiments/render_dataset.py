@@ -43,7 +43,9 @@ import json
 import sys
 import tempfile
 import time
+from collections import deque
 from collections.abc import Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -72,6 +74,10 @@ IMAGE_FOLDERS = ("rgb", "depth", "mask")
 """The image folders of a chunk."""
 CHUNK = 100
 """Frames per chunk folder (a BOP scene folder; the unit a killed run loses at most)."""
+ENCODE_THREADS = 2
+"""Threads that encode and write a chunk's images while the next frames render (OpenCV releases the GIL)."""
+PENDING_FRAMES = 8
+"""Frames rendered ahead of their writes at most (bounds the images held in memory)."""
 
 
 def write_png(path: Path, image: np.ndarray) -> None:
@@ -151,25 +157,34 @@ def render_chunk(
     appear, complete), so a killed run leaves no partial chunk.
     """
     camera, gt, info = {}, {}, {}
-    with staged_dir(out / name) as stage:
+    with staged_dir(out / name) as stage, ThreadPoolExecutor(ENCODE_THREADS) as pool:
         for sub in IMAGE_FOLDERS + (("depth_m",) if float_depth else ()):
             (stage / sub).mkdir()
+        pending: deque[Future] = deque()
         for i in frames:
             rgb, depth, mask, record = renderer.render(seed, i)
-            key = f"{i:06d}"
-            write_png(stage / "rgb" / f"{key}.png", rgb)
-            write_png(stage / "depth" / f"{key}.png", depth_png(depth))
-            if float_depth:
-                np.save(stage / "depth_m" / f"{key}.npy", np.asarray(depth, dtype=np.float32))
-            write_png(stage / "mask" / f"{key}.png", mask)
+            while len(pending) >= PENDING_FRAMES:
+                pending.popleft().result()
+            pending.append(pool.submit(write_frame, stage, f"{i:06d}", rgb, depth, mask, float_depth))
             objects = record.pop("objects")
             camera[str(i)] = record
             gt[str(i)] = [{k: v for k, v in o.items() if k != "px_count_visib"} for o in objects]
             info[str(i)] = [{"mask_id": o["mask_id"], "px_count_visib": o["px_count_visib"]} for o in objects]
             if bar is not None:
                 bar.update(1)
+        while pending:  # every image is on disk (or its error raised) before the chunk is moved into place
+            pending.popleft().result()
         for file, doc in (("scene_camera.json", camera), ("scene_gt.json", gt), ("scene_gt_info.json", info)):
             (stage / file).write_text(json.dumps(doc))  # compact: the C encoder
+
+
+def write_frame(stage: Path, key: str, rgb: np.ndarray, depth: np.ndarray, mask: np.ndarray, float_depth: bool) -> None:
+    """Encode and write one frame's images into the staged chunk folder ``stage``."""
+    write_png(stage / "rgb" / f"{key}.png", rgb)
+    write_png(stage / "depth" / f"{key}.png", depth_png(depth))
+    if float_depth:
+        np.save(stage / "depth_m" / f"{key}.npy", np.asarray(depth, dtype=np.float32))
+    write_png(stage / "mask" / f"{key}.png", mask)
 
 
 def describe(args: argparse.Namespace, scene: AuthoredScene) -> dict[str, Any]:

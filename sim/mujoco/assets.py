@@ -77,6 +77,7 @@ from the library's and the grass's chromaticities); library shapes keep their li
 # -- element names ---------------------------------------------------------------------
 FLOOR_GEOM = "floor"
 SENSOR_FLOOR_GEOM = "sensor_floor"
+VIEW_FLOOR_GEOM = "view_floor"
 """The part of the ground that the downward camera's depth and segmentation pass draws (sim.mujoco.sensor)."""
 QUADROTOR_BODY = "quadrotor"
 DOWN_CAMERA = "downward"
@@ -102,6 +103,8 @@ GROUP_COLLISION = 3
 """Collision geoms: never rendered."""
 GROUP_SENSOR_FLOOR = 4
 """The sensor floor: drawn in place of the floor by the downward camera's depth and segmentation pass only."""
+GROUP_VIEW_FLOOR = 5
+"""The view floor: the ground's central square, textured, drawn in place of the floor by the dataset's RGB pass."""
 
 DOWN_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_LANDMARK_VISUAL)
 CHASE_CAMERA_GROUPS: tuple[int, ...] = (GROUP_WORLD, GROUP_ROBOT_VISUAL, GROUP_LANDMARK_VISUAL)

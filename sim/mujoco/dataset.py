@@ -6,6 +6,13 @@ view: RGB, depth along the optical axis and instance ids, with the frame's
 BOP-like record (camera intrinsics and pose, every object's pose and visible
 pixels). The command that writes datasets around it, and the format, are
 :mod:`policies.experiments.render_dataset`.
+
+On a flat ground a frame whose view lies inside the ground's central square draws
+that square alone (:func:`sim.mujoco.scene.add_view_floor` for RGB, the sensor
+floor for depth and ids) instead of the whole ground, whose grid quads are most of
+a software rasterizer's time at small images: depth, ids and the records are the
+same, the RGB equals the whole ground's to rounding of the plane's vertices (at most
+1 DN, at about 0.02 % of the pixels). The environment's own images are not affected.
 """
 
 from __future__ import annotations
@@ -25,7 +32,8 @@ from sim.mujoco.catalog import resolve_objects
 from sim.mujoco.config import CameraConfig, SceneConfig
 from sim.mujoco.fidelity import FidelityConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
-from sim.mujoco.scene import build_scene, compile_spec
+from sim.mujoco.scene import PLANE_THICKNESS, add_view_floor, build_scene, compile_spec, plane_cell
+from sim.mujoco.sensor import view_inside_square
 from sim.mujoco.terrain import terrain_heights
 
 MM_PER_M = 1000.0
@@ -82,11 +90,24 @@ class DatasetRenderer:
             distractor_positions=np.asarray(scene.distractors, dtype=float).reshape(-1, 2),
             distractor_yaws=np.asarray(scene.distractor_yaws, dtype=float),
         )
+        floors = (scene.terrain is None or scene.terrain.flat) and add_view_floor(spec, self.scene_config)
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         self.renderer = OffscreenRenderer(self.model, width, height)
         self.camera = camera_id(self.model, A.DOWN_CAMERA)
         self.option = groups_option(A.DOWN_CAMERA_GROUPS)
+        self._floor_options: tuple[mujoco.MjvOption, mujoco.MjvOption] | None = None
+        self._floor_reach = 0.0
+        if floors:
+            # Inside the floors' inner cells (a whole cell in from their edge) they are drawn as the ground is.
+            def floor(group: int) -> mujoco.MjvOption:
+                return groups_option([group if g == A.GROUP_WORLD else g for g in A.DOWN_CAMERA_GROUPS])
+
+            self._floor_options = (floor(A.GROUP_VIEW_FLOOR), floor(A.GROUP_SENSOR_FLOOR))
+            cell = plane_cell(self.scene_config.ground_half_size, PLANE_THICKNESS)
+            self._floor_reach = self.scene_config.sensor_floor_half_size - 2.0 * cell
+        half_tan = np.tan(np.radians(float(self.model.cam_fovy[self.camera])) / 2.0)
+        self._half_tans = (float(half_tan * width / height), float(half_tan))
         self.intrinsics: Intrinsics = intrinsics_from_fovy(camera.fovy_deg, width, height)
         self.objects = self._instances(landmarks, distractors)
         places = np.array([o["xy"] for o in self.objects], dtype=float).reshape(-1, 2)
@@ -136,8 +157,14 @@ class DatasetRenderer:
         self.data.mocap_quat[self._quad] = [np.cos(yaw / 2.0), 0.0, 0.0, np.sin(yaw / 2.0)]
         mujoco.mj_forward(self.model, self.data)
         w, h = self.width, self.height
-        rgb = self.renderer.rgb(self.data, self.camera, w, h, self.option)
-        depth, ids = self.renderer.depth_and_segmentation(self.data, self.camera, w, h, self.option, self.labels)
+        rgb_option = depth_option = self.option
+        cam = self.camera
+        if self._floor_options is not None and view_inside_square(
+            self.data.cam_xpos[cam], self.data.cam_xmat[cam], *self._half_tans, self._floor_reach
+        ):
+            rgb_option, depth_option = self._floor_options
+        rgb = self.renderer.rgb(self.data, cam, w, h, rgb_option)
+        depth, ids = self.renderer.depth_and_segmentation(self.data, cam, w, h, depth_option, self.labels)
         if self.fidelity.name != "ideal":
             rng = np.random.default_rng([seed, index, 1])
             rgb = add_rgb_noise(rgb, self.fidelity.detector.rgb_noise_std, rng)

@@ -295,6 +295,31 @@ def add_sensor_floor(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     )
 
 
+def add_view_floor(spec: mujoco.MjSpec, config: SceneConfig) -> bool:
+    """The view floor: the sensor floor's square and grid with the ground's material, for RGB images.
+
+    Drawn in place of the ground (group :data:`~sim.mujoco.assets.GROUP_VIEW_FLOOR`)
+    where the view lies inside it, it gives the ground's look at the cost of its
+    central cells only (the full ground is tens of thousands of grid quads, most of a
+    software rasterizer's time at small images); the same texture and cell size, so
+    the images match the ground's to rounding of its vertices (at most 1 DN, at a few
+    pixels of a frame). For a flat ground only; returns whether it was added.
+    """
+    half = config.sensor_floor_half_size
+    if half <= 0 or half >= config.ground_half_size:
+        return False
+    spec.worldbody.add_geom(
+        name=A.VIEW_FLOOR_GEOM,
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        size=[half, half, plane_cell(config.ground_half_size, PLANE_THICKNESS)],
+        material="ground",
+        group=A.GROUP_VIEW_FLOOR,
+        contype=0,
+        conaffinity=0,
+    )
+    return True
+
+
 def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> mujoco.MjsBody:
     """The quadrotor: a mocap body at the flight altitude with its two cameras.
 

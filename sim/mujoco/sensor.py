@@ -28,6 +28,36 @@ from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import geom_vertices_in_body
 
 
+def view_inside_square(position: np.ndarray, xmat: np.ndarray, half_tan_x: float, half_tan_y: float,
+                       reach: float) -> bool:  # fmt: skip
+    """Whether every ground point a camera sees lies within [−reach, reach]² of the plane z = 0.
+
+    The view's ground footprint is the convex quadrilateral of its four corner
+    rays' ground points, so it lies in the square if they do.
+
+    Args:
+        position: The camera's world position (3,), metres.
+        xmat: Its orientation (9,) row-major; columns x (right), y (up), z (backwards), OpenGL axes.
+        half_tan_x: Tangent of half the horizontal field of view.
+        half_tan_y: Tangent of half the vertical field of view.
+        reach: Half-side of the square, metres.
+
+    """
+    px, py, pz = np.asarray(position).tolist()
+    m = np.asarray(xmat).ravel().tolist()
+    if pz <= 0:
+        return False
+    for sx in (-half_tan_x, half_tan_x):
+        for sy in (-half_tan_y, half_tan_y):
+            dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
+            if dz >= 0:
+                return False
+            s = pz / dz
+            if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
+                return False
+    return True
+
+
 @dataclass(frozen=True)
 class SensorReading:
     """One measurement of the downward camera.
@@ -107,27 +137,11 @@ class RenderedSensor:
         self._half_tan = math.tan(math.radians(float(model.cam_fovy[self.camera_id])) / 2.0)
 
     def sees_sensor_floor_only(self, data: mujoco.MjData) -> bool:
-        """Whether every ground point the camera sees now lies within the sensor floor's inner cells.
-
-        The view's ground footprint is the convex quadrilateral of its four corner
-        rays' ground points, so it lies in the square if they do.
-        """
+        """Whether every ground point the camera sees now lies within the sensor floor's inner cells."""
         if self.floor_option is None:
             return False
-        px, py, pz = data.cam_xpos[self.camera_id].tolist()
-        m = data.cam_xmat[self.camera_id].tolist()  # columns: camera x (right), y (up), z (backwards), OpenGL axes
-        t, reach = self._half_tan, self.floor_reach
-        if pz <= 0:
-            return False
-        for sx in (-t, t):
-            for sy in (-t, t):
-                dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
-                if dz >= 0:
-                    return False
-                s = pz / dz
-                if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
-                    return False
-        return True
+        t = self._half_tan
+        return view_inside_square(data.cam_xpos[self.camera_id], data.cam_xmat[self.camera_id], t, t, self.floor_reach)
 
     def images(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
         """Render now: ``(true depth (H, W) metres, labels (H, W))``."""
