@@ -11,8 +11,10 @@ from perception.association import (
     AssociationConfig,
     BiasTracker,
     LandmarkPrediction,
+    Lookalikes,
     associate,
     association_probabilities,
+    clutter_log_excess,
 )
 from perception.camera import CameraPose, intrinsics_from_fovy, project
 from perception.rgb_detector import RGBDetectorConfig, expected_chromaticity, ground_points
@@ -22,16 +24,21 @@ OPEN = AssociationConfig(individual_probability=1 - 1e-12, joint_probability=1 -
 """Gates so wide that every assignment is weighed (the brute-force reference weighs them all)."""
 
 
-def _brute_force(points, var, prediction, config):
-    """Every partial one-to-one assignment, its density from scipy, normalized; pair probabilities (m, n)."""
+def _brute_force(points, var, prediction, config, clutter=None):
+    """Every partial one-to-one assignment, its density from scipy, normalized; pair probabilities (m, n).
+
+    ``clutter``: each blob's clutter density (m,) (default: ``config.clutter_density`` for all).
+    """
     m, n = len(points), len(prediction.mean)
+    clutter = np.full(m, config.clutter_density) if clutter is None else np.asarray(clutter)
     weights, hyps = [], []
     for chosen in itertools.product(range(-1, n), repeat=m):
         used = [j for j in chosen if j >= 0]
         if len(used) != len(set(used)):
             continue
         pairs = [(i, j) for i, j in enumerate(chosen) if j >= 0]
-        w = config.clutter_density ** (m - len(pairs))
+        explained = {i for i, _ in pairs}
+        w = np.prod([clutter[i] for i in range(m) if i not in explained])
         if pairs:
             bs, js = [b for b, _ in pairs], [j for _, j in pairs]
             cov = prediction.cov[np.ix_(js, js)] + np.diag(np.full(len(js), var))
@@ -58,6 +65,37 @@ def test_probabilities_match_a_brute_force_sum_over_assignments():
         got = association_probabilities(points, 0.04, prediction, OPEN)
         assert np.allclose(got, _brute_force(points, 0.04, prediction, OPEN), atol=1e-9)
         assert np.all(got.sum(axis=1) <= 1 + 1e-12) and np.all(got.sum(axis=0) <= 1 + 1e-12)
+
+
+def test_lookalikes_weigh_each_blob_with_its_own_clutter_density():
+    # Declared look-alikes without colours add their density to every blob's clutter (brute force per blob).
+    rng = np.random.default_rng(2)
+    mean = rng.uniform(-2, 2, (3, 2))
+    prediction = LandmarkPrediction.independent(mean, 0.4, bias_std=0.8)
+    points = mean + rng.normal(0, 0.5, (3, 2))
+    lookalikes = prediction._replace(lookalikes=Lookalikes(np.array([0.02, 0.05])))
+    got = association_probabilities(points, 0.04, lookalikes, OPEN)
+    assert np.allclose(got, _brute_force(points, 0.04, prediction, OPEN, np.full(3, 0.01 + 0.07)), atol=1e-9)
+    assert not np.allclose(got, association_probabilities(points, 0.04, prediction, OPEN))
+
+
+def test_copies_of_a_landmark_raise_the_clutter_of_its_colour_and_reject_an_ambiguous_blob():
+    # One landmark under an unknown 1.27 m bias; a blob of its colour 2.4 m from where it is expected.
+    config = AssociationConfig()
+    colour = np.array([[0.45, 0.33]])
+    prediction = LandmarkPrediction.independent(np.zeros((1, 2)), 0.5, bias_std=1.27)._replace(chroma=colour)
+    blob = np.array([[2.4, 0.0]])
+    copy = Lookalikes(np.array([1.0 / 400.0]), colour)  # one copy in a 20 m square
+    other = Lookalikes(np.array([1.0 / 400.0]), np.array([[0.25, 0.45]]))
+    excess = clutter_log_excess(config, copy, 2, np.array([colour[0], [0.25, 0.45]]))
+    assert excess[0] > 1.0 and excess[1] < 1e-5  # a blob of the copy's colour, and one of another colour
+    assert clutter_log_excess(config, other, 1, colour)[0] < 1e-5
+    assert list(associate(blob, 0.04, prediction, config, colour)) == [0]
+    assert list(associate(blob, 0.04, prediction._replace(lookalikes=other), config, colour)) == [0]
+    assert list(associate(blob, 0.04, prediction._replace(lookalikes=copy), config, colour)) == [-1]
+    # near the prediction the blob is still most probably the landmark
+    near = np.array([[0.5, 0.0]])
+    assert list(associate(near, 0.04, prediction._replace(lookalikes=copy), config, colour)) == [0]
 
 
 def test_a_shared_bias_keeps_the_view_together():

@@ -91,3 +91,20 @@ def test_colour_keeps_a_blob_of_another_colour_off_a_landmark():
     told = blind._replace(chroma=expected_chromaticity(np.array([[0.62, 0.42, 0.22, 1.0]]), cfg))
     labels = detect_rgb(img, told, intr, pose, cfg, np.random.default_rng(0))
     assert labels[50, 50] == BACKGROUND and labels[15, 15] == 0
+
+
+def test_the_rgb_detector_is_told_the_declared_distractors():
+    # At harsh the association counts each distractor as clutter of its colour, one per the landmark area.
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, fidelity="harsh", distractors=3)
+    bare = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, fidelity="harsh")
+    try:
+        env.reset(seed=0)
+        bare.reset(seed=0)
+        lookalikes = env._tracking.lookalikes
+        assert lookalikes.density == pytest.approx(np.full(3, 1.0 / (2.0 * env.task.bound) ** 2))
+        # the default catalog is the landmarks' own: distractor k looks like landmark k
+        assert np.allclose(lookalikes.chroma[:2], env._tracking.chroma)
+        assert bare._tracking.lookalikes is None
+    finally:
+        env.close()
+        bare.close()
