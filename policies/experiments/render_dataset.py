@@ -28,8 +28,10 @@ along a policy's flights in the scene instead (:func:`policy_views`, nadir, head
 ``--float-depth`` adds ``CHUNK/depth_m/FRAME.npy``, float32 metres. Each chunk is built aside and moved into
 place whole (:func:`sim.io.staged_dir`) under the folder's lock (one writer), so a
 killed run loses at most the chunk it was in, and the same command resumes it.
-``--bench`` measures frames per second (render, encode, write; one process) at
-100 × 100 and 640 × 480 and merges them into ``outputs/bench.json``.
+A chunk's images are encoded and written by a small thread pool while the next frames
+render (OpenCV releases the GIL; still one process). ``--bench`` measures frames per
+second (render, encode, write) at 100 × 100 and 640 × 480 and merges them into
+``outputs/bench.json``.
 
     python scripts/render_dataset.py --scene my_scene --frames 1000 --out outputs/dataset
     python scripts/render_dataset.py --scene my_scene --frames 1000 --size 640 480 --fidelity realistic --out d

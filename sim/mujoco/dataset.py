@@ -65,10 +65,11 @@ class DatasetRenderer:
         scene_config: SceneConfig | None = None,
     ) -> None:
         base = scene_config or SceneConfig()
-        # The offscreen buffer is sized from the camera resolution: the larger side.
+        # The offscreen buffer is sized from the camera resolution: the larger side. No chase view is
+        # rendered here, so the buffer is no larger than the frame (a larger one slows every pass on llvmpipe).
         size = max(width, height, base.camera.resolution)
         camera = CameraConfig(base.camera.altitude, base.camera.footprint_half_side, size)
-        self.scene_config = replace(base, camera=camera)
+        self.scene_config = replace(base, camera=camera, chase_width=size, chase_height=size)
         self.scene = scene
         self.width, self.height = width, height
         self.fidelity = FidelityConfig.preset(fidelity)
