@@ -77,8 +77,9 @@ from the library's and the grass's chromaticities); library shapes keep their li
 # -- element names ---------------------------------------------------------------------
 FLOOR_GEOM = "floor"
 SENSOR_FLOOR_GEOM = "sensor_floor"
-VIEW_FLOOR_GEOM = "view_floor"
 """The part of the ground that the downward camera's depth and segmentation pass draws (sim.mujoco.sensor)."""
+VIEW_FLOOR_GEOM = "view_floor"
+"""The same part of the ground, textured, that the dataset's RGB pass draws (sim.mujoco.dataset)."""
 QUADROTOR_BODY = "quadrotor"
 DOWN_CAMERA = "downward"
 """The quadrotor's downward depth + segmentation camera."""
