@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import trimesh
 
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.catalog import resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
 from sim.mujoco.fidelity import FidelityConfig
 from sim.mujoco.scene import build_scene, compile_spec, library_objects, step_warnings
 
-LIBRARY_PATHS = [str(A.library_mesh_path(n)) for n in A.LANDMARK_LIBRARY]
+LIBRARY_PATHS = [str(assets.library_mesh_path(n)) for n in assets.LANDMARK_LIBRARY]
 
 
 def episode(n=5, horizon=12, fidelity="harsh", seed=3, **kwargs):
@@ -42,7 +42,7 @@ def box(tmp_path, name, extents, suffix=".obj"):
 
 def test_library_given_as_paths_is_the_library():
     assert resolve_objects(LIBRARY_PATHS) == library_objects()
-    assert resolve_objects(A.MESH_DIR) == library_objects(sorted(A.LANDMARK_LIBRARY))  # a folder: name order
+    assert resolve_objects(assets.MESH_DIR) == library_objects(sorted(assets.LANDMARK_LIBRARY))  # a folder: name order
 
 
 @pytest.mark.parametrize("fidelity", ["ideal", "harsh"])
@@ -69,9 +69,9 @@ def test_user_meshes_compile_step_and_keep_their_own_footprint_and_default_calib
 
 def test_a_library_shape_under_another_name_keeps_its_calibration(tmp_path):
     copy = tmp_path / "my_barrel.stl"
-    copy.write_bytes(A.library_mesh_path("barrel").read_bytes())
+    copy.write_bytes(assets.library_mesh_path("barrel").read_bytes())
     (obj,) = resolve_objects([copy])
-    assert (obj.name, obj.calibration, obj.rgba) == ("my_barrel", "barrel", A.LANDMARK_RGBA["barrel"])
+    assert (obj.name, obj.calibration, obj.rgba) == ("my_barrel", "barrel", assets.LANDMARK_RGBA["barrel"])
     _, env = episode(n=1, horizon=1, fidelity="realistic", objects=[copy])
     assert env._shared[0] == FidelityConfig.preset("realistic").shared_variance_of("barrel")
 

@@ -10,7 +10,7 @@ import pytest
 
 import sim.mujoco  # noqa: F401  (GL backend first)
 from perception.depth import StereoDepthConfig
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.consistency import BiasComponent, ConsistencyFilter, nees, nees_interval
 from sim.mujoco.env import FlightState, LandmarkLocalizationMuJoCoEnv, plan_flight
 from sim.mujoco.fidelity import PRESETS, FidelityConfig
@@ -221,7 +221,7 @@ def test_nees_of_a_consistent_filter_lies_in_the_interval_and_an_overconfident_o
 def test_the_chase_camera_keeps_its_world_orientation():
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, fidelity="realistic")
     try:
-        cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, A.CHASE_CAMERA)
+        cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, assets.CHASE_CAMERA)
         env.reset(seed=0)
         before = env.data.cam_xmat[cam].copy()
         env.data.mocap_quat[env._quad_mocap] = [0.98, 0.2, 0.0, 0.0]

@@ -12,7 +12,7 @@ import pytest
 import sim
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.benchmark import bare_render_frames_per_s, benchmark_mujoco_env, render_share
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv as _Env
 from sim.mujoco.fidelity import IDEAL_MEASUREMENT, FidelityConfig, with_depth_noise
@@ -160,7 +160,7 @@ def test_every_detection_is_near_its_landmark_over_random_episodes():
 def test_step_flies_then_senses_and_sense_never_moves_the_quadrotor():
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2, fidelity=NO_NOISE)
     env.reset(seed=0, options={"landmarks": [[0.0, 0.0], [9.0, 9.0]], "agent": [0.0, 0.0]})
-    quad = env.model.body_mocapid[env.model.body(A.QUADROTOR_BODY).id]
+    quad = env.model.body_mocapid[env.model.body(assets.QUADROTOR_BODY).id]
     env.step([1.0, 0.0])
     np.testing.assert_allclose(env.data.mocap_pos[quad], [3.0, 0.0, env.scene_config.camera.altitude])
     np.testing.assert_allclose(env.camera_pose().position[:2], [3.0, 0.0], atol=1e-9)

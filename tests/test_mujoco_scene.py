@@ -21,8 +21,7 @@ from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import detect_landmarks
 from policies.experiments import author_scene
 from sim.io import OUTPUT_MARKER
-from sim.mujoco import assets as A
-from sim.mujoco import meshes
+from sim.mujoco import assets, meshes
 from sim.mujoco.asset_library import write_assets
 from sim.mujoco.authoring import check_authored_layout, write_scene_files
 from sim.mujoco.config import CameraConfig, SceneConfig
@@ -53,13 +52,13 @@ def scene(objects, positions, yaws=None, config=CFG):
 def labels_of(model, n):
     labels = np.full(model.ngeom, -1, dtype=np.int32)
     for j in range(n):
-        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))] = j
+        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(j))] = j
     return labels
 
 
 def down_view(renderer, model, data, labels):
     return renderer.depth_and_segmentation(
-        data, camera_id(model, A.DOWN_CAMERA), RES, RES, groups_option(A.DOWN_CAMERA_GROUPS), labels
+        data, camera_id(model, assets.DOWN_CAMERA), RES, RES, groups_option(assets.DOWN_CAMERA_GROUPS), labels
     )
 
 
@@ -69,11 +68,11 @@ def library():
 
 
 def test_committed_scene_loads_and_steps_without_warnings():
-    model = mujoco.MjModel.from_xml_path(str(A.ASSETS_DIR / A.SCENE_FILE))
-    assert model.nmocap == len(A.LANDMARK_LIBRARY) + 1
+    model = mujoco.MjModel.from_xml_path(str(assets.ASSETS_DIR / assets.SCENE_FILE))
+    assert model.nmocap == len(assets.LANDMARK_LIBRARY) + 1
     assert step_warnings(model) == {}
-    robot = mujoco.MjModel.from_xml_path(str(A.ASSETS_DIR / A.ROBOT_FILE))
-    assert mujoco.mj_name2id(robot, mujoco.mjtObj.mjOBJ_CAMERA, A.DOWN_CAMERA) >= 0
+    robot = mujoco.MjModel.from_xml_path(str(assets.ASSETS_DIR / assets.ROBOT_FILE))
+    assert mujoco.mj_name2id(robot, mujoco.mjtObj.mjOBJ_CAMERA, assets.DOWN_CAMERA) >= 0
     assert step_warnings(robot) == {}
 
 
@@ -82,23 +81,25 @@ def test_committed_assets_are_what_the_generator_writes(tmp_path):
     written = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.is_file())
     # The twins' calibrations come from their own command (policies.experiments.twin_calibration).
     committed = sorted(
-        p.relative_to(A.ASSETS_DIR) for p in A.ASSETS_DIR.rglob("*") if p.is_file() and A.TWIN_DIR not in p.parents
+        p.relative_to(assets.ASSETS_DIR)
+        for p in assets.ASSETS_DIR.rglob("*")
+        if p.is_file() and assets.TWIN_DIR not in p.parents
     )
     assert written == committed
     for rel in written:
-        assert (tmp_path / rel).read_bytes() == (A.ASSETS_DIR / rel).read_bytes(), f"assets/{rel} is stale"
+        assert (tmp_path / rel).read_bytes() == (assets.ASSETS_DIR / rel).read_bytes(), f"assets/{rel} is stale"
 
 
 def test_committed_assets_are_small_and_documented():
-    total = sum(p.stat().st_size for p in A.ASSETS_DIR.rglob("*") if p.is_file())
+    total = sum(p.stat().st_size for p in assets.ASSETS_DIR.rglob("*") if p.is_file())
     assert total < 400_000
-    readme = (A.ASSETS_DIR / "README.md").read_text()
-    for name in (*A.LANDMARK_LIBRARY, A.QUADROTOR_MESH):
+    readme = (assets.ASSETS_DIR / "README.md").read_text()
+    for name in (*assets.LANDMARK_LIBRARY, assets.QUADROTOR_MESH):
         assert f"| {name} |" in readme
-        mesh = load_mesh(A.library_mesh_path(name))
+        mesh = load_mesh(assets.library_mesh_path(name))
         assert mesh.is_watertight
         assert abs(mesh.bounds[0, 2]) < 1e-6  # base at z = 0
-    assert (A.ASSETS_DIR / "LICENSE").is_file()
+    assert (assets.ASSETS_DIR / "LICENSE").is_file()
 
 
 def test_in_memory_scene_defaults(library):
@@ -140,7 +141,7 @@ def test_segmentation_ids_match_landmark_geoms(library):
     assert np.all(depth[seg >= 0] <= CFG.camera.altitude + 1e-4)
     assert depth[seg >= 0].mean() < CFG.camera.altitude - 0.1
     np.testing.assert_allclose(depth[seg == -1], CFG.camera.altitude, atol=1e-3)
-    pose = CameraPose.from_opengl(data.cam_xpos[camera_id(model, A.DOWN_CAMERA)], np.eye(3))
+    pose = CameraPose.from_opengl(data.cam_xpos[camera_id(model, assets.DOWN_CAMERA)], np.eye(3))
     assert detect_landmarks(depth, seg, intr, pose, 6).detected.all()
 
 
@@ -153,7 +154,7 @@ def test_back_projected_centre_accuracy_for_every_library_object(library):
     for obj in library:
         model, data = scene([obj], np.zeros((1, 2)))
         labels = labels_of(model, 1)
-        cid = camera_id(model, A.DOWN_CAMERA)
+        cid = camera_id(model, assets.DOWN_CAMERA)
         poses = [*fixed, *rng.uniform(-IN_VIEW, IN_VIEW, (POSES_PER_OBJECT, 2))]
         errors = []
         with OffscreenRenderer(model, RES, RES) as renderer:
@@ -180,14 +181,16 @@ def test_render_larger_than_buffer_grows_it(library):
     model, data = scene(library[:1], [[0.0, 0.0]])
     with OffscreenRenderer(model, 64, 64) as renderer:
         small = renderer.buffer_size
-        big = renderer.rgb(data, camera_id(model, A.CHASE_CAMERA), 1024, 768, groups_option(A.CHASE_CAMERA_GROUPS))
+        big = renderer.rgb(
+            data, camera_id(model, assets.CHASE_CAMERA), 1024, 768, groups_option(assets.CHASE_CAMERA_GROUPS)
+        )
         assert big.shape == (768, 1024, 3)
         assert renderer.buffer_size[0] >= 1024 and renderer.buffer_size[1] >= 768 >= small[1]
         assert big.std() > 0  # not a blank frame
         depth, _ = down_view(renderer, model, data, labels_of(model, 1))
         assert depth.shape == (RES, RES)
     with pytest.raises(RuntimeError, match="closed"):
-        renderer.rgb(data, 0, 8, 8, groups_option(A.CHASE_CAMERA_GROUPS))
+        renderer.rgb(data, 0, 8, 8, groups_option(assets.CHASE_CAMERA_GROUPS))
 
 
 def test_backend_error_names_system_packages():
@@ -376,7 +379,7 @@ def test_author_scene_script(tmp_path):
     (tmp_path / "layout.json").write_text(json.dumps(layout))
     run = author("--meshes", tmp_path / "rock.stl", "--landmarks", "3", "--out", tmp_path / "a")
     assert run.returncode == 0, run.stderr
-    assert mujoco.MjModel.from_xml_path(str(tmp_path / "a" / A.SCENE_FILE)).nmocap == 4
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "a" / assets.SCENE_FILE)).nmocap == 4
     args = ["--meshes", tmp_path / "rock.stl", "--layout", tmp_path / "layout.json", "--landmarks", "2"]
     run = author(*args, "--out", tmp_path / "b")
     assert run.returncode == 0, run.stderr
@@ -510,7 +513,7 @@ def test_non_ascii_mesh_names_are_unique_deterministic_and_mjcf_safe(tmp_path):
     assert names[0].startswith("a_") and names[1].startswith("o_")
     run = author("--meshes", *paths[:2], "--out", tmp_path / "scene")
     assert run.returncode == 0, run.stderr
-    assert mujoco.MjModel.from_xml_path(str(tmp_path / "scene" / A.SCENE_FILE)).nmocap == 3
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "scene" / assets.SCENE_FILE)).nmocap == 3
 
 
 def test_duplicate_mesh_names(tmp_path):
@@ -548,15 +551,15 @@ def test_scene_builder_rejects_bad_objects(library):
 def test_the_sensor_floor_is_the_grounds_grid_in_its_own_group():
     library = library_objects()[:1]
     model = compile_spec(build_scene(library, np.zeros((1, 2)), CFG))
-    floor = model.geom(A.SENSOR_FLOOR_GEOM)
-    ground = model.geom(A.FLOOR_GEOM)
-    assert floor.group[0] == A.GROUP_SENSOR_FLOOR and floor.contype[0] == floor.conaffinity[0] == 0
+    floor = model.geom(assets.SENSOR_FLOOR_GEOM)
+    ground = model.geom(assets.FLOOR_GEOM)
+    assert floor.group[0] == assets.GROUP_SENSOR_FLOOR and floor.contype[0] == floor.conaffinity[0] == 0
     assert floor.size[0] == CFG.sensor_floor_half_size < CFG.ground_half_size
     # Its cells are the ground's: MuJoCo's cell for the ground's size and spacing.
     assert floor.size[2] == max(ground.size[2], ground.size[0] / (mujoco.mjMAXPLANEGRID - 2))
-    assert A.GROUP_SENSOR_FLOOR not in A.DOWN_CAMERA_GROUPS + A.CHASE_CAMERA_GROUPS
+    assert assets.GROUP_SENSOR_FLOOR not in assets.DOWN_CAMERA_GROUPS + assets.CHASE_CAMERA_GROUPS
     for config in (SceneConfig(sensor_floor_half_size=0.0), SceneConfig(ground_half_size=20.0)):
         model = compile_spec(build_scene(library, np.zeros((1, 2)), config))
-        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.SENSOR_FLOOR_GEOM) == -1
+        assert mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.SENSOR_FLOOR_GEOM) == -1
     with pytest.raises(ValueError, match="sensor_floor_half_size"):
         SceneConfig(sensor_floor_half_size=-1.0)

@@ -22,7 +22,7 @@ STEP = textwrap.dedent("""
     import json, sys
     import numpy as np
     import sim, policies
-    from sim.mujoco import assets as A
+    from sim.mujoco import assets
     from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
     from policies.checkpoints import checkpoint_path
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=2)
@@ -32,8 +32,8 @@ STEP = textwrap.dedent("""
     print(json.dumps({
         "sim": sim.__file__,
         "policies": policies.__file__,
-        "assets": str(A.ASSETS_DIR),
-        "scene": str(A.ASSETS_DIR / A.SCENE_FILE),
+        "assets": str(assets.ASSETS_DIR),
+        "scene": str(assets.ASSETS_DIR / assets.SCENE_FILE),
         "measured": info["measured"].tolist(),
         "checkpoint": str(checkpoint_path("ppo-att-square", 5, 0)),
     }))

@@ -9,7 +9,7 @@ import trimesh
 from scipy.spatial import cKDTree
 
 from policies.experiments import author_scene, render_dataset
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.authoring import read_scene
 from sim.mujoco.dataset import DatasetRenderer
 
@@ -19,7 +19,7 @@ def authored_scene(folder, *extra):
     trimesh.creation.box(extents=(0.7, 0.4, 0.3)).export(str(folder / "slab.stl"))
     trimesh.creation.icosphere(radius=0.25).export(str(folder / "ball.ply"))
     (folder / "layout.json").write_text('{"landmarks": [[0.0, 0.0], [1.0, 0.5]]}')
-    argv = ["--meshes", str(A.library_mesh_path("crate")), str(folder / "slab.stl"), "--layout",
+    argv = ["--meshes", str(assets.library_mesh_path("crate")), str(folder / "slab.stl"), "--layout",
             str(folder / "layout.json"), "--keep-scale", "--distractors", "1", "--bound", "2",
             "--distractor-meshes", str(folder / "ball.ply"), "--out", str(folder / "scene"), *extra]  # fmt: skip
     assert author_scene.main(argv) == 0

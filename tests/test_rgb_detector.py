@@ -16,7 +16,7 @@ from perception.rgb_detector import (
     find_blobs,
     foreground_mask,
 )
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.flight import NADIR_CAMERA
 
 INTR = intrinsics_from_fovy(math.degrees(2 * math.atan(2 / 6)), 100, 100)
@@ -24,8 +24,8 @@ GRASS = ((99, 120, 85), (92, 112, 79))
 LAYOUT = np.array([[-1.1, -1.0], [1.0, -1.1], [1.1, 1.0], [-1.0, 1.1], [0.0, 0.0]])
 """Five landmarks, all fully inside the 4 m × 4 m footprint of a camera at (0.2, −0.1, 6)."""
 CAMERA_XY = (0.2, -0.1)
-OBJECTS = A.LANDMARK_LIBRARY[:5]
-RGBA = [A.LANDMARK_RGBA[name] for name in OBJECTS]
+OBJECTS = assets.LANDMARK_LIBRARY[:5]
+RGBA = [assets.LANDMARK_RGBA[name] for name in OBJECTS]
 """The rendered scene's objects and their material colours."""
 
 
@@ -86,14 +86,14 @@ def rendered():
     yaws = np.array([0.3, 1.2, 0.0, 2.0, 0.7])
     model = compile_spec(build_scene(objects, LAYOUT, config, yaws=yaws))
     data = mujoco.MjData(model)
-    quad = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)])
+    quad = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, assets.QUADROTOR_BODY)])
     data.mocap_pos[quad] = [CAMERA_XY[0], CAMERA_XY[1], config.camera.altitude]
     mujoco.mj_forward(model, data)
     geom_labels = np.full(model.ngeom, BACKGROUND, dtype=np.int32)
     for j in range(len(LAYOUT)):
-        geom_labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))] = j
-    cam = camera_id(model, A.DOWN_CAMERA)
-    option = groups_option(A.DOWN_CAMERA_GROUPS)
+        geom_labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(j))] = j
+    cam = camera_id(model, assets.DOWN_CAMERA)
+    option = groups_option(assets.DOWN_CAMERA_GROUPS)
     with OffscreenRenderer(model, 100, 100) as renderer:
         rgb = renderer.rgb(data, cam, 100, 100, option)
         depth, labels = renderer.depth_and_segmentation(data, cam, 100, 100, option, geom_labels)

@@ -74,7 +74,7 @@ def test_an_authored_scene_keeps_its_terrain(tmp_path):
     import mujoco
 
     from policies.experiments import author_scene
-    from sim.mujoco import assets as A
+    from sim.mujoco import assets
     from sim.mujoco.authoring import read_scene
     from sim.mujoco.distractors import DistractorConfig
 
@@ -89,13 +89,13 @@ def test_an_authored_scene_keeps_its_terrain(tmp_path):
     scene = read_scene(out)
     assert scene.terrain is not None and scene.terrain.amplitude == 1.0
     written = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))
-    assert written.geom(A.FLOOR_GEOM).type == mujoco.mjtGeom.mjGEOM_HFIELD
+    assert written.geom(assets.FLOOR_GEOM).type == mujoco.mjtGeom.mjGEOM_HFIELD
     config = DistractorConfig(1, scene.distractor_objects, scene.distractors, scene.distractor_yaws)
     env = LandmarkLocalizationMuJoCoEnv(n_landmarks=3, objects=list(scene.objects), terrain=scene.terrain,
                                         distractors=config, landmark_yaws=scene.yaws, bound=8.0)  # fmt: skip
     try:
         env.reset(seed=0, options={"landmarks": [list(p) for p in scene.landmarks]})
-        for name in (A.landmark_body(0), A.landmark_body(2), A.distractor_body(0)):
+        for name in (assets.landmark_body(0), assets.landmark_body(2), assets.distractor_body(0)):
             mocap = env.model.body_mocapid[env.model.body(name).id]
             assert np.allclose(env.data.mocap_pos[mocap], written.body(name).pos, atol=1e-6), name
     finally:

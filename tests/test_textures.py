@@ -103,7 +103,7 @@ def test_an_authored_scene_keeps_textures_and_its_ground(tmp_path):
     import mujoco
 
     from policies.experiments import author_scene
-    from sim.mujoco import assets as A
+    from sim.mujoco import assets
     from sim.mujoco.authoring import read_scene
     from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 
@@ -122,12 +122,14 @@ def test_an_authored_scene_keeps_textures_and_its_ground(tmp_path):
     # The written scene.xml (MuJoCo reads the OBJ and the PNG) and the env built from world.json look the same.
     model = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))
     data = mujoco.MjData(model)
-    body = model.body(A.landmark_body(0))
+    body = model.body(assets.landmark_body(0))
     data.mocap_quat[model.body_mocapid[body.id]] = [1.0, 0.0, 0.0, 0.0]
     mujoco.mj_forward(model, data)
     renderer = OffscreenRenderer(model, 100, 100)
     try:
-        written = renderer.rgb(data, camera_id(model, A.DOWN_CAMERA), 100, 100, groups_option(A.DOWN_CAMERA_GROUPS))
+        written = renderer.rgb(
+            data, camera_id(model, assets.DOWN_CAMERA), 100, 100, groups_option(assets.DOWN_CAMERA_GROUPS)
+        )
     finally:
         renderer.close()
     env_rgb, _ = nadir_rgb(list(scene.objects), scene.ground)

@@ -6,9 +6,9 @@ import pytest
 import trimesh
 
 from policies.experiments import transfer
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 
-LIBRARY_PATHS = [str(A.library_mesh_path(n)) for n in A.LANDMARK_LIBRARY]
+LIBRARY_PATHS = [str(assets.library_mesh_path(n)) for n in assets.LANDMARK_LIBRARY]
 
 
 @pytest.fixture(scope="module")

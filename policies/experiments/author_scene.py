@@ -30,7 +30,7 @@ import numpy as np
 from policies.episodes import parse_episode_sets
 from sim.dynamics import as_points
 from sim.io import check_output_location, read_json_file, staged_dir
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.authoring import check_authored_layout, place_distractors, random_layout, write_scene_files
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import load_user_meshes
@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
             write_scene_files(stage, meshes, positions, yaws, distractor_meshes=distractor_meshes[:k] if k else (),
                               distractor_positions=distractors, distractor_yaws=distractor_yaws,
                               ground=check_ground(args.ground), terrain=terrain)  # fmt: skip
-        scene = args.out / A.SCENE_FILE
+        scene = args.out / assets.SCENE_FILE
     except (ValueError, OSError) as exc:
         message = " ".join(str(exc).split())  # one line, whatever the cause (MuJoCo's errors span lines)
         print(f"error: {message}", file=sys.stderr)

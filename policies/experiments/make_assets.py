@@ -15,14 +15,14 @@ import sys
 from pathlib import Path
 
 from sim.io import staged_dir
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.asset_library import write_assets
 
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; returns the exit code (2 for bad input)."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=A.ASSETS_DIR, help="asset folder (default: assets/)")
+    parser.add_argument("--out", type=Path, default=assets.ASSETS_DIR, help="asset folder (default: assets/)")
     args = parser.parse_args(argv)
     try:
         with staged_dir(args.out) as stage:

@@ -45,7 +45,7 @@ from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, load_episode_file
 from policies.rollouts import model_actor
 from sim.io import atomic_write_json
 from sim.landmark_env import make_task, observation_space
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.catalog import expand_catalog, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
@@ -79,10 +79,10 @@ def collect_samples(
         model = compile_spec(build_scene([obj], np.zeros((1, 2)), config))
         data = mujoco.MjData(model)
         labels = np.full(model.ngeom, -1, dtype=np.int32)
-        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(0))] = 0
-        cid = camera_id(model, A.DOWN_CAMERA)
-        option = groups_option(A.DOWN_CAMERA_GROUPS)
-        mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, A.landmark_body(0))])
+        labels[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(0))] = 0
+        cid = camera_id(model, assets.DOWN_CAMERA)
+        option = groups_option(assets.DOWN_CAMERA_GROUPS)
+        mocap = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, assets.landmark_body(0))])
         with OffscreenRenderer(model, res, res) as renderer:
             for _ in range(poses_per_object):
                 xy = rng.uniform(-half, half, 2)
@@ -225,7 +225,7 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES, objects: S
     shared = float(np.mean([x for v in products.values() for x in v])) if products else 0.0
     return {
         "preset": name,
-        "objects": list(objects) if objects else list(A.LANDMARK_LIBRARY),
+        "objects": list(objects) if objects else list(assets.LANDMARK_LIBRARY),
         "floor": fit.floor,
         "pixel_coef": fit.pixel_coef,
         "truncated_variance": max(extra, 0.0),

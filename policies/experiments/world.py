@@ -32,7 +32,7 @@ import numpy as np
 
 from policies.episodes import EpisodeSet
 from policies.experiments import cli
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.config import SceneConfig
 
 SCENE_LAYOUTS: tuple[str, ...] = ("scene", "episodes")
@@ -47,7 +47,7 @@ def add_world_flags(parser: argparse.ArgumentParser, scene: bool = True, distrac
         nargs="+",
         default=None,
         metavar="PATH",
-        help=f"the objects landmarks show, in turn: library names {list(A.LANDMARK_LIBRARY)}, mesh files "
+        help=f"the objects landmarks show, in turn: library names {list(assets.LANDMARK_LIBRARY)}, mesh files "
         "(.obj .stl .ply .glb .gltf .off, metres) or folders of them (default: the library)",
     )
     group.add_argument(

@@ -18,7 +18,7 @@ from trimesh import creation
 
 from sim.io import atomic_write, atomic_write_text
 from sim.markdown import Column, markdown_table
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.authoring import write_scene_files
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MeshInfo, check_mesh, mesh_info, normalize_mesh
@@ -132,8 +132,10 @@ def readme(infos: dict[str, MeshInfo]) -> str:
 
 def library_meshes() -> tuple[dict[str, MeshInfo], MeshInfo]:
     """The validated, normalized landmark meshes (by name, library order) and the quadrotor's."""
-    infos = {name: mesh_info(name, normalize_mesh(check_mesh(BUILDERS[name](), name))) for name in A.LANDMARK_LIBRARY}
-    quad = mesh_info(A.QUADROTOR_MESH, normalize_mesh(check_mesh(quadrotor(), A.QUADROTOR_MESH)))
+    infos = {
+        name: mesh_info(name, normalize_mesh(check_mesh(BUILDERS[name](), name))) for name in assets.LANDMARK_LIBRARY
+    }
+    quad = mesh_info(assets.QUADROTOR_MESH, normalize_mesh(check_mesh(quadrotor(), assets.QUADROTOR_MESH)))
     return infos, quad
 
 
@@ -149,15 +151,15 @@ def write_assets(out: str | Path, config: SceneConfig | None = None) -> Path:
 
     """
     out = Path(out)
-    mesh_dir = out / A.MESH_SUBDIR
+    mesh_dir = out / assets.MESH_SUBDIR
     mesh_dir.mkdir(parents=True, exist_ok=True)
     infos, quad = library_meshes()
-    quad_path = mesh_dir / f"{A.QUADROTOR_MESH}{A.MESH_EXT}"
+    quad_path = mesh_dir / f"{assets.QUADROTOR_MESH}{assets.MESH_EXT}"
     atomic_write(quad_path, lambda tmp: quad.mesh.export(str(tmp)))
-    rgba = [A.LANDMARK_RGBA[n] for n in A.LANDMARK_LIBRARY]
+    rgba = [assets.LANDMARK_RGBA[n] for n in assets.LANDMARK_LIBRARY]
     scene = write_scene_files(
         out, list(infos.values()), EXAMPLE_LAYOUT, config=config, quadrotor_mesh=quad_path, rgba=rgba
     )
-    atomic_write_text(out / "README.md", readme({**infos, A.QUADROTOR_MESH: quad}))
+    atomic_write_text(out / "README.md", readme({**infos, assets.QUADROTOR_MESH: quad}))
     atomic_write_text(out / "LICENSE", LICENSE_TEXT)
     return scene

@@ -28,7 +28,7 @@ import numpy as np
 from trimesh.exchange.obj import export_obj
 
 from sim.io import atomic_write, atomic_write_json, atomic_write_text, read_json_file
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.catalog import appearance, mesh_texture
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.meshes import MeshInfo
@@ -162,7 +162,7 @@ def _with_include(xml: str, include: str) -> str:
 
 
 def default_rgba(
-    meshes: Sequence[MeshInfo], palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA
+    meshes: Sequence[MeshInfo], palette: Sequence[tuple[float, float, float, float]] = assets.USER_RGBA
 ) -> list[tuple[float, float, float, float]]:
     """The colours the environments give these meshes (:func:`sim.mujoco.catalog.appearance`)."""
     return [appearance(info.mesh, i, palette)[0] for i, info in enumerate(meshes)]
@@ -177,7 +177,7 @@ def write_object_files(mesh_dir: Path, info: MeshInfo, colour: tuple[float, floa
     """
     texture = mesh_texture(info.mesh)
     if texture is None:
-        file = f"{info.name}{A.MESH_EXT}"
+        file = f"{info.name}{assets.MESH_EXT}"
         atomic_write(mesh_dir / file, lambda tmp: info.mesh.export(str(tmp), file_type="stl"))
         return LandmarkObject(info.name, file, colour, info.watertight)
     image = f"{info.name}.png"
@@ -190,7 +190,7 @@ def write_object_files(mesh_dir: Path, info: MeshInfo, colour: tuple[float, floa
     atomic_write_text(mesh_dir / mtl, "\n".join(lines) + "\n")
     atomic_write_text(mesh_dir / f"{info.name}.obj", text)
     return LandmarkObject(
-        info.name, f"{info.name}.obj", colour, info.watertight, texture_file=f"{A.MESH_SUBDIR}/{image}"
+        info.name, f"{info.name}.obj", colour, info.watertight, texture_file=f"{assets.MESH_SUBDIR}/{image}"
     )
 
 
@@ -240,7 +240,7 @@ def write_scene_files(
     """
     config = config or SceneConfig()
     out = Path(out_dir)
-    mesh_dir = out / A.MESH_SUBDIR
+    mesh_dir = out / assets.MESH_SUBDIR
     if not meshes:
         raise ValueError("a scene needs at least one landmark mesh")
     ground = check_ground(ground)
@@ -263,7 +263,7 @@ def write_scene_files(
     colours = list(rgba) if rgba is not None else default_rgba(meshes)
     if len(colours) != len(meshes):
         raise ValueError(f"got {len(colours)} colours for {len(meshes)} meshes")
-    quad_src = Path(quadrotor_mesh) if quadrotor_mesh else A.library_mesh_path(A.QUADROTOR_MESH)
+    quad_src = Path(quadrotor_mesh) if quadrotor_mesh else assets.library_mesh_path(assets.QUADROTOR_MESH)
     if not quad_src.is_file():
         raise ValueError(f"quadrotor mesh {quad_src} does not exist")
     mesh_dir.mkdir(parents=True, exist_ok=True)
@@ -272,21 +272,21 @@ def write_scene_files(
         objects.append(write_object_files(mesh_dir, info, colour))
     by_name = {o.name: o for o in objects}
     distractor_objects = []
-    for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes, A.DISTRACTOR_RGBA), strict=True):
+    for info, colour in zip(distractor_meshes, default_rgba(distractor_meshes, assets.DISTRACTOR_RGBA), strict=True):
         if info.name not in by_name:
             by_name[info.name] = write_object_files(mesh_dir, info, colour)
         distractor_objects.append(by_name[info.name])
-    quad_file = f"{A.QUADROTOR_MESH}{A.MESH_EXT}"
+    quad_file = f"{assets.QUADROTOR_MESH}{assets.MESH_EXT}"
     if quad_src.resolve() != (mesh_dir / quad_file).resolve():
         atomic_write(mesh_dir / quad_file, lambda tmp: shutil.copyfile(quad_src, tmp))
 
-    robot = new_spec(config, A.ROBOT_CLASS, A.MESH_SUBDIR)
+    robot = new_spec(config, assets.ROBOT_CLASS, assets.MESH_SUBDIR)
     # to_xml compiles the spec, which resolves meshdir against the model file's folder.
     robot.modelfiledir = str(out)
     add_quadrotor(robot, config, quad_file)
-    atomic_write_text(out / A.ROBOT_FILE, robot.to_xml())
+    atomic_write_text(out / assets.ROBOT_FILE, robot.to_xml())
 
-    world = new_spec(config, "landmark_scene", A.MESH_SUBDIR)
+    world = new_spec(config, "landmark_scene", assets.MESH_SUBDIR)
     world.modelfiledir = str(out)
     ground_entry = ground
     if ground not in BUILTIN_GROUNDS:
@@ -307,27 +307,27 @@ def write_scene_files(
     if terrain is not None:  # every object stands on the rendered surface
         flat = np.concatenate([positions, distractors.reshape(-1, 2)])
         z = terrain_heights(terrain, config.ground_half_size, flat)
-        names = [A.landmark_body(j) for j in range(len(positions))]
-        names += [A.distractor_body(k) for k in range(len(distractors))]
+        names = [assets.landmark_body(j) for j in range(len(positions))]
+        names += [assets.distractor_body(k) for k in range(len(distractors))]
         for name, xy, height in zip(names, flat, z, strict=True):
             world.body(name).pos = [xy[0], xy[1], height]
     yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
     manifest = {
         "format": MANIFEST_FORMAT,
         "version": MANIFEST_VERSION,
-        "objects": [f"{A.MESH_SUBDIR}/{o.file}" for o in objects],
+        "objects": [f"{assets.MESH_SUBDIR}/{o.file}" for o in objects],
         "landmarks": positions.tolist(),
         "yaws": yaws.tolist(),
-        "distractor_objects": [f"{A.MESH_SUBDIR}/{o.file}" for o in distractor_objects],
+        "distractor_objects": [f"{assets.MESH_SUBDIR}/{o.file}" for o in distractor_objects],
         "distractors": distractors.reshape(-1, 2).tolist(),
         "distractor_yaws": d_yaws.tolist(),
         "ground": ground_entry,
     }
     if terrain is not None:
         manifest["terrain"] = terrain_record(terrain)
-    atomic_write_json(out / A.SCENE_MANIFEST, manifest)
-    scene_path = out / A.SCENE_FILE
-    atomic_write_text(scene_path, _with_include(world.to_xml(), A.ROBOT_FILE))
+    atomic_write_json(out / assets.SCENE_MANIFEST, manifest)
+    scene_path = out / assets.SCENE_FILE
+    atomic_write_text(scene_path, _with_include(world.to_xml(), assets.ROBOT_FILE))
     try:
         mujoco.MjModel.from_xml_path(str(scene_path))
     except Exception as exc:  # mujoco's compile errors are plain exceptions
@@ -380,16 +380,17 @@ def read_scene(folder: str | Path) -> AuthoredScene:
     root = Path(folder)
     if not root.is_dir():
         raise ValueError(f"scene folder {root} does not exist (give the folder scripts/author_scene.py wrote)")
-    manifest = root / A.SCENE_MANIFEST
+    manifest = root / assets.SCENE_MANIFEST
     if not manifest.is_file():
-        if (root / A.SCENE_FILE).is_file():
+        if (root / assets.SCENE_FILE).is_file():
             raise ValueError(
-                f"{root} was not written by scripts/author_scene.py (no {A.SCENE_MANIFEST} beside {A.SCENE_FILE}): "
+                f"{root} was not written by scripts/author_scene.py "
+                f"(no {assets.SCENE_MANIFEST} beside {assets.SCENE_FILE}): "
                 f"author it with `python scripts/author_scene.py --meshes ... --out DIR`, or give its meshes "
-                f"with --objects {root / A.MESH_SUBDIR}"
+                f"with --objects {root / assets.MESH_SUBDIR}"
             )
         raise ValueError(
-            f"{root} is not a scene folder: it has no {A.SCENE_MANIFEST} (scripts/author_scene.py writes one)"
+            f"{root} is not a scene folder: it has no {assets.SCENE_MANIFEST} (scripts/author_scene.py writes one)"
         )
     data = read_json_file(manifest, "scene manifest")
 

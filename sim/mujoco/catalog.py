@@ -38,7 +38,7 @@ import numpy as np
 import trimesh
 
 from sim.io import read_json_file
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.fidelity import FidelityConfig
 from sim.mujoco.meshes import MESH_SUFFIXES, MeshInfo, load_mesh, mesh_info, mesh_name, normalize_mesh
@@ -73,11 +73,12 @@ def expand_catalog(entries: Sequence[CatalogEntry] | str | Path) -> list[Catalog
     entries = list(entries)
     if not entries:
         raise ValueError(
-            f"give at least one landmark object: a library name {list(A.LANDMARK_LIBRARY)}, a mesh file or a folder"
+            f"give at least one landmark object: a library name {list(assets.LANDMARK_LIBRARY)}, "
+            "a mesh file or a folder"
         )
     out: list[CatalogEntry] = []
     for entry in entries:
-        if isinstance(entry, LandmarkObject) or (isinstance(entry, str) and entry in A.LANDMARK_LIBRARY):
+        if isinstance(entry, LandmarkObject) or (isinstance(entry, str) and entry in assets.LANDMARK_LIBRARY):
             out.append(entry)
             continue
         path = Path(entry)
@@ -88,7 +89,7 @@ def expand_catalog(entries: Sequence[CatalogEntry] | str | Path) -> list[Catalog
                 if p.is_file()
                 and p.suffix.lower() in MESH_SUFFIXES
                 and not p.name.startswith(".")
-                and p.stem != A.QUADROTOR_MESH
+                and p.stem != assets.QUADROTOR_MESH
             )
             if not files:
                 raise ValueError(
@@ -98,7 +99,7 @@ def expand_catalog(entries: Sequence[CatalogEntry] | str | Path) -> list[Catalog
             out.extend(files)
         elif isinstance(entry, str) and not path.exists() and path.suffix.lower() not in MESH_SUFFIXES:
             raise ValueError(
-                f"unknown library object {entry!r} (and no such file); choose from {list(A.LANDMARK_LIBRARY)} "
+                f"unknown library object {entry!r} (and no such file); choose from {list(assets.LANDMARK_LIBRARY)} "
                 f"or give a mesh file ({', '.join(MESH_SUFFIXES)})"
             )
         else:
@@ -110,8 +111,8 @@ def expand_catalog(entries: Sequence[CatalogEntry] | str | Path) -> list[Catalog
 def _library_shapes() -> dict[str, tuple[np.ndarray, np.ndarray]]:
     """Vertices and faces of each committed library mesh, as trimesh reads the file."""
     shapes = {}
-    for name in A.LANDMARK_LIBRARY:
-        mesh = trimesh.load(str(A.library_mesh_path(name)), force="mesh")
+    for name in assets.LANDMARK_LIBRARY:
+        mesh = trimesh.load(str(assets.library_mesh_path(name)), force="mesh")
         shapes[name] = (np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces))
     return shapes
 
@@ -177,7 +178,7 @@ def mesh_colour(mesh: trimesh.Trimesh) -> tuple[float, float, float, float] | No
 
 
 def appearance(
-    mesh: trimesh.Trimesh, index: int, palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA
+    mesh: trimesh.Trimesh, index: int, palette: Sequence[tuple[float, float, float, float]] = assets.USER_RGBA
 ) -> tuple[tuple[float, float, float, float], str | None, tuple[np.ndarray, np.ndarray] | None]:
     """``(rgba, calibration, texture)`` of a normalized mesh, the ``index``-th of its catalog.
 
@@ -186,7 +187,7 @@ def appearance(
     """
     calibration = library_match(mesh)
     if calibration:
-        return A.LANDMARK_RGBA[calibration], calibration, None
+        return assets.LANDMARK_RGBA[calibration], calibration, None
     texture = mesh_texture(mesh)
     if texture is not None:
         return WHITE, None, texture
@@ -220,7 +221,7 @@ def load_object(
     index: int,
     footprint: float | None = None,
     scene: SceneConfig | None = None,
-    palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA,
+    palette: Sequence[tuple[float, float, float, float]] = assets.USER_RGBA,
 ) -> LandmarkObject:
     """One mesh file as a catalog object (validated, normalized, size-checked).
 
@@ -281,10 +282,10 @@ def apply_calibration(
 
 
 def resolve_objects(
-    objects: Sequence[CatalogEntry] | str | Path = A.LANDMARK_LIBRARY,
+    objects: Sequence[CatalogEntry] | str | Path = assets.LANDMARK_LIBRARY,
     footprint: float | None = None,
     scene: SceneConfig | None = None,
-    palette: Sequence[tuple[float, float, float, float]] = A.USER_RGBA,
+    palette: Sequence[tuple[float, float, float, float]] = assets.USER_RGBA,
 ) -> list[LandmarkObject]:
     """A catalog as the scene builder's objects (see the module docstring).
 

@@ -26,7 +26,7 @@ import numpy as np
 from perception.camera import CameraPose, Intrinsics, intrinsics_from_fovy
 from perception.depth import stereo_depth, valid_depth
 from perception.rgb_detector import add_rgb_noise
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.authoring import AuthoredScene
 from sim.mujoco.catalog import resolve_objects
 from sim.mujoco.config import CameraConfig, SceneConfig
@@ -77,7 +77,9 @@ class DatasetRenderer:
         own = {(o.name, o.file): o for o in landmarks}
         distractors = []
         if scene.distractor_objects:
-            found = resolve_objects(list(scene.distractor_objects), scene=self.scene_config, palette=A.DISTRACTOR_RGBA)
+            found = resolve_objects(
+                list(scene.distractor_objects), scene=self.scene_config, palette=assets.DISTRACTOR_RGBA
+            )
             distractors = [own.get((o.name, o.file), o) for o in found]
         positions = np.asarray(scene.landmarks, dtype=float)
         spec = build_scene(
@@ -95,16 +97,16 @@ class DatasetRenderer:
         self.model = compile_spec(spec)
         self.data = mujoco.MjData(self.model)
         self.renderer = OffscreenRenderer(self.model, width, height)
-        self.camera = camera_id(self.model, A.DOWN_CAMERA)
-        self.option = groups_option(A.DOWN_CAMERA_GROUPS)
+        self.camera = camera_id(self.model, assets.DOWN_CAMERA)
+        self.option = groups_option(assets.DOWN_CAMERA_GROUPS)
         self._floor_options: tuple[mujoco.MjvOption, mujoco.MjvOption] | None = None
         self._floor_reach = 0.0
         if floors:
             # Inside the floors' inner cells (a whole cell in from their edge) they are drawn as the ground is.
             def floor(group: int) -> mujoco.MjvOption:
-                return groups_option([group if g == A.GROUP_WORLD else g for g in A.DOWN_CAMERA_GROUPS])
+                return groups_option([group if g == assets.GROUP_WORLD else g for g in assets.DOWN_CAMERA_GROUPS])
 
-            self._floor_options = (floor(A.GROUP_VIEW_FLOOR), floor(A.GROUP_SENSOR_FLOOR))
+            self._floor_options = (floor(assets.GROUP_VIEW_FLOOR), floor(assets.GROUP_SENSOR_FLOOR))
             cell = plane_cell(self.scene_config.ground_half_size, PLANE_THICKNESS)
             self._floor_reach = self.scene_config.sensor_floor_half_size - 2.0 * cell
         half_tan = np.tan(np.radians(float(self.model.cam_fovy[self.camera])) / 2.0)
@@ -122,7 +124,7 @@ class DatasetRenderer:
         self.labels = np.full(self.model.ngeom, -1, dtype=np.int32)
         for k, obj in enumerate(self.objects):
             self.labels[mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, obj["geom"])] = k
-        self._quad = int(self.model.body_mocapid[self.model.body(A.QUADROTOR_BODY).id])
+        self._quad = int(self.model.body_mocapid[self.model.body(assets.QUADROTOR_BODY).id])
         everything = np.concatenate([positions, np.asarray(scene.distractors, dtype=float).reshape(-1, 2)])
         self.centre = 0.5 * (everything.min(axis=0) + everything.max(axis=0))
         self.half = 0.5 * float((everything.max(axis=0) - everything.min(axis=0)).max()) + VIEW_MARGIN
@@ -133,10 +135,12 @@ class DatasetRenderer:
         out = []
         for j, (xy, yaw) in enumerate(zip(scene.landmarks, scene.yaws, strict=True)):
             obj = landmarks[j % len(landmarks)]
-            out.append({"name": obj.name, "kind": "landmark", "geom": A.landmark_geom(j), "xy": xy, "yaw": yaw})
+            out.append({"name": obj.name, "kind": "landmark", "geom": assets.landmark_geom(j), "xy": xy, "yaw": yaw})
         for k, (xy, yaw) in enumerate(zip(scene.distractors, scene.distractor_yaws, strict=True)):
             obj = distractors[k % len(distractors)]
-            out.append({"name": obj.name, "kind": "distractor", "geom": A.distractor_geom(k), "xy": xy, "yaw": yaw})
+            out.append(
+                {"name": obj.name, "kind": "distractor", "geom": assets.distractor_geom(k), "xy": xy, "yaw": yaw}
+            )
         return out
 
     views: np.ndarray | None = None

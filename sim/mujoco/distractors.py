@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.authoring import place_distractors
 from sim.mujoco.catalog import CatalogEntry, resolve_objects
 from sim.mujoco.config import SceneConfig
@@ -93,7 +93,7 @@ class DistractorSet:
             self.objects = list(landmark_objects)
         else:
             own = {(o.name, o.file): o for o in landmark_objects}
-            resolved = resolve_objects(config.objects, config.footprint, scene, A.DISTRACTOR_RGBA)
+            resolved = resolve_objects(config.objects, config.footprint, scene, assets.DISTRACTOR_RGBA)
             # A landmark object's own file among them is that very object (its colour too).
             self.objects = [own.get((o.name, o.file), o) for o in resolved]
         self._mocap = np.zeros(0, dtype=int)
@@ -121,9 +121,11 @@ class DistractorSet:
         def mocap(name: str) -> int:
             return int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, name)])
 
-        self._mocap = np.array([mocap(A.distractor_body(k)) for k in range(self.count)], dtype=int)
-        self._radii = np.array([planar_radius(model, geom(A.distractor_geom(k))) for k in range(self.count)])
-        self._landmark_radii = np.array([planar_radius(model, geom(A.landmark_geom(j))) for j in range(n_landmarks)])
+        self._mocap = np.array([mocap(assets.distractor_body(k)) for k in range(self.count)], dtype=int)
+        self._radii = np.array([planar_radius(model, geom(assets.distractor_geom(k))) for k in range(self.count)])
+        self._landmark_radii = np.array(
+            [planar_radius(model, geom(assets.landmark_geom(j))) for j in range(n_landmarks)]
+        )
 
     def place(
         self,

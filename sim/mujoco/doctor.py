@@ -65,7 +65,7 @@ def timings(frames: int) -> dict:
     import mujoco
     import numpy as np
 
-    from sim.mujoco import assets as A
+    from sim.mujoco import assets
     from sim.mujoco.benchmark import benchmark_mujoco_env
     from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
     from sim.mujoco.scene import build_scene, compile_spec, library_objects
@@ -76,8 +76,8 @@ def timings(frames: int) -> dict:
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     labels = np.arange(model.ngeom, dtype=np.int32)
-    cam = camera_id(model, A.DOWN_CAMERA)
-    opt = groups_option(A.DOWN_CAMERA_GROUPS)
+    cam = camera_id(model, assets.DOWN_CAMERA)
+    opt = groups_option(assets.DOWN_CAMERA_GROUPS)
     table = {}
     with OffscreenRenderer(model, max(SIZES), max(SIZES)) as r:
         for s in SIZES:

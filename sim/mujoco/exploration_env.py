@@ -73,7 +73,7 @@ from sim.exploration_env import (
     render_map,
 )
 from sim.fov import in_fov
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.catalog import CatalogEntry, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.env import SEG_COLOURS, FlightState, flight_path
@@ -236,7 +236,7 @@ def build_exploration_scene(
     blocks: Sequence[ObstacleBlock],
     landmarks: np.ndarray,
     yaws: np.ndarray,
-    objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
+    objects: Sequence[CatalogEntry] | str = assets.LANDMARK_LIBRARY,
     config: SceneConfig | None = None,
     obstacle_config: ObstacleMeshConfig | None = None,
     ground: str = "checker",
@@ -245,7 +245,7 @@ def build_exploration_scene(
     config = config or SceneConfig()
     spec = new_spec(config, "exploration_scene")
     add_world(spec, config, ground)
-    add_quadrotor(spec, config, str(A.library_mesh_path(A.QUADROTOR_MESH)))
+    add_quadrotor(spec, config, str(assets.library_mesh_path(assets.QUADROTOR_MESH)))
     add_landmarks(
         spec, resolve_objects(objects, scene=config), np.asarray(landmarks, dtype=float), np.asarray(yaws, dtype=float)
     )
@@ -292,7 +292,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         scene_config: SceneConfig | None = None,
         obstacles: ObstacleMeshConfig | None = None,
         reading: ObstacleReadingConfig | None = None,
-        objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
+        objects: Sequence[CatalogEntry] | str = assets.LANDMARK_LIBRARY,
         render_mode: str | None = None,
         object_footprint: float | None = None,
         ground: str = "checker",
@@ -357,11 +357,11 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         self.renderer = OffscreenRenderer(self.model, max(res, sc.chase_width), max(res, sc.chase_height))
         self.sensor = SensorChain(self.renderer, sc.camera, self.fidelity, self.config.n_landmarks)
         self.intrinsics = self.sensor.intrinsics
-        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
+        body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, assets.QUADROTOR_BODY)
         self._quad_mocap = int(self.model.body_mocapid[body])
         self._down_cam = self.sensor.camera_id
-        self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
-        self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
+        self._chase_cam = camera_id(self.model, assets.CHASE_CAMERA)
+        self._chase_option = groups_option(assets.CHASE_CAMERA_GROUPS)
         self._tracking: LandmarkTracking | None = None
 
     def reset(

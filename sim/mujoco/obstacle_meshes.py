@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 
 OBSTACLE_SHAPES: tuple[str, ...] = ("flat", "bevelled", "gable", "rough")
 """Roof shapes of the obstacle meshes."""
@@ -210,24 +210,24 @@ def add_obstacles(spec: mujoco.MjSpec, blocks: list[ObstacleBlock], config: Obst
     contacts, at the footprint's centre on the ground.
     """
     config = config or ObstacleMeshConfig()
-    if blocks and A.OBSTACLE_MATERIAL not in [m.name for m in spec.materials]:
-        spec.add_material(name=A.OBSTACLE_MATERIAL, rgba=list(OBSTACLE_RGBA))
+    if blocks and assets.OBSTACLE_MATERIAL not in [m.name for m in spec.materials]:
+        spec.add_material(name=assets.OBSTACLE_MATERIAL, rgba=list(OBSTACLE_RGBA))
     for k, block in enumerate(blocks):
         verts, faces = block_mesh(block, config)
         spec.add_mesh(
-            name=A.obstacle_mesh(k),
+            name=assets.obstacle_mesh(k),
             uservert=verts.ravel().tolist(),
             userface=faces.ravel().tolist(),
             inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_EXACT,
         )
         x0, y0, x1, y1 = block.rect
         spec.worldbody.add_geom(
-            name=A.obstacle_geom(k),
+            name=assets.obstacle_geom(k),
             type=mujoco.mjtGeom.mjGEOM_MESH,
-            meshname=A.obstacle_mesh(k),
+            meshname=assets.obstacle_mesh(k),
             pos=[(x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0],
-            material=A.OBSTACLE_MATERIAL,
-            group=A.GROUP_WORLD,
+            material=assets.OBSTACLE_MATERIAL,
+            group=assets.GROUP_WORLD,
             contype=0,
             conaffinity=0,
         )

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 import trimesh
 
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.terrain import TerrainConfig, add_terrain
 
@@ -87,7 +87,7 @@ class LandmarkObject:
     texture_file: str | None = None
 
 
-def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkObject]:
+def library_objects(names: Sequence[str] = assets.LANDMARK_LIBRARY) -> list[LandmarkObject]:
     """The committed library objects, with absolute mesh paths.
 
     Raises:
@@ -99,16 +99,16 @@ def library_objects(names: Sequence[str] = A.LANDMARK_LIBRARY) -> list[LandmarkO
         raise ValueError(f"objects must be a list of library object names, got the string {names!r}")
     names = list(names)
     if not names:
-        raise ValueError(f"give at least one landmark object; choose from {list(A.LANDMARK_LIBRARY)}")
-    unknown = [n for n in names if n not in A.LANDMARK_LIBRARY]
+        raise ValueError(f"give at least one landmark object; choose from {list(assets.LANDMARK_LIBRARY)}")
+    unknown = [n for n in names if n not in assets.LANDMARK_LIBRARY]
     if unknown:
-        raise ValueError(f"unknown library object(s) {unknown}; choose landmarks from {list(A.LANDMARK_LIBRARY)}")
+        raise ValueError(f"unknown library object(s) {unknown}; choose landmarks from {list(assets.LANDMARK_LIBRARY)}")
     objects = []
     for name in names:
-        path = A.library_mesh_path(name)
+        path = assets.library_mesh_path(name)
         if not path.is_file():
             raise ValueError(f"library mesh {path} is missing; run `python scripts/make_assets.py`")
-        objects.append(LandmarkObject(name, str(path), A.LANDMARK_RGBA[name], calibration=name))
+        objects.append(LandmarkObject(name, str(path), assets.LANDMARK_RGBA[name], calibration=name))
     return objects
 
 
@@ -254,14 +254,14 @@ def add_world(
         add_terrain(spec, terrain, half, "ground")
     else:
         spec.worldbody.add_geom(
-            name=A.FLOOR_GEOM,
+            name=assets.FLOOR_GEOM,
             type=mujoco.mjtGeom.mjGEOM_PLANE,
             size=[half, half, PLANE_THICKNESS],
             material="ground",
-            group=A.GROUP_WORLD,
+            group=assets.GROUP_WORLD,
         )
     spec.worldbody.add_light(
-        name=A.SUN_LIGHT,
+        name=assets.SUN_LIGHT,
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         pos=[0.0, 0.0, config.light_height],
         dir=[0.3, 0.2, -1.0],
@@ -291,10 +291,10 @@ def add_sensor_floor(spec: mujoco.MjSpec, config: SceneConfig) -> None:
     if half <= 0 or half >= config.ground_half_size:  # nothing to save
         return
     spec.worldbody.add_geom(
-        name=A.SENSOR_FLOOR_GEOM,
+        name=assets.SENSOR_FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[half, half, plane_cell(config.ground_half_size, PLANE_THICKNESS)],
-        group=A.GROUP_SENSOR_FLOOR,
+        group=assets.GROUP_SENSOR_FLOOR,
         contype=0,
         conaffinity=0,
     )
@@ -314,11 +314,11 @@ def add_view_floor(spec: mujoco.MjSpec, config: SceneConfig) -> bool:
     if half <= 0 or half >= config.ground_half_size:
         return False
     spec.worldbody.add_geom(
-        name=A.VIEW_FLOOR_GEOM,
+        name=assets.VIEW_FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_PLANE,
         size=[half, half, plane_cell(config.ground_half_size, PLANE_THICKNESS)],
         material="ground",
-        group=A.GROUP_VIEW_FLOOR,
+        group=assets.GROUP_VIEW_FLOOR,
         contype=0,
         conaffinity=0,
     )
@@ -334,37 +334,37 @@ def add_quadrotor(spec: mujoco.MjSpec, config: SceneConfig, mesh_file: str) -> m
         mesh_file: Quadrotor visual mesh, absolute or relative to ``spec.meshdir``.
 
     """
-    robot = spec.add_default(A.ROBOT_CLASS, spec.default)
-    visual = spec.add_default(f"{A.ROBOT_CLASS}_{A.VISUAL_CLASS}", robot)
-    visual.geom.group = A.GROUP_ROBOT_VISUAL
+    robot = spec.add_default(assets.ROBOT_CLASS, spec.default)
+    visual = spec.add_default(f"{assets.ROBOT_CLASS}_{assets.VISUAL_CLASS}", robot)
+    visual.geom.group = assets.GROUP_ROBOT_VISUAL
     visual.geom.contype = 0
     visual.geom.conaffinity = 0
     visual.geom.rgba = list(QUADROTOR_RGBA)
-    collision = spec.add_default(f"{A.ROBOT_CLASS}_{A.COLLISION_CLASS}", robot)
-    collision.geom.group = A.GROUP_COLLISION
-    spec.add_mesh(name=A.QUADROTOR_MESH, file=mesh_file)
+    collision = spec.add_default(f"{assets.ROBOT_CLASS}_{assets.COLLISION_CLASS}", robot)
+    collision.geom.group = assets.GROUP_COLLISION
+    spec.add_mesh(name=assets.QUADROTOR_MESH, file=mesh_file)
     cam = config.camera
-    body = spec.worldbody.add_body(name=A.QUADROTOR_BODY, mocap=True, pos=[0.0, 0.0, cam.altitude])
+    body = spec.worldbody.add_body(name=assets.QUADROTOR_BODY, mocap=True, pos=[0.0, 0.0, cam.altitude])
     body.add_geom(
         default=visual,
-        name=f"{A.QUADROTOR_BODY}_visual",
+        name=f"{assets.QUADROTOR_BODY}_visual",
         type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname=A.QUADROTOR_MESH,
+        meshname=assets.QUADROTOR_MESH,
     )
     body.add_geom(
         default=collision,
-        name=f"{A.QUADROTOR_BODY}_collision",
+        name=f"{assets.QUADROTOR_BODY}_collision",
         type=mujoco.mjtGeom.mjGEOM_MESH,
-        meshname=A.QUADROTOR_MESH,
+        meshname=assets.QUADROTOR_MESH,
     )
     # At the body origin (the mesh's base), so the camera height is exactly the altitude and
     # the footprint exactly the FoV square. Identity orientation: looks down world −z, image
     # right = world +x, image up = world +y.
-    body.add_camera(name=A.DOWN_CAMERA, pos=[0.0, 0.0, 0.0], fovy=cam.fovy_deg)
+    body.add_camera(name=assets.DOWN_CAMERA, pos=[0.0, 0.0, 0.0], fovy=cam.fovy_deg)
     # Track mode: the chase view follows the quadrotor's position but keeps its world
     # orientation, so the body's tilt shows in the video instead of tilting the whole view.
     body.add_camera(
-        name=A.CHASE_CAMERA,
+        name=assets.CHASE_CAMERA,
         pos=list(config.chase_offset),
         quat=_xyaxes_quat(_look_at_axes(config.chase_offset)).tolist(),
         fovy=config.chase_fovy,
@@ -392,13 +392,13 @@ def add_object_assets(spec: mujoco.MjSpec, obj: LandmarkObject) -> None:
     material = spec.add_material(name=obj.name, rgba=list(obj.rgba))
     if obj.mesh is None and obj.texture_file is not None:
         tex = spec.add_texture(
-            name=A.object_texture(obj.name), type=mujoco.mjtTexture.mjTEXTURE_2D, file=obj.texture_file
+            name=assets.object_texture(obj.name), type=mujoco.mjtTexture.mjTEXTURE_2D, file=obj.texture_file
         )
         material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
     if textured:
         image = np.ascontiguousarray(obj.texture, dtype=np.uint8)
         tex = spec.add_texture(
-            name=A.object_texture(obj.name),
+            name=assets.object_texture(obj.name),
             type=mujoco.mjtTexture.mjTEXTURE_2D,
             width=image.shape[1],
             height=image.shape[0],
@@ -428,22 +428,22 @@ def add_landmarks(
         raise ValueError(f"duplicate landmark object names {sorted({n for n in names if names.count(n) > 1})}")
     positions = np.asarray(positions, dtype=float)
     yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
-    base = spec.add_default(A.LANDMARK_CLASS, spec.default)
-    visual = spec.add_default(f"{A.LANDMARK_CLASS}_{A.VISUAL_CLASS}", base)
-    visual.geom.group = A.GROUP_LANDMARK_VISUAL
+    base = spec.add_default(assets.LANDMARK_CLASS, spec.default)
+    visual = spec.add_default(f"{assets.LANDMARK_CLASS}_{assets.VISUAL_CLASS}", base)
+    visual.geom.group = assets.GROUP_LANDMARK_VISUAL
     visual.geom.contype = 0
     visual.geom.conaffinity = 0
-    collision = spec.add_default(f"{A.LANDMARK_CLASS}_{A.COLLISION_CLASS}", base)
-    collision.geom.group = A.GROUP_COLLISION
+    collision = spec.add_default(f"{assets.LANDMARK_CLASS}_{assets.COLLISION_CLASS}", base)
+    collision.geom.group = assets.GROUP_COLLISION
     for obj in objects:
         add_object_assets(spec, obj)
     for j, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[j % len(objects)]
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
-        body = spec.worldbody.add_body(name=A.landmark_body(j), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
+        body = spec.worldbody.add_body(name=assets.landmark_body(j), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
         common = {"type": mujoco.mjtGeom.mjGEOM_MESH, "meshname": obj.name}
-        body.add_geom(default=visual, name=A.landmark_geom(j), material=obj.name, **common)
-        body.add_geom(default=collision, name=A.landmark_collision_geom(j), **common)
+        body.add_geom(default=visual, name=assets.landmark_geom(j), material=obj.name, **common)
+        body.add_geom(default=collision, name=assets.landmark_collision_geom(j), **common)
 
 
 def add_distractors(
@@ -471,8 +471,8 @@ def add_distractors(
         raise ValueError("distractors need at least one object")
     yaws = np.zeros(len(positions)) if yaws is None else np.asarray(yaws, dtype=float)
     by_name = {o.name: o for o in known}
-    visual = spec.add_default(A.DISTRACTOR_CLASS, spec.default)
-    visual.geom.group = A.GROUP_LANDMARK_VISUAL
+    visual = spec.add_default(assets.DISTRACTOR_CLASS, spec.default)
+    visual.geom.group = assets.GROUP_LANDMARK_VISUAL
     visual.geom.contype = 0
     visual.geom.conaffinity = 0
     for obj in dict.fromkeys(objects):
@@ -485,10 +485,10 @@ def add_distractors(
     for k, (xy, yaw) in enumerate(zip(positions, yaws, strict=True)):
         obj = objects[k % len(objects)]
         quat = [math.cos(yaw / 2.0), 0.0, 0.0, math.sin(yaw / 2.0)]
-        body = spec.worldbody.add_body(name=A.distractor_body(k), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
+        body = spec.worldbody.add_body(name=assets.distractor_body(k), mocap=True, pos=[xy[0], xy[1], 0.0], quat=quat)
         body.add_geom(
             default=visual,
-            name=A.distractor_geom(k),
+            name=assets.distractor_geom(k),
             type=mujoco.mjtGeom.mjGEOM_MESH,
             meshname=obj.name,
             material=obj.name,
@@ -530,7 +530,7 @@ def build_scene(
     add_world(spec, config, ground, terrain=terrain)
     if terrain is None or terrain.flat:  # the sensor floor is the flat plane's own grid
         add_sensor_floor(spec, config)
-    add_quadrotor(spec, config, quadrotor_mesh or str(A.library_mesh_path(A.QUADROTOR_MESH)))
+    add_quadrotor(spec, config, quadrotor_mesh or str(assets.library_mesh_path(assets.QUADROTOR_MESH)))
     add_landmarks(spec, objects, positions, yaws)
     if distractor_positions is not None and len(distractor_positions):
         check_layout(distractor_positions, None, config.ground_half_size)

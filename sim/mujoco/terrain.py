@@ -19,7 +19,7 @@ import cv2
 import mujoco
 import numpy as np
 
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 
 WAVES = 6
 """Random plane waves summed into the procedural surface."""
@@ -114,14 +114,14 @@ def add_terrain(spec: mujoco.MjSpec, config: TerrainConfig, half_size: float, ma
     low, high = float(heights.min()), float(heights.max())
     span = max(high - low, 1e-6)
     n = heights.shape[0]
-    field = spec.add_hfield(name=A.FLOOR_GEOM, size=[half_size, half_size, span, BASE_THICKNESS], nrow=n, ncol=n)
+    field = spec.add_hfield(name=assets.FLOOR_GEOM, size=[half_size, half_size, span, BASE_THICKNESS], nrow=n, ncol=n)
     field.userdata = ((heights - low) / span).ravel().tolist()
     spec.worldbody.add_geom(
-        name=A.FLOOR_GEOM,
+        name=assets.FLOOR_GEOM,
         type=mujoco.mjtGeom.mjGEOM_HFIELD,
-        hfieldname=A.FLOOR_GEOM,
+        hfieldname=assets.FLOOR_GEOM,
         pos=[0.0, 0.0, low],
-        group=A.GROUP_WORLD,
+        group=assets.GROUP_WORLD,
         **({"material": material} if material else {}),
     )
 
@@ -154,7 +154,7 @@ def surface_height(model: mujoco.MjModel, data: mujoco.MjData, xy: np.ndarray) -
     """Height of the ground (group 0) under each point (k, 2), metres; 0 where a ray misses it."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     groups = np.zeros(6, dtype=np.uint8)
-    groups[A.GROUP_WORLD] = 1
+    groups[assets.GROUP_WORLD] = 1
     out = np.zeros(len(xy))
     geom = np.zeros(1, dtype=np.int32)
     for i, (x, y) in enumerate(xy):
