@@ -26,8 +26,9 @@ from perception.camera import CameraPose, Intrinsics, backproject_pixels
 BACKGROUND = -1
 """Segmentation value of pixels that show no landmark."""
 
-# The four 4-neighbourhood pixel offsets (row, col) where occlusion edges are looked for.
-_NEIGHBOURS = ((0, 1), (0, -1), (1, 0), (-1, 0))
+_ALL, _HEAD, _TAIL = slice(None), slice(None, -1), slice(1, None)
+_NEIGHBOUR_PAIRS = (((_ALL, _HEAD), (_ALL, _TAIL)), ((_HEAD, _ALL), (_TAIL, _ALL)))
+"""The two pixels of every pair of 4-neighbours as two views of an image: along the rows, then down the columns."""
 
 
 CENTRES = ("hull", "mean")
@@ -153,15 +154,28 @@ def border_ids(seg: np.ndarray) -> np.ndarray:
 
 def occluded_ids(seg: np.ndarray, depth: np.ndarray, margin: float) -> np.ndarray:
     """Ids of landmarks with a neighbouring pixel of another landmark nearer the camera."""
+    return np.unique(np.concatenate(_occluded_pixels(seg, depth, margin)))
+
+
+def _occluded_pixels(seg: np.ndarray, depth: np.ndarray, margin: float) -> list[np.ndarray]:
+    """The ids of the pixels that a 4-neighbour of another landmark, nearer the camera, hides in part.
+
+    Each pair of neighbours along a row or a column is compared once for both
+    of its pixels: the pair's two labels must be distinct landmarks, and the
+    farther pixel of the pair is hit.
+    """
     hits = []
-    for dr, dc in _NEIGHBOURS:
-        a = seg[max(dr, 0) : seg.shape[0] + min(dr, 0), max(dc, 0) : seg.shape[1] + min(dc, 0)]
-        b = seg[max(-dr, 0) : seg.shape[0] + min(-dr, 0), max(-dc, 0) : seg.shape[1] + min(-dc, 0)]
-        da = depth[max(dr, 0) : depth.shape[0] + min(dr, 0), max(dc, 0) : depth.shape[1] + min(dc, 0)]
-        db = depth[max(-dr, 0) : depth.shape[0] + min(-dr, 0), max(-dc, 0) : depth.shape[1] + min(-dc, 0)]
-        edge = (a != BACKGROUND) & (b != BACKGROUND) & (a != b) & (db < da - margin)
-        hits.append(a[edge])
-    return np.unique(np.concatenate(hits))
+    for first, second in _NEIGHBOUR_PAIRS:
+        a, b, da, db = seg[first], seg[second], depth[first], depth[second]
+        pair = (a != BACKGROUND) & (b != BACKGROUND) & (a != b)
+        hits.append(b[pair & (da < db - margin)])
+        hits.append(a[pair & (db < da - margin)])
+    return hits
+
+
+def _flags(ids: np.ndarray, n: int) -> np.ndarray:
+    """Which of the ids 0 … n − 1 occur in ``ids`` (all in that range), bool (n,)."""
+    return np.bincount(ids, minlength=n) > 0
 
 
 def detect_landmarks(
@@ -200,16 +214,18 @@ def detect_landmarks(
         raise ValueError(f"segmentation ids must be in [-1, {n_landmarks}), got [{seg.min()}, {seg.max()}]")
     n = n_landmarks
     fg = seg != BACKGROUND
-    pixels = np.bincount(seg[fg].ravel(), minlength=n)[:n] if fg.any() else np.zeros(n, dtype=np.int64)
-    truncated = np.zeros(n, dtype=bool)
-    truncated[border_ids(seg)] = True
-    occluded = np.zeros(n, dtype=bool)
-    if fg.any():
-        # Occlusion edges join two landmark pixels, so they all lie in the landmarks' bounding box.
-        rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
-        box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-        occluded[occluded_ids(seg[box], depth[box], config.occlusion_margin)] = True
-    valid = fg & np.isfinite(depth) & (depth > 0)
+    edge = np.concatenate([seg[0], seg[-1], seg[:, 0], seg[:, -1]])
+    truncated = _flags(edge[edge != BACKGROUND], n)
+    if not fg.any():
+        zeros = np.zeros(n, dtype=bool)
+        return Detection(zeros, np.zeros((n, 2)), np.zeros(n, dtype=np.int64), truncated, zeros.copy())
+    # Every landmark pixel, and so every occlusion edge (it joins two of them), lies in their bounding box.
+    rows, cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+    top, left = int(rows[0]), int(cols[0])
+    box = (slice(top, int(rows[-1]) + 1), slice(left, int(cols[-1]) + 1))
+    seg, depth, fg = seg[box], depth[box], fg[box]
+    pixels = np.bincount(seg[fg], minlength=n)[:n]
+    occluded = _flags(np.concatenate(_occluded_pixels(seg, depth, config.occlusion_margin)), n)
     detected = pixels >= config.min_pixels
     if config.reject_truncated:
         detected &= ~truncated
@@ -217,9 +233,10 @@ def detect_landmarks(
         detected &= ~occluded
     centres = np.zeros((n, 2))
     if detected.any():
-        rows, cols = np.nonzero(valid)
+        # Row-major order inside the box is the image's, so the points come in the same order.
+        rows, cols = np.nonzero(fg & np.isfinite(depth) & (depth > 0))
         ids = seg[rows, cols]
-        points = backproject_pixels(rows, cols, depth[rows, cols], intr, pose)
+        points = backproject_pixels(rows + top, cols + left, depth[rows, cols], intr, pose)
         for j in np.flatnonzero(detected):
             mine = ids == j
             if mine.sum() < config.min_pixels:

@@ -183,8 +183,8 @@ def sensed_update(
         added = np.where(hit, sensor.measurement_info, 0.0)
     else:
         # Unmeasured entries may carry any placeholder variance (inf, nan, 0): never divide by them.
-        var = np.broadcast_to(np.asarray(meas_var, dtype=float), np.broadcast_shapes(hit.shape, np.shape(meas_var)))
-        added = np.where(hit, 1.0 / np.where(hit, var, 1.0), 0.0)
+        # The inner where broadcasts the variance to the shape of hit and it together.
+        added = np.where(hit, 1.0 / np.where(hit, np.asarray(meas_var, dtype=float), 1.0), 0.0)
     new_info = sensed_info + added
     prior = sensed_info if mask is None else np.where(mask[..., None], sensed_info, 1.0)
     return SensedUpdate(new_info, log_det_gain(prior, prior + added))

@@ -35,6 +35,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.stats import chi2
 
+try:  # NumPy's LAPACK gufuncs, under np.linalg.solve and np.linalg.inv (_solve, _inv)
+    from numpy.linalg import _umath_linalg
+except ImportError:  # pragma: no cover - another NumPy layout: the public functions do the same
+    _umath_linalg = None
+
 GATE_PROBABILITY = 0.999
 """Innovation gate of the evaluation filter (χ² with 2 degrees of freedom)."""
 GATE = float(chi2.ppf(GATE_PROBABILITY, 2))
@@ -151,14 +156,13 @@ class ConsistencyFilter:
     def predict(self, dt: float) -> None:
         """Advance the biases by ``dt`` seconds (exact Gauss–Markov discretization)."""
         if self._transition is None or self._transition[0] != dt:  # most steps fly the nominal duration
-            phi = np.ones(self.dim)
-            q = np.zeros(self.dim)
-            k = 2
+            # Built as Python lists: a handful of entries, where NumPy slice assignments cost more than the arithmetic.
+            phi, q = [1.0, 1.0], [0.0, 0.0]
             for c in self.components:
                 f = math.exp(-dt / c.tau) if dt > 0 and math.isfinite(c.tau) else 1.0
-                phi[k : k + c.size] = f
-                q[k : k + c.size] = c.std**2 * (1.0 - f * f)
-                k += c.size
+                phi += [f] * c.size
+                q += [c.std**2 * (1.0 - f * f)] * c.size
+            phi = np.array(phi)
             self._transition = (dt, phi, phi[None, :, None], phi[None, None, :], np.diag(q))
         _, phi, rows, cols, noise = self._transition
         self.mean *= phi
@@ -187,10 +191,10 @@ class ConsistencyFilter:
             v = eye2 * float(white_var[j])
             s = h @ p @ h.T + v
             innov = zj - h @ self.mean[j]
-            if float(innov @ np.linalg.solve(s, innov)) > GATE:
+            if float(innov @ _solve(s, innov)) > GATE:
                 self.rejected += 1
                 continue
-            gain = p @ h.T @ np.linalg.inv(s)
+            gain = p @ h.T @ _inv(s)
             self.mean[j] = self.mean[j] + gain @ innov
             ikh = eye - gain @ h
             # Joseph form: stays symmetric positive definite however small V is.
@@ -203,6 +207,25 @@ class ConsistencyFilter:
         p = self.cov[:, :2, :2]
         values = np.einsum("ni,ni->n", e, np.linalg.solve(p, e[..., None])[..., 0])
         return values[self.measured]
+
+
+def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.linalg.solve(a, b)`` of a float64 matrix (m, m) and vector (m,): the same LAPACK call, without the wrapper.
+
+    The wrapper's checks and its error state cost more than the solve of a 2 × 2
+    system; the filter's S = H P Hᵀ + V is positive definite (V > 0), so the
+    singular case the wrapper raises for does not arise.
+    """
+    if _umath_linalg is None:
+        return np.linalg.solve(a, b)
+    return _umath_linalg.solve1(a, b, signature="dd->d")
+
+
+def _inv(a: np.ndarray) -> np.ndarray:
+    """``np.linalg.inv(a)`` of a float64 matrix (m, m): the same LAPACK call, without the wrapper (see :func:`_solve`)."""
+    if _umath_linalg is None:
+        return np.linalg.inv(a)
+    return _umath_linalg.inv(a, signature="d->d")
 
 
 def nees(errors: np.ndarray, covariances: np.ndarray) -> np.ndarray:

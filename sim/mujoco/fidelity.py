@@ -19,6 +19,7 @@ runs the chain from the rendered images to a detection.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 
 import cv2
@@ -347,6 +348,9 @@ def perceive(
 
     """
     intr = frame.intrinsics
+    n = len(prediction.mean)
+    if config.segmentation == "ground_truth" and not (np.asarray(frame.labels) != BACKGROUND).any():
+        return _nothing_seen(frame, n)
     estimate = estimated_camera_pose(frame.camera, pose_error, frame.commanded_rotation)
     if config.segmentation == "ground_truth":
         labels = perturb_boundaries(frame.labels, config.boundary, rng)
@@ -359,16 +363,34 @@ def perceive(
     labels = mask_invalid_depth(labels, valid_depth(depth))
     if config.depth_filter_px:
         depth = filter_landmark_depth(depth, labels, config.depth_filter_px)
-    n = len(prediction.mean)
     detection = config.detection
     # Truncated landmarks need their objects' footprint reach; without it they are dropped.
     use_truncated = config.use_truncated and reach is not None
     if use_truncated:
-        detection = replace(detection, reject_truncated=False)
+        detection = _keeping_truncated(detection)
     det = detect_landmarks(depth, labels, intr, estimate, n, detection)
     if use_truncated:
         det = recentre_truncated(det, depth, labels, intr, estimate, np.asarray(reach, dtype=float))
     return det, depth, labels
+
+
+def _nothing_seen(frame: SensorFrame, n: int) -> tuple[Detection, np.ndarray, np.ndarray]:
+    """What :func:`perceive` returns for ground-truth labels without a landmark pixel: no detection, no change.
+
+    Boundary errors and depth noise touch landmark pixels only, and their draws
+    for none leave the generator as it was, so the chain would return the
+    images unchanged (the depth as float32) and detect nothing; the shortcut
+    spares most steps of an episode, which see no landmark, its stages.
+    """
+    zeros = np.zeros(n, dtype=bool)
+    det = Detection(zeros, np.zeros((n, 2)), np.zeros(n, dtype=np.int64), zeros.copy(), zeros.copy())
+    return det, np.array(frame.depth, dtype=np.float32), np.array(frame.labels, copy=True)
+
+
+@functools.lru_cache(maxsize=16)
+def _keeping_truncated(detection: DetectionConfig) -> DetectionConfig:
+    """``detection`` with ``reject_truncated=False`` (one frozen copy per config: every step asks for it)."""
+    return replace(detection, reject_truncated=False)
 
 
 def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> np.ndarray:
