@@ -222,7 +222,7 @@ def _solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def _inv(a: np.ndarray) -> np.ndarray:
-    """``np.linalg.inv(a)`` of a float64 matrix (m, m): the same LAPACK call, without the wrapper (see :func:`_solve`)."""
+    """``np.linalg.inv(a)`` of a float64 matrix (m, m): the same LAPACK call without the wrapper (:func:`_solve`)."""
     if _umath_linalg is None:
         return np.linalg.inv(a)
     return _umath_linalg.inv(a, signature="d->d")
