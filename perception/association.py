@@ -105,8 +105,14 @@ class LandmarkPrediction(NamedTuple):
     def independent(cls, means: np.ndarray, std: np.ndarray | float, bias_std: float = 0.0) -> LandmarkPrediction:
         """Estimates of independent σ each, all shifted by one unknown bias of σ ``bias_std`` per axis."""
         means = np.asarray(means, dtype=float).reshape(-1, 2)
-        var = np.broadcast_to(np.asarray(std, dtype=float) ** 2, (len(means),))
-        return cls(means, np.diag(var) + bias_std**2)
+        n = len(means)
+        var = np.asarray(std, dtype=float) ** 2
+        if var.size != 1 and var.shape != (n,):
+            raise ValueError(f"std must be one number or one per landmark ({n}), got shape {var.shape}")
+        cov = np.zeros((n, n))
+        np.fill_diagonal(cov, var)
+        cov += bias_std**2
+        return cls(means, cov)
 
 
 class BiasTracker:

@@ -211,7 +211,7 @@ def pose_error_step(error: PoseError, dt: float, config: PoseErrorConfig, rng: n
 
 def small_rotation(angles: np.ndarray) -> np.ndarray:
     """Rotation matrix of roll, pitch, yaw angles (radians) about world x, y, z: Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = np.asarray(angles, dtype=float)
+    r, p, y = np.asarray(angles, dtype=float).tolist()  # Python floats: the same IEEE products, cheaper than NumPy's
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     return np.array(
         [
@@ -295,6 +295,6 @@ def ground_shift(offset: np.ndarray, altitude: float, error: np.ndarray, rigid: 
         roll = pitch = 0.0
     sx = error[..., 0] - pitch * altitude - yaw * dy
     sy = error[..., 1] + roll * altitude + yaw * dx
-    out = np.empty((*np.broadcast_shapes(np.shape(sx), np.shape(sy)), 2))
+    out = np.empty((*np.broadcast(sx, sy).shape, 2))
     out[..., 0], out[..., 1] = sx, sy
     return out

@@ -140,13 +140,9 @@ class ConsistencyFilter:
         n = len(mean)
         self.mean = np.zeros((n, self.dim))
         self.mean[:, :2] = mean
-        cov = np.zeros((self.dim, self.dim))
-        cov[0, 0] = cov[1, 1] = variance
-        k = 2
-        for c in self.components:
-            cov[k : k + c.size, k : k + c.size] = np.eye(c.size) * c.std**2
-            k += c.size
-        self.cov = np.broadcast_to(cov, (n, self.dim, self.dim)).copy()
+        # Block-diagonal with diagonal blocks: the centre's prior, then each bias's stationary variance.
+        cov = np.diag([variance, variance] + [c.std**2 for c in self.components for _ in range(c.size)])
+        self.cov = np.repeat(cov[None], n, axis=0)
         shape = np.broadcast_to(np.asarray(shape_variance, dtype=float), (n,))
         self.cov[:, -2, -2] = shape
         self.cov[:, -1, -1] = shape

@@ -134,7 +134,7 @@ class Flight(NamedTuple):
         """``(position (3,), body rotation (3, 3), camera rotation (3, 3))`` at the last substep."""
         fc = self.config.flight
         delta = self.goal - self.start
-        dist = float(np.linalg.norm(delta))
+        dist = _norm(delta)
         unit = delta / dist if dist > 0 else np.zeros_like(delta)
         acc = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration) * unit
         roll, pitch = self.jitter[-1]
@@ -175,7 +175,7 @@ def plan_flight(
     start, goal = np.asarray(start, dtype=float), np.asarray(goal, dtype=float)
     if not all(map(math.isfinite, start.tolist() + goal.tolist())):
         raise ValueError("waypoints must be finite")
-    duration = segment_duration(float(np.linalg.norm(goal - start)), cfg.flight)
+    duration = segment_duration(_norm(goal - start), cfg.flight)
     times = duration * _substep_numbers(substeps) / substeps
     # math.radians multiplies by the same double π/180 as np.radians.
     yaw = math.radians(cfg.flight.yaw_deg)
@@ -187,6 +187,11 @@ def plan_flight(
     flight.jitter, flight.residual = jitter[-1], residual[-1]
     flight.commanded = _commanded(yaw) if cfg.mount.mount == "gimbal" else None
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
+
+
+def _norm(vector: np.ndarray) -> float:
+    """``float(np.linalg.norm(vector))`` of a float vector: the same dot product and square root, without the wrapper."""
+    return math.sqrt(vector.dot(vector))
 
 
 @functools.lru_cache(maxsize=8)

@@ -334,8 +334,9 @@ class OffscreenRenderer:
         if self._metric.shape != zbuffer.shape:
             self._metric = np.empty(zbuffer.shape)
         b = self._metric
-        np.multiply(far - near, zbuffer, out=b, dtype=np.float64)  # the buffer's float32 values, exact in float64
-        np.add(b, near, out=b)
+        b[...] = zbuffer  # the buffer's float32 values, exact in float64
+        b *= far - near
+        b += near
         np.divide(far * near, b, out=b)
         return b.astype(np.float32)
 
