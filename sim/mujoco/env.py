@@ -190,7 +190,7 @@ def plan_flight(
 
 
 def _norm(vector: np.ndarray) -> float:
-    """``float(np.linalg.norm(vector))`` of a float vector: the same dot product and square root, without the wrapper."""
+    """``float(np.linalg.norm(vector))`` of a float vector: the same dot product and square root, no wrapper."""
     return math.sqrt(vector.dot(vector))
 
 
