@@ -146,6 +146,31 @@ def planar_centre(xy: np.ndarray) -> np.ndarray:
     return centre + poly[0]
 
 
+_HULL_MEMO_SIZE = 8
+"""Point sets whose hull centres :func:`_hull_centre` remembers (a frame's landmarks, a few times over)."""
+_hull_memo: dict[bytes, np.ndarray] = {}
+
+
+def _hull_centre(xy: np.ndarray) -> np.ndarray:
+    """:func:`planar_centre` of planar points (k, 2), remembered for the last few point sets.
+
+    A truncated landmark's centre is asked for twice a frame, by
+    :func:`detect_landmarks` and then by :func:`footprint_centre`, from the same
+    back-projected points. The key is the points' bytes, so a centre is reused
+    only for bit-identical input, of which the hull and its centroid are a
+    deterministic function.
+    """
+    xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+    key = xy.tobytes()
+    centre = _hull_memo.get(key)
+    if centre is None:
+        centre = planar_centre(xy)
+        if len(_hull_memo) >= _HULL_MEMO_SIZE:
+            del _hull_memo[next(iter(_hull_memo))]  # the oldest (dicts keep insertion order)
+        _hull_memo[key] = centre
+    return centre.copy()
+
+
 def border_ids(seg: np.ndarray) -> np.ndarray:
     """Segmentation ids present on the image border (background excluded)."""
     edge = np.concatenate([seg[0], seg[-1], seg[:, 0], seg[:, -1]])
@@ -243,7 +268,7 @@ def detect_landmarks(
                 detected[j] = False
                 continue
             xy = points[mine, :2]
-            centres[j] = planar_centre(xy) if config.centre == "hull" else xy.mean(axis=0)
+            centres[j] = _hull_centre(xy) if config.centre == "hull" else xy.mean(axis=0)
     return Detection(detected, centres, pixels, truncated, occluded)
 
 
@@ -282,7 +307,7 @@ def footprint_centre(xy: np.ndarray, normals: Sequence[np.ndarray], reach: float
         reach: The object's mean extent from its centre, metres.
 
     """
-    centre = planar_centre(xy)
+    centre = _hull_centre(xy)
     for n in normals:
         centre = centre + ((xy @ n).max() - reach - centre @ n) * n
     return centre

@@ -177,12 +177,12 @@ class ConsistencyFilter:
         """
         camera = np.asarray(camera_xy, dtype=float)
         eye2, eye = self._eye2, self._eye
-        for j in np.flatnonzero(measured):
+        for j in np.flatnonzero(measured).tolist():
             h = self._h.copy()
             zj = np.asarray(z[j], dtype=float)
-            r = zj - camera
+            rx, ry = (zj - camera).tolist()
             for k in self._yaw_columns:
-                h[:, k] = (-r[1], r[0])
+                h[0, k], h[1, k] = -ry, rx
             p = self.cov[j]
             v = eye2 * float(white_var[j])
             s = h @ p @ h.T + v

@@ -31,8 +31,6 @@ MAX_GEOMS = 2000
 """Scene geom capacity (model geoms plus trajectory decorations)."""
 N_GEOM_GROUPS = 6
 """MuJoCo's number of geom groups (``mjNGROUP``)."""
-_SEGMENT_MASK = np.uint32(0xFFFFFF)
-"""The three colour bytes of a segmentation pixel read as one 32-bit word."""
 _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
 """``mjOBJ_GEOM`` as a plain int (the enum's attribute lookup costs more than the comparison)."""
 
@@ -81,7 +79,6 @@ class OffscreenRenderer:
         self._rgb = np.empty(0, dtype=np.uint8)
         self._rgb_bytes = np.zeros(1, dtype=np.uint8)
         self._depth = np.empty(0, dtype=np.float32)
-        self._segment_words = np.empty(0, dtype=np.intp)
         self._metric = np.empty(0)
         self._rects: dict[tuple[int, int], mujoco.MjrRect] = {}
         self._make_context(width, height)
@@ -208,17 +205,13 @@ class OffscreenRenderer:
         return self._rgb, self._depth
 
     def _segment_ids(self, height: int, width: int) -> np.ndarray:
-        """Segmentation colour R | G << 8 | B << 16 of every pixel of the RGB buffer, (H, W) intp.
+        """Segmentation colour R | G << 8 | B << 16 of every pixel of the RGB buffer, (H, W) uint32.
 
         One little-endian word per pixel, starting at its R byte and masked to
         three bytes: the same integers as combining the channels one by one.
-        Written as ``intp`` into a buffer kept across calls, the index type
-        ``np.take`` would otherwise convert them to in a copy of its own.
         """
         words = np.ndarray((height, width), dtype="<u4", buffer=self._rgb_bytes, strides=(3 * width, 3))
-        if self._segment_words.shape != (height, width):
-            self._segment_words = np.empty((height, width), dtype=np.intp)
-        return np.bitwise_and(words, _SEGMENT_MASK, out=self._segment_words, casting="unsafe")
+        return words & np.uint32(0xFFFFFF)
 
     def rgb(
         self,

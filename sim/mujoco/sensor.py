@@ -115,17 +115,18 @@ class RenderedSensor:
         if self.floor_option is None:
             return False
         px, py, pz = data.cam_xpos[self.camera_id].tolist()
-        m = data.cam_xmat[self.camera_id].tolist()  # columns: camera x (right), y (up), z (backwards), OpenGL axes
+        # Rows of the rotation; its columns: camera x (right), y (up), z (backwards), OpenGL axes.
+        m0, m1, m2, m3, m4, m5, m6, m7, m8 = data.cam_xmat[self.camera_id].tolist()
         t, reach = self._half_tan, self.floor_reach
         if pz <= 0:
             return False
         for sx in (-t, t):
             for sy in (-t, t):
-                dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
+                dz = m6 * sx + m7 * sy - m8
                 if dz >= 0:
                     return False
                 s = pz / dz
-                if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
+                if abs(px - (m0 * sx + m1 * sy - m2) * s) > reach or abs(py - (m3 * sx + m4 * sy - m5) * s) > reach:
                     return False
         return True
 
