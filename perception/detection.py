@@ -10,6 +10,7 @@ camera sees from above spans the whole footprint.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -286,7 +287,8 @@ def inward_normals(seg_ids_on_sides: dict[str, bool], pose: CameraPose) -> list[
     out = []
     for side, touched in seg_ids_on_sides.items():
         v = signs[side]
-        norm = float(np.linalg.norm(v))
+        flat = v.ravel(order="K")  # np.linalg.norm's contiguous copy, dot product and square root, without its wrapper
+        norm = math.sqrt(flat.dot(flat))
         if touched and norm > 1e-9:
             out.append(v / norm)
     return out

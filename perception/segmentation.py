@@ -114,8 +114,9 @@ def perturb_boundaries(labels: np.ndarray, config: BoundaryErrorConfig, rng: np.
         if len(rows):
             # Each flipping pixel copies one of its 4-neighbours (chosen at random) from the pre-flip labels.
             offsets = _FLIP_OFFSETS[rng.integers(0, 4, len(rows))]
-            nr = np.clip(rows + offsets[:, 0], 0, labels.shape[0] - 1)
-            nc = np.clip(cols + offsets[:, 1], 0, labels.shape[1] - 1)
+            # Clipped to the image (np.clip's wrapper costs more than its two integer comparisons).
+            nr = np.minimum(np.maximum(rows + offsets[:, 0], 0), labels.shape[0] - 1)
+            nc = np.minimum(np.maximum(cols + offsets[:, 1], 0), labels.shape[1] - 1)
             out[rows, cols] = out[nr, nc]
     return out
 
