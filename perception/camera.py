@@ -150,6 +150,17 @@ def backproject(uv: np.ndarray, depth: np.ndarray, intr: Intrinsics, pose: Camer
 def backproject_pixels(
     rows: np.ndarray, cols: np.ndarray, depth: np.ndarray, intr: Intrinsics, pose: CameraPose
 ) -> np.ndarray:
-    """World points of pixel centres ``(rows, cols)`` with their depths, (k, 3)."""
-    uv = np.stack([np.asarray(cols) + 0.5, np.asarray(rows) + 0.5], axis=-1)
-    return backproject(uv, depth, intr, pose)
+    """World points of pixel centres ``(rows, cols)`` with their depths, (k, 3).
+
+    :func:`backproject` of the centres ``(cols + 0.5, rows + 0.5)``, each
+    camera-frame coordinate written straight into the array the rotation
+    multiplies (the same operations on the same values, without the two
+    intermediate stacks).
+    """
+    u, v = np.asarray(cols) + 0.5, np.asarray(rows) + 0.5
+    depth = np.asarray(depth, dtype=float)
+    pc = np.empty((*np.broadcast(u, v, depth).shape, 3))
+    pc[..., 0] = (u - intr.cx) / intr.fx * depth
+    pc[..., 1] = (v - intr.cy) / intr.fy * depth
+    pc[..., 2] = depth
+    return pose.camera_to_world(pc)
