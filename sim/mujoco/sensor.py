@@ -44,16 +44,17 @@ def view_inside_square(position: np.ndarray, xmat: np.ndarray, half_tan_x: float
 
     """
     px, py, pz = np.asarray(position).tolist()
-    m = np.asarray(xmat).ravel().tolist()
+    # Rows of the rotation, unrolled: this runs every step.
+    m0, m1, m2, m3, m4, m5, m6, m7, m8 = np.asarray(xmat).ravel().tolist()
     if pz <= 0:
         return False
     for sx in (-half_tan_x, half_tan_x):
         for sy in (-half_tan_y, half_tan_y):
-            dx, dy, dz = (m[3 * i] * sx + m[3 * i + 1] * sy - m[3 * i + 2] for i in range(3))
+            dz = m6 * sx + m7 * sy - m8
             if dz >= 0:
                 return False
             s = pz / dz
-            if abs(px - dx * s) > reach or abs(py - dy * s) > reach:
+            if abs(px - (m0 * sx + m1 * sy - m2) * s) > reach or abs(py - (m3 * sx + m4 * sy - m5) * s) > reach:
                 return False
     return True
 
