@@ -66,7 +66,7 @@ def test_twin_detection_rule_against_renderer_samples():
                 beyond += int(info["measured"][d > cal.edges[-1]].sum())
                 b = np.clip(np.searchsorted(cal.edges, d, side="right") - 1, 0, len(cal.edges) - 2)
                 hit = info["measured"] & (d < cal.edges[-1])
-                reported += list(1.0 / env.last_reading.white_variance[hit])
+                reported += list(1.0 / env.last_reading.image_variance[hit])
                 predicted += list(1.0 / cal.image_var[np.arange(5)[hit] % len(cal.objects), b[hit]])
     finally:
         env.close()

@@ -99,7 +99,7 @@ def collect(preset: str, counts: Sequence[int], episodes: int, models: Path, pro
                     y, x = env.landmarks, env.agent
                     reading = env.last_reading
                     det = reading.detection
-                    white = reading.white_variance
+                    white = reading.image_variance
                     camera = env.data.cam_xpos[env.sensor.camera_id]
                     shift = ground_shift(y - camera[:2], float(camera[2]), env.pose_error, rigid)
                     err = np.where(det.detected[:, None], det.centres - y - shift, 0.0)

@@ -41,7 +41,7 @@ from perception.pose import PoseError, ground_shift, pose_error_init, pose_error
 from sim.config import TaskConfig
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.catalog import CatalogEntry, apply_calibration, resolve_objects
 from sim.mujoco.config import SceneConfig
 from sim.mujoco.consistency import ConsistencyFilter, bias_components
@@ -268,7 +268,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         render_mode: str | None = None,
         task: TaskConfig | None = None,
         scene: SceneConfig | None = None,
-        objects: Sequence[CatalogEntry] | str = A.LANDMARK_LIBRARY,
+        objects: Sequence[CatalogEntry] | str = assets.LANDMARK_LIBRARY,
         capture_substeps: bool = False,
         fidelity: str | FidelityConfig | None = None,
         object_footprint: float | None = None,
@@ -371,11 +371,11 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         mujoco.mj_forward(self.model, self._ground_data)
         ds.bind(self.model, n)
         self.data = mujoco.MjData(self.model)
-        self._quad_mocap = self._mocap_id(A.QUADROTOR_BODY)
-        self._quad_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, A.QUADROTOR_BODY)
-        self._landmark_mocap = np.array([self._mocap_id(A.landmark_body(j)) for j in range(n)])
-        self._chase_cam = camera_id(self.model, A.CHASE_CAMERA)
-        self._chase_option = groups_option(A.CHASE_CAMERA_GROUPS)
+        self._quad_mocap = self._mocap_id(assets.QUADROTOR_BODY)
+        self._quad_body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, assets.QUADROTOR_BODY)
+        self._landmark_mocap = np.array([self._mocap_id(assets.landmark_body(j)) for j in range(n)])
+        self._chase_cam = camera_id(self.model, assets.CHASE_CAMERA)
+        self._chase_option = groups_option(assets.CHASE_CAMERA_GROUPS)
         self.renderer = OffscreenRenderer(
             self.model,
             max(cam.resolution, self.scene_config.chase_width),
@@ -385,7 +385,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
         self._colours = self.sensor.colours  # what the RGB detector expects the landmarks to look like
         # The declared distractors, which the RGB detector's association counts as clutter of their colours.
-        self._distractor_colours = geom_colours(self.model, [A.distractor_geom(k) for k in range(ds.count)])
+        self._distractor_colours = geom_colours(self.model, [assets.distractor_geom(k) for k in range(ds.count)])
         self._tracking: LandmarkTracking | None = None
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
@@ -491,10 +491,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_reading = reading
         det = reading.detection
         if tracking is not None:
-            tracking.fuse(det, reading.white_variance)
+            tracking.fuse(det, reading.image_variance)
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         self.consistency.predict(self._flight.duration)
-        white = np.maximum(reading.white_variance - self._shared, 1e-8)  # the shared part is a state
+        white = np.maximum(reading.image_variance - self._shared, 1e-8)  # the shared part is a state
         self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
         camera = self.data.cam_xpos[self._down_cam]
         offset = self._episode.landmarks - camera[:2]

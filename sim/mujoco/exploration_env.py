@@ -458,7 +458,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
             prediction = LandmarkPrediction.independent(self.state.mean, 1.0 / np.sqrt(self.state.info.min(axis=1)))
         det, noisy, seen = perceive(frame, f.pose_error, prediction, cfg, f.rng, reach=sensor.reach)
         if self._tracking is not None:
-            self._tracking.fuse(det, sensor.white_variance(det))
+            self._tracking.fuse(det, sensor.image_variance(det))
         # perceive corrupts only the pixels it gave to landmarks; the rest gets the same stereo noise and dropout.
         rest = (seen == BACKGROUND) & valid_depth(noisy)
         noisy = stereo_depth(noisy, cfg.depth, intr.fx, f.rng, where=rest)
@@ -472,7 +472,7 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
             ground = ground_level(points[:, 2], self._ground_std, rc.ground_quantile)
         tiles = tile_occupancy(points, self.config.map, candidates, rc, self.min_points, ground)
         measured = det.detected & in_fov(here, det.centres, self.config.sensor)
-        variance = sensor.white_variance(det) + cfg.pose_variance(self.scene_config.camera.altitude)
+        variance = sensor.image_variance(det) + cfg.pose_variance(self.scene_config.camera.altitude)
         return {
             "detection": det,
             "measured": measured,

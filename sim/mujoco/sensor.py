@@ -22,7 +22,7 @@ from perception.association import BiasTracker, LandmarkPrediction, Lookalikes
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import BACKGROUND, Detection
 from perception.rgb_detector import expected_chromaticity
-from sim.mujoco import assets as A
+from sim.mujoco import assets
 from sim.mujoco.config import CameraConfig
 from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
 from sim.mujoco.scene import geom_vertices_in_body
@@ -68,7 +68,7 @@ class SensorReading:
         depth: The depth image measured from, metres (noise included), (H, W).
         labels: Landmark id per pixel, −1 for the background, (H, W).
         variance: Per-axis variance of each centre, m², (n,): the V of the filter.
-        white_variance: Its image part alone (without the pose biases), m², (n,).
+        image_variance: Its image part alone (without the pose biases), m², (n,).
         false_association: Detections whose pixels are mostly not their landmark's
             in the true segmentation (a wrong association of the RGB detector, or
             a boundary error that swapped a mask), bool (n,); evaluation only.
@@ -79,7 +79,7 @@ class SensorReading:
     depth: np.ndarray
     labels: np.ndarray
     variance: np.ndarray
-    white_variance: np.ndarray
+    image_variance: np.ndarray
     false_association: np.ndarray
 
 
@@ -106,13 +106,13 @@ class RenderedSensor:
         self.camera = camera
         self.n_landmarks = n_landmarks
         model = renderer.model
-        self.camera_id = camera_id(model, A.DOWN_CAMERA)
-        self.option = groups_option(A.DOWN_CAMERA_GROUPS)
+        self.camera_id = camera_id(model, assets.DOWN_CAMERA)
+        self.option = groups_option(assets.DOWN_CAMERA_GROUPS)
         self.geom_labels = np.full(model.ngeom, BACKGROUND, dtype=np.int32)
         for j in range(n_landmarks):
-            gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j))
+            gid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(j))
             if gid < 0:
-                raise ValueError(f"model has no landmark geom {A.landmark_geom(j)!r}")
+                raise ValueError(f"model has no landmark geom {assets.landmark_geom(j)!r}")
             self.geom_labels[gid] = j
         res = camera.resolution
         self.intrinsics = intrinsics_from_fovy(camera.fovy_deg, res, res)
@@ -126,11 +126,11 @@ class RenderedSensor:
         draws it instead of the ground while the camera's ground footprint lies
         a whole cell inside its edge (:meth:`sees_sensor_floor_only`).
         """
-        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.SENSOR_FLOOR_GEOM)
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.SENSOR_FLOOR_GEOM)
         self.floor_option: mujoco.MjvOption | None = None
         self.floor_reach = 0.0
         if geom >= 0:
-            groups = [A.GROUP_SENSOR_FLOOR if g == A.GROUP_WORLD else g for g in A.DOWN_CAMERA_GROUPS]
+            groups = [assets.GROUP_SENSOR_FLOOR if g == assets.GROUP_WORLD else g for g in assets.DOWN_CAMERA_GROUPS]
             self.floor_option = groups_option(groups)
             half, cell = float(model.geom_size[geom][0]), float(model.geom_size[geom][2])
             self.floor_reach = half - 2.0 * cell
@@ -199,7 +199,7 @@ def footprint_reach(model: mujoco.MjModel, geom: int, headings: int = 72) -> tup
 
 def landmark_colours(model: mujoco.MjModel, n_landmarks: int) -> np.ndarray:
     """Each landmark geom's material colour (n, 4), RGBA in [0, 1]: a texture's mean colour times its material's."""
-    return geom_colours(model, [A.landmark_geom(j) for j in range(n_landmarks)])
+    return geom_colours(model, [assets.landmark_geom(j) for j in range(n_landmarks)])
 
 
 def geom_colours(model: mujoco.MjModel, names: list[str]) -> np.ndarray:
@@ -264,10 +264,10 @@ class LandmarkTracking:
         self.tracker.predict(duration)
         return self.tracker.prediction()._replace(chroma=self.chroma, lookalikes=self.lookalikes)
 
-    def fuse(self, det: Detection, white_variance: np.ndarray) -> None:
+    def fuse(self, det: Detection, image_variance: np.ndarray) -> None:
         """Feed the tracker the step's detections with their image V (m² per axis)."""
         ids = np.flatnonzero(det.detected)
-        self.tracker.update(ids, det.centres[ids], white_variance[ids] + self.extra_variance)
+        self.tracker.update(ids, det.centres[ids], image_variance[ids] + self.extra_variance)
 
 
 class SensorChain(RenderedSensor):
@@ -280,7 +280,7 @@ class SensorChain(RenderedSensor):
     association (no ground-truth ids), back-projection, and the centre of
     landmarks cut by the border from their known footprint. V is the preset's
     calibrated image part plus the analytic pose part; the reading carries the
-    image part alone (``white_variance``) for the evaluation posterior, which
+    image part alone (``image_variance``) for the evaluation posterior, which
     models the pose part as a bias (:mod:`sim.mujoco.consistency`).
     """
 
@@ -289,7 +289,7 @@ class SensorChain(RenderedSensor):
         super().__init__(renderer, camera, n_landmarks)
         self.fidelity = fidelity
         model = renderer.model
-        reach = [footprint_reach(model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, A.landmark_geom(j)))
+        reach = [footprint_reach(model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(j)))
                  for j in range(n_landmarks)]  # fmt: skip
         self.reach = np.array([r[0] for r in reach])
         self.reach_var = np.array([r[1] for r in reach])
@@ -314,7 +314,7 @@ class SensorChain(RenderedSensor):
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
         det, noisy, seen = perceive(frame, pose_error, prediction, cfg, rng, reach=self.reach)
-        white = cfg.variance_scale * self.white_variance(det)
+        white = cfg.variance_scale * self.image_variance(det)
         wrong = false_associations(det.detected, seen, labels)
         return SensorReading(det, noisy, seen, white + self._constants()[0], white, wrong)
 
@@ -331,7 +331,7 @@ class SensorChain(RenderedSensor):
             self._constants_key = key
         return self._constants_value
 
-    def white_variance(self, det) -> np.ndarray:
+    def image_variance(self, det) -> np.ndarray:
         """Per-axis V of the image part of each detection, m²: calibrated fit, plus the truncation terms."""
         cfg = self.fidelity
         var = np.asarray(cfg.measurement.variance(det.pixels, self._constants()[1]), dtype=float)
