@@ -64,7 +64,7 @@ def test_user_meshes_compile_step_and_keep_their_own_footprint_and_default_calib
     assert env.sensor.reach[0] == pytest.approx(2.0 / np.pi * 0.7, abs=2e-3)
     assert env.sensor.reach[1] == pytest.approx(2.0 / np.pi * 0.5, abs=2e-3)
     preset = FidelityConfig.preset("realistic")
-    assert env._shared.tolist() == [preset.shared_variance] * 2
+    assert env.shared_variance.tolist() == [preset.shared_variance] * 2
 
 
 def test_a_library_shape_under_another_name_keeps_its_calibration(tmp_path):
@@ -73,7 +73,7 @@ def test_a_library_shape_under_another_name_keeps_its_calibration(tmp_path):
     (obj,) = resolve_objects([copy])
     assert (obj.name, obj.calibration, obj.rgba) == ("my_barrel", "barrel", assets.LANDMARK_RGBA["barrel"])
     _, env = episode(n=1, horizon=1, fidelity="realistic", objects=[copy])
-    assert env._shared[0] == FidelityConfig.preset("realistic").shared_variance_of("barrel")
+    assert env.shared_variance[0] == FidelityConfig.preset("realistic").shared_variance_of("barrel")
 
 
 def test_user_mesh_centre_is_measured_at_ideal(tmp_path):
@@ -163,7 +163,7 @@ def test_a_catalog_calibrates_and_the_env_applies_it(tmp_path):
     _, env = episode(n=3, horizon=1, fidelity="realistic", objects=[slab, "crate", "cone"], calibration=str(out))
     preset = FidelityConfig.preset("realistic")
     # slab: the file's own; crate: the library's (not in the file); cone: the library's too.
-    assert env._shared.tolist() == pytest.approx([1.25e-4, preset.shared_variance_of("crate"),
+    assert env.shared_variance.tolist() == pytest.approx([1.25e-4, preset.shared_variance_of("crate"),
                                                   preset.shared_variance_of("cone")])  # fmt: skip
     doc["preset"] = "harsh"
     out.write_text(json.dumps(doc))

@@ -100,10 +100,10 @@ def test_the_rgb_detector_is_told_the_declared_distractors():
     try:
         env.reset(seed=0)
         bare.reset(seed=0)
-        lookalikes = env._tracking.lookalikes
+        lookalikes = env.tracking.lookalikes
         assert lookalikes.density == pytest.approx(np.full(3, 1.0 / (2.0 * env.task.bound) ** 2))
         # the default catalog is the landmarks' own: distractor k looks like landmark k
-        assert np.allclose(lookalikes.chroma[:2], env._tracking.chroma)
+        assert np.allclose(lookalikes.chroma[:2], env.tracking.chroma)
         assert bare._tracking.lookalikes is None
     finally:
         env.close()

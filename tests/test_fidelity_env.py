@@ -54,7 +54,7 @@ def test_tilt_during_a_known_acceleration_is_atan_a_over_g():
         tilt = np.array([tilt_angle(quat_to_rot(q)) for q in log["quat"]])
         assert a.max() == pytest.approx(cfg.flight.max_acceleration)
         np.testing.assert_allclose(tilt, np.arctan(a / GRAVITY), atol=1e-9)
-        body = env.data.mocap_quat[env._quad_mocap]
+        body = env.data.mocap_quat[env.model.body_mocapid[env.model.body(assets.QUADROTOR_BODY).id]]
         assert tilt_angle(quat_to_rot(body)) == pytest.approx(math.atan(a[-1] / GRAVITY), abs=1e-9)
         # An exact gimbal holds the camera at the nadir whatever the body does.
         np.testing.assert_allclose(env.camera_pose().rotation, NADIR_CAMERA, atol=1e-9)
@@ -68,7 +68,7 @@ def hidden_run(hide: bool, fidelity="realistic"):
         landmarks = np.array([[0.3, 0.2], [8.0, 8.0], [-8.0, -8.0]])
         env.reset(seed=3, options={"landmarks": landmarks, "agent": [0, 0]})
         if hide:  # the object sinks under the ground plane: the camera cannot see it
-            env.data.mocap_pos[env._landmark_mocap[0]][2] = -3.0
+            env.data.mocap_pos[env.model.body_mocapid[env.model.body(assets.landmark_body(0)).id]][2] = -3.0
             mujoco.mj_forward(env.model, env.data)
         total, info = 0.0, {}
         for _ in range(3):
@@ -224,7 +224,7 @@ def test_the_chase_camera_keeps_its_world_orientation():
         cam = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_CAMERA, assets.CHASE_CAMERA)
         env.reset(seed=0)
         before = env.data.cam_xmat[cam].copy()
-        env.data.mocap_quat[env._quad_mocap] = [0.98, 0.2, 0.0, 0.0]
+        env.data.mocap_quat[env.model.body_mocapid[env.model.body(assets.QUADROTOR_BODY).id]] = [0.98, 0.2, 0.0, 0.0]
         mujoco.mj_forward(env.model, env.data)
         np.testing.assert_allclose(env.data.cam_xmat[cam], before, atol=1e-12)
     finally:

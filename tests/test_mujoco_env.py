@@ -333,7 +333,7 @@ def test_the_sensor_floor_gives_the_images_of_the_whole_ground(fidelity):
         # In its last inner cells and beyond them (where the pass falls back to the whole ground).
         reach = sensor.floor_reach
         for agent, inside in (([reach - 2.3, 2.0 - reach], True), ([reach - 1.0, 0.0], False)):
-            env.data.mocap_pos[env._quad_mocap][:2] = agent
+            env.data.mocap_pos[env.model.body_mocapid[env.model.body(assets.QUADROTOR_BODY).id]][:2] = agent
             mujoco.mj_forward(env.model, env.data)
             assert sensor.sees_sensor_floor_only(env.data) == inside
             (depth, labels), (floor_depth, floor_labels) = both()

@@ -592,6 +592,16 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         return self._last_reading
 
     @property
+    def shared_variance(self) -> np.ndarray:
+        """Per landmark, the part of V its object shares over the episode (n,), m² (a bias state of the posterior)."""
+        return self._shared.copy()
+
+    @property
+    def tracking(self) -> LandmarkTracking | None:
+        """The RGB detector's landmark and bias tracker of this episode (None at presets with true labels)."""
+        return self._tracking
+
+    @property
     def last_sensor_images(self) -> tuple[np.ndarray, np.ndarray] | None:
         """``(depth, labels)`` the last step measured from (None after a reset, before the first step)."""
         reading = self._last_reading
