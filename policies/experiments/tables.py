@@ -333,9 +333,7 @@ def joint_models_table(summary: dict[str, Any]) -> str:
     """
 
     def validation(part: str, key: str, spec: str) -> Column:
-        header = {"train": "train", "far": "far"}[part] + {"reward_mean": "", "coverage": " coverage", "mae": " MAE"}[
-            key
-        ]
+        header = part + {"reward_mean": "", "coverage": " coverage", "mae": " MAE"}[key]
         return Column(header, lambda r: r["validation"][part][key], spec)
 
     columns = [
