@@ -14,6 +14,7 @@ written before the option existed still resumes, and its identity is unchanged.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import subprocess
 from collections.abc import Mapping
@@ -33,8 +34,11 @@ __all__ = [
     "FinishedModel",
     "RunMismatch",
     "TrainRun",
+    "file_digest",
     "git_commit",
+    "init_record",
     "make_run",
+    "project_relative",
     "run_differences",
 ]
 
@@ -43,11 +47,13 @@ DEFAULT_STEPS = 1_000_000
 
 LATER_OPTIONS: dict[str, Any] = {
     "kind": "landmark",
+    "init_from": None,
     **{key: value for task in TASKS.values() for key, value in task.later_options.items()},
 }
 """Identity keys added after the first runs (``.`` between levels) and the default an identity
 without one reads as: ``kind`` (runs from before the exploration task are landmark runs), then
-each task's :attr:`~policies.tasks.Task.later_options`."""
+``init_from`` (runs that start from a trained model's weights), then each task's
+:attr:`~policies.tasks.Task.later_options`."""
 
 
 class RunMismatch(ValueError):
@@ -98,6 +104,10 @@ class TrainRun:
             multiple of ``settings.rollout_steps`` at or beyond it).
         settings: PPO settings (None: the task's defaults).
         command: The command line that started it (for the manifest).
+        init_from: A trained model (``model.zip`` of the same network) whose weights and
+            optimizer state the run starts from instead of a fresh initialization
+            (fine-tuning); None: a fresh one. Its content, not its path, is part of
+            the identity.
 
     """
 
@@ -107,6 +117,7 @@ class TrainRun:
     total_steps: int
     settings: PPOSettings = None  # type: ignore[assignment]  # None: the task's default_settings
     command: str = ""
+    init_from: Path | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -114,6 +125,10 @@ class TrainRun:
             object.__setattr__(self, "settings", self.task.default_settings)
         check_non_negative_int("seed", self.seed)
         check_positive_int("steps", self.total_steps)
+        if self.init_from is not None:
+            object.__setattr__(self, "init_from", Path(self.init_from))
+            if not self.init_from.is_file():
+                raise ValueError(f"--init-from {self.init_from}: no such model file (give a model.zip)")
 
     @property
     def task(self) -> Task:
@@ -149,6 +164,8 @@ class TrainRun:
     def identity(self) -> dict[str, Any]:
         """What the run trains (everything but the step budget and the command), as JSON values."""
         identity = {"kind": self.kind, **self.task.identity(self.options, self.seed, asdict(self.settings))}
+        if self.init_from is not None:
+            identity["init_from"] = file_digest(self.init_from)
         for key, default in LATER_OPTIONS.items():
             *parents, name = key.split(".")
             table = identity
@@ -188,6 +205,7 @@ class TrainRun:
             "settings": asdict(self.settings),
             "best_validation": {"steps": state.get("best_steps"), "reward_mean": state.get("best_reward")},
             "final_validation": state["evaluations"][-1],
+            **({"init_from": init_record(self.init_from)} if self.init_from is not None else {}),
             "torch": torch.__version__,
         }
 
@@ -201,6 +219,7 @@ def make_run(
     settings: Mapping[str, Any] | None = None,
     out: str | Path | None = None,
     command: str = "",
+    init_from: str | Path | None = None,
 ) -> TrainRun:
     """The run of task ``kind`` from ``train.py``'s values: the one way a command line or a sweep builds a run.
 
@@ -214,9 +233,11 @@ def make_run(
         settings: PPO settings over the task's defaults (None values: not given).
         out: Run folder (None: the task's default for these options and seed).
         command: The command line, for the manifest.
+        init_from: A trained model to start from (:attr:`TrainRun.init_from`); None: fresh weights.
 
     Raises:
-        ValueError: For another task's option or model, or an option out of range (naming it).
+        ValueError: For another task's option or model, an option out of range (naming it),
+            or an ``init_from`` that is no file.
 
     """
     task = get_task(kind)
@@ -231,7 +252,39 @@ def make_run(
     options = task.options(values)
     base = task.default_settings
     run_settings = with_overrides(base, **settings) if settings else base
-    return TrainRun(Path(out) if out else task.default_out(options, seed), options, seed, steps, run_settings, command)
+    folder = Path(out) if out else task.default_out(options, seed)
+    return TrainRun(folder, options, seed, steps, run_settings, command, None if init_from is None else Path(init_from))
+
+
+def project_relative(path: str | Path) -> Path:
+    """``path`` relative to the project's root where it lies inside it, else as given.
+
+    So commands and manifests name committed files as a checkout does, not by this machine's paths.
+    """
+    root = Path(__file__).resolve().parent.parent
+    try:
+        return Path(path).resolve().relative_to(root)
+    except ValueError:
+        return Path(path)
+
+
+def file_digest(path: Path) -> str:
+    """The SHA-256 of a file's bytes, hex."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def init_record(path: Path) -> dict[str, Any]:
+    """What a manifest says of the model a run started from.
+
+    Its path and digest and, where its ``manifest.json`` lies beside it, that model's
+    command, seed and commit.
+    """
+    record: dict[str, Any] = {"path": str(project_relative(path)), "sha256": file_digest(path)}
+    beside = Path(path).parent / "manifest.json"
+    if beside.is_file():
+        source = json.loads(beside.read_text())
+        record["manifest"] = {k: source.get(k) for k in ("command", "seed", "commit")}
+    return record
 
 
 def run_differences(saved: dict[str, Any], wanted: dict[str, Any]) -> list[tuple[str, Any, Any]]:

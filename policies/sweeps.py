@@ -36,6 +36,9 @@ The file::
     seeds = [0, 10, 100]     # default [0]
     ppo = { n_epochs = 5 }   # this family's PPO settings over [ppo]'s
     task = { fov_shape = "square", fov_size = 2.0 }
+    steps = 300_000          # this family's steps over [sweep]'s
+    init_from = "ppo-att-square"   # fine-tune: each trial starts from the committed model of this
+                                   # family with its counts and seed (policies/pretrained/<family>/n<N>/seed<S>)
 
 A ``ppo-joint`` family trains the joint exploration network (``scripts/train.py --task
 exploration``, docs/METHOD.md §8) from the exploration settings
@@ -66,7 +69,9 @@ from typing import Any
 
 import numpy as np
 
-from policies.run import TrainRun, make_run
+from policies.checkpoints import checkpoint_path
+from policies.episodes import PRETRAINED_DIR
+from policies.run import TrainRun, make_run, project_relative
 from policies.run_folder import read_checkpoint_state
 from policies.settings import PPOSettings, flag_name, with_overrides
 from policies.tasks import TASKS, Task, task_of_model
@@ -104,7 +109,7 @@ SWEEP_KEYS: dict[str, type | tuple[type, ...]] = {
 }
 """Keys of ``[sweep]`` and their TOML types."""
 
-FAMILY_KEYS = ("name", "model", "landmarks", "seeds", "ppo", "task")
+FAMILY_KEYS = ("name", "model", "landmarks", "seeds", "ppo", "task", "steps", "init_from")
 """Keys of a ``[[family]]`` table."""
 
 TOP_KEYS = ("sweep", "ppo", "task", "family")
@@ -148,6 +153,8 @@ class Trial:
         ppo: PPO settings over the task's defaults (:class:`PPOSettings`'s; ``ppo-joint``:
             :data:`~policies.tasks.exploration.EXPLORATION_SETTINGS`).
         task: Task options (the task's :attr:`~policies.tasks.Task.sweep_options`).
+        init_from: The committed family (a folder of ``policies/pretrained/``) whose model of
+            the same counts and seed the trial starts from (fine-tuning); None: fresh weights.
 
     """
 
@@ -159,6 +166,14 @@ class Trial:
     steps: int
     ppo: dict[str, Any] = field(default_factory=dict)
     task: dict[str, Any] = field(default_factory=dict)
+    init_from: str | None = None
+
+    @property
+    def init_model(self) -> Path | None:
+        """The model the trial starts from (:attr:`init_from`'s of its counts and seed), or None."""
+        if self.init_from is None:
+            return None
+        return checkpoint_path(self.init_from, "-".join(map(str, self.landmarks)), self.seed, PRETRAINED_DIR)
 
     @property
     def task_kind(self) -> Task:
@@ -182,6 +197,8 @@ class Trial:
                 args += [flag_name(key), str(value)]
         for key, value in self.ppo.items():
             args += [flag_name(key), str(value)]
+        if self.init_model is not None:
+            args += ["--init-from", str(project_relative(self.init_model))]
         return [*args, "--out", str(out), "--no-progress"]
 
     def run(self, root: str | Path) -> TrainRun:
@@ -208,6 +225,7 @@ class Trial:
             settings=self.ppo,
             out=out,
             command=shlex.join(["python", "scripts/train.py", *self.train_args(out)]),
+            init_from=self.init_model,
         )
 
 
@@ -367,6 +385,14 @@ def _family_trials(check: _Checker, family: dict, index: int, shared: Mapping[st
                 raise check.fail(f"{where}.landmarks[{i}]", f"must be a positive integer, got {n!r}")
         counts.append(tuple(sorted(set(mixed))))
     seeds = check.axis(family.get("seeds", [0]), f"{where}.seeds", int, "grid")
+    steps = check.scalar(family.get("steps", sweep["steps"]), f"{where}.steps", int)
+    if steps < 1:
+        raise check.fail(f"{where}.steps", f"must be an integer >= 1, got {steps}")
+    init_from = family.get("init_from")
+    if init_from is not None:
+        check.scalar(init_from, f"{where}.init_from", str)
+        if not (PRETRAINED_DIR / init_from).is_dir():
+            raise check.fail(f"{where}.init_from", f"no committed family {init_from!r} in {PRETRAINED_DIR}")
     options: dict[str, dict[str, Any]] = {}
     for table, allowed in (("ppo", PPO_OPTIONS), ("task", TASK_OPTIONS)):
         merged = {**shared[table], **check.keys(family.get(table, {}), f"{where}.{table}", list(allowed))}
@@ -397,9 +423,10 @@ def _family_trials(check: _Checker, family: dict, index: int, shared: Mapping[st
                     model,
                     landmark_counts,
                     seed,
-                    sweep["steps"],
+                    steps,
                     {k.split(".", 1)[1]: v for k, v in chosen.items() if k.startswith("ppo.")},
                     {k.split(".", 1)[1]: v for k, v in chosen.items() if k.startswith("task.")},
+                    init_from,
                 )
             )
     return trials

@@ -21,7 +21,9 @@ import signal
 import sys
 import threading
 import time
+import zipfile
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -40,7 +42,7 @@ from policies.run_folder import (
 )
 from sim.io import LOCK_FILE, atomic_write_json, folder_lock, save_model
 
-__all__ = ["RunProgress", "TrainingInterrupted", "ValidationHook", "stop_requests", "train"]
+__all__ = ["RunProgress", "TrainingInterrupted", "ValidationHook", "start_from", "stop_requests", "train"]
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -269,6 +271,20 @@ def _train_locked(
         return progress.finish(model)
 
 
+def start_from(model: PPO, path: Path) -> None:
+    """Give a new ``model`` the weights and optimizer state of the trained model at ``path`` (fine-tuning).
+
+    Raises:
+        ValueError: If ``path`` is no SB3 model of the same network (the message names it).
+
+    """
+    try:
+        model.set_parameters(str(path), exact_match=True, device="cpu")
+    except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        network = type(model.policy).__name__
+        raise ValueError(f"--init-from {path} is not a model of this network ({network}): {exc}") from exc
+
+
 def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -> tuple[PPO, RunProgress]:
     """The model and progress of ``run``: loaded from its checkpoint's ``state``, or new (None)."""
     run.out.mkdir(parents=True, exist_ok=True)
@@ -279,9 +295,11 @@ def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -
     # The code a run trains with is what this process loaded now, so record the commit now.
     commit = git_commit()
     if state is None:
-        clear_run(run.out)
         tb = run.out / "tb" if log_tensorboard else None
         model = run.task.new_model(run.options, env, run.settings, run.seed, tb)
+        if run.init_from is not None:
+            start_from(model, run.init_from)  # before clear_run: a model that does not fit loses nothing
+        clear_run(run.out)
         return model, RunProgress(run, run.new_state(commit))
     model = load_checkpoint(run.checkpoint, env)
     if model.num_timesteps != state["steps"]:

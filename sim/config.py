@@ -112,6 +112,12 @@ class TaskConfig:
         high_info_prob: Training randomization: the probability that an episode
             gives one random landmark the initial information ``high_info``.
         high_info: That landmark's initial information per axis, 1/m².
+        sensed_info_weight: Weight, dimensionless, of the sensed information in the
+            reward: the log-det gain of what the sensor really measured, each
+            detection with its own V (docs/METHOD.md §4), added to the soft-FoV gain.
+            0, the paper's reward, leaves the soft-FoV gain alone. Both terms use
+            only what the robot itself knows (its detections, their V and its
+            estimated position).
 
     """
 
@@ -125,6 +131,7 @@ class TaskConfig:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     high_info_prob: float = 0.0
     high_info: float = 25.0
+    sensed_info_weight: float = 0.0
 
     def __post_init__(self) -> None:
         _set(self, "n_landmarks", check_positive_int("n_landmarks", self.n_landmarks))
@@ -143,6 +150,7 @@ class TaskConfig:
             _set(self, "init_info", check_positive("init_info", self.init_info))
         _set(self, "high_info", check_positive("high_info", self.high_info))
         _set(self, "high_info_prob", check_fraction("high_info_prob", self.high_info_prob))
+        _set(self, "sensed_info_weight", check_non_negative("sensed_info_weight", self.sensed_info_weight))
         if not isinstance(self.sensor, SensorConfig):
             raise ValueError(f"sensor must be a SensorConfig, got {_describe(self.sensor)}")
 

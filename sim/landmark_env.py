@@ -27,6 +27,7 @@ from sim.landmark_task import (
     mean_absolute_error,
     move_robot,
     observation_space,
+    reward_terms,
     sense,
     start_episode,
     step_draws,
@@ -98,7 +99,7 @@ class LandmarkLocalization2DEnv(gym.Env):
     | ``agent``              | float (2,)         | true robot position, m                                     |
     | ``estimated_agent``    | float (2,)         | the robot's estimate of it, m                              |
     | ``mae``                | float              | mean absolute error of μ over all coordinates, m           |
-    | ``reward_terms``       | {str: float}       | step only: per-landmark log-det gains, summing to the reward |
+    | ``reward_terms``       | {str: float}       | step only: the reward by name, summing to it (``reward_terms``) |
     | ``measured``           | bool (n,)          | step only: which landmarks were measured                   |
     | ``measured_in_fov``    | bool (n,)          | step only: measured with the true centre in the hard FoV   |
     | ``measurements``       | {int: float (2,)}  | step only: the measured centres by landmark index, m       |
@@ -221,7 +222,8 @@ class LandmarkLocalization2DEnv(gym.Env):
         self._on_move()
         reading = self._sense()
         belief = Belief(self.mean, self.information, self.sensed_info, self.measured_info)
-        out = update_belief(belief, reading, self.estimated_agent, task.sensor)
+        out = update_belief(belief, reading, self.estimated_agent, task.sensor,
+                            sensed_info_weight=task.sensed_info_weight)  # fmt: skip
         self.mean, self.information = out.belief.mean, out.belief.info
         self.sensed_info, self.measured_info = out.belief.sensed_info, out.belief.measured_info
         sensed_reward = float(out.sensed_reward)
@@ -232,7 +234,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         measured, z, meas_var = reading.measured, reading.z, reading.variance
         info = self._info_dict()
         info.update(
-            reward_terms={f"landmark_{j}": float(g) for j, g in enumerate(out.gains)},
+            reward_terms=reward_terms(out, task.sensed_info_weight),
             measured=np.array(measured, dtype=bool),
             measured_in_fov=np.array(measured & reading.in_fov, dtype=bool),
             measurements={int(j): z[j].copy() for j in np.flatnonzero(measured)},

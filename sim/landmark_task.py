@@ -186,9 +186,9 @@ class BeliefStep:
 
     belief: Belief
     gains: np.ndarray
-    """Per-landmark log-det gains of Y (..., n): the reward terms."""
+    """Per-landmark log-det gains of Y (..., n): the soft-FoV reward terms."""
     reward: np.ndarray
-    """Their sum (...)."""
+    """The reward (...): the sum of ``gains``, plus the task's ``sensed_info_weight`` times ``measured_reward``."""
     sensed_gains: np.ndarray
     """Per-landmark log-det gains of Yₛ (..., n) (0 where not measured)."""
     sensed_reward: np.ndarray
@@ -201,8 +201,25 @@ class BeliefStep:
     """The reading's per-axis V as (..., n, 1) (None: σ²)."""
 
 
+def reward_terms(step: BeliefStep, sensed_info_weight: float = 0.0) -> dict[str, float]:
+    """One robot's reward by name; the terms sum to ``step.reward`` (one robot: ``step.gains`` of shape (n,)).
+
+    ``landmark_<j>`` is the soft-FoV gain of landmark j; with a ``sensed_info_weight``,
+    ``sensed_info_<j>`` is that weight times landmark j's sensed-information gain.
+    """
+    terms = {f"landmark_{j}": float(g) for j, g in enumerate(step.gains)}
+    if sensed_info_weight:
+        terms.update({f"sensed_info_{j}": float(sensed_info_weight * g) for j, g in enumerate(step.measured_gains)})
+    return terms
+
+
 def update_belief(
-    belief: Belief, reading: Reading, estimated_agent: np.ndarray, sensor: SensorConfig, mask: np.ndarray | None = None
+    belief: Belief,
+    reading: Reading,
+    estimated_agent: np.ndarray,
+    sensor: SensorConfig,
+    mask: np.ndarray | None = None,
+    sensed_info_weight: float = 0.0,
 ) -> BeliefStep:
     """Update the belief with one reading taken at ``estimated_agent`` (docs/METHOD.md §3, §4).
 
@@ -217,6 +234,9 @@ def update_belief(
         estimated_agent: Where the robots believe they are (..., 2).
         sensor: The task's sensor (σ, the soft FoV).
         mask: Real landmark slots (..., n) when counts are padded; None: all.
+        sensed_info_weight: The task's weight of the sensed information (I / V a
+            detection) in the reward (:attr:`sim.config.TaskConfig.sensed_info_weight`);
+            0: the paper's reward, the soft-FoV gain alone.
 
     """
     measured, z = reading.measured, reading.z
@@ -224,13 +244,17 @@ def update_belief(
     filtered = filter_update(estimated_agent, belief.mean, belief.info, z, measured, sensor, var, mask=mask)
     sensed = sensed_update(belief.sensed_info, measured, sensor, mask=mask)
     honest = sensed_update(belief.measured_info, measured, sensor, var, mask=mask)
+    reward = filtered.gains.sum(axis=-1)
+    measured_reward = honest.gains.sum(axis=-1)
+    if sensed_info_weight:
+        reward = reward + sensed_info_weight * measured_reward
     return BeliefStep(
         belief=Belief(filtered.mean, filtered.info, sensed.info, honest.info),
         gains=filtered.gains,
-        reward=filtered.gains.sum(axis=-1),
+        reward=reward,
         sensed_gains=sensed.gains,
         sensed_reward=sensed.gains.sum(axis=-1),
         measured_gains=honest.gains,
-        measured_reward=honest.gains.sum(axis=-1),
+        measured_reward=measured_reward,
         variance=var,
     )

@@ -225,7 +225,7 @@ class LandmarkVecEnv(ArrayVecEnv):
         reading = sense(self.sensor_model, self.agent, self.landmarks, self.meas_noise[rows, k],
                         step_draws(self.draws, (rows, k)), self.pose_error)  # fmt: skip
         belief = Belief(self.mean, self.information, self.sensed_info, self.measured_info)
-        out = update_belief(belief, reading, self.estimated_agent, task.sensor, mask)
+        out = update_belief(belief, reading, self.estimated_agent, task.sensor, mask, task.sensed_info_weight)
         self.mean, self.information = out.belief.mean, out.belief.info
         self.sensed_info, self.measured_info = out.belief.sensed_info, out.belief.measured_info
         self.sensed_return += out.sensed_reward

@@ -217,3 +217,35 @@ def test_small_rotation_first_order_is_the_cross_product():
     w = np.radians([0.5, -0.3, 1.0])
     d = np.array([1.5, -0.7, -6.0])
     assert np.allclose(small_rotation(w) @ d - d, np.cross(w, d), atol=1e-3 * math.hypot(*d))
+
+
+def test_a_sensed_information_weight_adds_that_many_sensed_gains_to_the_reward_in_both_envs():
+    cal = toy_calibration(pose=OwnPose(error=STANDARD_GNSS_POSE, rigid=True, flight=("min_jerk", 2.0, 5.0, 3.0)))
+    model, weight = TwinSensor(cal, SensorConfig(**SQUARE)), 2.5
+    envs = {w: LandmarkLocalization2DEnv(n_landmarks=3, sensor_model=model, sensed_info_weight=w, **SQUARE)
+            for w in (0.0, weight)}  # fmt: skip
+    venv = LandmarkVecEnv(2, n_landmarks=3, sensor_model=model, sensed_info_weight=weight, **SQUARE)
+    venv.seed(7)
+    venv.reset()
+    for env in envs.values():
+        env.reset(seed=7, options={"landmarks": [[0.5, 0.0], [1.0, 1.0], [9.0, -9.0]], "agent": [0.0, 0.0]})
+    venv.set_options([{"landmarks": [[0.5, 0.0], [1.0, 1.0], [9.0, -9.0]], "agent": [0.0, 0.0]}, {}])
+    venv.seed(7)
+    venv.reset()
+    rng, sensed = np.random.default_rng(0), 0.0
+    for _ in range(envs[0.0].task.horizon):
+        action = rng.uniform(-0.3, 0.3, 2)
+        (_, paper, _, _, plain), (_, rew, term, _, info) = (env.step(action) for env in envs.values())
+        _, rew_v, _, _ = venv.step(np.stack([action, action]))
+        terms = info["reward_terms"]
+        assert terms.keys() == {*(f"landmark_{j}" for j in range(3)), *(f"sensed_info_{j}" for j in range(3))}
+        assert sum(terms.values()) == pytest.approx(rew, rel=1e-12, abs=1e-12)
+        # The same flight and readings: the soft-FoV part is the paper's reward, the rest the sensed gains.
+        assert sum(terms[f"landmark_{j}"] for j in range(3)) == paper
+        assert plain["reward_terms"].keys() == {f"landmark_{j}" for j in range(3)}
+        assert rew == pytest.approx(paper + weight * info["sensed_info_gain"].sum(), rel=1e-12, abs=1e-12)
+        assert rew_v[0] == pytest.approx(rew, rel=1e-5)
+        sensed += info["sensed_info_gain"].sum()
+    assert term and sensed > 0  # landmarks were detected, so the sensed term was exercised
+    with pytest.raises(ValueError, match="sensed_info_weight"):
+        LandmarkLocalization2DEnv(n_landmarks=3, sensed_info_weight=-1.0)

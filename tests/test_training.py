@@ -406,3 +406,47 @@ def test_train_pretrained_trains_with_its_torch_threads_and_exports(tmp_path):
     assert code == 0 and "exported" in stdout, err
     code, stdout, err = call(pretrained, *argv, "--steps", "2048", "--torch-threads", "1")
     assert code == 0 and "skipping" in stdout, err
+
+
+def test_init_from_starts_with_the_models_weights_and_the_manifest_names_it(tmp_path):
+    source = tmp_path / "source"
+    assert call(train_cli, *TINY_FLAGS, "--steps", "256", "--out", source)[0] == 0
+    out = tmp_path / "tuned"
+    argv = [*TINY_FLAGS, "--steps", "128", "--eval-every", "128", "--learning-rate", "1e-12", "--out", out]
+    code, _, err = call(train_cli, *argv, "--init-from", source / "model.zip")
+    assert code == 0, err
+    # A learning rate of ~0: the fine-tuned weights are the source's, not a fresh initialization.
+    tuned, start = load_policy(out / "model.zip").policy, load_policy(source / "model.zip").policy
+    for (name, a), b in zip(tuned.state_dict().items(), start.state_dict().values(), strict=True):
+        torch.testing.assert_close(a, b, rtol=0, atol=1e-6, msg=name)
+    fresh = tmp_path / "fresh"
+    assert call(train_cli, *argv[:-1], fresh)[0] == 0
+    drift = max(
+        float((a - b).abs().max())
+        for a, b in zip(
+            load_policy(fresh / "model.zip").policy.state_dict().values(), start.state_dict().values(), strict=True
+        )
+    )
+    assert drift > 1e-3  # a fresh run does not start where the source ended
+    record = json.loads((out / "manifest.json").read_text())["init_from"]
+    source_manifest = json.loads((source / "manifest.json").read_text())
+    assert record["path"] == str(source / "model.zip") and len(record["sha256"]) == 64
+    assert record["manifest"] == {k: source_manifest[k] for k in ("command", "seed", "commit")}
+    # The identity holds the source's content: a resume from another model is refused and changes nothing.
+    before = snapshot(out)
+    code, _, err = call(train_cli, *argv, "--steps", "256", "--init-from", fresh / "model.zip")
+    assert code == 2 and "--init-from" in err, err
+    assert snapshot(out) == before
+
+
+def test_init_from_a_file_that_is_no_model_of_the_network_is_refused_and_writes_nothing(tmp_path):
+    out = tmp_path / "run"
+    code, _, err = call(train_cli, *TINY_FLAGS, "--steps", "128", "--out", out, "--init-from", tmp_path / "none.zip")
+    assert code == 2 and "no such model file" in err, err
+    mlp = tmp_path / "mlp"
+    assert call(train_cli, *TINY_FLAGS, "--steps", "128", "--model", "ppo-mlp", "--out", mlp)[0] == 0
+    (out / "keep.txt").parent.mkdir()
+    (out / "keep.txt").write_text("user data")
+    code, _, err = call(train_cli, *TINY_FLAGS, "--steps", "128", "--out", out, "--init-from", mlp / "model.zip")
+    assert code == 2 and "is not a model of this network" in err, err
+    assert {p.name for p in out.iterdir()} == {"keep.txt"}

@@ -47,7 +47,7 @@ from sim.io import ensure_writable_dir
 INTERRUPTED_EXIT = 130
 """Exit code of a run stopped by Ctrl-C outside the training loop (128 + SIGINT)."""
 
-RUN_FLAGS = {"kind": "--task", "model": "--model", "seed": "--seed"}
+RUN_FLAGS = {"kind": "--task", "model": "--model", "seed": "--seed", "init_from": "--init-from"}
 """The flag of each identity key shared by the tasks (beside ``settings.<field>``, one flag per PPO setting)."""
 
 
@@ -83,6 +83,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="run folder (default runs/<model>/n<N>/seed<S>; exploration: runs/ppo-joint/rho<RHO>/seed<S>)",
     )
     p.add_argument(
+        "--init-from",
+        type=Path,
+        default=None,
+        metavar="MODEL",
+        help="start from this trained model's weights (a model.zip of the same network, e.g. "
+        "policies/pretrained/ppo-att-square/n5/seed0/model.zip) instead of fresh ones: fine-tuning",
+    )
+    p.add_argument(
         "--fresh", action="store_true", help="start over: remove the folder's previous run, checkpoint included"
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -106,6 +114,7 @@ def run_from_args(args: argparse.Namespace, command: str) -> TrainRun:
         settings={f.name: getattr(args, f.name, None) for f in fields(PPOSettings)},
         out=args.out,
         command=command,
+        init_from=args.init_from,
     )
 
 

@@ -257,6 +257,7 @@ class LandmarkTask:
         "fov_size",
         "motion_noise",
         "high_info_prob",
+        "sensed_info_weight",
     )
     sweep_options: Mapping[str, type | tuple[type, ...]] = {
         "horizon": int,
@@ -265,6 +266,7 @@ class LandmarkTask:
         "fov_size": (int, float),
         "motion_noise": (int, float),
         "high_info_prob": (int, float),
+        "sensed_info_weight": (int, float),
         "count_sampling": str,
         "advantage_norm": str,
         "count_input": bool,
@@ -281,6 +283,7 @@ class LandmarkTask:
         "task.bound": "--bound",
         "task.motion_noise": "--motion-noise",
         "task.high_info_prob": "--high-info-prob",
+        "task.sensed_info_weight": "--sensed-info-weight",
         "task.sensor.fov_shape": "--fov-shape",
         "task.sensor.fov_size": "--fov-size",
     }
@@ -289,6 +292,7 @@ class LandmarkTask:
         "advantage_norm": "batch",
         "count_input": False,
         "sensor_model": "paper",
+        "task.sensed_info_weight": 0.0,
     }
 
     def add_arguments(self, parser: argparse._ArgumentGroup) -> None:
@@ -351,6 +355,14 @@ class LandmarkTask:
             help="beyond the paper: probability that an episode starts with one landmark at information "
             f"{task.high_info} (default {task.high_info_prob})",
         )
+        add(
+            "--sensed-info-weight",
+            type=float,
+            default=None,
+            help="beyond the paper: weight of the sensed information (the log-det gain of I/V per real detection) "
+            f"added to the reward (default {task.sensed_info_weight}: the paper's soft-FoV reward alone; "
+            "docs/METHOD.md §4)",
+        )
 
     def options(self, values: Mapping[str, Any]) -> LandmarkOptions:
         """The options of ``train.py``'s values (``model``, ``landmarks`` and :attr:`option_names`; None: default).
@@ -376,6 +388,7 @@ class LandmarkTask:
             fov_size=fov_size,
             motion_noise=values.get("motion_noise"),
             high_info_prob=values.get("high_info_prob"),
+            sensed_info_weight=values.get("sensed_info_weight"),
         )
         return LandmarkOptions(
             values.get("model") or self.default_model,
