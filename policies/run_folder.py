@@ -45,6 +45,7 @@ __all__ = [
     "remove_run_temporaries",
     "save_checkpoint",
     "saved_steps",
+    "start_from",
 ]
 
 STATE_MEMBER = "train_state.json"
@@ -110,6 +111,20 @@ def load_checkpoint(path: Path, env: VecEnv) -> PPO:
         raise ValueError(f"checkpoint {path} cannot be loaded ({_one_line(exc)}); start over with --fresh") from None
     model._last_obs = None  # the environment is new: learn() resets it
     return model
+
+
+def start_from(model: PPO, path: Path) -> None:
+    """Give a new ``model`` the weights and optimizer state of the trained model at ``path`` (fine-tuning).
+
+    Raises:
+        ValueError: If ``path`` is no SB3 model of the same network (the message names it).
+
+    """
+    try:
+        model.set_parameters(str(path), exact_match=True, device="cpu")
+    except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile) as exc:
+        network = type(model.policy).__name__
+        raise ValueError(f"--init-from {path} is not a model of this network ({network}): {exc}") from exc
 
 
 def _one_line(exc: BaseException) -> str:

@@ -21,9 +21,7 @@ import signal
 import sys
 import threading
 import time
-import zipfile
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -39,10 +37,11 @@ from policies.run_folder import (
     remove_run_temporaries,
     save_checkpoint,
     saved_steps,
+    start_from,
 )
 from sim.io import LOCK_FILE, atomic_write_json, folder_lock, save_model
 
-__all__ = ["RunProgress", "TrainingInterrupted", "ValidationHook", "start_from", "stop_requests", "train"]
+__all__ = ["RunProgress", "TrainingInterrupted", "ValidationHook", "stop_requests", "train"]
 
 
 class TrainingInterrupted(KeyboardInterrupt):
@@ -269,20 +268,6 @@ def _train_locked(
                 progress.checkpoint(model)
             raise TrainingInterrupted(requests[0], int(model.num_timesteps))
         return progress.finish(model)
-
-
-def start_from(model: PPO, path: Path) -> None:
-    """Give a new ``model`` the weights and optimizer state of the trained model at ``path`` (fine-tuning).
-
-    Raises:
-        ValueError: If ``path`` is no SB3 model of the same network (the message names it).
-
-    """
-    try:
-        model.set_parameters(str(path), exact_match=True, device="cpu")
-    except (RuntimeError, KeyError, ValueError, zipfile.BadZipFile) as exc:
-        network = type(model.policy).__name__
-        raise ValueError(f"--init-from {path} is not a model of this network ({network}): {exc}") from exc
 
 
 def _start(run: TrainRun, state: dict[str, Any] | None, log_tensorboard: bool) -> tuple[PPO, RunProgress]:

@@ -259,7 +259,8 @@ def test_every_config_field_is_an_env_keyword_and_no_other():
 
     # A value other than the default for every field, by keyword: each must land in its field.
     settings = dict(n_landmarks=4, horizon=7, bound=6.0, agent_start_bound=1.5, action_scale=2.0, motion_noise=0.1,
-                    init_info=0.7, high_info_prob=0.2, high_info=9.0, sigma=0.4, kappa=0.3, probit_shift=1.5,
+                    init_info=0.7, high_info_prob=0.2, high_info=9.0, sensed_info_weight=0.5, sigma=0.4, kappa=0.3,
+                    probit_shift=1.5,
                     fov_shape="square", fov_size=2.5)  # fmt: skip
     assert sorted(settings) == sorted(TASK_KEYWORDS)
     task = gym.make(sim.ENV_ID_2D, **settings).unwrapped.task

@@ -96,11 +96,14 @@ def test_later_options_are_what_a_default_run_holds():
         "exploration": TrainRun("r", ExplorationOptions(), 0, 1),
     }
     assert set(default_runs) == set(TASKS)
-    owners = {"kind": "landmark", **{k: t.name for t in TASKS.values() for k in t.later_options}}
+    # kind and init_from are the run's own (every task has them); the rest are each task's.
+    owners = {"kind": "landmark", "init_from": "landmark"}
+    owners.update({k: t.name for t in TASKS.values() for k in t.later_options})
     assert set(owners) == set(LATER_OPTIONS)
     for key, default in LATER_OPTIONS.items():
         run = default_runs[owners[key]]
-        value: object = {"kind": run.kind, **run.task.identity(run.options, 0, dataclasses.asdict(run.settings))}
+        own = {"kind": run.kind, "init_from": run.init_from}
+        value: object = {**own, **run.task.identity(run.options, 0, dataclasses.asdict(run.settings))}
         for part in key.split("."):
             value = value[part]
         assert value == default, key
