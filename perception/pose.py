@@ -17,6 +17,7 @@ Two settings, from named hardware (:data:`RTK_POSE`, :data:`STANDARD_GNSS_POSE`)
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -91,6 +92,12 @@ def gauss_markov_sequence(
     return lfilter([1.0], [1.0, -phi], w)
 
 
+def _read_only(array: np.ndarray) -> np.ndarray:
+    """``array``, made read-only (a config's cached arrays are shared by every reader)."""
+    array.setflags(write=False)
+    return array
+
+
 @dataclass(frozen=True)
 class PoseErrorConfig:
     """Stationary statistics of the navigation errors (per axis, world frame).
@@ -125,16 +132,19 @@ class PoseErrorConfig:
         """Whether any error is added."""
         return any(getattr(self, n) > 0 for n in ("horizontal_std", "vertical_std", "tilt_std", "yaw_std"))
 
-    @property
+    @functools.cached_property
     def stds(self) -> np.ndarray:
-        """Stationary σ of the six components (x, y, z in metres; roll, pitch, yaw in radians)."""
-        t, y = math.radians(self.tilt_std), math.radians(self.yaw_std)
-        return np.array([self.horizontal_std, self.horizontal_std, self.vertical_std, t, t, y])
+        """Stationary σ of the six components (x, y, z in metres; roll, pitch, yaw in radians), read-only.
 
-    @property
+        Built once per config (every step of the twin and the MuJoCo env reads it).
+        """
+        t, y = math.radians(self.tilt_std), math.radians(self.yaw_std)
+        return _read_only(np.array([self.horizontal_std, self.horizontal_std, self.vertical_std, t, t, y]))
+
+    @functools.cached_property
     def taus(self) -> np.ndarray:
-        """Correlation times of the six components, seconds."""
-        return np.array([self.position_tau] * 3 + [self.attitude_tau] * 3)
+        """Correlation times of the six components, seconds, read-only (built once per config)."""
+        return _read_only(np.array([self.position_tau] * 3 + [self.attitude_tau] * 3))
 
     def planar_variance(self, altitude: float, radius: float = 0.0) -> float:
         """Per-axis variance a back-projected ground point inherits, m² (small angles).

@@ -11,6 +11,7 @@ no generator at all.
 
 from __future__ import annotations
 
+import math
 import numbers
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +31,8 @@ def move(agent: np.ndarray, action: np.ndarray, action_scale: float, noise: np.n
         noise: Motion noise already scaled to metres, (..., 2) (zeros to disable).
 
     """
-    return agent + action_scale * np.clip(action, -1.0, 1.0) + noise
+    # np.minimum(np.maximum(·)): np.clip's values (finite bounds), without its Python-level wrapper.
+    return agent + action_scale * np.minimum(np.maximum(action, -1.0), 1.0) + noise
 
 
 @dataclass
@@ -68,7 +70,8 @@ def check_action(action: Any) -> np.ndarray:
     arr = as_numbers(action, "action")
     if arr.shape != (2,):
         raise ValueError(f"action must have shape (2,), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    first, second = arr.tolist()  # two Python floats: math.isfinite costs less than a NumPy reduction
+    if not (math.isfinite(first) and math.isfinite(second)):
         raise ValueError(f"action must be finite, got {arr.tolist()}; allowed: two numbers in [-1, 1]")
     return arr
 

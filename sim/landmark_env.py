@@ -10,6 +10,7 @@ are the same code.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium as gym
@@ -232,7 +233,7 @@ class LandmarkLocalization2DEnv(gym.Env):
         measured, z, meas_var = reading.measured, reading.z, reading.variance
         info = self._info_dict()
         info.update(
-            reward_terms={f"landmark_{j}": float(g) for j, g in enumerate(out.gains)},
+            reward_terms=dict(zip(_reward_keys(len(out.gains)), out.gains.tolist(), strict=True)),
             measured=np.array(measured, dtype=bool),
             measured_in_fov=np.array(measured & reading.in_fov, dtype=bool),
             measurements={int(j): z[j].copy() for j in np.flatnonzero(measured)},
@@ -290,6 +291,12 @@ class LandmarkLocalization2DEnv(gym.Env):
             "estimated_agent": self.estimated_agent.copy(),
             "mae": float(mean_absolute_error(self._episode.landmarks, self.mean)),
         }
+
+
+@functools.lru_cache(maxsize=64)
+def _reward_keys(n: int) -> tuple[str, ...]:
+    """The ``reward_terms`` keys of ``n`` landmarks, ``landmark_0`` … (built once per count: every step uses them)."""
+    return tuple(f"landmark_{j}" for j in range(n))
 
 
 def make_time_limited(**kwargs: Any) -> gym.Env:

@@ -139,7 +139,9 @@ def move_robot(
     """
     moved = move(agent, action, action_scale, motion_noise)
     if pose.enabled:
-        dt = pose.durations(np.linalg.norm(moved - agent, axis=-1))
+        step = moved - agent
+        # np.linalg.norm(step, axis=-1) of a float array: the same squares, sum and square root, without its wrapper.
+        dt = pose.durations(np.sqrt(np.add.reduce(step * step, axis=-1)))
         pose_error = pose_error_advance(pose_error, dt, pose.error, pose_draw)
     return moved, pose_error
 
