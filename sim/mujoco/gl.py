@@ -214,10 +214,28 @@ def current_check(context: object) -> Callable[[], bool]:
     handle = getattr(context, "_context", None)
     if handle is None or type(context).__module__ != "mujoco.egl":
         return _never
+    address = handle.address
+    raw = _raw_egl_get_current_context()
+    if raw is not None:
+        # The driver's own entry point, without PyOpenGL's wrapper and error check (every render asks).
+        return lambda: raw() == address
     from mujoco.egl import egl_ext
 
     def is_current() -> bool:
         current = egl_ext.eglGetCurrentContext()
-        return bool(current) and current.address == handle.address
+        return bool(current) and current.address == address
 
     return is_current
+
+
+def _raw_egl_get_current_context() -> Callable[[], int | None] | None:
+    """``eglGetCurrentContext`` of the EGL library PyOpenGL loaded, as a bare ctypes function (None: unavailable).
+
+    It returns the current context's address, or None where there is none.
+    """
+    try:
+        from OpenGL import platform
+
+        return ctypes.CFUNCTYPE(ctypes.c_void_p)(("eglGetCurrentContext", platform.PLATFORM.EGL))
+    except Exception:  # another platform, or a PyOpenGL without the EGL library: the wrapped call serves
+        return None

@@ -33,6 +33,10 @@ N_GEOM_GROUPS = 6
 """MuJoCo's number of geom groups (``mjNGROUP``)."""
 _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
 """``mjOBJ_GEOM`` as a plain int (the enum's attribute lookup costs more than the comparison)."""
+_CAT_ALL = int(mujoco.mjtCatBit.mjCAT_ALL)
+_RND_SEGMENT = int(mujoco.mjtRndFlag.mjRND_SEGMENT)
+_RND_IDCOLOR = int(mujoco.mjtRndFlag.mjRND_IDCOLOR)
+"""Enum members of every render call as plain ints (as :data:`_OBJ_GEOM`)."""
 
 
 def groups_option(groups: Sequence[int]) -> mujoco.MjvOption:
@@ -173,16 +177,19 @@ class OffscreenRenderer:
         self.check_owner()
         if self._con is None:
             raise RuntimeError("renderer is closed")
-        self.ensure_size(width, height)
+        rect = self._rects.get((width, height))  # a size seen before fits the buffer (it never shrinks)
+        if rect is None:
+            self.ensure_size(width, height)
+            rect = self._rect(width, height)
         if not self._is_current():
             self._gl.make_current()
         self._camera.fixedcamid = camera_id
-        mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        scene = self._scene
+        mujoco.mjv_updateScene(self.model, data, option, None, self._camera, _CAT_ALL, scene)
         if decorate is not None:
-            decorate(self._scene)
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
-        rect = self._rect(width, height)
+            decorate(scene)
+        flags = scene.flags
+        flags[_RND_SEGMENT] = flags[_RND_IDCOLOR] = segmentation
         mujoco.mjr_render(rect, self._scene, self._con)
         return rect
 
