@@ -162,7 +162,11 @@ class ConsistencyFilter:
             self._transition = (dt, phi, phi[None, :, None], phi[None, None, :], np.diag(q))
         _, phi, rows, cols, noise = self._transition
         self.mean *= phi
-        self.cov = self.cov * rows * cols + noise
+        # In place (update writes its rows in place too): the products and sum of cov * rows * cols + noise.
+        cov = self.cov
+        cov *= rows
+        cov *= cols
+        cov += noise
 
     def update(self, measured: np.ndarray, z: np.ndarray, white_var: np.ndarray, camera_xy: np.ndarray) -> None:
         """Fuse the detections of one step.

@@ -194,6 +194,20 @@ def plan_flight(
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
 
 
+def _place(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """The stages of ``mj_forward`` that place a scene without degrees of freedom: poses, then cameras and lights.
+
+    With no joints, actuators, tendons, sensors or flexes, and no contacts (every
+    body is the world's or a mocap body, whose geoms MuJoCo never collides), the other
+    stages change nothing the sensor or the renderer reads; these three compute
+    every body, geom, camera and light pose as ``mj_forward`` does (``mj_comPos``
+    for cameras and lights that track a subtree's centre of mass).
+    """
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)
+
+
 def _norm(vector: np.ndarray) -> float:
     """``float(np.linalg.norm(vector))`` of a float vector: the same dot product and square root, no wrapper."""
     return math.sqrt(vector.dot(vector))
@@ -387,6 +401,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         # The declared distractors, which the RGB detector's association counts as clutter of their colours.
         self._distractor_colours = geom_colours(self.model, [assets.distractor_geom(k) for k in range(ds.count)])
         self._tracking: LandmarkTracking | None = None
+        self._size_prediction: LandmarkPrediction | None = None
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
@@ -396,6 +411,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_flight: Flight | None = None
         self._flight_log: dict[str, np.ndarray] | None = {}
         self._quat = np.zeros(4)
+        m = self.model
+        # Nothing but poses to compute after a flight (see _place): no dynamics, actuators, tendons, sensors or flexes.
+        self._placement_only = m.nv == 0 and m.nu == 0 and m.ntendon == 0 and m.nsensor == 0 and m.nflex == 0
         self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude))
         """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
         self.image_consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude, navigation=False))
@@ -450,6 +468,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
+        self._size_prediction = LandmarkPrediction.independent(self._episode.mean, 1.0)
         # The RGB detector's tracker starts from μ₀ with its own spread (sim.dynamics.sample_episode).
         self._tracking = None
         if self.fidelity.segmentation == "rgb_detector":
@@ -486,7 +505,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if tracking is not None:
             prediction = tracking.prediction(f.duration)
         else:
-            prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.information.min(axis=1)))
+            # True labels read the prediction's size alone (perceive), so the prior's, built at reset, serves.
+            prediction = self._size_prediction
         reading = self.sensor.measure(self.data, error, f.commanded, prediction, f.rng)
         self._last_reading = reading
         det = reading.detection
@@ -495,12 +515,14 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         self.consistency.predict(self._flight.duration)
         white = np.maximum(reading.image_variance - self._shared, 1e-8)  # the shared part is a state
-        self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
-        camera = self.data.cam_xpos[self._down_cam]
-        offset = self._episode.landmarks - camera[:2]
-        rigid = self.fidelity.mount.mount == "rigid"
-        known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
-        self.image_consistency.update(det.detected, known, white, self.estimated_agent)
+        estimated = self.estimated_agent
+        self.consistency.update(det.detected, det.centres, white, estimated)
+        if det.detected.any():  # the known shift enters the update of detected landmarks only
+            camera = self.data.cam_xpos[self._down_cam]
+            offset = self._episode.landmarks - camera[:2]
+            rigid = self.fidelity.mount.mount == "rigid"
+            known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
+            self.image_consistency.update(det.detected, known, white, estimated)
         inside = in_fov(self.agent, self._episode.landmarks, self.task.sensor)
         return Reading(det.detected, det.centres, reading.variance, inside)
 
@@ -541,6 +563,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             for _ in range(steps):  # mj_step's clock, one timestep per substep
                 clock += dt
             self.data.time = clock
+            if self._placement_only:
+                f.duration = flight.duration
+                _place(self.model, self.data)
+                return
         f.duration = flight.duration
         mujoco.mj_forward(self.model, self.data)
 
