@@ -70,3 +70,152 @@ def test_a_remembered_hull_centre_is_the_computed_one_and_a_copy():
     first[:] = np.nan  # the caller's copy: the remembered centre stays intact
     again = _hull_centre(xy.copy())
     assert again.tobytes() == planar_centre(xy).tobytes()
+
+
+def _reference_move_robot(agent, pose_error, action, noise, draw, scale, pose):
+    """move_robot as written with np.clip and np.linalg.norm (the forms the fast one stands in for)."""
+    from perception.pose import pose_error_advance
+
+    moved = agent + scale * np.clip(action, -1.0, 1.0) + noise
+    if pose.enabled:
+        dt = pose.durations(np.linalg.norm(moved - agent, axis=-1))
+        pose_error = pose_error_advance(pose_error, dt, pose.error, draw)
+    return moved, pose_error
+
+
+@pytest.mark.parametrize("preset", ["realistic", "harsh"])
+def test_the_robots_move_equals_the_clip_and_norm_forms(preset):
+    from sim.landmark_task import move_robot
+    from sim.mujoco.fidelity import own_pose
+
+    pose = own_pose(FidelityConfig.preset(preset), 6.0)
+    rng = np.random.default_rng(5)
+    edges = [0.0, -0.0, 1.0, -1.0, 1.5, -7.0, np.nextafter(1.0, 2.0), np.nextafter(-1.0, -2.0)]
+    for lead in [(), (4,)]:
+        for _ in range(40):
+            agent = rng.normal(size=(*lead, 2)) * 10
+            action = rng.choice(edges + list(rng.uniform(-2, 2, 4)), size=(*lead, 2))
+            noise, draw = rng.normal(size=(*lead, 2)) * 0.1, rng.normal(size=(*lead, 6))
+            error = rng.normal(size=(*lead, 6)) * 0.01
+            fast = move_robot(agent, error, action, noise, draw, 0.7, pose)
+            slow = _reference_move_robot(agent, error, action, noise, draw, 0.7, pose)
+            assert all(f.tobytes() == s.tobytes() and f.shape == s.shape for f, s in zip(fast, slow, strict=True))
+
+
+def test_an_actions_finiteness_check_refuses_what_it_did():
+    from sim.dynamics import check_action
+
+    for bad in ([np.nan, 0.0], [0.0, np.inf], [-np.inf, np.nan]):
+        with pytest.raises(ValueError, match="finite"):
+            check_action(np.array(bad))
+    assert check_action(np.array([0.5, -2.0], dtype=np.float32)).tolist() == [0.5, -2.0]
+
+
+def test_the_pose_errors_cached_statistics_are_the_built_ones_and_read_only():
+    from perception.pose import PoseErrorConfig
+
+    config = PoseErrorConfig(horizontal_std=0.3, vertical_std=0.2, tilt_std=0.5, yaw_std=1.5, attitude_tau=7.0)
+    t, y = math.radians(0.5), math.radians(1.5)
+    assert config.stds.tobytes() == np.array([0.3, 0.3, 0.2, t, t, y]).tobytes()
+    assert config.taus.tobytes() == np.array([60.0] * 3 + [7.0] * 3).tobytes()
+    assert config.stds is config.stds and not config.stds.flags.writeable and not config.taus.flags.writeable
+    assert config == PoseErrorConfig(horizontal_std=0.3, vertical_std=0.2, tilt_std=0.5, yaw_std=1.5, attitude_tau=7.0)
+
+
+def test_the_posteriors_in_place_predict_equals_the_product_form():
+    from sim.mujoco.consistency import ConsistencyFilter, bias_components
+
+    config = FidelityConfig.preset("harsh")
+    fast = ConsistencyFilter(bias_components(config, 6.0))
+    rng = np.random.default_rng(6)
+    fast.reset(rng.normal(size=(N_LANDMARKS, 2)), 0.25, rng.uniform(0.0, 0.01, N_LANDMARKS))
+    fast.cov = fast.cov + 0.01 * rng.normal(size=fast.cov.shape)  # dense blocks: every entry counts
+    for dt in (2.0, 2.0, 2.7, 0.0):
+        cov, mean = fast.cov.copy(), fast.mean.copy()
+        fast.predict(dt)
+        _, phi, rows, cols, noise = fast._transition
+        assert fast.cov.tobytes() == (cov * rows * cols + noise).tobytes()
+        assert fast.mean.tobytes() == (mean * phi).tobytes()
+
+
+def test_an_update_without_detections_changes_nothing():
+    from sim.mujoco.consistency import ConsistencyFilter, bias_components
+
+    posterior = ConsistencyFilter(bias_components(FidelityConfig.preset("realistic"), 6.0))
+    posterior.reset(np.ones((N_LANDMARKS, 2)), 0.25, 0.001)
+    mean, cov = posterior.mean.copy(), posterior.cov.copy()
+    posterior.update(np.zeros(N_LANDMARKS, dtype=bool), np.full((N_LANDMARKS, 2), np.nan), np.ones(N_LANDMARKS), [0, 0])
+    assert posterior.mean.tobytes() == mean.tobytes() and posterior.cov.tobytes() == cov.tobytes()
+    assert not posterior.measured.any() and posterior.rejected == 0
+
+
+@pytest.mark.parametrize("preset", ["realistic", "paper"])
+def test_true_labels_read_only_the_predictions_size(preset):
+    """The env hands the chain the prior's prediction at presets with true labels: any of that size gives the same."""
+    config = FidelityConfig.preset(preset)
+    rng = np.random.default_rng(8)
+    depth = (6.0 + 0.01 * rng.random((100, 100))).astype(np.float32)
+    labels = np.full((100, 100), BACKGROUND, dtype=np.int32)
+    labels[40:60, 30:55], labels[0:12, 70:90] = 1, 3
+    depth[labels != BACKGROUND] -= 0.5
+    frame = SensorFrame(depth, labels, None, CameraPose(np.array([0.2, 0.1, 6.0]), NADIR_CAMERA), None, INTR)
+    error = PoseError(np.array([0.1, -0.05, 0.0]), np.array([0.001, 0.0, 0.002]))
+    reach = np.full(N_LANDMARKS, 0.4)
+    out = []
+    prior = LandmarkPrediction.independent(np.zeros((N_LANDMARKS, 2)), 1.0)
+    current = LandmarkPrediction.independent(rng.normal(size=(N_LANDMARKS, 2)), rng.uniform(0.1, 3.0, N_LANDMARKS))
+    for prediction in (prior, current):
+        chain_rng = np.random.default_rng(9)
+        det, noisy, seen = perceive(frame, error, prediction, config, chain_rng, reach=reach)
+        out.append((det, noisy.tobytes(), seen.tobytes(), chain_rng.bit_generator.state))
+    (det_a, *rest_a), (det_b, *rest_b) = out
+    assert det_a.detected.any() and rest_a == rest_b
+    for field in ("detected", "centres", "pixels", "truncated", "occluded"):
+        assert getattr(det_a, field).tobytes() == getattr(det_b, field).tobytes()
+
+
+def test_placing_the_scene_computes_what_mj_forward_does():
+    import mujoco
+
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv, _place
+
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=N_LANDMARKS, fidelity="realistic", distractors=2, terrain=0.2)
+    try:
+        assert env._placement_only
+        env.reset(seed=3)
+        rng = np.random.default_rng(4)
+        fields = ("xpos", "xquat", "xmat", "geom_xpos", "geom_xmat", "cam_xpos", "cam_xmat", "light_xpos", "light_xdir",
+                  "subtree_com", "site_xpos")  # fmt: skip
+        for _ in range(5):
+            env.step(rng.uniform(-1, 1, 2))  # flies through _place
+            placed = {name: getattr(env.data, name).copy() for name in fields}
+            forward = mujoco.MjData(env.model)
+            forward.mocap_pos[:], forward.mocap_quat[:] = env.data.mocap_pos, env.data.mocap_quat
+            mujoco.mj_forward(env.model, forward)
+            fresh = mujoco.MjData(env.model)
+            fresh.mocap_pos[:], fresh.mocap_quat[:] = env.data.mocap_pos, env.data.mocap_quat
+            _place(env.model, fresh)
+            assert forward.ncon == 0
+            for name in fields:
+                assert getattr(forward, name).tobytes() == placed[name].tobytes() == getattr(fresh, name).tobytes()
+    finally:
+        env.close()
+
+
+def test_the_renderers_currency_check_notices_another_context():
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    first = LandmarkLocalizationMuJoCoEnv(n_landmarks=N_LANDMARKS, fidelity="ideal")
+    second = LandmarkLocalizationMuJoCoEnv(n_landmarks=N_LANDMARKS, fidelity="ideal")
+    try:
+        for env in (first, second):
+            env.reset(seed=0)
+        first.sensor_images()
+        assert first.renderer._is_current() == (first.renderer._backend == "egl")
+        depth, labels = second.sensor_images()
+        assert not first.renderer._is_current()
+        again = first.sensor_images()  # made current again, and renders its own scene
+        assert again[0].shape == depth.shape and again[1].dtype == labels.dtype
+    finally:
+        first.close()
+        second.close()
