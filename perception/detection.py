@@ -251,7 +251,10 @@ def detect_landmarks(
     box = (slice(top, int(rows[-1]) + 1), slice(left, int(cols[-1]) + 1))
     seg, depth, fg = seg[box], depth[box], fg[box]
     pixels = np.bincount(seg[fg], minlength=n)[:n]
-    occluded = _flags(np.concatenate(_occluded_pixels(seg, depth, config.occlusion_margin)), n)
+    if np.count_nonzero(pixels) > 1:
+        occluded = _flags(np.concatenate(_occluded_pixels(seg, depth, config.occlusion_margin)), n)
+    else:  # an occlusion edge joins two distinct landmarks: with one in view there is none
+        occluded = np.zeros(n, dtype=bool)
     detected = pixels >= config.min_pixels
     if config.reject_truncated:
         detected &= ~truncated

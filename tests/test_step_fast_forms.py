@@ -1,5 +1,6 @@
 """The MuJoCo step's fast forms equal, to the bit, the forms they stand in for (docs/MUJOCO.md, Speed)."""
 
+import copy
 import math
 
 import numpy as np
@@ -219,3 +220,67 @@ def test_the_renderers_currency_check_notices_another_context():
     finally:
         first.close()
         second.close()
+
+
+def _reference_measure(sensor, data, error, commanded, prediction, rng):
+    """SensorChain.measure through the whole chain (perceive's own shortcut included), the depth computed at once."""
+    from sim.mujoco.sensor import false_associations
+
+    cfg = sensor.fidelity
+    depth, labels = sensor.images(data)
+    frame = SensorFrame(depth, labels, None, sensor.pose(data), commanded, sensor.intrinsics)
+    det, noisy, seen = perceive(frame, error, prediction, cfg, rng, reach=sensor.reach)
+    white = cfg.variance_scale * sensor.image_variance(det)
+    wrong = false_associations(det.detected, seen, labels)
+    return det, noisy, seen, white + sensor._constants()[0], white, wrong
+
+
+@pytest.mark.parametrize("preset", ["ideal", "realistic"])
+def test_a_reading_without_landmark_pixels_is_the_whole_chains(preset):
+    from sim.mujoco.env import LandmarkLocalizationMuJoCoEnv
+
+    env = LandmarkLocalizationMuJoCoEnv(n_landmarks=N_LANDMARKS, fidelity=preset)
+    try:
+        env.reset(seed=1)
+        rng, seen = np.random.default_rng(2), {True: 0, False: 0}
+        for _ in range(60):
+            if env.step(rng.uniform(-1, 1, 2))[2]:
+                env.reset()
+                continue
+            error = PoseError(env.pose_error[:3], env.pose_error[3:])
+            prediction = LandmarkPrediction.independent(env.mean, 1.0)
+            f = env._flight
+            fast_rng, chain_rng = copy.deepcopy(f.rng), copy.deepcopy(f.rng)
+            reading = env.sensor.measure(env.data, error, f.commanded, prediction, fast_rng)
+            det, noisy, labels, variance, white, wrong = _reference_measure(
+                env.sensor, env.data, error, f.commanded, prediction, chain_rng
+            )
+            seen[bool(det.detected.any() or det.pixels.any())] += 1
+            assert fast_rng.bit_generator.state == chain_rng.bit_generator.state
+            for field in ("detected", "centres", "pixels", "truncated", "occluded"):
+                ours, theirs = getattr(reading.detection, field), getattr(det, field)
+                assert ours.dtype == theirs.dtype and ours.tobytes() == theirs.tobytes()
+            for ours, theirs in ((reading.depth, noisy), (reading.labels, labels), (reading.variance, variance),
+                                 (reading.image_variance, white), (reading.false_association, wrong)):  # fmt: skip
+                assert ours.dtype == theirs.dtype and ours.shape == theirs.shape and ours.tobytes() == theirs.tobytes()
+            assert reading.depth is reading.depth  # computed once
+        assert seen[False] > 0  # frames without a landmark pixel were among them
+    finally:
+        env.close()
+
+
+def test_one_landmark_in_view_is_never_occluded_as_the_pixel_pairs_say():
+    from perception.detection import DetectionConfig, _flags, _occluded_pixels, detect_landmarks
+
+    rng = np.random.default_rng(10)
+    pose = CameraPose(np.array([0.0, 0.0, 6.0]), NADIR_CAMERA)
+    for count in (1, 1, 2, 3):
+        depth = (6.0 - rng.random((100, 100))).astype(np.float32)
+        labels = np.full((100, 100), BACKGROUND, dtype=np.int32)
+        for j in rng.choice(N_LANDMARKS, count, replace=False):
+            r, c = rng.integers(0, 80, 2)
+            labels[r : r + 25, c : c + 25] = j
+        det = detect_landmarks(depth, labels, INTR, pose, N_LANDMARKS)
+        pairs = _occluded_pixels(labels, depth, DetectionConfig().occlusion_margin)
+        expected = _flags(np.concatenate(pairs), N_LANDMARKS)
+        assert det.occluded.dtype == expected.dtype and np.array_equal(det.occluded, expected)

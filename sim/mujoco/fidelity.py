@@ -382,9 +382,13 @@ def _nothing_seen(frame: SensorFrame, n: int) -> tuple[Detection, np.ndarray, np
     images unchanged (the depth as float32) and detect nothing; the shortcut
     spares most steps of an episode, which see no landmark, its stages.
     """
+    return nothing_detected(n), np.array(frame.depth, dtype=np.float32), np.array(frame.labels, copy=True)
+
+
+def nothing_detected(n: int) -> Detection:
+    """The detection of a frame without a landmark pixel: nothing detected, counted or flagged, centres zero."""
     zeros = np.zeros(n, dtype=bool)
-    det = Detection(zeros, np.zeros((n, 2)), np.zeros(n, dtype=np.int64), zeros.copy(), zeros.copy())
-    return det, np.array(frame.depth, dtype=np.float32), np.array(frame.labels, copy=True)
+    return Detection(zeros, np.zeros((n, 2)), np.zeros(n, dtype=np.int64), zeros.copy(), zeros.copy())
 
 
 @functools.lru_cache(maxsize=16)

@@ -263,6 +263,25 @@ class OffscreenRenderer:
             background or unlabelled geoms.
 
         """
+        labels, zbuffer = self.segmentation_and_zbuffer(data, camera_id, width, height, option, geom_labels)
+        return self.linear_depth(zbuffer), labels
+
+    def segmentation_and_zbuffer(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        geom_labels: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`depth_and_segmentation` with the depth left as the z-buffer: ``(labels, z-buffer)``.
+
+        The z-buffer (H, W) float32, row 0 at the top, is a view of the renderer's
+        own buffer, valid until the next render; :meth:`linear_depth` of it (or of
+        a copy) is the metric depth. A caller that may not need the depth (a frame
+        with nothing to measure) thus pays for it only where it does.
+        """
         rect = self._render(data, camera_id, width, height, option, True)
         rgb, depth = self._buffers(width, height)
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
@@ -277,7 +296,7 @@ class OffscreenRenderer:
         # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first;
         # "clip" maps a colour beyond the last geom to it, as min(id, ngeom) does.
         labels = np.take(lut, self._segment_ids(height, width)[::-1], mode="clip")
-        return self.linear_depth(np.flipud(depth)), labels
+        return labels, np.flipud(depth)
 
     def depth(
         self, data: mujoco.MjData, camera_id: int, width: int, height: int, option: mujoco.MjvOption

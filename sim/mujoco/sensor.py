@@ -59,13 +59,26 @@ def view_inside_square(position: np.ndarray, xmat: np.ndarray, half_tan_x: float
     return True
 
 
+class DeferredDepth:
+    """The metric depth of a kept z-buffer, computed when first asked for (:attr:`SensorReading.depth`)."""
+
+    def __init__(self, renderer: OffscreenRenderer, zbuffer: np.ndarray) -> None:
+        """Keep ``zbuffer`` (H, W) float32 (a copy the caller owns) and the renderer that converts it."""
+        self._renderer, self._zbuffer = renderer, zbuffer
+
+    def __call__(self) -> np.ndarray:
+        """The depth (H, W) float32, metres: :meth:`OffscreenRenderer.linear_depth` of the z-buffer."""
+        return self._renderer.linear_depth(self._zbuffer)
+
+
 @dataclass(frozen=True)
 class SensorReading:
     """One measurement of the downward camera.
 
     Attributes:
         detection: Per-landmark detection (centres, pixel counts, flags).
-        depth: The depth image measured from, metres (noise included), (H, W).
+        depth: The depth image measured from, metres (noise included), (H, W)
+            (given as a :class:`DeferredDepth` where nothing read it: computed when first asked for).
         labels: Landmark id per pixel, −1 for the background, (H, W).
         variance: Per-axis variance of each centre, m², (n,): the V of the filter.
         image_variance: Its image part alone (without the pose biases), m², (n,).
@@ -76,11 +89,20 @@ class SensorReading:
     """
 
     detection: Detection
-    depth: np.ndarray
+    _depth: np.ndarray | DeferredDepth
     labels: np.ndarray
     variance: np.ndarray
     image_variance: np.ndarray
     false_association: np.ndarray
+
+    @property
+    def depth(self) -> np.ndarray:
+        """The depth image measured from, metres (H, W) float32."""
+        depth = self._depth
+        if isinstance(depth, DeferredDepth):
+            depth = depth()
+            object.__setattr__(self, "_depth", depth)  # computed once; the reading stays as it was given
+        return depth
 
 
 class RenderedSensor:
@@ -297,6 +319,7 @@ class SensorChain(RenderedSensor):
         """Each landmark's material colour (n, 4), what the RGB detector expects it to look like."""
         self._constants_key: tuple | None = None
         self._constants_value = (0.0, 0.0)
+        self._empty_variance: tuple | None = None
 
     def measure(
         self,
@@ -310,13 +333,46 @@ class SensorChain(RenderedSensor):
         from sim.mujoco.fidelity import SensorFrame, perceive
 
         cfg = self.fidelity
-        depth, labels = self.images(data)
+        if cfg.segmentation == "ground_truth":
+            labels, zbuffer = self._labels_and_zbuffer(data)
+            if not (labels != BACKGROUND).any():
+                return self._nothing_seen(labels, zbuffer, len(prediction.mean))
+            depth = self.renderer.linear_depth(zbuffer)
+        else:
+            depth, labels = self.images(data)
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
         det, noisy, seen = perceive(frame, pose_error, prediction, cfg, rng, reach=self.reach)
         white = cfg.variance_scale * self.image_variance(det)
         wrong = false_associations(det.detected, seen, labels)
         return SensorReading(det, noisy, seen, white + self._constants()[0], white, wrong)
+
+    def _labels_and_zbuffer(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`images` with the depth left as the renderer's z-buffer (a view, valid until the next render)."""
+        res = self.camera.resolution
+        option = self.floor_option if self.sees_sensor_floor_only(data) else self.option
+        return self.renderer.segmentation_and_zbuffer(data, self.camera_id, res, res, option, self.geom_labels)
+
+    def _nothing_seen(self, labels: np.ndarray, zbuffer: np.ndarray, n: int) -> SensorReading:
+        """The reading of true labels without a landmark pixel: what :func:`~sim.mujoco.fidelity.perceive` gives.
+
+        Perception would return the true depth and labels and detect nothing
+        (its shortcut for such frames), so the reading holds the labels, the
+        depth deferred (a copy of the z-buffer: most steps see no landmark and
+        nothing reads their depth) and the V of no detection, which depends on
+        the settings alone and is computed once.
+        """
+        from sim.mujoco.fidelity import nothing_detected
+
+        det = nothing_detected(n)
+        key = (self.fidelity, self.camera, n)
+        cached = self._empty_variance
+        if cached is None or any(a is not b for a, b in zip(cached[0], key, strict=True)):
+            white = self.fidelity.variance_scale * self.image_variance(det)
+            cached = self._empty_variance = (key, white, white + self._constants()[0])
+        _, white, variance = cached
+        depth = DeferredDepth(self.renderer, zbuffer.copy())
+        return SensorReading(det, depth, labels, variance.copy(), white.copy(), np.zeros(n, dtype=bool))
 
     def _constants(self) -> tuple[float, float]:
         """The pose part of V (m²) and the depth σ at the ground (m) of the current preset and camera.
