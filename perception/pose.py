@@ -222,6 +222,11 @@ def pose_error_step(error: PoseError, dt: float, config: PoseErrorConfig, rng: n
 def small_rotation(angles: np.ndarray) -> np.ndarray:
     """Rotation matrix of roll, pitch, yaw angles (radians) about world x, y, z: Rz(yaw) Ry(pitch) Rx(roll)."""
     r, p, y = np.asarray(angles, dtype=float).tolist()  # Python floats: the same IEEE products, cheaper than NumPy's
+    return small_rotation_of(r, p, y)
+
+
+def small_rotation_of(r: float, p: float, y: float) -> np.ndarray:
+    """:func:`small_rotation` of the angles as three Python floats (radians), without an array to unpack."""
     cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     return np.array(
         [

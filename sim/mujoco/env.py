@@ -37,7 +37,7 @@ import numpy as np
 from perception.association import LandmarkPrediction
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
-from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation
+from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation_of
 from sim.config import TaskConfig
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
@@ -107,6 +107,10 @@ class FlightPath(NamedTuple):
     """(k, 3) accelerations, m/s²."""
 
 
+_NO_ACCELERATION = (0.0, 0.0, 0.0)
+"""The end of a flight's acceleration as :func:`thrust_attitude_one` reads it (see :meth:`Flight.end`)."""
+
+
 class Flight(NamedTuple):
     """One rest-to-rest flight with its random draws made (:func:`plan_flight`).
 
@@ -123,7 +127,7 @@ class Flight(NamedTuple):
     duration: float
     """Duration, s."""
     times: np.ndarray
-    """(k,) substep times, s."""
+    """(k,) substep times, s (read-only: shared by the flights of one duration)."""
     jitter: np.ndarray
     """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
     residual: np.ndarray
@@ -140,13 +144,17 @@ class Flight(NamedTuple):
         fc = self.config.flight
         delta = self.goal - self.start
         dist = _norm(delta)
-        unit = delta / dist if dist > 0 else np.zeros_like(delta)
-        acc = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration) * unit
-        roll, pitch = self.jitter[-1]
-        body = small_rotation(np.array([roll, pitch, 0.0])) @ thrust_attitude_one(acc, self.yaw)
+        along = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration)
+        if along == 0.0:
+            # Every flight ends at rest: ±0 times the direction, which the thrust's + 0.0 and + g turn into (0, 0, g).
+            acc = _NO_ACCELERATION
+        else:
+            acc = along * (delta / dist if dist > 0 else np.zeros_like(delta))
+        roll, pitch = self.jitter[-1].tolist()
+        body = small_rotation_of(roll, pitch, 0.0) @ thrust_attitude_one(acc, self.yaw)
         if self.commanded is None:
             return self.goal, body, body @ NADIR_CAMERA
-        return self.goal, body, small_rotation(self.residual[-1]) @ self.commanded
+        return self.goal, body, small_rotation_of(*self.residual[-1].tolist()) @ self.commanded
 
     def path(self) -> FlightPath:
         """The flight at every substep."""
@@ -181,7 +189,7 @@ def plan_flight(
     if not all(map(math.isfinite, start.tolist() + goal.tolist())):
         raise ValueError("waypoints must be finite")
     duration = segment_duration(_norm(goal - start), cfg.flight)
-    times = duration * _substep_numbers(substeps) / substeps
+    times = _substep_times(duration, substeps)
     # math.radians multiplies by the same double π/180 as np.radians.
     yaw = math.radians(cfg.flight.yaw_deg)
     dt = duration / substeps
@@ -219,6 +227,14 @@ def _substep_numbers(substeps: int) -> np.ndarray:
     numbers = np.arange(1, substeps + 1)
     numbers.setflags(write=False)
     return numbers
+
+
+@functools.lru_cache(maxsize=64)
+def _substep_times(duration: float, substeps: int) -> np.ndarray:
+    """``duration * (1, 2, ..., substeps) / substeps``, s (read-only: most flights fly the nominal duration)."""
+    times = duration * _substep_numbers(substeps) / substeps
+    times.setflags(write=False)
+    return times
 
 
 @functools.lru_cache(maxsize=8)
@@ -601,7 +617,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             quats = np.zeros((len(times), 4))
             for k in range(len(times)):
                 mujoco.mju_mat2Quat(quats[k], bodies[k].ravel())
-            self._flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
+            self._flight_log = {"times": times.copy(), "position": pos, "acceleration": acc, "quat": quats}
         return self._flight_log
 
     def sensor_images(self) -> tuple[np.ndarray, np.ndarray]:

@@ -406,20 +406,25 @@ def filter_landmark_depth(depth: np.ndarray, labels: np.ndarray, size: int) -> n
     float32's floor included), at the cost of the landmark's pixels only.
     """
     out = np.array(depth, dtype=np.float32, copy=True)
-    valid = valid_depth(depth)
     fg = labels != BACKGROUND
-    present = np.flatnonzero(np.bincount(labels[fg].ravel())) if fg.any() else []
+    if not fg.any():
+        return out
     half, (h, w) = size // 2, out.shape
+    # Every landmark's grown box lies in the landmark pixels' bounding box grown alike: work on that window.
+    fg_rows, fg_cols = np.flatnonzero(fg.any(axis=1)), np.flatnonzero(fg.any(axis=0))
+    top, left = max(int(fg_rows[0]) - half, 0), max(int(fg_cols[0]) - half, 0)
+    window = (slice(top, min(int(fg_rows[-1]) + half + 1, h)), slice(left, min(int(fg_cols[-1]) + half + 1, w)))
+    labels, valid = labels[window], valid_depth(np.asarray(depth)[window])
+    present = np.flatnonzero(np.bincount(labels[fg[window]].ravel()))
     for j in present:
         own = (labels == j) & valid
-        rows, cols = np.flatnonzero(own.any(axis=1)), np.flatnonzero(own.any(axis=0))
+        rows, cols = np.flatnonzero(own.any(axis=1)) + top, np.flatnonzero(own.any(axis=0)) + left
         if len(rows) == 0:
             continue
-        box = (
-            slice(max(int(rows[0]) - half, 0), min(int(rows[-1]) + half + 1, h)),
-            slice(max(int(cols[0]) - half, 0), min(int(cols[-1]) + half + 1, w)),
-        )
-        mask = own[box].astype(np.float32)
+        r0, r1 = max(int(rows[0]) - half, 0), min(int(rows[-1]) + half + 1, h)
+        c0, c1 = max(int(cols[0]) - half, 0), min(int(cols[-1]) + half + 1, w)
+        box = (slice(r0, r1), slice(c0, c1))
+        mask = own[r0 - top : r1 - top, c0 - left : c1 - left].astype(np.float32)
         region = out[box]
         total = cv2.boxFilter(region * mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
         count = cv2.boxFilter(mask, -1, (size, size), normalize=False, borderType=cv2.BORDER_CONSTANT)
