@@ -284,3 +284,33 @@ def test_one_landmark_in_view_is_never_occluded_as_the_pixel_pairs_say():
         pairs = _occluded_pixels(labels, depth, DetectionConfig().occlusion_margin)
         expected = _flags(np.concatenate(pairs), N_LANDMARKS)
         assert det.occluded.dtype == expected.dtype and np.array_equal(det.occluded, expected)
+
+
+@pytest.mark.parametrize("profile", ["min_jerk", "trapezoidal", "linear"])
+@pytest.mark.parametrize("mount", ["gimbal", "rigid"])
+def test_a_flights_end_pose_is_its_last_substep_also_when_stretched(profile, mount):
+    from dataclasses import replace
+
+    from sim.mujoco.env import FlightState, plan_flight
+
+    base = FidelityConfig.preset("harsh")
+    cfg = replace(base, flight=replace(base.flight, profile=profile), mount=replace(base.mount, mount=mount))
+    state = FlightState.initial(cfg, np.random.default_rng(11))
+    rng = np.random.default_rng(12)
+    for reach in (0.0, 0.5, 3.0, 12.0, 40.0):  # standing still, nominal and stretched durations
+        for _ in range(8):
+            start = np.r_[rng.uniform(-8, 8, 2), 6.0]
+            goal = start + np.r_[rng.uniform(-reach, reach, 2), 0.0]
+            flight = plan_flight(start, goal, cfg, state, 10)
+            assert not flight.times.flags.writeable
+            path, (pos, body, camera) = flight.path(), flight.end()
+            assert pos.tobytes() == path.positions[-1].tobytes()
+            assert body.tobytes() == path.bodies[-1].tobytes()
+            assert camera.tobytes() == path.cameras[-1].tobytes()
+
+
+def test_small_rotation_of_floats_is_small_rotation():
+    from perception.pose import small_rotation, small_rotation_of
+
+    for angles in np.random.default_rng(13).normal(scale=0.05, size=(20, 3)):
+        assert small_rotation_of(*angles.tolist()).tobytes() == small_rotation(angles).tobytes()
