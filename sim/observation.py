@@ -65,7 +65,8 @@ def mean_slice(n_landmarks: int) -> slice:
 def build(agent: np.ndarray, info: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """Assemble float32 observations from ``agent`` (..., 2), ``info`` and ``mean`` (..., n, 2)."""
     lead = agent.shape[:-1]
-    return np.concatenate([agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1).astype(np.float32)
+    # Cast while concatenating: each value rounds to float32 as astype would, with no float64 copy between.
+    return np.concatenate([agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)], axis=-1, dtype=np.float32)
 
 
 def split(obs: Any) -> ObservationParts:

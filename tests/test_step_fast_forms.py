@@ -314,3 +314,19 @@ def test_small_rotation_of_floats_is_small_rotation():
 
     for angles in np.random.default_rng(13).normal(scale=0.05, size=(20, 3)):
         assert small_rotation_of(*angles.tolist()).tobytes() == small_rotation(angles).tobytes()
+
+
+def test_the_observation_cast_while_concatenating_equals_the_cast_after():
+    from sim import observation
+
+    rng = np.random.default_rng(14)
+    for lead in [(), (3,), (2, 4)]:
+        for n in (1, 5, 9):
+            agent = rng.normal(size=(*lead, 2)) * 1e3
+            info, mean = np.exp(rng.normal(size=(*lead, n, 2)) * 20), rng.normal(size=(*lead, n, 2))
+            mean.flat[0], mean.flat[-1] = -0.0, np.nan
+            flat = [agent, info.reshape(*lead, -1), mean.reshape(*lead, -1)]
+            expected = np.concatenate(flat, axis=-1).astype(np.float32)
+            built = observation.build(agent, info, mean)
+            assert built.dtype == expected.dtype and built.shape == expected.shape
+            assert built.tobytes() == expected.tobytes()
