@@ -80,7 +80,7 @@ def log_det_gain(info_before: np.ndarray, info_after: np.ndarray) -> np.ndarray:
 
     Computed as Σ log1p(ΔY / Y) so small gains keep their precision.
     """
-    return np.log1p((info_after - info_before) / info_before).sum(axis=-1)
+    return np.add.reduce(np.log1p((info_after - info_before) / info_before), axis=-1)  # .sum's reduction, unwrapped
 
 
 class BeliefUpdate(NamedTuple):
@@ -186,5 +186,7 @@ def sensed_update(
         # The inner where broadcasts the variance to the shape of hit and it together.
         added = np.where(hit, 1.0 / np.where(hit, np.asarray(meas_var, dtype=float), 1.0), 0.0)
     new_info = sensed_info + added
-    prior = sensed_info if mask is None else np.where(mask[..., None], sensed_info, 1.0)
+    if mask is None:  # the prior is Yₛ itself, and prior + added the new Yₛ
+        return SensedUpdate(new_info, log_det_gain(sensed_info, new_info))
+    prior = np.where(mask[..., None], sensed_info, 1.0)
     return SensedUpdate(new_info, log_det_gain(prior, prior + added))

@@ -229,10 +229,10 @@ def update_belief(
     return BeliefStep(
         belief=Belief(filtered.mean, filtered.info, sensed.info, honest.info),
         gains=filtered.gains,
-        reward=filtered.gains.sum(axis=-1),
+        reward=np.add.reduce(filtered.gains, axis=-1),  # .sum's reduction, without its wrapper
         sensed_gains=sensed.gains,
-        sensed_reward=sensed.gains.sum(axis=-1),
+        sensed_reward=np.add.reduce(sensed.gains, axis=-1),
         measured_gains=honest.gains,
-        measured_reward=honest.gains.sum(axis=-1),
+        measured_reward=np.add.reduce(honest.gains, axis=-1),
         variance=var,
     )
