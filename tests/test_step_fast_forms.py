@@ -330,3 +330,34 @@ def test_the_observation_cast_while_concatenating_equals_the_cast_after():
             built = observation.build(agent, info, mean)
             assert built.dtype == expected.dtype and built.shape == expected.shape
             assert built.tobytes() == expected.tobytes()
+
+
+def test_the_belief_update_equals_its_summed_forms():
+    from sim.information import sensed_update
+    from sim.landmark_task import Belief, make_task, update_belief
+    from sim.sensor_model import Reading
+
+    sensor = make_task(n_landmarks=N_LANDMARKS, fov_shape="square", fov_size=2.0).sensor
+    rng = np.random.default_rng(15)
+    for lead in [(), (3,)]:
+        for _ in range(20):
+            infos = np.exp(rng.normal(size=(3, *lead, N_LANDMARKS, 2)))
+            belief = Belief(rng.normal(size=(*lead, N_LANDMARKS, 2)), *infos)
+            measured = rng.random((*lead, N_LANDMARKS)) < 0.4
+            var = rng.uniform(1e-4, 0.5, (*lead, N_LANDMARKS))
+            z = rng.normal(size=(*lead, N_LANDMARKS, 2))
+            reading = Reading(measured, z, var, measured)
+            out = update_belief(belief, reading, rng.normal(size=(*lead, 2)), sensor)
+            for gains, total in ((out.gains, out.reward), (out.sensed_gains, out.sensed_reward),
+                                 (out.measured_gains, out.measured_reward)):  # fmt: skip
+                assert np.asarray(total).tobytes() == np.asarray(gains.sum(axis=-1)).tobytes()
+            mask = rng.random((*lead, N_LANDMARKS)) < 0.8
+            for m in (None, mask):
+                added = np.where(measured[..., None], 1.0 / np.where(measured[..., None], var[..., None], 1.0), 0.0)
+                if m is not None:
+                    added = np.where((measured & m)[..., None], added, 0.0)
+                prior = belief.sensed_info if m is None else np.where(m[..., None], belief.sensed_info, 1.0)
+                expected = np.log1p(((prior + added) - prior) / prior).sum(axis=-1)
+                got = sensed_update(belief.sensed_info, measured, sensor, var[..., None], mask=m)
+                assert got.gains.tobytes() == expected.tobytes()
+                assert got.info.tobytes() == (belief.sensed_info + added).tobytes()
