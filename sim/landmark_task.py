@@ -76,7 +76,9 @@ def observation_space(task: TaskConfig) -> spaces.Box:
 
 def mean_absolute_error(landmarks: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """The reported MAE: mean absolute error over all landmark coordinates, (..., n, 2) -> (...)."""
-    return np.abs(landmarks - mean).mean(axis=(-2, -1))
+    error = np.abs(landmarks - mean)
+    # .mean's sum and division by the count, without its wrapper (it runs every step).
+    return np.add.reduce(error, axis=(-2, -1)) / (error.shape[-2] * error.shape[-1])
 
 
 @dataclass(frozen=True)

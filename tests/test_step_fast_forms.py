@@ -361,3 +361,15 @@ def test_the_belief_update_equals_its_summed_forms():
                 got = sensed_update(belief.sensed_info, measured, sensor, var[..., None], mask=m)
                 assert got.gains.tobytes() == expected.tobytes()
                 assert got.info.tobytes() == (belief.sensed_info + added).tobytes()
+
+
+def test_the_mean_absolute_error_equals_numpys_mean():
+    from sim.landmark_task import mean_absolute_error
+
+    rng = np.random.default_rng(16)
+    for lead in [(), (3,), (2, 5)]:
+        for n in (1, 3, 5, 12):
+            landmarks = rng.normal(size=(*lead, n, 2)) * rng.uniform(0.01, 100.0)
+            mean = rng.normal(size=(*lead, n, 2))
+            got, expected = mean_absolute_error(landmarks, mean), np.abs(landmarks - mean).mean(axis=(-2, -1))
+            assert type(got) is type(expected) and np.asarray(got).tobytes() == np.asarray(expected).tobytes()
