@@ -373,3 +373,21 @@ def test_the_mean_absolute_error_equals_numpys_mean():
             mean = rng.normal(size=(*lead, n, 2))
             got, expected = mean_absolute_error(landmarks, mean), np.abs(landmarks - mean).mean(axis=(-2, -1))
             assert type(got) is type(expected) and np.asarray(got).tobytes() == np.asarray(expected).tobytes()
+
+
+def test_a_drawn_process_is_gauss_markov_path_and_its_end_the_last_row():
+    from sim.mujoco.env import DrawnProcess
+    from sim.mujoco.flight import gauss_markov_path
+
+    rng = np.random.default_rng(17)
+    for shape in [(2,), (3,), (), (2, 3)]:
+        for k in (1, 10):
+            start = rng.normal(size=shape)
+            dt, tau, std = rng.uniform(0.0, 0.5), rng.uniform(0.1, 3.0), rng.uniform(0.0, 0.1)
+            seed = int(rng.integers(2**31))
+            drawn_rng, path_rng = np.random.default_rng(seed), np.random.default_rng(seed)
+            drawn = DrawnProcess.draw(start, k, dt, tau, std, drawn_rng)
+            path = gauss_markov_path(start, k, dt, tau, std, path_rng)
+            assert drawn_rng.bit_generator.state == path_rng.bit_generator.state
+            assert drawn.path().shape == path.shape and drawn.path().tobytes() == path.tobytes()
+            assert drawn.end.shape == path[-1].shape and drawn.end.tobytes() == path[-1].tobytes()

@@ -51,7 +51,9 @@ from sim.mujoco.flight import (
     _GL_TO_CV,
     NADIR_CAMERA,
     end_acceleration,
-    gauss_markov_path,
+    gauss_markov_end,
+    gauss_markov_noise,
+    gauss_markov_run,
     sample_segment,
     segment_duration,
     small_rotations,
@@ -111,6 +113,35 @@ _NO_ACCELERATION = (0.0, 0.0, 0.0)
 """The end of a flight's acceleration as :func:`thrust_attitude_one` reads it (see :meth:`Flight.end`)."""
 
 
+class DrawnProcess(NamedTuple):
+    """A Gauss–Markov process over one flight's substeps, its draws made (:func:`~sim.mujoco.flight.gauss_markov_path`).
+
+    The end value is computed at once (the next flight starts from it); the values
+    at every substep only where something shows them (:meth:`path`).
+    """
+
+    start: np.ndarray
+    """The value before the flight."""
+    noise: np.ndarray
+    """(k, ...) scaled draws, one per substep."""
+    phi: float
+    """The factor of one substep, exp(−dt/τ)."""
+    end: np.ndarray
+    """The value at the last substep: :meth:`path`'s last row to the bit."""
+
+    @classmethod
+    def draw(
+        cls, start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator
+    ) -> DrawnProcess:
+        """Draw it over ``k`` substeps of ``dt`` s: the draws of :func:`~sim.mujoco.flight.gauss_markov_path`."""
+        noise, phi = gauss_markov_noise(start, k, dt, tau, std, rng)
+        return cls(start, noise, phi, gauss_markov_end(start, noise, phi))
+
+    def path(self) -> np.ndarray:
+        """The values (k, ...) at every substep: :func:`~sim.mujoco.flight.gauss_markov_path` of the same draws."""
+        return gauss_markov_run(self.start, self.noise, self.phi)
+
+
 class Flight(NamedTuple):
     """One rest-to-rest flight with its random draws made (:func:`plan_flight`).
 
@@ -128,16 +159,26 @@ class Flight(NamedTuple):
     """Duration, s."""
     times: np.ndarray
     """(k,) substep times, s (read-only: shared by the flights of one duration)."""
-    jitter: np.ndarray
-    """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
-    residual: np.ndarray
-    """(k, 3) gimbal pointing residual at the substeps, rad."""
+    jitter_process: DrawnProcess
+    """The hover disturbance (roll, pitch) over the flight, rad (:attr:`jitter`)."""
+    residual_process: DrawnProcess
+    """The gimbal pointing residual over the flight, rad (:attr:`residual`)."""
     yaw: float
     """Heading held, rad."""
     commanded: np.ndarray | None
     """The gimbal's commanded camera rotation (None: rigid mount)."""
     config: FidelityConfig
     """The preset flown."""
+
+    @property
+    def jitter(self) -> np.ndarray:
+        """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
+        return self.jitter_process.path()
+
+    @property
+    def residual(self) -> np.ndarray:
+        """(k, 3) gimbal pointing residual at the substeps, rad."""
+        return self.residual_process.path()
 
     def end(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(position (3,), body rotation (3, 3), camera rotation (3, 3))`` at the last substep."""
@@ -150,11 +191,11 @@ class Flight(NamedTuple):
             acc = _NO_ACCELERATION
         else:
             acc = along * (delta / dist if dist > 0 else np.zeros_like(delta))
-        roll, pitch = self.jitter[-1].tolist()
+        roll, pitch = self.jitter_process.end.tolist()
         body = small_rotation_of(roll, pitch, 0.0) @ thrust_attitude_one(acc, self.yaw)
         if self.commanded is None:
             return self.goal, body, body @ NADIR_CAMERA
-        return self.goal, body, small_rotation_of(*self.residual[-1].tolist()) @ self.commanded
+        return self.goal, body, small_rotation_of(*self.residual_process.end.tolist()) @ self.commanded
 
     def path(self) -> FlightPath:
         """The flight at every substep."""
@@ -193,11 +234,11 @@ def plan_flight(
     # math.radians multiplies by the same double π/180 as np.radians.
     yaw = math.radians(cfg.flight.yaw_deg)
     dt = duration / substeps
-    jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
+    jitter = DrawnProcess.draw(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
                                math.radians(cfg.flight.attitude_jitter_std), flight.rng)  # fmt: skip
-    residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
+    residual = DrawnProcess.draw(flight.residual, substeps, dt, cfg.mount.residual_tau,
                                  math.radians(cfg.mount.residual_std), flight.rng)  # fmt: skip
-    flight.jitter, flight.residual = jitter[-1], residual[-1]
+    flight.jitter, flight.residual = jitter.end, residual.end
     flight.commanded = _commanded(yaw) if cfg.mount.mount == "gimbal" else None
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
 

@@ -431,19 +431,47 @@ def small_rotations(angles: np.ndarray) -> np.ndarray:
 def gauss_markov_path(start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator):
     """``k`` further values (k, ...) of Gauss–Markov processes from ``start``, spacing ``dt`` (exact).
 
-    The draws are one array (k, ...) of standard normals; the recursion
-    e ← φ e + w runs on Python floats, one component at a time (k is the substep
-    count, 10, over two or three components: NumPy calls on such tiny vectors cost
-    more than the arithmetic), the same two IEEE operations per value as on arrays.
+    The draws are one array (k, ...) of standard normals (:func:`gauss_markov_noise`);
+    the recursion e ← φ e + w runs on Python floats (:func:`gauss_markov_run`).
     """
+    noise, phi = gauss_markov_noise(start, k, dt, tau, std, rng)
+    return gauss_markov_run(start, noise, phi)
+
+
+def gauss_markov_noise(
+    start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator
+) -> tuple[np.ndarray, float]:
+    """The draws of :func:`gauss_markov_path`: its scaled normals w (k, ...) and the factor φ = exp(−dt/τ)."""
     start = np.asarray(start, dtype=float)
     phi = math.exp(-dt / tau) if dt > 0 else 1.0
-    w = std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape))
+    return std * math.sqrt(1.0 - phi * phi) * rng.standard_normal((k, *start.shape)), phi
+
+
+def gauss_markov_run(start: np.ndarray, noise: np.ndarray, phi: float) -> np.ndarray:
+    """The values (k, ...) of e ← φ e + w from ``start`` over the draws ``noise`` (k, ...).
+
+    On Python floats, one component at a time (k is the substep count, 10, over
+    two or three components: NumPy calls on such tiny vectors cost more than the
+    arithmetic), the same two IEEE operations per value as on arrays.
+    """
+    k = len(noise)
     columns = []
-    for value, noise in zip(start.ravel().tolist(), w.reshape(k, -1).T.tolist(), strict=True):
+    for value, draws in zip(np.asarray(start, dtype=float).ravel().tolist(), noise.reshape(k, -1).T.tolist(),
+                            strict=True):  # fmt: skip
         column = []
-        for n in noise:
+        for n in draws:
             value = phi * value + n
             column.append(value)
         columns.append(column)
-    return np.array(columns, dtype=float).T.reshape(w.shape)
+    return np.array(columns, dtype=float).T.reshape(noise.shape)
+
+
+def gauss_markov_end(start: np.ndarray, noise: np.ndarray, phi: float) -> np.ndarray:
+    """The last row of :func:`gauss_markov_run` (shaped like ``start``), by the same operations, keeping no other."""
+    start = np.asarray(start, dtype=float)
+    out = []
+    for value, draws in zip(start.ravel().tolist(), noise.reshape(len(noise), -1).T.tolist(), strict=True):
+        for n in draws:
+            value = phi * value + n
+        out.append(value)
+    return np.array(out, dtype=float).reshape(start.shape)
