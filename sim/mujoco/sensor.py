@@ -330,8 +330,6 @@ class SensorChain(RenderedSensor):
         rng: np.random.Generator,
     ) -> SensorReading:
         """Render and perceive one frame (see the class docstring); ``prediction``: where the landmarks are expected."""
-        from sim.mujoco.fidelity import SensorFrame, perceive
-
         cfg = self.fidelity
         if cfg.segmentation == "ground_truth":
             labels, zbuffer = self._labels_and_zbuffer(data)
@@ -340,6 +338,8 @@ class SensorChain(RenderedSensor):
             depth = self.renderer.linear_depth(zbuffer)
         else:
             depth, labels = self.images(data)
+        from sim.mujoco.fidelity import SensorFrame, perceive
+
         rgb = self.rgb(data) if cfg.segmentation == "rgb_detector" else None
         frame = SensorFrame(depth, labels, rgb, self.pose(data), commanded_rotation, self.intrinsics)
         det, noisy, seen = perceive(frame, pose_error, prediction, cfg, rng, reach=self.reach)
