@@ -16,6 +16,7 @@ functions, over leading batch dimensions, and through the same
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,7 +77,9 @@ def observation_space(task: TaskConfig) -> spaces.Box:
 
 def mean_absolute_error(landmarks: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """The reported MAE: mean absolute error over all landmark coordinates, (..., n, 2) -> (...)."""
-    return np.abs(landmarks - mean).mean(axis=(-2, -1))
+    error = np.abs(landmarks - mean)
+    # .mean's sum and division by the count, without its wrapper (it runs every step).
+    return np.add.reduce(error, axis=(-2, -1)) / (error.shape[-2] * error.shape[-1])
 
 
 @dataclass(frozen=True)
@@ -139,7 +142,9 @@ def move_robot(
     """
     moved = move(agent, action, action_scale, motion_noise)
     if pose.enabled:
-        dt = pose.durations(np.linalg.norm(moved - agent, axis=-1))
+        step = moved - agent
+        # np.linalg.norm(step, axis=-1) of a float array: the same squares, sum and square root, without its wrapper.
+        dt = pose.durations(np.sqrt(np.add.reduce(step * step, axis=-1)))
         pose_error = pose_error_advance(pose_error, dt, pose.error, pose_draw)
     return moved, pose_error
 
@@ -207,10 +212,17 @@ def reward_terms(step: BeliefStep, sensed_info_weight: float = 0.0) -> dict[str,
     ``landmark_<j>`` is the soft-FoV gain of landmark j; with a ``sensed_info_weight``,
     ``sensed_info_<j>`` is that weight times landmark j's sensed-information gain.
     """
-    terms = {f"landmark_{j}": float(g) for j, g in enumerate(step.gains)}
+    terms = dict(zip(_term_keys("landmark", len(step.gains)), step.gains.tolist(), strict=True))
     if sensed_info_weight:
-        terms.update({f"sensed_info_{j}": float(sensed_info_weight * g) for j, g in enumerate(step.measured_gains)})
+        weighted = (sensed_info_weight * step.measured_gains).tolist()
+        terms.update(zip(_term_keys("sensed_info", len(weighted)), weighted, strict=True))
     return terms
+
+
+@functools.lru_cache(maxsize=64)
+def _term_keys(prefix: str, n: int) -> tuple[str, ...]:
+    """The ``reward_terms`` keys ``<prefix>_0`` … of ``n`` landmarks (built once per count: every step uses them)."""
+    return tuple(f"{prefix}_{j}" for j in range(n))
 
 
 def update_belief(
@@ -244,8 +256,8 @@ def update_belief(
     filtered = filter_update(estimated_agent, belief.mean, belief.info, z, measured, sensor, var, mask=mask)
     sensed = sensed_update(belief.sensed_info, measured, sensor, mask=mask)
     honest = sensed_update(belief.measured_info, measured, sensor, var, mask=mask)
-    reward = filtered.gains.sum(axis=-1)
-    measured_reward = honest.gains.sum(axis=-1)
+    reward = np.add.reduce(filtered.gains, axis=-1)  # .sum's reduction, without its wrapper
+    measured_reward = np.add.reduce(honest.gains, axis=-1)
     if sensed_info_weight:
         reward = reward + sensed_info_weight * measured_reward
     return BeliefStep(
@@ -253,7 +265,7 @@ def update_belief(
         gains=filtered.gains,
         reward=reward,
         sensed_gains=sensed.gains,
-        sensed_reward=sensed.gains.sum(axis=-1),
+        sensed_reward=np.add.reduce(sensed.gains, axis=-1),
         measured_gains=honest.gains,
         measured_reward=measured_reward,
         variance=var,

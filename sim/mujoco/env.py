@@ -37,7 +37,7 @@ import numpy as np
 from perception.association import LandmarkPrediction
 from perception.camera import CameraPose
 from perception.detection import BACKGROUND
-from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation
+from perception.pose import PoseError, ground_shift, pose_error_init, pose_error_step, small_rotation_of
 from sim.config import TaskConfig
 from sim.fov import in_fov
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task
@@ -51,7 +51,9 @@ from sim.mujoco.flight import (
     _GL_TO_CV,
     NADIR_CAMERA,
     end_acceleration,
-    gauss_markov_path,
+    gauss_markov_end,
+    gauss_markov_noise,
+    gauss_markov_run,
     sample_segment,
     segment_duration,
     small_rotations,
@@ -107,6 +109,39 @@ class FlightPath(NamedTuple):
     """(k, 3) accelerations, m/s²."""
 
 
+_NO_ACCELERATION = (0.0, 0.0, 0.0)
+"""The end of a flight's acceleration as :func:`thrust_attitude_one` reads it (see :meth:`Flight.end`)."""
+
+
+class DrawnProcess(NamedTuple):
+    """A Gauss–Markov process over one flight's substeps, its draws made (:func:`~sim.mujoco.flight.gauss_markov_path`).
+
+    The end value is computed at once (the next flight starts from it); the values
+    at every substep only where something shows them (:meth:`path`).
+    """
+
+    start: np.ndarray
+    """The value before the flight."""
+    noise: np.ndarray
+    """(k, ...) scaled draws, one per substep."""
+    phi: float
+    """The factor of one substep, exp(−dt/τ)."""
+    end: np.ndarray
+    """The value at the last substep: :meth:`path`'s last row to the bit."""
+
+    @classmethod
+    def draw(
+        cls, start: np.ndarray, k: int, dt: float, tau: float, std: float, rng: np.random.Generator
+    ) -> DrawnProcess:
+        """Draw it over ``k`` substeps of ``dt`` s: the draws of :func:`~sim.mujoco.flight.gauss_markov_path`."""
+        noise, phi = gauss_markov_noise(start, k, dt, tau, std, rng)
+        return cls(start, noise, phi, gauss_markov_end(start, noise, phi))
+
+    def path(self) -> np.ndarray:
+        """The values (k, ...) at every substep: :func:`~sim.mujoco.flight.gauss_markov_path` of the same draws."""
+        return gauss_markov_run(self.start, self.noise, self.phi)
+
+
 class Flight(NamedTuple):
     """One rest-to-rest flight with its random draws made (:func:`plan_flight`).
 
@@ -123,11 +158,11 @@ class Flight(NamedTuple):
     duration: float
     """Duration, s."""
     times: np.ndarray
-    """(k,) substep times, s."""
-    jitter: np.ndarray
-    """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
-    residual: np.ndarray
-    """(k, 3) gimbal pointing residual at the substeps, rad."""
+    """(k,) substep times, s (read-only: shared by the flights of one duration)."""
+    jitter_process: DrawnProcess
+    """The hover disturbance (roll, pitch) over the flight, rad (:attr:`jitter`)."""
+    residual_process: DrawnProcess
+    """The gimbal pointing residual over the flight, rad (:attr:`residual`)."""
     yaw: float
     """Heading held, rad."""
     commanded: np.ndarray | None
@@ -135,18 +170,32 @@ class Flight(NamedTuple):
     config: FidelityConfig
     """The preset flown."""
 
+    @property
+    def jitter(self) -> np.ndarray:
+        """(k, 2) hover disturbance (roll, pitch) at the substeps, rad."""
+        return self.jitter_process.path()
+
+    @property
+    def residual(self) -> np.ndarray:
+        """(k, 3) gimbal pointing residual at the substeps, rad."""
+        return self.residual_process.path()
+
     def end(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(position (3,), body rotation (3, 3), camera rotation (3, 3))`` at the last substep."""
         fc = self.config.flight
         delta = self.goal - self.start
         dist = _norm(delta)
-        unit = delta / dist if dist > 0 else np.zeros_like(delta)
-        acc = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration) * unit
-        roll, pitch = self.jitter[-1]
-        body = small_rotation(np.array([roll, pitch, 0.0])) @ thrust_attitude_one(acc, self.yaw)
+        along = end_acceleration(float(self.times[-1]), dist, self.duration, fc.profile, fc.max_acceleration)
+        if along == 0.0:
+            # Every flight ends at rest: ±0 times the direction, which the thrust's + 0.0 and + g turn into (0, 0, g).
+            acc = _NO_ACCELERATION
+        else:
+            acc = along * (delta / dist if dist > 0 else np.zeros_like(delta))
+        roll, pitch = self.jitter_process.end.tolist()
+        body = small_rotation_of(roll, pitch, 0.0) @ thrust_attitude_one(acc, self.yaw)
         if self.commanded is None:
             return self.goal, body, body @ NADIR_CAMERA
-        return self.goal, body, small_rotation(self.residual[-1]) @ self.commanded
+        return self.goal, body, small_rotation_of(*self.residual_process.end.tolist()) @ self.commanded
 
     def path(self) -> FlightPath:
         """The flight at every substep."""
@@ -181,17 +230,31 @@ def plan_flight(
     if not all(map(math.isfinite, start.tolist() + goal.tolist())):
         raise ValueError("waypoints must be finite")
     duration = segment_duration(_norm(goal - start), cfg.flight)
-    times = duration * _substep_numbers(substeps) / substeps
+    times = _substep_times(duration, substeps)
     # math.radians multiplies by the same double π/180 as np.radians.
     yaw = math.radians(cfg.flight.yaw_deg)
     dt = duration / substeps
-    jitter = gauss_markov_path(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
+    jitter = DrawnProcess.draw(flight.jitter, substeps, dt, cfg.flight.attitude_jitter_tau,
                                math.radians(cfg.flight.attitude_jitter_std), flight.rng)  # fmt: skip
-    residual = gauss_markov_path(flight.residual, substeps, dt, cfg.mount.residual_tau,
+    residual = DrawnProcess.draw(flight.residual, substeps, dt, cfg.mount.residual_tau,
                                  math.radians(cfg.mount.residual_std), flight.rng)  # fmt: skip
-    flight.jitter, flight.residual = jitter[-1], residual[-1]
+    flight.jitter, flight.residual = jitter.end, residual.end
     flight.commanded = _commanded(yaw) if cfg.mount.mount == "gimbal" else None
     return Flight(start, goal, duration, times, jitter, residual, yaw, flight.commanded, cfg)
+
+
+def _place(model: mujoco.MjModel, data: mujoco.MjData) -> None:
+    """The stages of ``mj_forward`` that place a scene without degrees of freedom: poses, then cameras and lights.
+
+    With no joints, actuators, tendons, sensors or flexes, and no contacts (every
+    body is the world's or a mocap body, whose geoms MuJoCo never collides), the other
+    stages change nothing the sensor or the renderer reads; these three compute
+    every body, geom, camera and light pose as ``mj_forward`` does (``mj_comPos``
+    for cameras and lights that track a subtree's centre of mass).
+    """
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_comPos(model, data)
+    mujoco.mj_camlight(model, data)
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -205,6 +268,14 @@ def _substep_numbers(substeps: int) -> np.ndarray:
     numbers = np.arange(1, substeps + 1)
     numbers.setflags(write=False)
     return numbers
+
+
+@functools.lru_cache(maxsize=64)
+def _substep_times(duration: float, substeps: int) -> np.ndarray:
+    """``duration * (1, 2, ..., substeps) / substeps``, s (read-only: most flights fly the nominal duration)."""
+    times = duration * _substep_numbers(substeps) / substeps
+    times.setflags(write=False)
+    return times
 
 
 @functools.lru_cache(maxsize=8)
@@ -387,6 +458,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         # The declared distractors, which the RGB detector's association counts as clutter of their colours.
         self._distractor_colours = geom_colours(self.model, [assets.distractor_geom(k) for k in range(ds.count)])
         self._tracking: LandmarkTracking | None = None
+        self._size_prediction: LandmarkPrediction | None = None
         self.intrinsics = self.sensor.intrinsics
         self._down_cam = self.sensor.camera_id
         self.capture_substeps = capture_substeps
@@ -396,6 +468,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_flight: Flight | None = None
         self._flight_log: dict[str, np.ndarray] | None = {}
         self._quat = np.zeros(4)
+        m = self.model
+        # Nothing but poses to compute after a flight (see _place): no dynamics, actuators, tendons, sensors or flexes.
+        self._placement_only = m.nv == 0 and m.nu == 0 and m.ntendon == 0 and m.nsensor == 0 and m.nflex == 0
         self.consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude))
         """Evaluation posterior with the V of each detection the policy's filter uses (docs/METHOD.md §7)."""
         self.image_consistency = ConsistencyFilter(bias_components(self.fidelity, cam.altitude, navigation=False))
@@ -450,6 +525,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
                                          for j in range(n)])  # fmt: skip
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
+        self._size_prediction = LandmarkPrediction.independent(self._episode.mean, 1.0)
         # The RGB detector's tracker starts from μ₀ with its own spread (sim.dynamics.sample_episode).
         self._tracking = None
         if self.fidelity.segmentation == "rgb_detector":
@@ -486,7 +562,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if tracking is not None:
             prediction = tracking.prediction(f.duration)
         else:
-            prediction = LandmarkPrediction.independent(self.mean, 1.0 / np.sqrt(self.information.min(axis=1)))
+            # True labels read the prediction's size alone (perceive), so the prior's, built at reset, serves.
+            prediction = self._size_prediction
         reading = self.sensor.measure(self.data, error, f.commanded, prediction, f.rng)
         self._last_reading = reading
         det = reading.detection
@@ -495,12 +572,14 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         # The evaluation posteriors (not the policy's state): the filter's V, the pose part as bias states.
         self.consistency.predict(self._flight.duration)
         white = np.maximum(reading.image_variance - self._shared, 1e-8)  # the shared part is a state
-        self.consistency.update(det.detected, det.centres, white, self.estimated_agent)
-        camera = self.data.cam_xpos[self._down_cam]
-        offset = self._episode.landmarks - camera[:2]
-        rigid = self.fidelity.mount.mount == "rigid"
-        known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
-        self.image_consistency.update(det.detected, known, white, self.estimated_agent)
+        estimated = self.estimated_agent
+        self.consistency.update(det.detected, det.centres, white, estimated)
+        if det.detected.any():  # the known shift enters the update of detected landmarks only
+            camera = self.data.cam_xpos[self._down_cam]
+            offset = self._episode.landmarks - camera[:2]
+            rigid = self.fidelity.mount.mount == "rigid"
+            known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
+            self.image_consistency.update(det.detected, known, white, estimated)
         inside = in_fov(self.agent, self._episode.landmarks, self.task.sensor)
         return Reading(det.detected, det.centres, reading.variance, inside)
 
@@ -541,6 +620,10 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             for _ in range(steps):  # mj_step's clock, one timestep per substep
                 clock += dt
             self.data.time = clock
+            if self._placement_only:
+                f.duration = flight.duration
+                _place(self.model, self.data)
+                return
         f.duration = flight.duration
         mujoco.mj_forward(self.model, self.data)
 
@@ -575,7 +658,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             quats = np.zeros((len(times), 4))
             for k in range(len(times)):
                 mujoco.mju_mat2Quat(quats[k], bodies[k].ravel())
-            self._flight_log = {"times": times, "position": pos, "acceleration": acc, "quat": quats}
+            self._flight_log = {"times": times.copy(), "position": pos, "acceleration": acc, "quat": quats}
         return self._flight_log
 
     def sensor_images(self) -> tuple[np.ndarray, np.ndarray]:

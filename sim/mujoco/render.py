@@ -33,6 +33,10 @@ N_GEOM_GROUPS = 6
 """MuJoCo's number of geom groups (``mjNGROUP``)."""
 _OBJ_GEOM = int(mujoco.mjtObj.mjOBJ_GEOM)
 """``mjOBJ_GEOM`` as a plain int (the enum's attribute lookup costs more than the comparison)."""
+_CAT_ALL = int(mujoco.mjtCatBit.mjCAT_ALL)
+_RND_SEGMENT = int(mujoco.mjtRndFlag.mjRND_SEGMENT)
+_RND_IDCOLOR = int(mujoco.mjtRndFlag.mjRND_IDCOLOR)
+"""Enum members of every render call as plain ints (as :data:`_OBJ_GEOM`)."""
 
 
 def groups_option(groups: Sequence[int]) -> mujoco.MjvOption:
@@ -173,16 +177,19 @@ class OffscreenRenderer:
         self.check_owner()
         if self._con is None:
             raise RuntimeError("renderer is closed")
-        self.ensure_size(width, height)
+        rect = self._rects.get((width, height))  # a size seen before fits the buffer (it never shrinks)
+        if rect is None:
+            self.ensure_size(width, height)
+            rect = self._rect(width, height)
         if not self._is_current():
             self._gl.make_current()
         self._camera.fixedcamid = camera_id
-        mujoco.mjv_updateScene(self.model, data, option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        scene = self._scene
+        mujoco.mjv_updateScene(self.model, data, option, None, self._camera, _CAT_ALL, scene)
         if decorate is not None:
-            decorate(self._scene)
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = segmentation
-        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = segmentation
-        rect = self._rect(width, height)
+            decorate(scene)
+        flags = scene.flags
+        flags[_RND_SEGMENT] = flags[_RND_IDCOLOR] = segmentation
         mujoco.mjr_render(rect, self._scene, self._con)
         return rect
 
@@ -256,6 +263,25 @@ class OffscreenRenderer:
             background or unlabelled geoms.
 
         """
+        labels, zbuffer = self.segmentation_and_zbuffer(data, camera_id, width, height, option, geom_labels)
+        return self.linear_depth(zbuffer), labels
+
+    def segmentation_and_zbuffer(
+        self,
+        data: mujoco.MjData,
+        camera_id: int,
+        width: int,
+        height: int,
+        option: mujoco.MjvOption,
+        geom_labels: np.ndarray,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`depth_and_segmentation` with the depth left as the z-buffer: ``(labels, z-buffer)``.
+
+        The z-buffer (H, W) float32, row 0 at the top, is a view of the renderer's
+        own buffer, valid until the next render; :meth:`linear_depth` of it (or of
+        a copy) is the metric depth. A caller that may not need the depth (a frame
+        with nothing to measure) thus pays for it only where it does.
+        """
         rect = self._render(data, camera_id, width, height, option, True)
         rgb, depth = self._buffers(width, height)
         mujoco.mjr_readPixels(rgb, depth, rect, self._con)
@@ -270,7 +296,7 @@ class OffscreenRenderer:
         # Row 0 of the GL buffer is the image's bottom: index in flipped order, so the labels come out top first;
         # "clip" maps a colour beyond the last geom to it, as min(id, ngeom) does.
         labels = np.take(lut, self._segment_ids(height, width)[::-1], mode="clip")
-        return self.linear_depth(np.flipud(depth)), labels
+        return labels, np.flipud(depth)
 
     def depth(
         self, data: mujoco.MjData, camera_id: int, width: int, height: int, option: mujoco.MjvOption
