@@ -164,6 +164,20 @@ def test_random_search_is_seeded_and_within_bounds():
     assert parse_sweep(data).trials != first
 
 
+def test_a_family_fine_tunes_the_committed_model_of_its_count_and_seed_for_its_own_steps():
+    data = with_(family__init_from="ppo-att-square", family__steps=4096, family__seeds=[10], family__landmarks=[5])
+    (trial,) = parse_sweep(data).trials
+    source = ROOT / "policies" / "pretrained" / "ppo-att-square" / "n5" / "seed10" / "model.zip"
+    assert trial.steps == 4096 and trial.init_model == source
+    run = trial.run("runs")
+    assert run.init_from == source and run.total_steps == 4096
+    # The command names the committed model as a checkout does, so it reruns anywhere.
+    assert "--init-from policies/pretrained/ppo-att-square/n5/seed10/model.zip" in run.command
+    assert run.identity()["init_from"] == TrainRun("r", run.options, 10, 1, init_from=source).identity()["init_from"]
+    (plain,) = parse_sweep(with_(family__seeds=[10], family__landmarks=[5])).trials
+    assert plain.init_model is None and plain.steps == 128 and "init_from" not in plain.run("runs").identity()
+
+
 @pytest.mark.parametrize(
     "data, message",
     [
@@ -182,6 +196,9 @@ def test_random_search_is_seeded_and_within_bounds():
         (with_(ppo__learning_rate={"uniform": [0.1, 0.2]}), 'needs [sweep] search = "random"'),
         ({"sweep": {"name": "s", "steps": 1}}, "family: needs at least one [[family]]"),
         ({"family": []}, "missing table [sweep]"),
+        (with_(family__init_from="ppo-att-nonesuch"), "family[0].init_from: no committed family 'ppo-att-nonesuch'"),
+        (with_(family__init_from="ppo-att", family__landmarks=[4]), "--init-from"),
+        (with_(family__steps=0), "family[0].steps: must be an integer >= 1"),
     ],
 )
 def test_bad_sweep_files_are_one_line_errors_naming_the_key(data, message):
