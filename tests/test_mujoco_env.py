@@ -277,14 +277,18 @@ def test_creating_and_closing_envs_does_not_grow_memory():
 
     for _ in range(3):  # warm-up: driver and allocator caches
         cycle()
-    gc.collect()
-    before = rss_mb()
-    for _ in range(15):
-        cycle()
-    gc.collect()
-    grown = rss_mb() - before
-    # A leaked context, scene or model costs megabytes a cycle; allow allocator noise only.
-    assert grown < 10, f"RSS grew {grown:.1f} MB over 15 create/close cycles"
+    # A leaked context, scene or model costs megabytes every cycle, so it grows every block;
+    # the allocator's noise is a step now and then (after a long test session it can reach
+    # 10 MB in one block), so one quiet block is enough.
+    grown = []
+    for _ in range(3):
+        gc.collect()
+        before = rss_mb()
+        for _ in range(10):
+            cycle()
+        gc.collect()
+        grown.append(rss_mb() - before)
+    assert min(grown) < 5, f"RSS grew {', '.join(f'{g:.1f}' for g in grown)} MB in each block of 10 create/close cycles"
 
 
 def test_benchmark_function():
