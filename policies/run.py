@@ -117,7 +117,7 @@ class TrainRun:
     total_steps: int
     settings: PPOSettings = None  # type: ignore[assignment]  # None: the task's default_settings
     command: str = ""
-    init_from: Path | None = None
+    init_from: Path | None = None  # a str is taken too (made a Path)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "out", Path(self.out))
@@ -253,7 +253,7 @@ def make_run(
     base = task.default_settings
     run_settings = with_overrides(base, **settings) if settings else base
     folder = Path(out) if out else task.default_out(options, seed)
-    return TrainRun(folder, options, seed, steps, run_settings, command, None if init_from is None else Path(init_from))
+    return TrainRun(folder, options, seed, steps, run_settings, command, init_from)
 
 
 def project_relative(path: str | Path) -> Path:
