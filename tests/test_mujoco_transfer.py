@@ -154,3 +154,58 @@ def test_transfer_eval_truncated_checkpoint_is_one_line(tiny_models, episodes_fi
     rc, _, err = run_script(capsys, "--episodes", episodes_file, "--models", root, "--out", tmp_path / "o")
     assert rc == 2 and str(broken) in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
+
+
+def _twin_run(capsys, tiny_models, episodes_file, out, *extra):
+    rc, _, err = run_script(capsys, "--episodes", episodes_file, "--models", tiny_models, "--envs", "twin",
+                            "--fidelity", "harsh", "--no-video", "--out", out, *extra)  # fmt: skip
+    assert rc == 0, err
+    return json.loads((out / "results.json").read_text())
+
+
+def test_a_twin_calibration_file_replaces_the_presets_twin(tiny_models, episodes_file, tmp_path, capsys):
+    import hashlib
+
+    from sim.sensor_model import calibration_path
+
+    committed = _twin_run(capsys, tiny_models, episodes_file, tmp_path / "committed")
+    assert "twin_calibrations" not in committed  # the committed twins write what they wrote before the flag
+    same = tmp_path / "same.json"
+    same.write_bytes(calibration_path("harsh").read_bytes())
+    again = _twin_run(capsys, tiny_models, episodes_file, tmp_path / "same", "--twin-calibration", same)
+    assert again["results"] == committed["results"]
+    digest = hashlib.sha256(same.read_bytes()).hexdigest()
+    assert again["twin_calibrations"] == {"harsh": {"path": str(same), "sha256": digest}}
+    doc = json.loads(same.read_text())
+    doc["pose"]["error"]["horizontal_std"] = 1e-6  # the same twin with a navigation error of nothing
+    exact = tmp_path / "exact.json"
+    exact.write_text(json.dumps(doc))
+    what_if = _twin_run(capsys, tiny_models, episodes_file, tmp_path / "exact", "--twin-calibration", exact)
+    assert [r["mae"] for r in what_if["results"]] != [r["mae"] for r in committed["results"]]
+    assert f"harsh from `{exact}`" in (tmp_path / "exact" / "transfer.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("change", "extra", "message"),
+    [
+        (None, ["--envs", "mujoco"], "add twin to --envs"),
+        (None, ["--fidelity", "realistic"], "is not among --fidelity ['realistic']"),
+        ("preset", [], "does not match the MuJoCo preset 'realistic'"),
+        ("garbage", [], "cannot read a twin calibration"),
+    ],
+)
+def test_bad_twin_calibration_files_are_one_line(episodes_file, tmp_path, capsys, change, extra, message):
+    from sim.sensor_model import calibration_path
+
+    path = tmp_path / "cal.json"
+    text = calibration_path("harsh").read_text()
+    if change == "preset":  # the harsh fit renamed realistic: the preset settings it was made with differ
+        doc = json.loads(text)
+        doc["preset"] = "realistic"
+        text = json.dumps(doc)
+    path.write_text("{not json" if change == "garbage" else text)
+    fidelity = ["--fidelity", "realistic"] if change == "preset" else ["--fidelity", "harsh"]
+    args = ["--episodes", episodes_file, "--envs", "twin", *fidelity, *extra, "--twin-calibration", path]
+    rc, _, err = run_script(capsys, *args, "--out", tmp_path / "o")
+    assert rc == 2 and message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o").exists()

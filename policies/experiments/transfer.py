@@ -59,6 +59,7 @@ from policies.experiments.twin_calibration import check_matches
 from policies.experiments.world import add_world_flags, scene_counts, scene_episodes, world_kwargs
 from policies.planners import make_planner
 from policies.rollouts import Actor, EpisodeResult, inference_threads, model_actor, run_episode
+from policies.run import file_digest
 from sim.config import TaskConfig
 from sim.io import atomic_write, atomic_write_bytes, atomic_write_json, atomic_write_text, save_figure
 from sim.landmark_env import LandmarkLocalization2DEnv, make_task, observation_space
@@ -384,6 +385,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--depth-noise", type=cli.non_negative_float, default=None, help="depth noise std of the ideal sensor, m (>= 0)"
     )
+    p.add_argument(
+        "--twin-calibration", type=Path, nargs="+", default=[], metavar="FILE",
+        help="twin calibration files that replace the committed ones of the presets they name (a what-if: "
+        "e.g. another navigation error process); recorded with their SHA-256 in results.json",
+    )  # fmt: skip
     p.add_argument("--no-video", action="store_true", help="skip the MP4s")
     p.add_argument(
         "--chunk-episodes",
@@ -427,6 +433,8 @@ class EpisodeShard:
         indices: The episodes' indices in the configuration.
         episodes: Their layouts.
         world: The MuJoCo env's world keywords (:mod:`policies.experiments.world`), as pairs.
+        twin_calibration: The twin's calibration file where ``--twin-calibration`` replaces the
+            preset's committed one; None for the committed one (or outside the twin).
 
     """
 
@@ -440,6 +448,7 @@ class EpisodeShard:
     indices: range
     episodes: tuple[dict[str, Any], ...]
     world: tuple[tuple[str, Any], ...] = ()
+    twin_calibration: str | None = None
 
 
 @dataclass(frozen=True)
@@ -514,7 +523,38 @@ def plan(args: argparse.Namespace) -> list[TransferJob]:
             )
         for preset in (p for p in args.fidelity if p in TWIN_PRESETS):
             check_matches(load_calibration(preset), preset)
+    args.twin_calibrations = replacement_calibrations(args.twin_calibration, args.fidelity, args.envs)
     return jobs
+
+
+def replacement_calibrations(files: Sequence[Path], presets: Sequence[str], envs: Sequence[str]) -> dict[str, Path]:
+    """The preset each ``--twin-calibration`` file replaces (the one it names), checked before anything runs.
+
+    A replacement keeps the committed calibration's scene (camera, objects, preset settings: the
+    same check as the committed one) and may change anything the twin models, such as the
+    navigation error process.
+
+    Raises:
+        ValueError: For a file that is no calibration, names a preset not run, or repeats a preset.
+
+    """
+    out: dict[str, Path] = {}
+    if files and "twin" not in envs:
+        raise ValueError("--twin-calibration replaces the twin's calibration: add twin to --envs or leave it out")
+    for path in files:
+        calibration = load_calibration(path)
+        if calibration.preset not in presets:
+            raise ValueError(
+                f"--twin-calibration {path}: its preset {calibration.preset!r} is not among --fidelity "
+                f"{list(presets)}; add it or leave the file out"
+            )
+        if calibration.preset in out:
+            raise ValueError(
+                f"--twin-calibration: {out[calibration.preset]} and {path} both replace {calibration.preset!r}"
+            )
+        check_matches(calibration, calibration.preset)
+        out[calibration.preset] = path
+    return out
 
 
 def main_preset(presets: Sequence[str]) -> str:
@@ -547,8 +587,12 @@ def plan_shards(
     methods: Sequence[str] = (DEFAULT_MODEL,),
     envs: Sequence[str] = ENVS,
     world: dict[str, Any] | None = None,
+    twin_calibrations: dict[str, Path] | None = None,
 ) -> list[EpisodeShard | VideoShard]:
     """Split every configuration into episode shards (per method, env and preset; within a seed model's share).
+
+    ``twin_calibrations`` maps a preset to the calibration file its twin runs with in place of the
+    committed one.
 
     Planners split like the learned methods (their randomness is seeded per episode, so the split does not
     change their results). One video per configuration, by the first learned method, where MuJoCo runs.
@@ -556,6 +600,7 @@ def plan_shards(
     shards: list[EpisodeShard | VideoShard] = []
     methods = list(dict.fromkeys(methods))
     pairs = tuple((world or {}).items())
+    replaced = {preset: str(path) for preset, path in (twin_calibrations or {}).items()}
     for j, job in enumerate(jobs):
         episodes = job.episode_set.episodes
         learned = [m for m in methods if m in job.checkpoints]
@@ -570,7 +615,8 @@ def plan_shards(
                         chunk = range(start, min(start + chunk_episodes, share.stop))
                         part = tuple(episodes[i] for i in chunk)
                         shards.append(EpisodeShard(j, job.task, depth_noise, method, env, fidelity, path, chunk, part,
-                                                   pairs if env == "mujoco" else ()))  # fmt: skip
+                                                   pairs if env == "mujoco" else (),
+                                                   replaced.get(fidelity) if env == "twin" else None))  # fmt: skip
     # Videos, then MuJoCo, the oracle's plans and the largest configurations (longest episodes) first: short tail.
     return sorted(
         shards,
@@ -610,7 +656,8 @@ def _run_shard(shard: EpisodeShard | VideoShard) -> Any:
     if shard.env == "mujoco":
         env = LandmarkLocalizationMuJoCoEnv(**env_kwargs(shard.task, shard.fidelity, shard.depth_noise, shard.world))
     else:
-        env = LandmarkLocalization2DEnv(task=shard.task, sensor_model=shard.fidelity if shard.env == "twin" else None)
+        twin = shard.twin_calibration or shard.fidelity
+        env = LandmarkLocalization2DEnv(task=shard.task, sensor_model=twin if shard.env == "twin" else None)
     results, nees, nees_image = [], [], []
     try:
         for actor, episode, seed in zip(actors, shard.episodes, seeds, strict=True):
@@ -667,7 +714,9 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
     methods = list(dict.fromkeys(args.methods))
     video = not args.no_video
     world = getattr(args, "world", {})
-    shards = plan_shards(jobs, args.depth_noise, args.fidelity, args.chunk_episodes, video, methods, args.envs, world)
+    calibrations = getattr(args, "twin_calibrations", {})
+    shards = plan_shards(jobs, args.depth_noise, args.fidelity, args.chunk_episodes, video, methods, args.envs, world,
+                         calibrations)  # fmt: skip
     rows: list[dict] = []
     main = main_preset(args.fidelity)
     for job, merged in zip(jobs, merge(jobs, shards, executor(run_shard, shards)), strict=True):
@@ -711,7 +760,17 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
         "twin": twins,
         "ranking": ranking,
     }
+    if calibrations:  # only then: a run with the committed twins writes the same bytes as before the flag
+        document["twin_calibrations"] = {
+            preset: {"path": str(path), "sha256": file_digest(path)} for preset, path in calibrations.items()
+        }
     table = markdown(rows, twins, ranking)
+    if calibrations:
+        table += (
+            "\nTwin calibrations in place of the committed ones: "
+            + ", ".join(f"{preset} from `{path}`" for preset, path in calibrations.items())
+            + ".\n"
+        )
     atomic_write_json(out / "results.json", document)
     if world:
         atomic_write_json(out / "world.json", args.world_record)
