@@ -127,6 +127,30 @@ def clutter_log_excess(
     return np.log1p(extra / config.clutter_density)
 
 
+class Silhouettes(NamedTuple):
+    """The most pixels each landmark's object can fill in the downward camera's image.
+
+    A view of one object fills at most its silhouette; a blob larger than that is
+    two touching objects merged into one (their centre lies between them), which
+    :func:`perception.rgb_detector.detect_rgb` leaves unmeasured.
+
+    Attributes:
+        radii: Planar distances of the object from the camera's nadir (k,), metres, increasing.
+        pixels: The largest silhouette over the object's headings at each distance (n, k), pixels.
+
+    """
+
+    radii: np.ndarray
+    pixels: np.ndarray
+
+    def at(self, ids: np.ndarray, radius: np.ndarray) -> np.ndarray:
+        """The bound of landmarks ``ids`` (m,) at planar distances ``radius`` (m,), interpolated, held past the ends."""
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        radius = np.asarray(radius, dtype=float).reshape(-1)
+        pairs = zip(ids.tolist(), radius.tolist(), strict=True)
+        return np.array([np.interp(r, self.radii, self.pixels[j]) for j, r in pairs], dtype=float)
+
+
 class LandmarkPrediction(NamedTuple):
     """Where each landmark's ground point is expected in the estimated world frame.
 
@@ -139,6 +163,8 @@ class LandmarkPrediction(NamedTuple):
             detector is not told what the landmarks look like.
         lookalikes: The scene's objects that are no landmarks but look like
             blobs (:class:`Lookalikes`), or None where it declares none.
+        silhouettes: How many pixels each landmark's object can fill
+            (:class:`Silhouettes`), or None where the detector is not told their sizes.
 
     """
 
@@ -146,6 +172,7 @@ class LandmarkPrediction(NamedTuple):
     cov: np.ndarray
     chroma: np.ndarray | None = None
     lookalikes: Lookalikes | None = None
+    silhouettes: Silhouettes | None = None
 
     @classmethod
     def independent(cls, means: np.ndarray, std: np.ndarray | float, bias_std: float = 0.0) -> LandmarkPrediction:

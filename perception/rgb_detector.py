@@ -16,7 +16,10 @@ A classical detector for objects on a ground of one dominant colour (grass):
 The result is a label image in the segmentation format (landmark id per pixel,
 :data:`~perception.detection.BACKGROUND` elsewhere), so back-projection and the
 truncation/occlusion rules downstream are the same for every segmentation source.
-Touching objects merge into one blob (then at most one of them is measured);
+Touching objects merge into one blob; where the detector is told the objects'
+sizes (:class:`~perception.association.Silhouettes`), a blob larger than its
+landmark's object can appear is left unmeasured, else one of them is measured
+at a centre between the two;
 a wrong association puts a measurement on the wrong landmark, as it would in
 the field.
 """
@@ -29,7 +32,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from perception.association import AssociationConfig, LandmarkPrediction, associate
+from perception.association import AssociationConfig, LandmarkPrediction, Silhouettes, associate
 from perception.camera import CameraPose, Intrinsics
 from perception.detection import BACKGROUND
 
@@ -56,6 +59,14 @@ class RGBDetectorConfig:
             ``harsh``), the detector's model of what each landmark looks like.
         rgb_noise_std: Camera read noise added before detection, 8-bit DN (a
             small-sensor CMOS camera in daylight: 1–3 DN).
+        max_silhouette_ratio: A blob given to a landmark whose area exceeds
+            this times the most pixels that landmark's object can fill where the
+            blob lies (:class:`~perception.association.Silhouettes`) is two
+            touching objects merged and is not measured. Over 100 held-out
+            episodes at ``harsh`` (5 and 8 landmarks, 1600 full views of lone
+            objects) a lone object's blob reached at most 0.98 times its
+            silhouette, and blobs merged with a neighbour 1.15–1.60 (those whose
+            centre lay 0.15–0.25 m off: 1.30 and more).
 
     """
 
@@ -67,6 +78,7 @@ class RGBDetectorConfig:
     rgb_noise_std: float = 2.0
     association: AssociationConfig = field(default_factory=AssociationConfig)
     rendered_saturation: float = 0.8
+    max_silhouette_ratio: float = 1.1
 
     def __post_init__(self) -> None:
         for name in ("chroma_threshold", "rgb_noise_std"):
@@ -76,6 +88,10 @@ class RGBDetectorConfig:
         if not (0.0 < self.rendered_saturation <= 1.0):
             raise ValueError(
                 f"RGBDetectorConfig.rendered_saturation must be in (0, 1], got {self.rendered_saturation!r}"
+            )
+        if not (math.isfinite(self.max_silhouette_ratio) and self.max_silhouette_ratio > 0):
+            raise ValueError(
+                f"RGBDetectorConfig.max_silhouette_ratio must be a finite number > 0, got {self.max_silhouette_ratio!r}"
             )
         if not (math.isfinite(self.brightness_ratio) and self.brightness_ratio > 1):
             raise ValueError(f"RGBDetectorConfig.brightness_ratio must be > 1, got {self.brightness_ratio!r}")
@@ -184,6 +200,34 @@ def blob_chromaticity(rgb: np.ndarray, blobs: Blobs) -> np.ndarray:
     return chromaticity(sums / np.maximum(blobs.areas, 1)[:, None])
 
 
+def drop_merged(
+    ids: np.ndarray,
+    areas: np.ndarray,
+    points: np.ndarray,
+    pose: CameraPose,
+    silhouettes: Silhouettes,
+    config: RGBDetectorConfig,
+) -> np.ndarray:
+    """``ids`` with −1 for each blob larger than its landmark's object can appear where it lies.
+
+    Args:
+        ids: The landmark each blob was given (m,), −1 for none.
+        areas: The blobs' areas (m,), pixels.
+        points: Their centroids' ground points in the estimated world frame (m, 2), metres.
+        pose: The drone's estimated camera pose (the nadir the distances are taken from).
+        silhouettes: The landmarks' silhouette bounds.
+        config: Detector settings (``max_silhouette_ratio``).
+
+    """
+    ids = np.array(ids, dtype=np.int64, copy=True)
+    given = np.flatnonzero(ids >= 0)
+    if len(given):
+        radius = np.hypot(*(points[given] - np.asarray(pose.position[:2], dtype=float)).T)
+        bound = silhouettes.at(ids[given], np.nan_to_num(radius, nan=float(silhouettes.radii[-1])))
+        ids[given[areas[given] > config.max_silhouette_ratio * bound]] = -1
+    return ids
+
+
 def detect_rgb(
     rgb: np.ndarray,
     prediction: LandmarkPrediction,
@@ -219,5 +263,7 @@ def detect_rgb(
     points = ground_points(blobs.centroids[kept], intr, pose)
     chroma = blob_chromaticity(noisy, blobs)[kept] if prediction.chroma is not None else None
     ids[kept] = associate(points, config.association.centroid_std**2, prediction, config.association, chroma)
+    if prediction.silhouettes is not None:
+        ids[kept] = drop_merged(ids[kept], blobs.areas[kept], points, pose, prediction.silhouettes, config)
     lut = np.append(ids, BACKGROUND).astype(np.int32)  # blob −1 -> the last entry, background
     return lut[blobs.labels]

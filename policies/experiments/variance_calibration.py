@@ -34,12 +34,13 @@ from sim.mujoco import BACKEND  # isort: split
 
 import mujoco
 import numpy as np
+from scipy.optimize import brentq
 
 from perception.camera import CameraPose, intrinsics_from_fovy
 from perception.detection import DetectionConfig, detect_landmarks
 from perception.measurement_model import MeasurementModel, fit_measurement_model
 from perception.noise import DepthNoise, add_depth_noise
-from perception.pose import PERFECT_POSE
+from perception.pose import PERFECT_POSE, ground_shift
 from policies.checkpoints import SEEDS, load_family
 from policies.episodes import EPISODES_FILE, PRETRAINED_DIR, load_episode_file
 from policies.rollouts import model_actor
@@ -129,6 +130,11 @@ def main(argv: list[str] | None = None) -> int:
         "--objects", nargs="+", default=None, help="with --fidelity: the catalog to calibrate (default: the library)"
     )
     parser.add_argument("--episodes", type=int, default=CALIBRATION_EPISODES, help="with --fidelity: held-out episodes")
+    parser.add_argument(
+        "--own-pose", action="store_true",
+        help="with --fidelity: fly with the preset's navigation error, errors net of its known ground shift "
+        "(the image part as the evaluation posterior judges it)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.objects is not None and not args.fidelity:
         parser.error("--objects calibrates a preset's chain: give --fidelity too")
@@ -140,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
                 resolve_objects(objects)
             except ValueError as exc:
                 parser.error(str(exc))
-        doc = calibrate_preset(args.fidelity, args.episodes, objects)
+        doc = calibrate_preset(args.fidelity, args.episodes, objects, args.own_pose)
     else:
         fit, summary = calibrate(args.poses)
         doc = {"model": asdict(fit), **summary}
@@ -158,19 +164,32 @@ CALIBRATION_EPISODES = 150
 
 
 def collect_preset_samples(
-    fidelity, n_landmarks: int = 5, episodes: int = CALIBRATION_EPISODES, objects: Sequence[str] | None = None
+    fidelity,
+    n_landmarks: int = 5,
+    episodes: int = CALIBRATION_EPISODES,
+    objects: Sequence[str] | None = None,
+    own_pose: bool = False,
 ) -> dict[str, np.ndarray]:
-    """Detections of a preset's chain with a perfect own pose, on the committed 5-landmark test episodes.
+    """Detections of a preset's chain, on held-out layouts of the committed 5-landmark test configuration.
 
     The committed ``ppo-att-square`` policy flies (so the views are the kind
     the test sees) on held-out random layouts (seeds CALIBRATION_EPISODE_SEED + i,
-    never the test episodes, whose seeds are policies.episodes.EVAL_SEED + i);
-    the pose is perfect and the gimbal exact, so the errors are
-    the image part of V alone (the pose part is analytic). Returns per detection
-    ``pixels``, ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark)
-    and ``reach_var``. ``objects`` is the catalog the landmarks show (default: the library).
+    never the test episodes, whose seeds are policies.episodes.EVAL_SEED + i).
+    By default the pose is perfect and the gimbal exact, so the errors are the
+    image part of V alone (the pose part is analytic). With ``own_pose`` the
+    drone flies with the preset's navigation error and each error is taken net
+    of the shift that error puts on the ground point (:func:`perception.pose.ground_shift`,
+    as the image posterior removes it): the image part as the posterior judges it,
+    with what the first-order shift leaves over (a point on an object's top is
+    nearer than the ground) and the detector's association under the bias;
+    detections made of another object's pixels are left out (they are counted as
+    false associations, not as image error). Returns per detection ``pixels``,
+    ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark) and
+    ``reach_var``. ``objects`` is the catalog the landmarks show (default: the library).
     """
-    cfg = replace(fidelity, pose=PERFECT_POSE, mount=replace(fidelity.mount, residual_std=0.0))
+    cfg = fidelity
+    if not own_pose:
+        cfg = replace(fidelity, pose=PERFECT_POSE, mount=replace(fidelity.mount, residual_std=0.0))
     es = load_episode_file(EPISODES_FILE)[n_landmarks]  # for the horizon and bound only
     task = make_task(n_landmarks, horizon=es.horizon, bound=es.bound, fov_shape="square", fov_size=2.0)
     models = load_family(PRETRAINED_DIR / "ppo-att-square", "", n_landmarks, list(SEEDS), observation_space(task))
@@ -185,10 +204,15 @@ def collect_preset_samples(
                 obs, _, terminated, truncated, info = env.step(actor(np.asarray(obs)[None])[0])
                 done = terminated or truncated
                 det = env._last_reading.detection
-                for j in np.flatnonzero(det.detected):
+                truth = env.landmarks
+                if own_pose:
+                    camera = env.data.cam_xpos[env.sensor.camera_id]
+                    rigid = cfg.mount.mount == "rigid"
+                    truth = truth + ground_shift(truth - camera[:2], float(camera[2]), env.pose_error, rigid)
+                for j in np.flatnonzero(det.detected & ~env._last_reading.false_association):
                     out["pixels"].append(det.pixels[j])
                     out["truncated"].append(det.truncated[j])
-                    out["error"].append(det.centres[j] - env.landmarks[j])
+                    out["error"].append(det.centres[j] - truth[j])
                     out["group"].append(i * n_landmarks + j)
                     out["object"].append(env._objects[j % len(env._objects)].name)
                     out["reach_var"].append(getattr(env.sensor, "reach_var", np.zeros(n_landmarks))[j])
@@ -197,24 +221,46 @@ def collect_preset_samples(
     return {key: np.asarray(v) for key, v in out.items()}
 
 
-def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES, objects: Sequence[str] | None = None) -> dict:
+def truncation_term(sq_error: np.ndarray, base_var: np.ndarray) -> float:
+    """The variance t ≥ 0 that, added to each truncated detection's ``base_var``, gives mean(sq / V) = 1.
+
+    The NEES averages each squared error over its own V, so the term is fitted on that
+    scale: matching the mean squared error instead (t = mean(sq − base)) leaves the
+    normalized errors of the truncated detections, whose base V varies tenfold with the
+    pixel count and the reach, about 1.3 on average (Jensen).
+    """
+    sq_error, base_var = np.asarray(sq_error, dtype=float), np.asarray(base_var, dtype=float)
+
+    def excess(t: float) -> float:
+        return float(np.mean(sq_error / (base_var + t))) - 1.0
+
+    if excess(0.0) <= 0.0:
+        return 0.0
+    high = float(np.max(sq_error))
+    return float(brentq(excess, 0.0, high))
+
+
+def calibrate_preset(
+    name: str, episodes: int = CALIBRATION_EPISODES, objects: Sequence[str] | None = None, own_pose: bool = False
+) -> dict:
     """Fit a preset's image V: floor + c/k on full detections, the truncation term, the shared part.
 
-    The shared part is, per landmark seen at least twice in an episode, its
-    squared mean error less the mean's own noise (per axis), averaged with one
+    The truncation term is :func:`truncation_term`. The shared part is, per
+    landmark seen at least twice in an episode, its squared mean error less the
+    mean's own noise (per axis), averaged with one
     weight per landmark as the NEES test weighs them; gross errors (> GROSS_ERROR:
     a wrong association or merged blobs, which the evaluation posterior's gate
     rejects) are left out of every fit and counted.
     """
     fidelity = FidelityConfig.preset(name)
-    s = collect_preset_samples(fidelity, episodes=episodes, objects=objects)
+    s = collect_preset_samples(fidelity, episodes=episodes, objects=objects, own_pose=own_pose)
     sq = np.mean(s["error"] ** 2, axis=1)
     ok = np.sqrt(2 * sq) < GROSS_ERROR
     full = ok & ~s["truncated"]
     fit = fit_measurement_model(s["pixels"][full], np.zeros(full.sum()), sq[full])
     trunc = ok & s["truncated"]
     model_var = fit.variance(s["pixels"], 0.0)
-    extra = float(np.mean(sq[trunc] - model_var[trunc] - s["reach_var"][trunc])) if trunc.any() else 0.0
+    extra = truncation_term(sq[trunc], model_var[trunc] + s["reach_var"][trunc]) if trunc.any() else 0.0
     products: dict[str, list[float]] = {}
     for g in np.unique(s["group"][ok]):
         e = s["error"][ok & (s["group"] == g)]
@@ -225,6 +271,7 @@ def calibrate_preset(name: str, episodes: int = CALIBRATION_EPISODES, objects: S
     shared = float(np.mean([x for v in products.values() for x in v])) if products else 0.0
     return {
         "preset": name,
+        "own_pose": own_pose,
         "objects": list(objects) if objects else list(assets.LANDMARK_LIBRARY),
         "floor": fit.floor,
         "pixel_coef": fit.pixel_coef,

@@ -531,7 +531,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         if self.fidelity.segmentation == "rgb_detector":
             self._tracking = LandmarkTracking(self.fidelity, self._colours, self._episode.mean,
                                               self.task.sensor.sigma**2, cam.altitude, self._distractor_colours,
-                                              (2.0 * self.task.bound) ** 2)  # fmt: skip
+                                              (2.0 * self.task.bound) ** 2,
+                                              self.sensor.silhouettes if self.terrain.flat else None)  # fmt: skip
 
     # -- one step: fly, then sense ---------------------------------------------------------
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -574,12 +575,16 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         white = np.maximum(reading.image_variance - self._shared, 1e-8)  # the shared part is a state
         estimated = self.estimated_agent
         self.consistency.update(det.detected, det.centres, white, estimated)
-        if det.detected.any():  # the known shift enters the update of detected landmarks only
+        # The image posterior tests the image V: of the detections made of their own landmark's pixels (a wrong
+        # association is an error of another kind, counted in false_association; it would lock the posterior
+        # onto another object and gate out the landmark's own detections).
+        own = det.detected & ~reading.false_association
+        if own.any():  # the known shift enters the update of detected landmarks only
             camera = self.data.cam_xpos[self._down_cam]
             offset = self._episode.landmarks - camera[:2]
             rigid = self.fidelity.mount.mount == "rigid"
             known = det.centres - ground_shift(offset, float(camera[2]), self.pose_error, rigid)
-            self.image_consistency.update(det.detected, known, white, estimated)
+            self.image_consistency.update(own, known, white, estimated)
         inside = in_fov(self.agent, self._episode.landmarks, self.task.sensor)
         return Reading(det.detected, det.centres, reading.variance, inside)
 

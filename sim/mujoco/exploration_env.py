@@ -387,7 +387,8 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         self._tracking = None  # the RGB detector's tracker, from μ₀ with its own spread (sample_episode)
         if self.fidelity.segmentation == "rgb_detector":
             self._tracking = LandmarkTracking(self.fidelity, self.sensor.colours, ep.mean, self.config.sensor.sigma**2,
-                                              self.scene_config.camera.altitude)  # fmt: skip
+                                              self.scene_config.camera.altitude,
+                                              silhouettes=self.sensor.silhouettes)  # fmt: skip
         self.data.mocap_pos[self._quad_mocap] = [ep.agent[0], ep.agent[1], self.scene_config.camera.altitude]
         mujoco.mj_forward(self.model, self.data)
         self._last = {}

@@ -74,14 +74,17 @@ detections (804 truncated) on 150 held-out random 5-landmark layouts flown by
 ``ppo-att-square`` with a perfect own pose; RMSE per axis 2.0 cm (full), 4.1 cm
 (truncated); truncation term 6.0·10⁻⁴ m², shared part 1.6·10⁻⁴ m² (per object below).
 """
-HARSH_MEASUREMENT = MeasurementModel(floor=3.99e-4, noise_coef=0.0, pixel_coef=0.0094)
-"""Image part of V of the ``harsh`` chain (same calibration: 1559 detections, 721 truncated,
-42 gross errors beyond 0.25 m left out; RMSE 2.1 cm full, 3.8 cm truncated; truncation
-term 5.0·10⁻⁴ m², shared 3.0·10⁻⁴ m²)."""
+HARSH_MEASUREMENT = MeasurementModel(floor=5.28e-5, noise_coef=0.0, pixel_coef=0.0365)
+"""Image part of V of the ``harsh`` chain (``python -m policies.experiments.variance_calibration --fidelity
+harsh``: 1542 detections, 718 truncated, 1 gross error beyond 0.25 m left out; RMSE 1.7 cm full, 3.7 cm
+truncated; truncation term 6.0·10⁻⁴ m², fitted on the NEES's scale, shared 1.8·10⁻⁴ m²). The RGB
+detector leaves blobs of touching objects unmeasured (``RGBDetectorConfig.max_silhouette_ratio``);
+measured, their centres between two objects were 40 gross errors and inflated every term. The
+``ideal`` and ``realistic`` truncation terms match the mean squared error instead (their NEES holds)."""
 SHARED_VARIANCE_BY_OBJECT = {
     "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
     "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
-    "harsh": (("barrel", 7.78e-4), ("cone", 4.81e-4), ("crate", 1.2e-4), ("rock", 7.2e-5), ("tyre", 1.0e-4)),
+    "harsh": (("barrel", 7.12e-4), ("cone", 1.92e-6), ("crate", 9.45e-5), ("rock", 3.09e-5), ("tyre", 6.03e-5)),
 }
 """Shared part of the image V per library object, m² (the same calibrations; objects not seen there,
 the bucket, take the preset's mean)."""
@@ -256,8 +259,8 @@ class FidelityConfig:
                 segmentation="rgb_detector",
                 boundary=NO_BOUNDARY_ERRORS,
                 measurement=HARSH_MEASUREMENT,
-                truncated_variance=5.0e-4,
-                shared_variance=3.0e-4,
+                truncated_variance=5.96e-4,
+                shared_variance=1.83e-4,
                 shared_by_object=SHARED_VARIANCE_BY_OBJECT["harsh"],
                 **PERCEPTION_SOFTWARE,
             )
