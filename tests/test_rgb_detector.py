@@ -164,3 +164,57 @@ def test_colour_tells_apart_landmarks_a_shared_bias_swaps(rendered):
     assert False not in right  # the two greys (rock, tyre) may stay unmeasured, never swapped
     blind_right = [v is True for v in verdicts(blind)]
     assert sum(blind_right) < sum(v is True for v in right)
+
+
+def _render_two(gap: float):
+    """RGB of two crates ``gap`` metres apart (centre to centre) under the camera, their silhouettes, the pose."""
+    import mujoco
+
+    from sim.mujoco.config import SceneConfig
+    from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
+    from sim.mujoco.scene import build_scene, compile_spec, library_objects
+    from sim.mujoco.sensor import landmark_silhouettes
+
+    config = SceneConfig()
+    layout = np.array([[-gap / 2, 0.3], [gap / 2, 0.3]])
+    model = compile_spec(build_scene(library_objects(["crate"]), layout, config, yaws=np.zeros(2)))
+    data = mujoco.MjData(model)
+    quad = int(model.body_mocapid[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, assets.QUADROTOR_BODY)])
+    data.mocap_pos[quad] = [0.0, 0.0, config.camera.altitude]
+    mujoco.mj_forward(model, data)
+    cam = camera_id(model, assets.DOWN_CAMERA)
+    with OffscreenRenderer(model, 100, 100) as renderer:
+        rgb = renderer.rgb(data, cam, 100, 100, groups_option(assets.DOWN_CAMERA_GROUPS))
+    pose = CameraPose.from_opengl(data.cam_xpos[cam], data.cam_xmat[cam])
+    return layout, rgb, landmark_silhouettes(model, 2, config.camera), pose
+
+
+def test_the_silhouette_bound_of_a_box_is_its_projected_lid():
+    _, _, silhouettes, _ = _render_two(3.0)
+    side = 0.54 * INTR.fx / (6.0 - 0.46)  # the crate's 0.54 m lid, 0.46 m up, seen from 6 m straight above
+    assert silhouettes.pixels[:, 0] == pytest.approx(side**2, rel=0.06)
+    assert np.all(silhouettes.pixels[0, 1:] >= silhouettes.pixels[0, 0])  # off the nadir its sides show too
+    assert np.all(np.diff(silhouettes.radii) > 0)
+
+
+def test_a_blob_of_two_touching_objects_is_not_measured():
+    cfg = RGBDetectorConfig(rgb_noise_std=0.0)
+    rng = np.random.default_rng(0)
+    for gap, merged in ((0.56, True), (1.6, False)):
+        layout, rgb, silhouettes, pose = _render_two(gap)
+        blobs = find_blobs(foreground_mask(rgb, cfg), cfg)
+        assert len(blobs.areas) == (1 if merged else 2)
+        # Landmark 1 expected well away: only landmark 0 can take a blob between the two.
+        prediction = LandmarkPrediction.independent(layout + [[0.0, 0.0], [0.0, 3.0 if merged else 0.0]], 0.1)
+        told = detect_rgb(rgb, prediction._replace(silhouettes=silhouettes), INTR, pose, cfg, rng)
+        blind = detect_rgb(rgb, prediction, INTR, pose, cfg, rng)
+        if merged:  # not told the sizes, one of the two gets the merged blob and its centre lies between them
+            assert (told == BACKGROUND).all()
+            assert len(np.unique(blind[blind != BACKGROUND])) == 1
+        else:
+            assert np.array_equal(told, blind) and set(np.unique(told)) == {BACKGROUND, 0, 1}
+
+
+def test_bad_silhouette_ratio():
+    with pytest.raises(ValueError, match="max_silhouette_ratio"):
+        RGBDetectorConfig(max_silhouette_ratio=0.0)

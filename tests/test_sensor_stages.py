@@ -319,3 +319,15 @@ def test_landmark_depth_filter_equals_its_whole_image_sums_to_the_bit():
             depth[rng.random(labels.shape) < 0.05] = np.finfo(np.float32).eps
         size = int(rng.choice([3, 5, 7]))
         assert filter_landmark_depth(depth, labels, size).tobytes() == whole_image_filter(depth, labels, size).tobytes()
+
+
+def test_the_truncation_term_puts_the_normalized_errors_at_one():
+    from policies.experiments.variance_calibration import truncation_term
+
+    rng = np.random.default_rng(4)
+    base = rng.uniform(1e-4, 2e-3, 400)
+    sq = (base + 6e-4) * rng.chisquare(2, 400) / 2  # per-axis squared errors of V = base + 6e-4
+    t = truncation_term(sq, base)
+    assert np.mean(sq / (base + t)) == pytest.approx(1.0, abs=1e-9)
+    assert t > np.mean(sq - base) > 0  # the mean-square match leaves the normalized errors above one
+    assert truncation_term(sq * 0.01, base) == 0.0  # errors below the base V: no term
