@@ -161,6 +161,8 @@ GROSS_ERROR = 0.25
 """Centre error beyond which a calibration sample is a gross error, metres (6× the truncated RMSE)."""
 CALIBRATION_EPISODES = 150
 """Held-out episodes of a preset calibration."""
+MIN_OBJECT_SAMPLES = 30
+"""Fewest truncated detections of an object for a truncation term of its own (else the pooled one)."""
 
 
 def collect_preset_samples(
@@ -245,7 +247,7 @@ def calibrate_preset(
 ) -> dict:
     """Fit a preset's image V: floor + c/k on full detections, the truncation term, the shared part.
 
-    The truncation term is :func:`truncation_term`. The shared part is, per
+    The truncation term is :func:`truncation_term`, pooled and per object. The shared part is, per
     landmark seen at least twice in an episode, its squared mean error less the
     mean's own noise (per axis), averaged with one
     weight per landmark as the NEES test weighs them; gross errors (> GROSS_ERROR:
@@ -260,7 +262,14 @@ def calibrate_preset(
     fit = fit_measurement_model(s["pixels"][full], np.zeros(full.sum()), sq[full])
     trunc = ok & s["truncated"]
     model_var = fit.variance(s["pixels"], 0.0)
-    extra = truncation_term(sq[trunc], model_var[trunc] + s["reach_var"][trunc]) if trunc.any() else 0.0
+    base = model_var + s["reach_var"]
+    extra = truncation_term(sq[trunc], base[trunc]) if trunc.any() else 0.0
+    # Per object where it was cut often enough to fit its own: a tall object cut by the border shows its side.
+    truncated_by_object = {
+        str(obj): round(truncation_term(sq[trunc & (s["object"] == obj)], base[trunc & (s["object"] == obj)]), 8)
+        for obj in sorted(set(s["object"][trunc].tolist()))
+        if np.sum(trunc & (s["object"] == obj)) >= MIN_OBJECT_SAMPLES
+    }
     products: dict[str, list[float]] = {}
     for g in np.unique(s["group"][ok]):
         e = s["error"][ok & (s["group"] == g)]
@@ -276,6 +285,7 @@ def calibrate_preset(
         "floor": fit.floor,
         "pixel_coef": fit.pixel_coef,
         "truncated_variance": max(extra, 0.0),
+        "truncated_by_object": truncated_by_object,
         "shared_variance": max(shared, 0.0),
         "shared_by_object": by_object,
         "samples": int(ok.sum()),

@@ -257,8 +257,8 @@ def apply_calibration(
 ) -> tuple[FidelityConfig, list[LandmarkObject]]:
     """A catalog's own calibration (``variance_calibration --fidelity P --objects ...``) on a preset.
 
-    Its per-object shared parts join the preset's (an object of the file takes its own,
-    by name) and its pooled value becomes the default of the rest.
+    Its per-object shared parts and truncation terms join the preset's (an object of the
+    file takes its own, by name) and its pooled shared value becomes the default of the rest.
 
     Raises:
         ValueError: For a missing or malformed file, or one made for another preset.
@@ -277,6 +277,13 @@ def apply_calibration(
     pairs = dict(fidelity.shared_by_object)
     pairs.update({str(k): float(v) for k, v in shared.items()})
     fidelity = replace(fidelity, shared_by_object=tuple(sorted(pairs.items())), shared_variance=float(pooled))
+    cut = data.get("truncated_by_object", {})  # calibrations written before it carry the pooled term only
+    if not isinstance(cut, dict):
+        raise ValueError(f"catalog calibration {path}: 'truncated_by_object' must map object names to m²")
+    if cut:
+        terms = dict(fidelity.truncated_by_object)
+        terms.update({str(k): float(v) for k, v in cut.items()})
+        fidelity = replace(fidelity, truncated_by_object=tuple(sorted(terms.items())))
     out = [replace(o, calibration=o.name) if o.name in shared else o for o in objects]
     return fidelity, out
 

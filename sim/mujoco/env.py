@@ -452,7 +452,8 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             max(cam.resolution, self.scene_config.chase_width),
             max(cam.resolution, self.scene_config.chase_height),
         )
-        self.sensor = SensorChain(self.renderer, cam, self.fidelity, n)
+        calibrations = [self._objects[j % len(self._objects)].calibration for j in range(n)]
+        self.sensor = SensorChain(self.renderer, cam, self.fidelity, n, calibrations)
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
         self._colours = self.sensor.colours  # what the RGB detector expects the landmarks to look like
         # The declared distractors, which the RGB detector's association counts as clutter of their colours.

@@ -355,7 +355,9 @@ class JointExplorationMuJoCoEnv(JointExploration2DEnv):
         sc = self.scene_config
         res = sc.camera.resolution
         self.renderer = OffscreenRenderer(self.model, max(res, sc.chase_width), max(res, sc.chase_height))
-        self.sensor = SensorChain(self.renderer, sc.camera, self.fidelity, self.config.n_landmarks)
+        n = self.config.n_landmarks
+        calibrations = [self._objects[j % len(self._objects)].calibration for j in range(n)]
+        self.sensor = SensorChain(self.renderer, sc.camera, self.fidelity, n, calibrations)
         self.intrinsics = self.sensor.intrinsics
         body = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, assets.QUADROTOR_BODY)
         self._quad_mocap = int(self.model.body_mocapid[body])

@@ -74,17 +74,22 @@ detections (804 truncated) on 150 held-out random 5-landmark layouts flown by
 ``ppo-att-square`` with a perfect own pose; RMSE per axis 2.0 cm (full), 4.1 cm
 (truncated); truncation term 6.0·10⁻⁴ m², shared part 1.6·10⁻⁴ m² (per object below).
 """
-HARSH_MEASUREMENT = MeasurementModel(floor=5.28e-5, noise_coef=0.0, pixel_coef=0.0365)
+HARSH_MEASUREMENT = MeasurementModel(floor=8.00e-5, noise_coef=0.0, pixel_coef=0.0312)
 """Image part of V of the ``harsh`` chain (``python -m policies.experiments.variance_calibration --fidelity
-harsh``: 1542 detections, 718 truncated, 1 gross error beyond 0.25 m left out; RMSE 1.7 cm full, 3.7 cm
-truncated; truncation term 6.0·10⁻⁴ m², fitted on the NEES's scale, shared 1.8·10⁻⁴ m²). The RGB
-detector leaves blobs of touching objects unmeasured (``RGBDetectorConfig.max_silhouette_ratio``);
-measured, their centres between two objects were 40 gross errors and inflated every term. The
-``ideal`` and ``realistic`` truncation terms match the mean squared error instead (their NEES holds)."""
+harsh``: 1543 detections, 721 truncated, 1 gross error beyond 0.25 m left out; RMSE 1.7 cm full, 3.7 cm
+truncated; truncation terms fitted on the NEES's scale, per object below, 6.2·10⁻⁴ m² pooled; shared
+1.8·10⁻⁴ m²). The RGB detector leaves blobs of touching objects unmeasured
+(``RGBDetectorConfig.max_silhouette_ratio``); measured, their centres between two objects were 40
+gross errors and inflated every term. The ``ideal`` and ``realistic`` truncation terms are one
+pooled value matching the mean squared error (their NEES holds)."""
+TRUNCATED_VARIANCE_BY_OBJECT = {
+    "harsh": (("barrel", 1.99e-3), ("cone", 0.0), ("crate", 0.0), ("rock", 0.0), ("tyre", 2.57e-4)),
+}
+"""Truncation term per library object, m² (the same calibration; the bucket takes the pooled one)."""
 SHARED_VARIANCE_BY_OBJECT = {
     "ideal": (("barrel", 1.70e-5), ("cone", 4.1e-6), ("crate", 5.9e-7), ("rock", 8.2e-6), ("tyre", 1.90e-5)),
     "realistic": (("barrel", 5.62e-4), ("cone", 7.8e-5), ("crate", 1.03e-4), ("rock", 4.0e-5), ("tyre", 7.2e-5)),
-    "harsh": (("barrel", 7.12e-4), ("cone", 1.92e-6), ("crate", 9.45e-5), ("rock", 3.09e-5), ("tyre", 6.03e-5)),
+    "harsh": (("barrel", 6.99e-4), ("cone", 1.27e-5), ("crate", 1.09e-4), ("rock", 2.39e-5), ("tyre", 5.01e-5)),
 }
 """Shared part of the image V per library object, m² (the same calibrations; objects not seen there,
 the bucket, take the preset's mean)."""
@@ -114,7 +119,10 @@ class FidelityConfig:
             (:func:`perception.detection.footprint_centre`) with a larger V; off,
             every landmark that touches the border is dropped (the ``ideal`` and ``paper`` chains).
         truncated_variance: What such a centre adds to V beyond the footprint's
-            own spread over headings, m² per axis.
+            own spread over headings, m² per axis; the value for objects not in
+            ``truncated_by_object``.
+        truncated_by_object: ``(object name, m²)`` pairs: the truncation term per
+            library object (a tall barrel cut by the border shows its side, a flat tyre does not).
         depth_filter_px: Side of the box filter that averages each landmark's
             depth over its own pixels before back-projection (the spatial filter
             of the RealSense SDK's post-processing, here restricted to one
@@ -145,6 +153,7 @@ class FidelityConfig:
     measurement: object = CALIBRATED_MEASUREMENT
     use_truncated: bool = False
     truncated_variance: float = 0.0
+    truncated_by_object: tuple[tuple[str, float], ...] = ()
     depth_filter_px: int = 0
     shared_variance: float = 0.0
     shared_by_object: tuple[tuple[str, float], ...] = ()
@@ -153,11 +162,12 @@ class FidelityConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.use_truncated, bool):
             raise ValueError(f"FidelityConfig.use_truncated must be a bool, got {self.use_truncated!r}")
-        shared = self.shared_by_object
-        if not isinstance(shared, tuple) or not all(
-            isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and float(p[1]) >= 0 for p in shared
-        ):
-            raise ValueError(f"FidelityConfig.shared_by_object must be (name, m² >= 0) pairs, got {shared!r}")
+        for name in ("shared_by_object", "truncated_by_object"):
+            pairs = getattr(self, name)
+            if not isinstance(pairs, tuple) or not all(
+                isinstance(p, tuple) and len(p) == 2 and isinstance(p[0], str) and float(p[1]) >= 0 for p in pairs
+            ):
+                raise ValueError(f"FidelityConfig.{name} must be (name, m² >= 0) pairs, got {pairs!r}")
         scale = self.variance_scale
         if isinstance(scale, bool) or not isinstance(scale, int | float) or not np.isfinite(scale) or scale <= 0:
             raise ValueError(f"FidelityConfig.variance_scale must be a finite number > 0, got {scale!r}")
@@ -259,12 +269,17 @@ class FidelityConfig:
                 segmentation="rgb_detector",
                 boundary=NO_BOUNDARY_ERRORS,
                 measurement=HARSH_MEASUREMENT,
-                truncated_variance=5.96e-4,
-                shared_variance=1.83e-4,
+                truncated_variance=6.21e-4,
+                truncated_by_object=TRUNCATED_VARIANCE_BY_OBJECT["harsh"],
+                shared_variance=1.80e-4,
                 shared_by_object=SHARED_VARIANCE_BY_OBJECT["harsh"],
                 **PERCEPTION_SOFTWARE,
             )
         raise ValueError(f"unknown fidelity preset {name!r}; choose from {list(PRESETS)}")
+
+    def truncated_variance_of(self, name: str | None) -> float:
+        """The truncation term for library object ``name``, m² (None or an uncalibrated name: the default)."""
+        return float(dict(self.truncated_by_object).get(name, self.truncated_variance))
 
     def shared_variance_of(self, name: str | None) -> float:
         """The shared part of V for library object ``name``, m² (None or an uncalibrated name: the default)."""

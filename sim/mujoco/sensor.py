@@ -407,10 +407,26 @@ class SensorChain(RenderedSensor):
     models the pose part as a bias (:mod:`sim.mujoco.consistency`).
     """
 
-    def __init__(self, renderer: OffscreenRenderer, camera: CameraConfig, fidelity, n_landmarks: int) -> None:
-        """Look up the camera and landmark geoms; measure each landmark object's footprint reach."""
+    def __init__(
+        self,
+        renderer: OffscreenRenderer,
+        camera: CameraConfig,
+        fidelity,
+        n_landmarks: int,
+        calibrations: list[str | None] | None = None,
+    ) -> None:
+        """Look up the camera and landmark geoms; measure each landmark object's footprint reach.
+
+        ``calibrations``: the library object each landmark's calibration terms are looked up
+        by (:attr:`sim.mujoco.catalog.CatalogEntry.calibration`; None: the preset's defaults).
+        """
         super().__init__(renderer, camera, n_landmarks)
         self.fidelity = fidelity
+        names = list(calibrations) if calibrations is not None else [None] * n_landmarks
+        if len(names) != n_landmarks:
+            raise ValueError(f"calibrations must name one object per landmark ({n_landmarks}), got {len(names)}")
+        self.truncated_variance = np.array([fidelity.truncated_variance_of(name) for name in names])
+        """Each landmark's truncation term, m² (its object's, :meth:`FidelityConfig.truncated_variance_of`)."""
         model = renderer.model
         reach = [footprint_reach(model, mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, assets.landmark_geom(j)))
                  for j in range(n_landmarks)]  # fmt: skip
@@ -497,5 +513,5 @@ class SensorChain(RenderedSensor):
         cfg = self.fidelity
         var = np.asarray(cfg.measurement.variance(det.pixels, self._constants()[1]), dtype=float)
         if cfg.use_truncated:
-            var = var + det.truncated * (self.reach_var + cfg.truncated_variance)
+            var = var + det.truncated * (self.reach_var + self.truncated_variance)
         return var
