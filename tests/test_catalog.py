@@ -169,3 +169,26 @@ def test_a_catalog_calibrates_and_the_env_applies_it(tmp_path):
     out.write_text(json.dumps(doc))
     with pytest.raises(ValueError, match="is of preset 'harsh', not 'realistic'"):
         LandmarkLocalizationMuJoCoEnv(n_landmarks=1, objects=[slab], calibration=str(out))
+
+
+def test_each_object_takes_its_own_truncation_term_and_a_catalog_file_adds_its_own(tmp_path):
+    import json
+
+    preset = FidelityConfig.preset("harsh")
+    _, env = episode(n=6, horizon=1, fidelity="harsh")
+    names = [o.calibration for o in env._objects]
+    assert env.sensor.truncated_variance.tolist() == [preset.truncated_variance_of(n) for n in names]
+    assert preset.truncated_variance_of("barrel") > preset.truncated_variance_of("rock")
+    assert preset.truncated_variance_of("bucket") == preset.truncated_variance  # not calibrated alone: pooled
+    slab = box(tmp_path, "slab", (0.8, 0.4, 0.3))
+    cal = tmp_path / "cal.json"
+    doc = {"preset": "harsh", "shared_by_object": {"slab": 1e-4}, "shared_variance": 2e-4,
+           "truncated_by_object": {"slab": 3e-3}}  # fmt: skip
+    cal.write_text(json.dumps(doc))
+    _, env = episode(n=1, horizon=1, fidelity="harsh", objects=[slab], calibration=cal)
+    assert env.sensor.truncated_variance.tolist() == [3e-3]
+    cal.write_text(json.dumps({**doc, "truncated_by_object": [1, 2]}))
+    with pytest.raises(ValueError, match="truncated_by_object"):
+        LandmarkLocalizationMuJoCoEnv(n_landmarks=1, fidelity="harsh", objects=[slab], calibration=cal)
+    with pytest.raises(ValueError, match="truncated_by_object"):
+        FidelityConfig(truncated_by_object=(("barrel", -1.0),))
