@@ -173,7 +173,7 @@ def _render_two(gap: float):
     from sim.mujoco.config import SceneConfig
     from sim.mujoco.render import OffscreenRenderer, camera_id, groups_option
     from sim.mujoco.scene import build_scene, compile_spec, library_objects
-    from sim.mujoco.sensor import landmark_silhouettes
+    from sim.mujoco.silhouettes import landmark_silhouettes
 
     config = SceneConfig()
     layout = np.array([[-gap / 2, 0.3], [gap / 2, 0.3]])
