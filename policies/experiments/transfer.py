@@ -760,7 +760,7 @@ def run(jobs: list[TransferJob], args: argparse.Namespace, out: Path, executor: 
         "twin": twins,
         "ranking": ranking,
     }
-    if calibrations:  # only then: a run with the committed twins writes the same bytes as before the flag
+    if calibrations:  # only where replaced: the committed twins' results.json stays comparable byte for byte
         document["twin_calibrations"] = {
             preset: {"path": str(path), "sha256": file_digest(path)} for preset, path in calibrations.items()
         }
