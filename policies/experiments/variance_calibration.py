@@ -183,9 +183,9 @@ def collect_preset_samples(
     of the shift that error puts on the ground point (:func:`perception.pose.ground_shift`,
     as the image posterior removes it): the image part as the posterior judges it,
     with what the first-order shift leaves over (a point on an object's top is
-    nearer than the ground) and the detector's association under the bias;
-    detections made of another object's pixels are left out (they are counted as
-    false associations, not as image error). Returns per detection ``pixels``,
+    nearer than the ground) and the detector's association under the bias. Either
+    way, detections made of another object's pixels are left out (they are counted
+    as false associations, not as image error). Returns per detection ``pixels``,
     ``truncated``, ``error`` (2,), ``group`` (episode·n + landmark) and
     ``reach_var``. ``objects`` is the catalog the landmarks show (default: the library).
     """

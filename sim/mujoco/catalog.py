@@ -277,7 +277,7 @@ def apply_calibration(
     pairs = dict(fidelity.shared_by_object)
     pairs.update({str(k): float(v) for k, v in shared.items()})
     fidelity = replace(fidelity, shared_by_object=tuple(sorted(pairs.items())), shared_variance=float(pooled))
-    cut = data.get("truncated_by_object", {})  # calibrations written before it carry the pooled term only
+    cut = data.get("truncated_by_object", {})  # optional: without it the preset's truncation terms stay
     if not isinstance(cut, dict):
         raise ValueError(f"catalog calibration {path}: 'truncated_by_object' must map object names to m²")
     if cut:

@@ -452,8 +452,9 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
             max(cam.resolution, self.scene_config.chase_width),
             max(cam.resolution, self.scene_config.chase_height),
         )
-        calibrations = [self._objects[j % len(self._objects)].calibration for j in range(n)]
-        self.sensor = SensorChain(self.renderer, cam, self.fidelity, n, calibrations)
+        self._calibrations = [self._objects[j % len(self._objects)].calibration for j in range(n)]
+        """The library object each landmark's calibration terms are looked up by."""
+        self.sensor = SensorChain(self.renderer, cam, self.fidelity, n, self._calibrations)
         """The downward camera's sensor chain (shares :attr:`renderer` with the chase view)."""
         self._colours = self.sensor.colours  # what the RGB detector expects the landmarks to look like
         # The declared distractors, which the RGB detector's association counts as clutter of their colours.
@@ -521,9 +522,7 @@ class LandmarkLocalizationMuJoCoEnv(LandmarkLocalization2DEnv):
         self._last_reading = None
         self._last_flight, self._flight_log = None, {}
         scale = self.fidelity.variance_scale
-        objects = self._objects
-        self._shared = scale * np.array([self.fidelity.shared_variance_of(objects[j % len(objects)].calibration)
-                                         for j in range(n)])  # fmt: skip
+        self._shared = scale * np.array([self.fidelity.shared_variance_of(name) for name in self._calibrations])
         self.consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self.image_consistency.reset(self._episode.mean, self.task.sensor.sigma**2, self._shared)
         self._size_prediction = LandmarkPrediction.independent(self._episode.mean, 1.0)
